@@ -1,0 +1,1 @@
+"""The pilot: the thesis task over the MAVLink link, DDPG, a classical PD baseline, train/fly CLIs."""
