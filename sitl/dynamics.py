@@ -1,0 +1,106 @@
+"""Rigid-body quadcopter dynamics (thesis §3.3.1.5, eqs 3.18–3.28).
+
+State s (12 floats, this order): x, y, z (m, NED) · u, v, w (m/s, body FRD) · theta, phi,
+psi (rad, Z-Y-X Euler: pitch, roll, yaw) · P, Q, R (rad/s, body rates).
+
+Inputs are the rotor wrench (T, M_x, M_y, M_z) of :func:`sitl.mixer.rotor_wrench`, held over a
+step. Thrust acts along body −z (3.23). The moment signs are those of 3.38–3.40 (M_x =
+L k_T (ω4² − ω2²), M_y = L k_T (ω1² − ω3²)), which are r × F for the rotor positions; 3.19a/b
+as printed carry the opposite sign once 3.23 is substituted, and would make c_My > 0 pitch
+nose down.
+
+Aerodynamic forces are not modelled (§3.3.1.2): the thesis stands in for drag by capping the
+speed per direction, done here by :func:`limit_speed` after each step. The ground (z = 0) is a
+projection done by the vehicle (sitl/vehicle.py). Plain floats and tuples throughout: one
+derivative costs a few microseconds.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable, Sequence
+
+State = Sequence[float]
+Derivative = Callable[[State], list]
+
+X, Y, Z, U, V, W, THETA, PHI, PSI, P_, Q_, R_ = range(12)   # indices into the state
+
+
+def make_state_derivative(p, T: float, M_x: float, M_y: float, M_z: float) -> Derivative:
+    """f(s) = ds/dt for vehicle ``p`` (a VehicleParams) under a constant wrench.
+
+    ``T`` N (thrust magnitude), ``M_x``, ``M_y``, ``M_z`` N·m (body moments).
+    """
+    sin, cos = math.sin, math.cos
+    g = p.g_mps2                                   # m/s^2
+    a_T = T / p.mass_kg                            # m/s^2, thrust per unit mass (3.18c, 3.23)
+    Ixx, Iyy, Izz = p.Ixx_kgm2, p.Iyy_kgm2, p.Izz_kgm2   # kg·m^2
+    P_dot_M, Q_dot_M, R_dot_M = M_x / Ixx, M_y / Iyy, M_z / Izz   # rad/s^2 from the moments
+    k_P, k_Q, k_R = (Izz - Iyy) / Ixx, (Ixx - Izz) / Iyy, (Iyy - Ixx) / Izz   # gyroscopic terms
+
+    def f(s: State) -> list:
+        x, y, z, u, v, w, theta, phi, psi, P, Q, R = s
+        st, ct = sin(theta), cos(theta)
+        sp, cp = sin(phi), cos(phi)
+        ss, cs = sin(psi), cos(psi)
+        # 3.25: (x_dot, y_dot, z_dot) = Rz(psi) Ry(theta) Rx(phi) (u, v, w)
+        x_dot = ct * cs * u + (sp * st * cs - cp * ss) * v + (cp * st * cs + sp * ss) * w
+        y_dot = ct * ss * u + (sp * st * ss + cp * cs) * v + (cp * st * ss - sp * cs) * w
+        z_dot = -st * u + sp * ct * v + cp * ct * w
+        # 3.18 with the weight of 3.20–3.22 and the thrust of 3.23
+        u_dot = v * R - w * Q - g * st                  # 3.18a, 3.20
+        v_dot = w * P - u * R + g * ct * sp             # 3.18b, 3.21
+        w_dot = u * Q - v * P + g * ct * cp - a_T       # 3.18c, 3.22, 3.23
+        # 3.19 (principal axes: no products of inertia)
+        P_dot = P_dot_M - k_P * R * Q                   # 3.19a
+        Q_dot = Q_dot_M - k_Q * P * R                   # 3.19b
+        R_dot = R_dot_M - k_R * P * Q                   # 3.19c
+        # 3.28 (singular at theta = ±90°, as the thesis notes)
+        q_r = Q * sp + R * cp
+        theta_dot = Q * cp - R * sp                     # 3.28a
+        psi_dot = q_r / ct                              # 3.28c
+        phi_dot = P + psi_dot * st                      # 3.28b
+        return [x_dot, y_dot, z_dot, u_dot, v_dot, w_dot, theta_dot, phi_dot, psi_dot,
+                P_dot, Q_dot, R_dot]
+
+    return f
+
+
+def ned_velocity(s: State) -> tuple[float, float, float]:
+    """(x_dot, y_dot, z_dot) in m/s, NED, of state ``s`` (eq 3.25)."""
+    u, v, w, theta, phi, psi = s[U], s[V], s[W], s[THETA], s[PHI], s[PSI]
+    st, ct = math.sin(theta), math.cos(theta)
+    sp, cp = math.sin(phi), math.cos(phi)
+    ss, cs = math.sin(psi), math.cos(psi)
+    return (ct * cs * u + (sp * st * cs - cp * ss) * v + (cp * st * cs + sp * ss) * w,
+            ct * ss * u + (sp * st * ss + cp * cs) * v + (cp * st * ss - sp * cs) * w,
+            -st * u + sp * ct * v + cp * ct * w)
+
+
+def limit_speed(s: State, v_max_x: float, v_max_y: float, v_max_z: float) -> State:
+    """Speed limits standing in for drag (§3.3.1.2), as a projection after each physics step.
+
+    Each NED velocity component (x_dot, y_dot, z_dot, eq 3.25) is clamped to ±v_max of its
+    axis (m/s) and the body velocity (u, v, w) recomputed from it with eq 3.26. ``s`` is
+    returned unchanged (the same object) when no component exceeds its limit.
+    """
+    theta, phi, psi = s[THETA], s[PHI], s[PSI]
+    st, ct = math.sin(theta), math.cos(theta)
+    sp, cp = math.sin(phi), math.cos(phi)
+    ss, cs = math.sin(psi), math.cos(psi)
+    r11, r12, r13 = ct * cs, sp * st * cs - cp * ss, cp * st * cs + sp * ss   # 3.25
+    r21, r22, r23 = ct * ss, sp * st * ss + cp * cs, cp * st * ss - sp * cs
+    r31, r32, r33 = -st, sp * ct, cp * ct
+    u, v, w = s[U], s[V], s[W]
+    x_dot = r11 * u + r12 * v + r13 * w
+    y_dot = r21 * u + r22 * v + r23 * w
+    z_dot = r31 * u + r32 * v + r33 * w
+    if -v_max_x <= x_dot <= v_max_x and -v_max_y <= y_dot <= v_max_y and -v_max_z <= z_dot <= v_max_z:
+        return s
+    x_dot = min(max(x_dot, -v_max_x), v_max_x)
+    y_dot = min(max(y_dot, -v_max_y), v_max_y)
+    z_dot = min(max(z_dot, -v_max_z), v_max_z)
+    s = list(s)
+    s[U] = r11 * x_dot + r21 * y_dot + r31 * z_dot          # 3.26: (u, v, w) = R^T (x_dot, y_dot, z_dot)
+    s[V] = r12 * x_dot + r22 * y_dot + r32 * z_dot
+    s[W] = r13 * x_dot + r23 * y_dot + r33 * z_dot
+    return s

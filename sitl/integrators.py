@@ -1,0 +1,117 @@
+"""Time integration of the whole state (thesis §3.3.1.6–3.3.1.7).
+
+Two schemes behind one interface, ``step(f, y, h) -> y_next`` with ``reset()``:
+
+* :class:`RK4`: classical fourth-order Runge–Kutta (4 evaluations of f per step).
+* :class:`BDF5`: the thesis's fifth-order backward differentiation formula (eq 3.33),
+
+      y_{n+1} = 60/137 (h f(y_{n+1}) + 5 y_n − 5 y_{n−1} + 10/3 y_{n−2} − 5/4 y_{n−3} + 1/5 y_{n−4}),
+
+  applied to all 12 state variables at once. It is implicit; it is solved as a
+  predictor–corrector: the predictor extrapolates the last k states with the polynomial of
+  degree k−1 (error O(h^k)), then ``CORRECTOR_ITERATIONS`` fixed-point evaluations of the
+  formula each multiply the remaining error by about 60/137·h·‖∂f/∂y‖. With k = 5 the
+  predictor error O(h^5) is thus reduced below the formula's own local error O(h^6), so the
+  method converges at fifth order (tests/test_integrators.py measures it).
+
+  The formula needs the four previous states. For the first four steps after a reset
+  (§3.3.1.7: "more simple - and thus less precise - methods") the start-up is either
+  ``"rk4"`` — RK4 steps, which keep the global error O(h^5) — or ``"bdf"`` — BDF1..BDF4 on
+  the states available, as the thesis describes; the implicit-Euler first step then limits
+  the global error to O(h^2) (measured), though with a small constant.
+
+The history is the sequence of states passed in as ``y``, so a projection applied between
+steps (speed limits) is part of it. Call ``reset()`` whenever the state jumps (reset,
+ground contact) or h changes.
+"""
+from __future__ import annotations
+
+from collections import deque
+from typing import Callable, Literal, Sequence
+
+State = Sequence[float]
+Derivative = Callable[[State], Sequence[float]]
+
+CORRECTOR_ITERATIONS = 2
+
+# BDFk: y_{n+1} = sum_j ALPHA[k][j] y_{n-j} + BETA[k] h f(y_{n+1}); k = 5 is eq 3.33.
+ALPHA = {
+    1: (1.0,),
+    2: (4 / 3, -1 / 3),
+    3: (18 / 11, -9 / 11, 2 / 11),
+    4: (48 / 25, -36 / 25, 16 / 25, -3 / 25),
+    5: (300 / 137, -300 / 137, 200 / 137, -75 / 137, 12 / 137),   # 60/137 · (5, −5, 10/3, −5/4, 1/5)
+}
+BETA = {1: 1.0, 2: 2 / 3, 3: 6 / 11, 4: 12 / 25, 5: 60 / 137}
+# Value at t_{n+1} of the polynomial of degree k−1 through y_n, …, y_{n−k+1} (equal spacing).
+EXTRAPOLATE = {1: (1.0,), 2: (2.0, -1.0), 3: (3.0, -3.0, 1.0), 4: (4.0, -6.0, 4.0, -1.0),
+               5: (5.0, -10.0, 10.0, -5.0, 1.0)}
+
+
+def rk4_step(f: Derivative, y: State, h: float) -> list:
+    """One classical Runge–Kutta step of size h."""
+    h2 = 0.5 * h
+    k1 = f(y)
+    k2 = f([a + h2 * b for a, b in zip(y, k1)])
+    k3 = f([a + h2 * b for a, b in zip(y, k2)])
+    k4 = f([a + h * b for a, b in zip(y, k3)])
+    h6 = h / 6.0
+    return [a + h6 * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4)]
+
+
+class RK4:
+    """Classical fourth-order Runge–Kutta; no history."""
+
+    name = "rk4"
+
+    def reset(self) -> None:
+        """Nothing to clear (single-step method)."""
+
+    def step(self, f: Derivative, y: State, h: float) -> list:
+        return rk4_step(f, y, h)
+
+
+def _combine(coefs: Sequence[float], states: Sequence[State]) -> list:
+    """sum_j coefs[j] · states[j], element-wise."""
+    if len(coefs) == 5:
+        c0, c1, c2, c3, c4 = coefs
+        return [c0 * a + c1 * b + c2 * c + c3 * d + c4 * e for a, b, c, d, e in zip(*states)]
+    return [sum(c * v for c, v in zip(coefs, col)) for col in zip(*states)]
+
+
+class BDF5:
+    """Thesis eq 3.33 (BDF5) as a predictor–corrector, with RK4 or BDF1..4 start-up."""
+
+    name = "bdf5"
+
+    def __init__(self, startup: Literal["rk4", "bdf"] = "rk4"):
+        if startup not in ("rk4", "bdf"):
+            raise ValueError(f"bdf5_startup: must be 'rk4' or 'bdf', got {startup!r}")
+        self.startup = startup
+        self._past: deque = deque(maxlen=4)   # y_{n-1}, y_{n-2}, … (newest first)
+
+    def reset(self) -> None:
+        """Forget the history: the next four steps are start-up steps again."""
+        self._past.clear()
+
+    def step(self, f: Derivative, y: State, h: float) -> list:
+        states = [y, *self._past]             # y_n, y_{n-1}, …, newest first
+        k = len(states)                       # order available: 1..5
+        self._past.appendleft(y)
+        if k < 5 and self.startup == "rk4":
+            return rk4_step(f, y, h)
+        alpha, hb = ALPHA[k], h * BETA[k]
+        known = _combine(alpha, states)       # sum_j alpha_j y_{n-j}
+        y_next = _combine(EXTRAPOLATE[k], states)   # predictor
+        for _ in range(CORRECTOR_ITERATIONS):        # corrector: y = known + h·beta·f(y)
+            y_next = [a + hb * d for a, d in zip(known, f(y_next))]
+        return y_next
+
+
+def make_integrator(integrator: str, bdf5_startup: str = "rk4") -> RK4 | BDF5:
+    """The integrator named in the sim settings ('rk4' or 'bdf5')."""
+    if integrator == "rk4":
+        return RK4()
+    if integrator == "bdf5":
+        return BDF5(bdf5_startup)
+    raise ValueError(f"integrator: must be 'rk4' or 'bdf5', got {integrator!r}")

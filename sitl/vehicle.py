@@ -1,0 +1,342 @@
+"""The simulated quadcopter: parameters, physics settings, state, ground contact (thesis §3.3.1–3.3.2).
+
+Frames: NED world (z = 0 is the ground at home, z < 0 is up), FRD body; see sitl/frames.py.
+
+One physics step (``step_physics``, ``physics_dt`` = control period / sub-steps):
+
+1. integrate the 12-state ODE of sitl/dynamics.py (RK4 or the thesis BDF5) under the rotor
+   wrench of the held command (rotor speeds change only when a command is set: ideal motors,
+   as in the thesis);
+2. speed limits (§3.3.1.2, stand-in for drag): clamp x_dot, y_dot, z_dot to ±v_max, back to
+   u, v, w with eq 3.26;
+3. ground (z = 0): a step that ends at z >= 0 is a touchdown. Downward speed z_dot above
+   ``crash_speed_mps`` is a crash: ``crashed``, disarmed (rotors stop), held where it hit with
+   the attitude it had, every velocity and rate zero; ``arm()`` is refused until ``reset()``.
+   A gentler touchdown lands: on the ground, levelled by its legs (roll = pitch = 0, yaw kept),
+   velocities and rates zero. On the ground nothing moves (friction holds x, y) until the
+   thrust's vertical component T cos(theta) cos(phi) exceeds the weight m g; then it lifts off.
+   A resting vehicle is not integrated at all, so it stays exactly at z = 0. The multistep
+   history is cleared at every touchdown and while resting.
+
+Command after construction, ``reset()`` and ``disarm()``: the cleared command
+(c_T, c_My, c_Mx) = (0, 0, 0), zero moments at mid thrust (T_min + T_max)/2. With the shipped
+parameters (T_min = 2 m g − T_max, see vehicle.yaml) that is exactly the hover thrust, so a
+vehicle reset in the air holds still until its pilot speaks.
+
+Determinism: physics never reads the sim clock, and ``reset()`` clears state, history, command
+and flags, so the same reset and commands give bit-identical states whatever came before.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Literal
+
+from sitl import config
+from sitl.config import require
+from sitl.dynamics import THETA, PHI, PSI, Z, limit_speed, make_state_derivative, ned_velocity
+from sitl.frames import canonical_euler
+from sitl.integrators import make_integrator
+from sitl.mixer import Mix, mix, rotor_wrench
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Physical parameters of the quadcopter (``vehicle:`` section of vehicle.yaml)."""
+    mass_kg: float           # m, kg
+    g_mps2: float            # g, m/s^2, gravitational acceleration
+    arm_length_m: float      # L, m, centre to each rotor ("+" layout)
+    Ixx_kgm2: float          # I_xx, kg·m^2, roll axis
+    Iyy_kgm2: float          # I_yy, kg·m^2, pitch axis
+    Izz_kgm2: float          # I_zz, kg·m^2, yaw axis
+    k_T: float               # thrust coefficient, N/(rad/s)^2 (eq 3.4)
+    k_MT: float              # thrust-moment coefficient, N·m/(rad/s)^2 (eq 3.5)
+    omega_max_rad_s: float   # ω_max, rad/s, highest rotor speed
+    T_min_N: float           # T^min, N, total thrust at c_T = −1 (eq 3.34)
+    T_max_N: float           # T^max, N, total thrust at c_T = +1 (eq 3.34)
+    Mx_max_Nm: float         # M_x^max, N·m, rolling moment at c_Mx = ±1 (eq 3.35)
+    My_max_Nm: float         # M_y^max, N·m, pitching moment at c_My = ±1 (eq 3.36)
+    v_max_x_mps: float       # m/s, speed limit along X (north), stands in for drag
+    v_max_y_mps: float       # m/s, speed limit along Y (east)
+    v_max_z_mps: float       # m/s, speed limit along Z (vertical, both ways)
+
+    @property
+    def weight_N(self) -> float:
+        """m g, N."""
+        return self.mass_kg * self.g_mps2
+
+    @property
+    def thrust_to_weight(self) -> float:
+        """T^max / (m g)."""
+        return self.T_max_N / self.weight_N
+
+    @property
+    def hover_c_T(self) -> float:
+        """c_T whose target thrust (3.34) equals the weight."""
+        return 2.0 * (self.weight_N - self.T_min_N) / (self.T_max_N - self.T_min_N) - 1.0
+
+    def validate(self, where: str) -> None:
+        for name in ("mass_kg", "g_mps2", "arm_length_m", "Ixx_kgm2", "Iyy_kgm2", "Izz_kgm2", "k_T",
+                     "k_MT", "omega_max_rad_s", "Mx_max_Nm", "My_max_Nm", "v_max_x_mps",
+                     "v_max_y_mps", "v_max_z_mps"):
+            value = getattr(self, name)
+            require(value > 0, f"{where}.{name}", f"must be > 0, got {value}")
+        I = (self.Ixx_kgm2, self.Iyy_kgm2, self.Izz_kgm2)
+        for i, name in enumerate(("Ixx_kgm2", "Iyy_kgm2", "Izz_kgm2")):
+            require(I[i] <= I[(i + 1) % 3] + I[(i + 2) % 3], f"{where}.{name}",
+                    f"a rigid body needs each principal inertia <= the sum of the other two, got {I}")
+        W = self.weight_N
+        require(0 <= self.T_min_N < W, f"{where}.T_min_N",
+                f"must be >= 0 and below the weight m*g = {W:.4g} N (so c_T = -1 descends), got {self.T_min_N}")
+        require(self.T_max_N > W, f"{where}.T_max_N",
+                f"must exceed the weight m*g = {W:.4g} N (so the vehicle can climb), got {self.T_max_N}")
+        rotors_max = 4.0 * self.k_T * self.omega_max_rad_s ** 2
+        require(self.T_max_N <= rotors_max * (1 + 1e-9), f"{where}.T_max_N",
+                f"must be <= 4*k_T*omega_max^2 = {rotors_max:.6g} N (what the rotors give), got {self.T_max_N}")
+        pair_max = 2.0 * self.k_T * self.arm_length_m * self.omega_max_rad_s ** 2
+        for name in ("Mx_max_Nm", "My_max_Nm"):
+            value = getattr(self, name)
+            require(value <= pair_max * (1 + 1e-9), f"{where}.{name}",
+                    f"must be <= 2*k_T*L*omega_max^2 = {pair_max:.6g} N*m (one rotor full, its opposite off), got {value}")
+
+
+@dataclass(frozen=True)
+class PhysicsSettings:
+    """Numerical settings of the physics (``sim.physics:`` in sim.yaml)."""
+    integrator: Literal["rk4", "bdf5"] = "rk4"   # RK4, or the thesis BDF5 (eq 3.33)
+    bdf5_startup: Literal["rk4", "bdf"] = "rk4"  # first four BDF5 steps: RK4, or BDF1..BDF4 (§3.3.1.7)
+    control_period_ms: int = 20                 # ms, one agent action (DESIGN §5 default)
+    physics_substeps: int = 10                  # physics steps per control period (2 ms steps)
+    crash_speed_mps: float = 2.0                # m/s, ground contact faster than this is a crash
+
+    @property
+    def control_period_us(self) -> int:
+        return self.control_period_ms * 1000
+
+    @property
+    def physics_dt_us(self) -> int:
+        """Physics step, whole µs."""
+        return self.control_period_us // self.physics_substeps
+
+    @property
+    def physics_dt_s(self) -> float:
+        return self.physics_dt_us / 1e6
+
+    def validate(self, where: str) -> None:
+        require(self.integrator in ("rk4", "bdf5"), f"{where}.integrator",
+                f"must be 'rk4' or 'bdf5', got {self.integrator!r}")
+        require(self.bdf5_startup in ("rk4", "bdf"), f"{where}.bdf5_startup",
+                f"must be 'rk4' or 'bdf', got {self.bdf5_startup!r}")
+        require(self.control_period_ms > 0, f"{where}.control_period_ms",
+                f"must be > 0, got {self.control_period_ms}")
+        require(self.physics_substeps >= 1, f"{where}.physics_substeps",
+                f"must be >= 1, got {self.physics_substeps}")
+        require(self.control_period_us % self.physics_substeps == 0, f"{where}.physics_substeps",
+                f"control period {self.control_period_us} us / {self.physics_substeps} sub-steps "
+                f"is not a whole number of microseconds")
+        require(self.crash_speed_mps > 0, f"{where}.crash_speed_mps",
+                f"must be > 0, got {self.crash_speed_mps}")
+
+
+def load_vehicle_params(user: dict | None = None, overrides: dict | None = None) -> VehicleParams:
+    """Shipped vehicle.yaml, then the user file's ``vehicle:`` section, then ``overrides``."""
+    return config.load(VehicleParams, "vehicle", "sitl", "vehicle.yaml", user, overrides)
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleState:
+    """Snapshot of the vehicle, SI units; angles canonical (theta in [−π/2, π/2], phi, psi in [−π, π))."""
+    t_s: float                   # s, sim time
+    x: float                     # m, NED north
+    y: float                     # m, NED east
+    z: float                     # m, NED down (<= 0: on or above the ground)
+    u: float                     # m/s, body FRD
+    v: float
+    w: float
+    theta: float                 # rad, pitch
+    phi: float                   # rad, roll
+    psi: float                   # rad, yaw
+    P: float                     # rad/s, body roll rate
+    Q: float                     # rad/s, body pitch rate
+    R: float                     # rad/s, body yaw rate
+    x_dot: float                 # m/s, NED velocity (eq 3.25)
+    y_dot: float
+    z_dot: float
+    omega: tuple[float, float, float, float]   # rad/s, rotors R1..R4
+    c_T: float                   # held command coefficients, [-1, 1]
+    c_My: float
+    c_Mx: float
+    T_N: float                   # N, total thrust the rotors produce (3.37)
+    M_x_Nm: float                # N·m, realised body moments (3.38–3.40)
+    M_y_Nm: float
+    M_z_Nm: float
+    armed: bool
+    on_ground: bool
+    crashed: bool
+    saturated: bool              # the mixer clamped a rotor: targets not all met
+
+    def to_dict(self) -> dict:
+        """Flat numeric fields for JSON recording: omega1..omega4, booleans as 0/1."""
+        d: dict = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "omega":
+                for i, o in enumerate(value, 1):
+                    d[f"omega{i}"] = o
+            elif isinstance(value, bool):
+                d[f.name] = int(value)
+            else:
+                d[f.name] = value
+        return d
+
+
+_STOPPED = (0.0, 0.0, 0.0, 0.0)
+
+
+class Vehicle:
+    """Quadcopter with held command, integrator and ground contact. See the module docstring."""
+
+    def __init__(self, params: VehicleParams, physics):
+        # ``physics``: a PhysicsSettings, or sim settings holding one as ``.physics``.
+        physics = getattr(physics, "physics", physics)
+        self.params = params
+        self.physics: PhysicsSettings = physics
+        self._integrator = make_integrator(physics.integrator, physics.bdf5_startup)
+        self._dt_us = physics.physics_dt_us
+        self._h = physics.physics_dt_s
+        self._sim_time_us = 0
+        self._place((0.0, 0.0, 0.0), 0.0)
+        self._armed = False
+        self._update_rotors()
+
+    # -- lifecycle ---------------------------------------------------------------------------
+
+    def reset(self, start_ned: tuple[float, float, float], yaw: float = 0.0) -> None:
+        """Place the vehicle at ``start_ned`` (m, NED, z <= 0) with yaw ``yaw`` (rad), at rest and level.
+
+        Zero velocity, roll, pitch and rates (thesis §3.2); armed; integrator history, crash
+        and command cleared. Sim time keeps running. Non-finite values or z > 0 (below the
+        ground): ValueError, state unchanged.
+        """
+        try:
+            x, y, z = (float(c) for c in start_ned)
+            psi = float(yaw)
+        except (TypeError, ValueError):
+            raise ValueError(f"start_ned/yaw: must be three numbers and a number, got {start_ned!r}, {yaw!r}") from None
+        for name, value in (("start_ned[0]", x), ("start_ned[1]", y), ("start_ned[2]", z), ("yaw", psi)):
+            if not math.isfinite(value):
+                raise ValueError(f"{name}: must be finite, got {value!r}")
+        if z > 0.0:
+            raise ValueError(f"start_ned[2]: z = {z} m is below the ground (NED, z <= 0 is on or above it)")
+        self._place((x, y, z), psi)
+        self._armed = True
+        self._update_rotors()
+
+    def _place(self, ned: tuple[float, float, float], psi: float) -> None:
+        x, y, z = ned
+        self._s = (x, y, z, 0.0, 0.0, 0.0, 0.0, 0.0, psi, 0.0, 0.0, 0.0)
+        self._on_ground = z == 0.0
+        self._crashed = False
+        self._c = (0.0, 0.0, 0.0)
+        self._integrator.reset()
+
+    def arm(self) -> bool:
+        """Arm (rotors follow the held command). Refused (returns False) after a crash until reset()."""
+        if self._crashed:
+            return False
+        if not self._armed:
+            self._armed = True
+            self._update_rotors()
+        return True
+
+    def disarm(self) -> None:
+        """Disarm: rotors stop, command cleared."""
+        self._armed = False
+        self._c = (0.0, 0.0, 0.0)
+        self._update_rotors()
+
+    def set_command(self, c_T: float, c_My: float, c_Mx: float) -> None:
+        """Hold coefficients (c_T, c_My, c_Mx), each finite in [−1, 1] (else ValueError naming it).
+
+        Applied to the rotors while armed; a disarmed vehicle keeps its rotors stopped.
+        """
+        m = mix(self.params, c_T, c_My, c_Mx)   # validates before anything changes
+        self._c = (float(c_T), float(c_My), float(c_Mx))
+        self._update_rotors(m)
+
+    def _update_rotors(self, m: Mix | None = None) -> None:
+        if self._armed:
+            m = m or mix(self.params, *self._c)
+            self._omega, self._saturated = m.omega, m.saturated
+        else:
+            self._omega, self._saturated = _STOPPED, False
+        self._wrench = rotor_wrench(self.params, self._omega)
+        self._f = make_state_derivative(self.params, *self._wrench)
+
+    # -- time --------------------------------------------------------------------------------
+
+    def step_physics(self) -> None:
+        """Advance one physics step of ``physics.physics_dt_s`` under the held command."""
+        self._sim_time_us += self._dt_us
+        s = self._s
+        if self._on_ground:
+            T = self._wrench[0]
+            if T * math.cos(s[THETA]) * math.cos(s[PHI]) <= self.params.weight_N:
+                return                                  # resting: the ground holds it exactly
+            self._on_ground = False                     # lift-off
+        p = self.params
+        s = self._integrator.step(self._f, s, self._h)
+        s = limit_speed(s, p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps)
+        if s[Z] >= 0.0:
+            s = self._touchdown(s)
+        self._s = s
+
+    def step_control(self) -> None:
+        """``physics.physics_substeps`` physics steps: one control period."""
+        for _ in range(self.physics.physics_substeps):
+            self.step_physics()
+
+    def _touchdown(self, s) -> tuple:
+        """Ground contact at the end of a step: land or crash (module docstring)."""
+        z_dot = ned_velocity(s)[2]                      # m/s, downward speed at contact
+        theta, phi, psi = canonical_euler(s[THETA], s[PHI], s[PSI])
+        if z_dot > self.physics.crash_speed_mps:
+            self._crashed = True
+            self.disarm()
+        else:
+            theta = phi = 0.0
+        self._on_ground = True
+        self._integrator.reset()
+        return (s[0], s[1], 0.0, 0.0, 0.0, 0.0, theta, phi, psi, 0.0, 0.0, 0.0)
+
+    @property
+    def sim_time_us(self) -> int:
+        """Sim time in whole µs since construction; never goes back (resets keep it running)."""
+        return self._sim_time_us
+
+    # -- state -------------------------------------------------------------------------------
+
+    @property
+    def armed(self) -> bool:
+        return self._armed
+
+    @property
+    def on_ground(self) -> bool:
+        return self._on_ground
+
+    @property
+    def crashed(self) -> bool:
+        return self._crashed
+
+    def snapshot(self) -> VehicleState:
+        x, y, z, u, v, w, theta, phi, psi, P, Q, R = self._s
+        x_dot, y_dot, z_dot = ned_velocity(self._s)
+        theta, phi, psi = canonical_euler(theta, phi, psi)
+        T, M_x, M_y, M_z = self._wrench
+        c_T, c_My, c_Mx = self._c
+        return VehicleState(
+            t_s=self._sim_time_us / 1e6, x=x, y=y, z=z, u=u, v=v, w=w, theta=theta, phi=phi, psi=psi,
+            P=P, Q=Q, R=R, x_dot=x_dot, y_dot=y_dot, z_dot=z_dot, omega=self._omega,
+            c_T=c_T, c_My=c_My, c_Mx=c_Mx, T_N=T, M_x_Nm=M_x, M_y_Nm=M_y, M_z_Nm=M_z,
+            armed=self._armed, on_ground=self._on_ground, crashed=self._crashed,
+            saturated=self._saturated)
