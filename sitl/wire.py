@@ -38,6 +38,8 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
+from sitl.frames import quaternion_from_euler  # noqa: E402
+
 try:  # pymavlink's own choice: the C CRC when fastcrc is installed
     from fastcrc.crc16 import mcrf4xx as _crc16
 except ImportError:  # pragma: no cover - fastcrc ships with this project's venv
@@ -118,7 +120,7 @@ def message_name(msgid: int) -> str | None:
 
 
 # ---------------------------------------------------------------------------------------------
-# Geodesy: NED offsets from the home point <-> WGS-84 coordinates (flat-earth, valid for the
+# Geodesy: NED offsets from the home point -> WGS-84 coordinates (flat-earth, valid for the
 # few kilometres a flight covers; the error at 1 km is below 0.1 m).
 
 _R_EARTH_M = 6378137.0
@@ -130,17 +132,6 @@ def ned_to_geodetic(origin: tuple[float, float, float], x: float, y: float, z: f
     lat = lat0 + math.degrees(x / _R_EARTH_M)
     lon = lon0 + math.degrees(y / (_R_EARTH_M * math.cos(math.radians(lat0))))
     return lat, lon, alt0 - z
-
-
-def euler_to_quaternion(theta: float, phi: float, psi: float) -> tuple[float, float, float, float]:
-    """(w, x, y, z) of the Z-Y-X Euler rotation NED -> FRD (ψ yaw, θ pitch, φ roll; eq 3.25)."""
-    ct, st = math.cos(theta / 2), math.sin(theta / 2)
-    cp, sp = math.cos(phi / 2), math.sin(phi / 2)
-    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
-    return (cp * ct * cy + sp * st * sy,
-            sp * ct * cy - cp * st * sy,
-            cp * st * cy + sp * ct * sy,
-            cp * ct * sy - sp * st * cy)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -257,9 +248,14 @@ def batch(frames: Sequence[bytes], limit: int = MAX_DATAGRAM) -> list[bytes]:
     return out
 
 
-def _wrap_ms(t_us: int) -> int:
-    """time_boot_ms (uint32, wraps after 49.7 days of sim time) from sim time in µs."""
+def time_boot_ms(t_us: int) -> int:
+    """time_boot_ms (uint32: wraps after 49.7 days of sim time) of sim time ``t_us`` (µs).
+
+    The lockstep stamp: a command answers the state whose time_boot_ms it carries.
+    """
     return (t_us // 1000) & 0xFFFFFFFF
+
+
 
 
 def _clamp_i16(v: float) -> int:
@@ -288,30 +284,30 @@ class Encoder:
                            _M.MAV_AUTOPILOT_GENERIC, base_mode, int(status), 3)
 
     def local_position(self, t_us: int, s) -> bytes:
-        return self._frame(_M.MAVLink_local_position_ned_message, _wrap_ms(t_us),
+        return self._frame(_M.MAVLink_local_position_ned_message, time_boot_ms(t_us),
                            s.x, s.y, s.z, s.x_dot, s.y_dot, s.z_dot)
 
     def attitude(self, t_us: int, s) -> bytes:
         # ATTITUDE.rollspeed/pitchspeed/yawspeed carry the body rates P, Q, R (as PX4 does).
-        return self._frame(_M.MAVLink_attitude_message, _wrap_ms(t_us),
+        return self._frame(_M.MAVLink_attitude_message, time_boot_ms(t_us),
                            s.phi, s.theta, s.psi, s.P, s.Q, s.R)
 
     def attitude_quaternion(self, t_us: int, s) -> bytes:
-        w, x, y, z = euler_to_quaternion(s.theta, s.phi, s.psi)
-        return self._frame(_M.MAVLink_attitude_quaternion_message, _wrap_ms(t_us),
+        w, x, y, z = quaternion_from_euler(s.theta, s.phi, s.psi)   # FRD -> NED attitude
+        return self._frame(_M.MAVLink_attitude_quaternion_message, time_boot_ms(t_us),
                            w, x, y, z, s.P, s.Q, s.R, 0.0, 0.0, 0.0, 0.0)
 
     def global_position(self, t_us: int, s, origin: tuple[float, float, float]) -> bytes:
         lat, lon, alt = ned_to_geodetic(origin, s.x, s.y, s.z)
         hdg = int(round(math.degrees(s.psi) * 100)) % 36000            # cdeg, 0..35999
-        return self._frame(_M.MAVLink_global_position_int_message, _wrap_ms(t_us),
+        return self._frame(_M.MAVLink_global_position_int_message, time_boot_ms(t_us),
                            int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
                            int(round(-s.z * 1000)),
                            _clamp_i16(s.x_dot * 100), _clamp_i16(s.y_dot * 100), _clamp_i16(s.z_dot * 100), hdg)
 
     def position_target(self, t_us: int, target_ned: tuple[float, float, float]) -> bytes:
         mask = 0b110111111000           # use position only: ignore velocity, acceleration, yaw, yaw rate
-        return self._frame(_M.MAVLink_position_target_local_ned_message, _wrap_ms(t_us),
+        return self._frame(_M.MAVLink_position_target_local_ned_message, time_boot_ms(t_us),
                            target_ned[0], target_ned[1], target_ned[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                            0.0, 0.0, mask, _M.MAV_FRAME_LOCAL_NED)
 
@@ -338,7 +334,7 @@ class Encoder:
         return self._frame(_M.MAVLink_extended_sys_state_message, _M.MAV_VTOL_STATE_UNDEFINED, landed)
 
     def system_time(self, unix_us: int, t_us: int) -> bytes:
-        return self._frame(_M.MAVLink_system_time_message, unix_us, _wrap_ms(t_us))
+        return self._frame(_M.MAVLink_system_time_message, unix_us, time_boot_ms(t_us))
 
     # -- answers -------------------------------------------------------------------------------
     def command_ack(self, command: int, result: Result, target: tuple[int, int]) -> bytes:
@@ -425,12 +421,21 @@ def strip_signatures(datagram: bytes) -> bytes:
 # ---------------------------------------------------------------------------------------------
 # Vehicle side, inbound: datagram -> checked frames -> SI requests
 
+CARRIER_ATTITUDE_TARGET = "SET_ATTITUDE_TARGET"
+CARRIER_ACTUATOR_CONTROL = "SET_ACTUATOR_CONTROL_TARGET"
+
+
 class Control(NamedTuple):
-    """A coefficient command (thesis §3.3.2), each in [-1, 1]; stamp_us = sim time it answers."""
-    stamp_us: int
+    """A coefficient command (thesis §3.3.2), each in [-1, 1].
+
+    ``stamp_ms``: the time_boot_ms of the state it answers (uint32, see :func:`time_boot_ms`), or
+    -1 when a SET_ACTUATOR_CONTROL_TARGET time_usec is not a whole millisecond (matches nothing).
+    """
+    stamp_ms: int
     c_T: float
     c_My: float
     c_Mx: float
+    carrier: str
 
 
 class Rejected(NamedTuple):
@@ -560,7 +565,8 @@ def _decode_attitude_target(m) -> Control | Rejected:
         return Rejected("body_pitch_rate", f"c_My must be finite in [-1, 1], got {m.body_pitch_rate!r}")
     if not _finite_in(m.body_roll_rate, -1.0, 1.0):
         return Rejected("body_roll_rate", f"c_Mx must be finite in [-1, 1], got {m.body_roll_rate!r}")
-    return Control(m.time_boot_ms * 1000, 2.0 * m.thrust - 1.0, m.body_pitch_rate, m.body_roll_rate)
+    return Control(m.time_boot_ms, 2.0 * m.thrust - 1.0, m.body_pitch_rate, m.body_roll_rate,
+                   CARRIER_ATTITUDE_TARGET)
 
 
 def _decode_actuator_target(m) -> Control | Rejected:
@@ -573,7 +579,8 @@ def _decode_actuator_target(m) -> Control | Rejected:
         return Rejected("controls[1]", f"c_My must be finite in [-1, 1], got {c[1]!r}")
     if not _finite_in(c[0], -1.0, 1.0):
         return Rejected("controls[0]", f"c_Mx must be finite in [-1, 1], got {c[0]!r}")
-    return Control(m.time_usec, 2.0 * c[3] - 1.0, c[1], c[0])
+    stamp = time_boot_ms(m.time_usec) if m.time_usec % 1000 == 0 else -1
+    return Control(stamp, 2.0 * c[3] - 1.0, c[1], c[0], CARRIER_ACTUATOR_CONTROL)
 
 
 def _as_uint(v: float, limit: int) -> int | None:
@@ -839,7 +846,7 @@ class Attitude(NamedTuple):
 
 
 class AttitudeQuaternion(NamedTuple):
-    """ATTITUDE_QUATERNION: rotation NED -> FRD (w, x, y, z) and body rates (rad/s)."""
+    """ATTITUDE_QUATERNION: attitude (w, x, y, z) of body FRD relative to NED, body rates (rad/s)."""
     t_ms: int
     q_w: float
     q_x: float
