@@ -72,11 +72,21 @@ class RK4:
 
 
 def _combine(coefs: Sequence[float], states: Sequence[State]) -> list:
-    """sum_j coefs[j] · states[j], element-wise."""
-    if len(coefs) == 5:
+    """sum_j coefs[j] · states[j], element-wise (written out per length: this is the hot path)."""
+    n = len(coefs)
+    if n == 5:
         c0, c1, c2, c3, c4 = coefs
         return [c0 * a + c1 * b + c2 * c + c3 * d + c4 * e for a, b, c, d, e in zip(*states)]
-    return [sum(c * v for c, v in zip(coefs, col)) for col in zip(*states)]
+    if n == 4:
+        c0, c1, c2, c3 = coefs
+        return [c0 * a + c1 * b + c2 * c + c3 * d for a, b, c, d in zip(*states)]
+    if n == 3:
+        c0, c1, c2 = coefs
+        return [c0 * a + c1 * b + c2 * c for a, b, c in zip(*states)]
+    if n == 2:
+        c0, c1 = coefs
+        return [c0 * a + c1 * b for a, b in zip(*states)]
+    return [coefs[0] * a for a in states[0]]
 
 
 class BDF5:

@@ -205,6 +205,7 @@ class Vehicle:
         self._dt_us = physics.physics_dt_us
         self._h = physics.physics_dt_s
         self._sim_time_us = 0
+        self._wrench = None
         self._place((0.0, 0.0, 0.0), 0.0)
         self._armed = False
         self._update_rotors()
@@ -270,8 +271,12 @@ class Vehicle:
             self._omega, self._saturated = m.omega, m.saturated
         else:
             self._omega, self._saturated = _STOPPED, False
-        self._wrench = rotor_wrench(self.params, self._omega)
-        self._f = make_state_derivative(self.params, *self._wrench)
+        wrench = rotor_wrench(self.params, self._omega)
+        if wrench != self._wrench:
+            # f jumps here; a multistep formula across the jump would be only first-order accurate
+            self._integrator.reset()
+            self._wrench = wrench
+            self._f = make_state_derivative(self.params, *wrench)
 
     # -- time --------------------------------------------------------------------------------
 
