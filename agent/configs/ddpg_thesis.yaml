@@ -1,0 +1,24 @@
+# DDPG "thesis" preset: Lillicrap et al. (2016) exactly as the thesis lists it (§2.5.2.2).
+# Every key must be present; a user file's `agent:` section may override any of them.
+agent:
+  actor_hidden: [400, 300]     # two ReLU hidden layers, tanh output
+  critic_hidden: [400, 300]    # the action enters at the second hidden layer
+  actor_lr: 1.0e-4             # alpha, Adam
+  critic_lr: 1.0e-3            # beta, Adam
+  critic_weight_decay: 0.0     # Lillicrap had L2 1e-2 on the critic; the thesis lists none (and used no batch norm)
+  gamma: 0.99
+  tau: 0.001                   # eq 2.34
+  batch_size: 64
+  replay_size: 1000000
+  warmup_steps: 0              # Algorithm 1 acts with the policy from the first step (updates start at batch_size transitions)
+  update_every: 1              # one update per env step (Algorithm 1)
+  gradient_steps: 1
+  noise: ou                    # eq 2.37, theta 0.15, sigma 0.2, mu 0
+  noise_sigma: 0.2
+  noise_sigma_final: 0.2       # no decay
+  noise_decay_steps: 0
+  ou_theta: 0.15
+  ou_mu: 0.0
+  ou_dt: 1.0                   # per control step (Lillicrap): stationary std 0.38, lag-1 correlation 0.85
+  noise_off_after_steps: null  # the thesis switched noise off by hand at episode 32,400: set_exploration(False)
+  torch_threads: 1             # bench/bench_ddpg.py: 1 thread is as fast as 2 on the 2-core machine

@@ -1,0 +1,128 @@
+"""The pilot's observation: what the link gives, relative to the target, scaled (thesis §3.3.4).
+
+Layout (``obs_attitude: sincos``, 15 values; ``euler``: 12; ``obs_prev_action`` appends 3)::
+
+    [0:3]   position relative to the target, pos − target (NED, m)
+    [3:6]   velocity (NED, m/s)
+    [6:12]  sin φ, cos φ, sin θ, cos θ, sin ψ, cos ψ  (roll, pitch, yaw)   | [6:9] φ, θ, ψ (rad)
+    [..+3]  body rates P, Q, R (rad/s)
+    [..+3]  previous action (c_T, c_My, c_Mx), optional
+
+Why relative position: the target is static, so the policy needs only where it is from the
+target; this makes it translation-invariant. Why sin/cos of all three angles: the Euler
+angles wrap (φ, ψ at ±π), so a raw angle jumps by 2π across the wrap while the attitude barely
+changes; sin and cos are continuous, bounded in [−1, 1] and need no reference bounds. Yaw is not
+controlled (M_z = 0) but it is not fixed either, and it decides how roll and pitch turn into
+north/east acceleration, so the policy must see it. ``euler`` keeps the thesis's raw 12-state
+layout (its angles scaled by ±π).
+
+Scaling (``obs_normalization``):
+
+* ``scale01`` — thesis §3.3.4 feature scaling: each value v with reference bounds [lo, hi] maps
+  to (v − lo)/(hi − lo), in [0, 1] while v stays inside the bounds (positions may leave them;
+  the thesis accepts that, "as long as the values are mapped into the range [0, 1] most of the time");
+* ``scale11`` — the same map stretched to [−1, 1], 2(v − lo)/(hi − lo) − 1 (default): with
+  symmetric bounds it is v/hi, zero-centred, which suits ReLU layers better than [0, 1];
+* ``running`` — standardization by a running mean and variance (:class:`RunningNorm`, as
+  Lillicrap/SB3 ``VecNormalize``; clipped to ±``obs_running_clip``). Observations are normalized
+  when built and stored normalized (as the thesis stores scaled states): statistics settle
+  within the first thousands of steps; call ``freeze()`` for evaluation, and checkpoint
+  ``state_dict()`` with the policy.
+
+Bounds (task.yaml): ±obs_pos_bound_m for relative position, ±obs_vel_bound_mps for velocity,
+±obs_rate_bound_rad_s for rates, [−1, 1] for sin/cos and actions, ±π for raw Euler angles.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from agent.task import TaskConfig
+
+
+class RunningNorm:
+    """Running mean/variance (Chan et al. parallel update), ``(x − mean)/sqrt(var + eps)`` clipped."""
+
+    def __init__(self, dim: int, clip: float = 10.0, eps: float = 1e-8):
+        self.mean = np.zeros(dim, dtype=np.float64)
+        self.var = np.ones(dim, dtype=np.float64)
+        self.count = eps            # SB3's convention: a tiny prior count, so the first update dominates
+        self.clip, self.eps = clip, eps
+
+    def update(self, x: np.ndarray) -> None:
+        x = np.atleast_2d(np.asarray(x, dtype=np.float64))
+        b_mean, b_var, b_n = x.mean(axis=0), x.var(axis=0), x.shape[0]
+        delta = b_mean - self.mean
+        total = self.count + b_n
+        self.mean = self.mean + delta * b_n / total
+        m2 = self.var * self.count + b_var * b_n + delta ** 2 * self.count * b_n / total
+        self.var, self.count = m2 / total, total
+
+    def normalize(self, x: np.ndarray) -> np.ndarray:
+        return np.clip((x - self.mean) / np.sqrt(self.var + self.eps), -self.clip, self.clip)
+
+    def state_dict(self) -> dict:
+        return {"mean": self.mean.tolist(), "var": self.var.tolist(), "count": float(self.count)}
+
+    def load_state_dict(self, state: dict) -> None:
+        mean, var = np.asarray(state["mean"], dtype=np.float64), np.asarray(state["var"], dtype=np.float64)
+        if mean.shape != self.mean.shape or var.shape != self.var.shape:
+            raise ValueError(f"RunningNorm state has dimension {mean.shape[0]}, expected {self.mean.shape[0]}")
+        self.mean, self.var, self.count = mean, var, float(state["count"])
+
+
+class ObservationBuilder:
+    """Builds the scaled observation vector (float32) from the state the link reports."""
+
+    def __init__(self, cfg: TaskConfig):
+        self.cfg = cfg
+        p, v, w = cfg.obs_pos_bound_m, cfg.obs_vel_bound_mps, cfg.obs_rate_bound_rad_s
+        att = [1.0] * 6 if cfg.obs_attitude == "sincos" else [math.pi] * 3
+        bound = [p] * 3 + [v] * 3 + att + [w] * 3 + ([1.0] * 3 if cfg.obs_prev_action else [])
+        self.hi = np.array(bound, dtype=np.float64)
+        self.lo = -self.hi
+        self.obs_dim = len(bound)
+        self.running = RunningNorm(self.obs_dim, cfg.obs_running_clip) if cfg.obs_normalization == "running" else None
+        self.update_stats = True    # running mode only: False freezes the statistics (evaluation)
+
+    def raw(self, pos_ned, vel_ned, euler_phi_theta_psi, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
+        """The unscaled features in SI units (float64), in the layout of the module docstring."""
+        phi, theta, psi = (float(a) for a in euler_phi_theta_psi)
+        if self.cfg.obs_attitude == "sincos":
+            att = [math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), math.sin(psi), math.cos(psi)]
+        else:
+            att = [phi, theta, psi]
+        parts = [np.asarray(pos_ned, dtype=np.float64) - np.asarray(target_ned, dtype=np.float64),
+                 np.asarray(vel_ned, dtype=np.float64), att, np.asarray(rates_PQR, dtype=np.float64)]
+        if self.cfg.obs_prev_action:
+            parts.append(np.zeros(3) if prev_action is None else np.asarray(prev_action, dtype=np.float64))
+        return np.concatenate(parts)
+
+    def build(self, pos_ned, vel_ned, euler_phi_theta_psi, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
+        """Observation for the networks: ``raw(...)`` scaled per ``obs_normalization``, float32."""
+        x = self.raw(pos_ned, vel_ned, euler_phi_theta_psi, rates_PQR, target_ned, prev_action)
+        mode = self.cfg.obs_normalization
+        if mode == "scale01":
+            y = (x - self.lo) / (self.hi - self.lo)
+        elif mode == "scale11":
+            y = 2.0 * (x - self.lo) / (self.hi - self.lo) - 1.0
+        else:
+            if self.update_stats:
+                self.running.update(x)
+            y = self.running.normalize(x)
+        return y.astype(np.float32)
+
+    def freeze(self) -> None:
+        """Stop updating running statistics (evaluation, flying a trained policy)."""
+        self.update_stats = False
+
+    def state_dict(self) -> dict:
+        """What a checkpoint must keep to rebuild the same observations (running statistics)."""
+        return {"obs_dim": self.obs_dim, "running": self.running.state_dict() if self.running else None}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state.get("obs_dim") != self.obs_dim:
+            raise ValueError(f"observation state has obs_dim {state.get('obs_dim')}, expected {self.obs_dim}")
+        if self.running is not None and state.get("running") is not None:
+            self.running.load_state_dict(state["running"])

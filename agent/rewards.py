@@ -1,0 +1,97 @@
+"""Reward models: the thesis's three (§3.3.3, Algorithms 2-4) and a progress reward of ours.
+
+All four share one signature, :func:`reward`, called once per control step with the step's
+outcome (``terminated_reason`` from agent/task.py: "success", "timeout", "diverged", "crash" or
+None). The advance angle is in degrees, as in the thesis.
+
+Thesis models (Algorithm 4 spells out the structure; models 1 and 2 differ only in the per-step law):
+
+* non-terminal step: a function of the advance angle,
+    - model 1 (Fig. 6a, "step function"): the text gives no values; ours is a staircase,
+      ``model1_step_values[i]`` for ``edges[i-1] <= angle < edges[i]``; default +1 below 90°,
+      −1 from 90° on (the same sign change at 90° as models 2 and 3);
+    - model 2 (Fig. 6b, "linear function"): ``1 − angle/90``: +1 at 0°, 0 at 90°, −1 at 180°,
+      the end points of model 3;
+    - model 3 (Fig. 7): ``0.0888 · tan(−0.9436 · angle + 84.923797313630573)`` with the tangent's
+      argument in **degrees**: then reward(0°) = 0.0888 · tan(84.92°) = +0.99967, reward(90°) =
+      0.0888 · tan(−0.0002°) = −3.1e-7 ≈ 0 and reward(180°) = −0.99975, an odd curve through (90°, 0) that
+      rises steeply toward 0° as Figure 7's text says ("increasing the reward rapidly as the
+      advance angle approaches zero"); its poles (argument ±90°) lie at −5.4° and 185.4°, outside
+      [0°, 180°]. Read in radians the curve would have period 3.3° in the angle: no figure
+      could describe that, so the constants 0.0888 (≈ 1/tan 84.92°) and 84.9238 (≈ 0.9436 × 90)
+      only make sense in degrees.
+* terminal step (instead of the per-step reward):
+    - success: models 1 and 2 ``success_reward_constant / (n_steps · dt)`` (∝ 1/time taken),
+      model 3 ``success_reward_constant``;
+    - failure (timeout, divergence, and our crash): ``−failure_reward_constant · distance``.
+
+``progress`` (ours; notes/learning-to-fly.md §6). The thesis rewards pay for *pointing* at the
+target, not for getting there: a slow crawl in the right direction earns the full per-step
+reward, so a longer episode earns more — consistent with the thesis's 13.8 s mean against a
+~1-2 s physical bound. Instead, per step::
+
+    progress_gain · (d_prev − d) / r          progress toward the target (telescopes to gain · (d0 − dT)/r)
+    − time_penalty_per_s · dt                 a constant cost of time: the return is best when fastest
+    − smoothness_gain · |a − a_prev|²         optional command smoothness (Swift-style), 0 = off
+
+plus ``success_bonus`` on success and ``−failure_penalty`` on crash or divergence. The progress
+term is potential-based shaping (Ng et al. 1999) with Φ = −gain·d/r (exactly so for γ = 1; for
+γ < 1 it differs by a small pull (1−γ)·gain·d/r toward the target), so it densifies "reach the
+target, as fast as possible" without changing what is optimal. A timeout adds nothing: it is a
+truncation, the learner bootstraps through it, and a penalty there would punish a state for a
+clock it cannot see.
+"""
+from __future__ import annotations
+
+import bisect
+import math
+
+import numpy as np
+
+from agent.task import TaskConfig
+
+_MODEL3_A, _MODEL3_B, _MODEL3_C = 0.0888, -0.9436, 84.923797313630573   # Algorithm 4
+
+
+def angle_reward(model: str, cfg: TaskConfig, advance_angle_deg: float) -> float:
+    """Per-step (non-terminal) reward of thesis model 1, 2 or 3 for an advance angle in degrees."""
+    if model == "model1":
+        return float(cfg.model1_step_values[bisect.bisect_right(cfg.model1_step_edges_deg, advance_angle_deg)])
+    if model == "model2":
+        return 1.0 - advance_angle_deg / 90.0
+    if model == "model3":
+        return _MODEL3_A * math.tan(math.radians(_MODEL3_B * advance_angle_deg + _MODEL3_C))
+    raise ValueError(f"no per-step angle reward for model {model!r}")
+
+
+def reward(model: str, cfg: TaskConfig, prev_distance: float, distance: float,
+           advance_angle_deg: float, n_steps: int, dt: float, terminated_reason: str | None,
+           action=None, prev_action=None) -> float:
+    """Reward of one control step (see the module docstring for each model).
+
+    ``prev_distance``/``distance``: m to the target before/after the step; ``n_steps``: control
+    steps taken so far, this one included; ``dt``: control period, s; ``terminated_reason``: the
+    step's outcome from :func:`agent.task.terminal` ("timeout" included), None if it goes on;
+    ``action``/``prev_action``: the commands (c_T, c_My, c_Mx) of this step and the one before
+    (only the progress model's smoothness term reads them; None = no previous action).
+    """
+    if model in ("model1", "model2", "model3"):
+        if terminated_reason is None:
+            return angle_reward(model, cfg, advance_angle_deg)
+        if terminated_reason == "success":
+            if model == "model3":
+                return cfg.success_reward_constant
+            return cfg.success_reward_constant / (n_steps * dt)
+        return -cfg.failure_reward_constant * distance
+    if model == "progress":
+        r = (cfg.progress_gain * (prev_distance - distance) / cfg.radius_m
+             - cfg.time_penalty_per_s * dt)
+        if cfg.smoothness_gain and action is not None and prev_action is not None:
+            da = np.asarray(action, dtype=float) - np.asarray(prev_action, dtype=float)
+            r -= cfg.smoothness_gain * float(np.dot(da, da))
+        if terminated_reason == "success":
+            r += cfg.success_bonus
+        elif terminated_reason in ("crash", "diverged"):
+            r -= cfg.failure_penalty
+        return r
+    raise ValueError(f"unknown reward model {model!r} (expected one of model1, model2, model3, progress)")
