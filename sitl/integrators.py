@@ -21,8 +21,8 @@ Two schemes behind one interface, ``step(f, y, h) -> y_next`` with ``reset()``:
   the global error to O(h^2) (measured), though with a small constant.
 
 The history is the sequence of states passed in as ``y``, so a projection applied between
-steps (speed limits) is part of it. Call ``reset()`` whenever the state jumps (reset,
-ground contact) or h changes.
+steps (speed limits) is part of it. Call ``reset()`` whenever the state or f jumps (reset,
+ground contact, a new held input) or h changes.
 """
 from __future__ import annotations
 

@@ -15,8 +15,14 @@ One physics step (``step_physics``, ``physics_dt`` = control period / sub-steps)
    A gentler touchdown lands: on the ground, levelled by its legs (roll = pitch = 0, yaw kept),
    velocities and rates zero. On the ground nothing moves (friction holds x, y) until the
    thrust's vertical component T cos(theta) cos(phi) exceeds the weight m g; then it lifts off.
-   A resting vehicle is not integrated at all, so it stays exactly at z = 0. The multistep
-   history is cleared at every touchdown and while resting.
+   A resting vehicle is not integrated at all, so it stays exactly at z = 0.
+
+The BDF5 history is restarted at every touchdown and whenever the rotor wrench changes (new
+command, arm, disarm): f jumps there, and a multistep formula whose history spans the jump is
+only first-order accurate (with the history kept, RK4 and BDF5 disagreed by 2 mrad of pitch
+after one 0.1 s moment pulse; restarted, to rounding, 1e-16 rad). With ``bdf5_startup: rk4`` this keeps
+BDF5 fifth-order inside each control period; fifth-order steps need ``physics_substeps`` >= 5
+when the command changes every period.
 
 Command after construction, ``reset()`` and ``disarm()``: the cleared command
 (c_T, c_My, c_Mx) = (0, 0, 0), zero moments at mid thrust (T_min + T_max)/2. With the shipped
