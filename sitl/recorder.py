@@ -1,0 +1,812 @@
+"""MCAP flight recorder (DESIGN §4): every step of every flight, crash-safe, Foxglove-ready.
+
+One file per ``sitl-run``, flights delimited by ``/flight`` events. Time stamps: the caller
+gives integer sim microseconds ``t_us``; every message gets ``log_time = publish_time =
+wall_start_ns + 1000 * t_us`` (and the same instant in the ``timestamp`` field of the Foxglove
+messages, which is what the 3D panel uses), so files of one run line up in Foxglove and sort
+in time.
+
+Topics
+------
+=================  =====================================  ============================================
+topic              encoding / schema                      rate
+=================  =====================================  ============================================
+/vehicle/state     json, jsonschema ``quadsitl.VehicleState``  every control step
+/mavlink/in        ``mavlink`` raw wire bytes, schema      one message per received datagram
+/mavlink/out         ``mavlink.v2.<dialect>`` (no data)     one message per sent datagram
+/flight            json ``quadsitl.FlightEvent``           start / target / end events
+/tf                json ``foxglove.FrameTransform``        ≤ 50 Hz of sim time, map → base_link
+/vehicle/pose      json ``foxglove.PoseInFrame``           ≤ 50 Hz of sim time, frame map
+/vehicle/path      json ``foxglove.PosesInFrame``          2 Hz: the flight's trail, 5 Hz points, ≤ 600
+/scene             json ``foxglove.SceneUpdate``           on change and every 1 s of sim time
+/vehicle/gps       json ``foxglove.LocationFix``           5 Hz of sim time (needs ``origin``)
+/log               json ``foxglove.Log``                   events
+=================  =====================================  ============================================
+
+Foxglove frames are ENU (``map``) and FLU (``base_link``), converted from NED/FRD by
+:mod:`sitl.frames`. The MAVLink topics have one channel per (direction, peer): the peer
+(``host:port``) is in the channel metadata, so ``/mavlink/out`` keeps who got each datagram
+without a per-message envelope around the wire bytes.
+
+Encoding of the Foxglove topics: JSON
+-------------------------------------
+Foxglove decodes JSON messages of its well-known types by schema *name* (``foxglove.<Type>``,
+schema encoding ``jsonschema``; docs.foxglove.dev/docs/sdk/schemas: "JSON | foxglove.FrameTransform
+... You must use the schema names specified above"), with times as ``{"sec", "nsec"}``. JSON needs
+no extra dependency (protobuf would need foxglove-schemas-protobuf + mcap-protobuf-support),
+orjson encodes a message in about 1 µs, zstd shrinks the text ~10×, and the files stay readable
+with nothing but ``mcap`` + ``json``. The jsonschemas here are written for the fields we emit.
+Non-finite floats are written as ``null`` (orjson), never as invalid JSON.
+
+Why a lean writer on the hot path
+---------------------------------
+The vehicle runs lockstep at thousands of control steps per second and recording must stay
+under 10 % of a step (~25 µs for the state, the command datagram, the reply datagrams and the
+viz topics). ``mcap.Writer.add_message`` costs 5.2 µs per message here (profiled: a ``Message``
+dataclass, four ``struct.pack`` calls and two seeks per record in ``RecordBuilder``, the
+per-message statistics and index bookkeeping; ``enable_crcs``, ``index_types`` and compression
+change it by < 10 %). :class:`_McapWriter` packs a Message record with one precompiled
+``struct`` into the open chunk (0.9 µs) and does the bookkeeping once per chunk; every other
+record (header, schema, channel, chunk, message index, metadata, summary, footer) is serialized
+by ``mcap.records``. The output is standard indexed MCAP (zstd chunks, message indexes, chunk
+indexes, statistics, summary offsets), checked by the tests with ``mcap``'s readers.
+
+Crash safety
+------------
+Written as ``NAME.mcap.part``, renamed to ``NAME.mcap`` by :meth:`Recorder.close`. Schemas,
+channels and the ``config``/``run`` metadata are written before the first message and flushed
+at once; zstd chunks of ``chunk_size`` (512 KiB) are closed by size and by :meth:`Recorder.poll`
+every ``flush_period_s`` of wall clock, so a killed process loses at most that much. A
+truncated file is read by :mod:`sitl.logfile` and repaired by :func:`sitl.logfile.recover`.
+A write error (disk full, file-size limit, I/O error) stops the recording: the recorder logs
+the reason, sets :attr:`Recorder.failed`, drops further data and never raises into the vehicle's
+loop; what was written before stays recoverable.
+"""
+from __future__ import annotations
+
+import collections
+import dataclasses
+import datetime
+import logging
+import math
+import os
+import shlex
+import struct
+import sys
+import time
+import zlib
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any, Iterable
+
+import orjson
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, MessageIndex, Metadata,
+                          MetadataIndex, Schema, Statistics, SummaryOffset)
+
+from sitl import __version__, frames, wire
+
+log = logging.getLogger(__name__)
+
+LIBRARY = f"quadsitl-recorder/{__version__}"
+MAP_FRAME, BODY_FRAME = "map", "base_link"
+
+
+class RecorderError(RuntimeError):
+    """The recording cannot start (log directory missing, unwritable, full); names the path."""
+
+
+def make_run_name(instance: int, wall_start_ns: int, log_dir: str | Path | None = None) -> str:
+    """``sitl-YYYYMMDD-HHMMSS-i<instance>`` (UTC, so names sort by time across DST changes).
+
+    With ``log_dir``, a name already taken there (``.mcap`` or ``.mcap.part``, e.g. a second
+    start within the same second) gets ``_2``, ``_3``, … which sorts after the first.
+    """
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(wall_start_ns // 1_000_000_000))
+    base = name = f"sitl-{stamp}-i{instance}"
+    if log_dir is not None:
+        n = 1
+        while any((Path(log_dir) / f"{name}{ext}").exists() for ext in (".mcap", ".mcap.part")):
+            n += 1
+            name = f"{base}_{n}"
+    return name
+
+
+# ---------------------------------------------------------------------------------------------
+# Schemas (jsonschema; Foxglove recognises its types by the schema name)
+
+def _num(description: str) -> dict:
+    return {"type": "number", "description": description}
+
+
+_TIME = {"type": "object", "title": "time", "description": "sim time anchored at the run's wall-clock start",
+         "properties": {"sec": {"type": "integer", "minimum": 0},
+                        "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}}
+
+
+def _obj(title: str, description: str, **props: dict) -> dict:
+    return {"title": title, "description": description, "type": "object", "properties": props,
+            "required": list(props)}
+
+
+_VEC3 = _obj("foxglove.Vector3", "vector [m]", x=_num("x"), y=_num("y"), z=_num("z"))
+_QUAT = _obj("foxglove.Quaternion", "unit quaternion", x=_num("x"), y=_num("y"), z=_num("z"), w=_num("w"))
+_POSE = _obj("foxglove.Pose", "position [m] and orientation", position=_VEC3, orientation=_QUAT)
+_COLOR = _obj("foxglove.Color", "RGBA in [0, 1]", r=_num("red"), g=_num("green"), b=_num("blue"),
+              a=_num("alpha"))
+_STR = {"type": "string"}
+
+
+def _array(item: dict, description: str) -> dict:
+    return {"type": "array", "items": item, "description": description}
+
+
+def _entity_schema() -> dict:
+    sized = dict(pose=_POSE, size=_VEC3, color=_COLOR)
+    return _obj(
+        "foxglove.SceneEntity", "a visual element of the 3D scene",
+        timestamp=_TIME, frame_id=_STR, id=_STR,
+        lifetime={"type": "object", "title": "duration", "description": "0 = until replaced",
+                  "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}},
+        frame_locked={"type": "boolean", "description": "follow frame_id as it moves"},
+        metadata=_array(_obj("foxglove.KeyValuePair", "key/value", key=_STR, value=_STR), "metadata"),
+        arrows=_array(_obj("foxglove.ArrowPrimitive", "arrow", pose=_POSE, shaft_length=_num("m"),
+                           shaft_diameter=_num("m"), head_length=_num("m"), head_diameter=_num("m"),
+                           color=_COLOR), "arrows"),
+        cubes=_array(_obj("foxglove.CubePrimitive", "box", **sized), "boxes"),
+        spheres=_array(_obj("foxglove.SpherePrimitive", "sphere, size = diameters", **sized), "spheres"),
+        cylinders=_array(_obj("foxglove.CylinderPrimitive", "cylinder along z", **sized,
+                              bottom_scale=_num("0-1"), top_scale=_num("0-1")), "cylinders"),
+        lines=_array({"type": "object"}, "unused"),
+        triangles=_array({"type": "object"}, "unused"),
+        texts=_array(_obj("foxglove.TextPrimitive", "label", pose=_POSE, billboard={"type": "boolean"},
+                          font_size=_num("px when scale_invariant"), scale_invariant={"type": "boolean"},
+                          color=_COLOR, text=_STR), "labels"),
+        models=_array({"type": "object"}, "unused"))
+
+
+FOXGLOVE_SCHEMAS: dict[str, dict] = {
+    "foxglove.FrameTransform": _obj(
+        "foxglove.FrameTransform", "pose of base_link (FLU) in map (ENU)", timestamp=_TIME,
+        parent_frame_id=_STR, child_frame_id=_STR, translation=_VEC3, rotation=_QUAT),
+    "foxglove.PoseInFrame": _obj(
+        "foxglove.PoseInFrame", "vehicle pose in map (ENU)", timestamp=_TIME, frame_id=_STR, pose=_POSE),
+    "foxglove.PosesInFrame": _obj(
+        "foxglove.PosesInFrame", "trail of the current flight in map (ENU)", timestamp=_TIME,
+        frame_id=_STR, poses=_array(_POSE, "trail points, oldest first, mm resolution, identity orientation")),
+    "foxglove.SceneUpdate": _obj(
+        "foxglove.SceneUpdate", "target and drone markers",
+        deletions=_array({"type": "object"}, "unused"), entities=_array(_entity_schema(), "entities")),
+    "foxglove.LocationFix": _obj(
+        "foxglove.LocationFix", "vehicle position (WGS-84) from the geodetic origin", timestamp=_TIME,
+        frame_id=_STR, latitude=_num("[deg]"), longitude=_num("[deg]"), altitude=_num("[m] AMSL"),
+        position_covariance=_array({"type": "number"}, "[m^2] ENU, row-major, 9 values"),
+        position_covariance_type={"type": "integer", "description": "0 UNKNOWN (exact sim truth)"}),
+    "foxglove.Log": _obj(
+        "foxglove.Log", "events: STATUSTEXT, arming, failsafe, errors", timestamp=_TIME,
+        level={"type": "integer", "description": "1 DEBUG, 2 INFO, 3 WARNING, 4 ERROR, 5 FATAL"},
+        message=_STR, name=_STR, file=_STR, line={"type": "integer", "minimum": 0}),
+}
+
+# The flat state fields of VehicleState.to_dict() (sitl.vehicle), with units for the Plot panel.
+STATE_FIELDS: dict[str, str] = {
+    "t_s": "sim time [s]",
+    "x": "position north, NED [m]", "y": "position east, NED [m]",
+    "z": "position down, NED [m] (z < 0 above the ground)",
+    "u": "velocity along body x (forward), FRD [m/s]", "v": "velocity along body y (right), FRD [m/s]",
+    "w": "velocity along body z (down), FRD [m/s]",
+    "x_dot": "velocity north [m/s] (eq 3.25)", "y_dot": "velocity east [m/s]", "z_dot": "velocity down [m/s]",
+    "theta": "pitch θ [rad]", "phi": "roll φ [rad]", "psi": "yaw ψ [rad]",
+    "P": "roll rate, body x [rad/s]", "Q": "pitch rate, body y [rad/s]", "R": "yaw rate, body z [rad/s]",
+    "omega1": "rotor R1 (front) speed [rad/s]", "omega2": "rotor R2 (right) speed [rad/s]",
+    "omega3": "rotor R3 (rear) speed [rad/s]", "omega4": "rotor R4 (left) speed [rad/s]",
+    "c_T": "applied thrust coefficient [-1, 1] (eq 3.34)", "c_My": "applied pitching-moment coefficient [-1, 1]",
+    "c_Mx": "applied rolling-moment coefficient [-1, 1]",
+    "T_N": "total thrust T [N] (eq 3.37)", "M_x_Nm": "rolling moment M_x [N·m]",
+    "M_y_Nm": "pitching moment M_y [N·m]", "M_z_Nm": "yawing moment M_z [N·m]",
+    # added by the recorder
+    "distance_to_target_m": "distance to the current target [m] (null without a target)",
+}
+STATE_FLAGS: dict[str, str] = {"armed": "motors armed", "on_ground": "resting on the ground",
+                               "crashed": "touched the ground too fast", "saturated": "a rotor at its limit"}
+
+STATE_SCHEMA = {
+    "title": "quadsitl.VehicleState",
+    "description": "full vehicle state every control step; SI units, NED/FRD frames; null = not finite",
+    "type": "object",
+    "properties": {**{k: {"type": ["number", "null"], "description": d} for k, d in STATE_FIELDS.items()},
+                   **{k: {"type": ["integer", "boolean"], "description": d + " (1/0)"} for k, d in STATE_FLAGS.items()},
+                   "flight": {"type": "integer", "description": "current flight number (0 before the first)"}},
+}
+
+FLIGHT_SCHEMA = {
+    "title": "quadsitl.FlightEvent",
+    "description": "flight boundaries and outcome; positions NED [m], angles [rad], times sim [s]",
+    "type": "object",
+    "properties": {
+        "event": {"type": "string", "enum": ["start", "target", "end"]},
+        "flight": {"type": "integer"}, "t_s": _num("sim time [s]"),
+        "start_ned": _array({"type": "number"}, "start position N, E, D [m]"),
+        "yaw_rad": _num("start yaw ψ [rad]"),
+        "target_ned": _array({"type": "number"}, "target position N, E, D [m]"),
+        "reason": {"type": "string", "description": "why the flight ended"},
+        "duration_s": _num("sim time since the start [s]"),
+        "final_distance_m": _num("distance to the target at the end [m]"),
+        "min_distance_m": _num("closest approach to the target [m]"),
+        "reached": {"type": "boolean", "description": "target reached"},
+    },
+    "required": ["event", "flight", "t_s"],
+}
+
+LOG_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
+
+
+def _dumps(obj: Any) -> bytes:
+    return orjson.dumps(obj, default=_json_default, option=orjson.OPT_SERIALIZE_NUMPY)
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, (tuple, set, frozenset)):
+        return list(obj)
+    try:
+        return float(obj)
+    except (TypeError, ValueError):
+        return str(obj)
+
+
+# ---------------------------------------------------------------------------------------------
+# Lean chunked MCAP writer
+
+_MESSAGE = struct.Struct("<BQHIQQ")    # Message record (op 0x05): opcode, length, channel_id, sequence, log_time, publish_time
+_MESSAGE_INDEX = struct.Struct("<BQHI")  # MessageIndex record (op 0x07): opcode, length, channel_id, records bytes
+_MAGIC = b"\x89MCAP0\r\n"
+
+
+class _McapWriter:
+    """Indexed, zstd-chunked MCAP to a binary stream; Message and MessageIndex records packed here, all others
+    by mcap.records.
+
+    Schema and Channel records go to the data section outside chunks, before any message of
+    theirs, so a linear reader of a truncated file meets them first. Any OSError propagates.
+    """
+
+    def __init__(self, stream, chunk_size: int, library: str, zstd_level: int = 1):
+        self._f = stream
+        self._offset = 0                                  # bytes handed to the stream so far
+        self._chunk_size = chunk_size
+        self._chunk = bytearray()
+        self._index: list[list[int]] = [[]]               # per channel id: [log_time, offset in chunk, ...]
+        self._zstd = zstandard.ZstdCompressor(level=zstd_level)
+        self._schemas: list[Schema] = []
+        self._channels: list[Channel] = []
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._counts: dict[int, int] = {}
+        self._start_time: int | None = None
+        self._end_time = 0
+        self._write(_MAGIC)
+        self._write_record(Header(profile="", library=library))
+
+    def _write(self, data: bytes) -> None:
+        self._f.write(data)
+        self._offset += len(data)
+
+    def _write_record(self, record) -> int:
+        """Write one record to the data section; returns its offset."""
+        rb = RecordBuilder()
+        record.write(rb)
+        offset = self._offset
+        self._write(rb.end())
+        return offset
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
+        self._write_record(schema)
+        self._schemas.append(schema)
+        return schema.id
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str]) -> int:
+        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
+                          schema_id=schema_id, metadata=metadata)
+        self._write_record(channel)
+        self._channels.append(channel)
+        self._index.append([])
+        return channel.id
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        rb = RecordBuilder()
+        Metadata(name=name, metadata=data).write(rb)
+        record = rb.end()
+        self._metadata_indexes.append(MetadataIndex(offset=self._offset, length=len(record), name=name))
+        self._write(record)
+
+    def add(self, channel_id: int, log_time: int, data: bytes) -> None:
+        """Append one message (log_time = publish_time) to the open chunk; the hot path."""
+        chunk = self._chunk
+        index = self._index[channel_id]
+        index.append(log_time)
+        index.append(len(chunk))
+        chunk += _MESSAGE.pack(0x05, 22 + len(data), channel_id, 0, log_time, log_time)
+        chunk += data
+        if len(chunk) >= self._chunk_size:
+            self.close_chunk()
+
+    def close_chunk(self) -> None:
+        """Compress the open chunk and write it with its message indexes (nothing if empty)."""
+        if not self._chunk:
+            return
+        data, indexes = bytes(self._chunk), self._index
+        self._chunk, self._index = bytearray(), [[] for _ in indexes]   # reset first: never writes a chunk twice
+        used = [(cid, index) for cid, index in enumerate(indexes) if index]
+        start = min(min(index[0::2]) for _, index in used)
+        end = max(max(index[0::2]) for _, index in used)
+        compressed = self._zstd.compress(data)
+        rb = RecordBuilder()
+        Chunk(compression="zstd", data=compressed, message_start_time=start, message_end_time=end,
+              uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data)).write(rb)
+        chunk_record = rb.end()
+        chunk_offset = self._offset
+        index_offsets = {}
+        index_records = []
+        position = chunk_offset + len(chunk_record)
+        for cid, index in used:
+            n = len(index)                                # 2 u64 (log_time, offset) per message
+            record = _MESSAGE_INDEX.pack(0x07, 6 + 8 * n, cid, 8 * n) + struct.pack(f"<{n}Q", *index)
+            index_offsets[cid] = position
+            position += len(record)
+            index_records.append(record)
+            self._counts[cid] = self._counts.get(cid, 0) + n // 2
+        index_data = b"".join(index_records)
+        self._write(chunk_record)
+        self._write(index_data)
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
+            chunk_length=len(chunk_record), message_index_offsets=index_offsets,
+            message_index_length=len(index_data), compression="zstd",
+            compressed_size=len(compressed), uncompressed_size=len(data)))
+        self._start_time = start if self._start_time is None else min(self._start_time, start)
+        self._end_time = max(self._end_time, end)
+
+    def flush(self) -> None:
+        self.close_chunk()
+        self._f.flush()
+
+    def finish(self) -> None:
+        """Last chunk, DataEnd, summary (schemas, channels, statistics, indexes), summary offsets, footer."""
+        self.close_chunk()
+        self._write_record(DataEnd(data_section_crc=0))
+        summary_start = self._offset
+        rb = RecordBuilder()
+        offsets = []
+        groups = [(Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels),
+                  (Opcode.STATISTICS, [self._statistics()]), (Opcode.CHUNK_INDEX, self._chunk_indexes),
+                  (Opcode.METADATA_INDEX, self._metadata_indexes)]
+        for opcode, records in groups:
+            group_start = rb.count
+            for record in records:
+                record.write(rb)
+            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + group_start,
+                                         group_length=rb.count - group_start))
+        summary_offset_start = summary_start + rb.count
+        for offset in offsets:
+            offset.write(rb)
+        summary = rb.end()
+        footer_head = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start)
+        crc = zlib.crc32(footer_head, zlib.crc32(summary))   # summary + footer up to its crc field
+        self._write(summary)
+        self._write(footer_head + struct.pack("<I", crc))
+        self._write(_MAGIC)
+        self._f.flush()
+
+    def _statistics(self) -> Statistics:
+        return Statistics(
+            message_count=sum(self._counts.values()), schema_count=len(self._schemas),
+            channel_count=len(self._channels), attachment_count=0, metadata_count=len(self._metadata_indexes),
+            chunk_count=len(self._chunk_indexes), message_start_time=self._start_time or 0,
+            message_end_time=self._end_time, channel_message_counts=dict(sorted(self._counts.items())))
+
+
+# ---------------------------------------------------------------------------------------------
+# The recorder
+
+def _stamp(t_ns: int) -> dict:
+    return {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
+
+
+def _color(r: float, g: float, b: float, a: float = 1.0) -> dict:
+    return {"r": r, "g": g, "b": b, "a": a}
+
+
+_HALF_PI = 0.5 * math.pi
+_IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+
+
+def _at(x: float, y: float, z: float) -> dict:
+    return {"position": {"x": x, "y": y, "z": z}, "orientation": _IDENTITY}
+
+
+class Recorder:
+    """Flight recorder of one ``sitl-run`` (see the module docstring for topics and guarantees).
+
+    ``config`` is the full configuration (sections → values; dataclasses are fine); it is stored
+    as the ``config`` metadata record, one JSON string per section. ``origin`` is the geodetic
+    origin (lat [deg], lon [deg], alt [m]) of the NED frame: without it there is no /vehicle/gps.
+    ``run_info`` adds entries to the ``run`` metadata record (e.g. lockstep, speed-up, port).
+    The drawing of the drone uses ``config["vehicle"]["arm_length_m"]`` when present.
+
+    Every method is cheap, never raises on I/O errors (see :attr:`failed`) and does nothing after
+    :meth:`close`.
+    """
+
+    def __init__(self, log_dir: str | Path, run_name: str, config: dict, wall_start_ns: int,
+                 flush_period_s: float = 1.0, *, origin: tuple[float, float, float] | None = None,
+                 instance: int = 0, run_info: dict | None = None, target_radius_m: float = 0.5,
+                 mavlink_dialect: str = "common", chunk_size: int = 512 * 1024,
+                 pose_rate_hz: float = 50.0, path_rate_hz: float = 2.0, path_sample_hz: float = 5.0,
+                 path_max_poses: int = 600, gps_rate_hz: float = 5.0, scene_period_s: float = 1.0):
+        self._t0 = int(wall_start_ns)
+        self._flush_period_s = float(flush_period_s)
+        self._dialect = mavlink_dialect
+        self._origin = origin
+        self._target_radius_m = target_radius_m
+        self._pose_period_us = round(1e6 / pose_rate_hz)
+        self._path_period_us = round(1e6 / path_rate_hz)
+        self._path_sample_us = round(1e6 / path_sample_hz)
+        self._gps_period_us = round(1e6 / gps_rate_hz)
+        self._scene_period_us = round(1e6 * scene_period_s)
+        self._next_pose_us = self._next_path_us = self._next_sample_us = self._next_gps_us = 0
+        self._next_scene_us = 0
+        self._trail: collections.deque = collections.deque(maxlen=path_max_poses)
+        self._flight = 0
+        self._flight_open = False
+        self._flight_t_us = 0
+        self._t_us = 0                           # latest sim time seen [µs]
+        self._target: tuple[float, float, float] | None = None
+        self._distance = math.nan
+        self._min_distance = math.inf
+        self._arm_length_m = float(_section(config, "vehicle").get("arm_length_m", 0.25))
+
+        self.failed = False
+        self.failure: str | None = None          # why recording stopped (None while fine)
+        self._live = False                       # False once closed or failed: every method returns at once
+        self._closed = False
+
+        self.log_dir = Path(log_dir)
+        self.path = self.log_dir / f"{run_name}.mcap.part"    # becomes NAME.mcap on close()
+        self.final_path = self.log_dir / f"{run_name}.mcap"
+        try:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            if self.final_path.exists():
+                raise FileExistsError(f"{self.final_path} already exists")
+            self._file = open(self.path, "xb")
+        except OSError as e:
+            raise RecorderError(f"cannot record to {self.path}: {e.strerror or e}") from None
+        try:
+            self._w = _McapWriter(self._file, chunk_size, LIBRARY)
+            self._register_channels()
+            self._w.add_metadata("config", _flatten_config(config))
+            self._w.add_metadata("run", self._run_metadata(instance, run_info))
+            self._w.flush()
+        except OSError as e:
+            self._file.close()
+            raise RecorderError(f"cannot record to {self.path}: {e.strerror or e}") from None
+        self._last_flush = time.monotonic()
+        self._live = True
+
+    # -- set-up ----------------------------------------------------------------------------
+
+    def _register_channels(self) -> None:
+        w = self._w
+
+        def json_channel(topic: str, schema: dict, metadata: dict | None = None) -> int:
+            sid = w.register_schema(schema["title"], "jsonschema", orjson.dumps(schema))
+            return w.register_channel(topic, "json", sid, metadata or {})
+
+        fox = FOXGLOVE_SCHEMAS
+        self._ch_state = json_channel("/vehicle/state", STATE_SCHEMA, {"frame": "NED/FRD", "units": "SI"})
+        self._ch_flight = json_channel("/flight", FLIGHT_SCHEMA)
+        self._ch_tf = json_channel("/tf", fox["foxglove.FrameTransform"])
+        self._ch_pose = json_channel("/vehicle/pose", fox["foxglove.PoseInFrame"])
+        self._ch_path = json_channel("/vehicle/path", fox["foxglove.PosesInFrame"])
+        self._ch_scene = json_channel("/scene", fox["foxglove.SceneUpdate"])
+        self._ch_log = json_channel("/log", fox["foxglove.Log"])
+        self._ch_gps = json_channel("/vehicle/gps", fox["foxglove.LocationFix"]) if self._origin else 0
+        # Raw MAVLink: no registry encoding exists; the schema names the dialect, its data is empty.
+        self._mav_schema = w.register_schema(f"mavlink.v2.{self._dialect}", "", b"")
+        self._mav_in: dict[Any, int] = {}                 # peer -> channel id
+        self._mav_out: dict[Any, int] = {}
+
+    def _run_metadata(self, instance: int, run_info: dict | None) -> dict[str, str]:
+        start = datetime.datetime.fromtimestamp(self._t0 / 1e9, tz=datetime.timezone.utc)
+        meta = {
+            "program": "quadsitl", "version": __version__, "instance": str(instance),
+            "command_line": shlex.join(sys.argv), "start_utc": start.isoformat(timespec="milliseconds"),
+            "wall_start_ns": str(self._t0), "python": sys.version.split()[0], "pid": str(os.getpid()),
+            "recorder": LIBRARY, "time": "log_time = wall_start_ns + sim time",
+        }
+        for package in ("mcap", "orjson", "pymavlink", "numpy"):
+            try:
+                meta[package] = version(package)
+            except PackageNotFoundError:
+                pass
+        if self._origin is not None:
+            meta["origin_lat_deg"], meta["origin_lon_deg"], meta["origin_alt_m"] = (repr(float(v)) for v in self._origin)
+        for k, v in (run_info or {}).items():
+            meta[str(k)] = v if isinstance(v, str) else _dumps(v).decode()
+        return meta
+
+    # -- failure handling ------------------------------------------------------------------
+
+    def _fail(self, exc: BaseException) -> None:
+        """Stop recording after a write error; the file written so far stays recoverable."""
+        self._live = False
+        self.failed = True
+        self.failure = f"recording to {self.path} stopped: {getattr(exc, 'strerror', None) or exc}"
+        log.error("%s", self.failure)
+        self._w = None
+        try:
+            self._file.close()
+        except OSError:
+            pass                     # the unwritable buffer is lost; complete chunks are on disk
+
+    # -- per step --------------------------------------------------------------------------
+
+    def state(self, t_us: int, state: dict) -> None:
+        """One control step: /vehicle/state, then the decimated viz topics."""
+        if not self._live:
+            return
+        self._t_us = t_us
+        t = self._t0 + t_us * 1000
+        x, y, z = state["x"], state["y"], state["z"]
+        if self._target is not None:
+            tx, ty, tz = self._target
+            d = math.sqrt((x - tx) ** 2 + (y - ty) ** 2 + (z - tz) ** 2)
+            self._distance = d
+            if d < self._min_distance:
+                self._min_distance = d
+        try:
+            self._w.add(self._ch_state, t, _dumps({**state, "distance_to_target_m": self._distance,
+                                                   "flight": self._flight}))
+            if t_us >= self._next_pose_us:
+                theta, phi, psi = state["theta"], state["phi"], state["psi"]
+                if math.isfinite(x + y + z + theta + phi + psi):
+                    self._viz(t_us, t, x, y, z, theta, phi, psi)
+        except OSError as e:
+            self._fail(e)
+
+    def _viz(self, t_us: int, t: int, x: float, y: float, z: float, theta: float, phi: float, psi: float) -> None:
+        self._next_pose_us = t_us + self._pose_period_us
+        w = self._w
+        ts = _stamp(t)
+        e, n, u = y, x, -z                                       # frames.ned_to_enu
+        # FLU -> ENU attitude = Z-Y-X Euler (roll phi, pitch -theta, yaw pi/2 - psi) (notes/mcap-recording.md
+        # §3.3); the same rotation as frames.quaternion_ned_frd_to_enu_flu, in one call (tested)
+        qw, qx, qy, qz = frames.quaternion_from_euler(-theta, phi, _HALF_PI - psi)
+        position = {"x": e, "y": n, "z": u}
+        orientation = {"x": qx, "y": qy, "z": qz, "w": qw}
+        w.add(self._ch_tf, t, _dumps({"timestamp": ts, "parent_frame_id": MAP_FRAME, "child_frame_id": BODY_FRAME,
+                                      "translation": position, "rotation": orientation}))
+        pose = {"position": position, "orientation": orientation}
+        w.add(self._ch_pose, t, _dumps({"timestamp": ts, "frame_id": MAP_FRAME, "pose": pose}))
+        if t_us >= self._next_sample_us:
+            self._next_sample_us = t_us + self._path_sample_us
+            # trail points to the mm with identity orientation: a line needs no attitude (that is in /tf)
+            self._trail.append(b'{"position":{"x":%.3f,"y":%.3f,"z":%.3f},"orientation":{"x":0,"y":0,"z":0,"w":1}}'
+                               % (e, n, u))
+        if t_us >= self._next_path_us:
+            self._next_path_us = t_us + self._path_period_us
+            w.add(self._ch_path, t, b'{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"map","poses":[%s]}'
+                  % (ts["sec"], ts["nsec"], b",".join(self._trail)))
+        if self._ch_gps and t_us >= self._next_gps_us:
+            self._next_gps_us = t_us + self._gps_period_us
+            lat, lon, alt = wire.ned_to_geodetic(self._origin, x, y, z)     # as GLOBAL_POSITION_INT
+            w.add(self._ch_gps, t, _dumps({
+                "timestamp": ts, "frame_id": BODY_FRAME, "latitude": lat, "longitude": lon, "altitude": alt,
+                "position_covariance": [0.0] * 9, "position_covariance_type": 0}))
+        if t_us >= self._next_scene_us:
+            self._scene(t_us, t)
+
+    def mavlink_in(self, t_us: int, datagram: bytes, peer: Any = None) -> None:
+        """One received datagram, as wire bytes; ``peer`` (optional) is the sender."""
+        if not self._live:
+            return
+        try:
+            channel = self._mav_in.get(peer) or self._mav_channel("in", peer)
+            self._w.add(channel, self._t0 + t_us * 1000, datagram)
+        except OSError as e:
+            self._fail(e)
+
+    def mavlink_out(self, t_us: int, datagram: bytes, peer: Any) -> None:
+        """One sent datagram, as wire bytes; ``peer`` is "host:port" or a (host, port) tuple."""
+        if not self._live:
+            return
+        try:
+            channel = self._mav_out.get(peer) or self._mav_channel("out", peer)
+            self._w.add(channel, self._t0 + t_us * 1000, datagram)
+        except OSError as e:
+            self._fail(e)
+
+    def _mav_channel(self, direction: str, peer: Any) -> int:
+        """A channel on /mavlink/<direction> for one peer (named in its metadata)."""
+        if isinstance(peer, tuple):
+            peer_text = f"{peer[0]}:{peer[1]}"
+        else:
+            peer_text = "" if peer is None else str(peer)
+        channel = self._w.register_channel(
+            f"/mavlink/{direction}", "mavlink", self._mav_schema,
+            {"dialect": self._dialect, "wire": "v2", "direction": direction, "peer": peer_text})
+        (self._mav_in if direction == "in" else self._mav_out)[peer] = channel
+        return channel
+
+    # -- events ----------------------------------------------------------------------------
+
+    def flight_start(self, t_us: int, flight: int, start_ned: Iterable[float], yaw: float,
+                     target_ned: Iterable[float]) -> None:
+        """A new flight (reset/teleport): /flight start event, the drone jumps there, a new trail."""
+        if not self._live:
+            return
+        if self._flight_open:
+            self.flight_end(t_us, self._flight, "reset", self._distance, self._min_distance, False)
+        start_ned, target_ned = _vec3(start_ned), _vec3(target_ned)
+        self._flight, self._flight_open, self._flight_t_us = int(flight), True, t_us
+        self._t_us = max(self._t_us, t_us)
+        self._target = target_ned
+        self._distance = math.dist(start_ned, target_ned)
+        self._min_distance = self._distance
+        self._trail.clear()
+        self._next_pose_us = self._next_path_us = self._next_sample_us = self._next_gps_us = t_us
+        t = self._t0 + t_us * 1000
+        try:
+            self._w.add(self._ch_flight, t, _dumps({
+                "event": "start", "flight": self._flight, "t_s": t_us / 1e6, "start_ned": start_ned,
+                "yaw_rad": yaw, "target_ned": target_ned}))
+            self._viz(t_us, t, *start_ned, 0.0, 0.0, yaw)
+            self._scene(t_us, t)
+        except OSError as e:
+            self._fail(e)
+
+    def target(self, t_us: int, target_ned: Iterable[float]) -> None:
+        """The target moved: /flight target event and the target marker."""
+        if not self._live:
+            return
+        self._target = _vec3(target_ned)
+        t = self._t0 + t_us * 1000
+        try:
+            self._w.add(self._ch_flight, t, _dumps({"event": "target", "flight": self._flight, "t_s": t_us / 1e6,
+                                                    "target_ned": self._target}))
+            self._scene(t_us, t)
+        except OSError as e:
+            self._fail(e)
+
+    def flight_end(self, t_us: int, flight: int, reason: str, final_distance_m: float, min_distance_m: float,
+                   reached: bool) -> None:
+        """The flight ended (success, crash, time limit, …): /flight end event with its outcome."""
+        if not self._live:
+            return
+        duration = (t_us - self._flight_t_us) / 1e6 if int(flight) == self._flight else None
+        if int(flight) == self._flight:
+            self._flight_open = False
+        try:
+            self._w.add(self._ch_flight, self._t0 + t_us * 1000, _dumps({
+                "event": "end", "flight": int(flight), "t_s": t_us / 1e6, "reason": str(reason),
+                "duration_s": duration, "final_distance_m": final_distance_m, "min_distance_m": min_distance_m,
+                "reached": bool(reached)}))
+        except OSError as e:
+            self._fail(e)
+
+    def log(self, t_us: int, level: str | int, text: str) -> None:
+        """A foxglove.Log line; ``level`` is debug/info/warning/error/fatal or its Foxglove number 1–5."""
+        if not self._live:
+            return
+        if isinstance(level, str):
+            level = LOG_LEVELS[level.lower()]
+        t = self._t0 + t_us * 1000
+        try:
+            self._w.add(self._ch_log, t, _dumps({"timestamp": _stamp(t), "level": int(level), "message": str(text),
+                                                 "name": "sitl", "file": "", "line": 0}))
+        except OSError as e:
+            self._fail(e)
+
+    def _scene(self, t_us: int, t: int) -> None:
+        """Target sphere + label in map, drone body in base_link (frame_locked); re-sent so seeking finds it."""
+        self._next_scene_us = t_us + self._scene_period_us
+        ts = _stamp(t)
+        L = self._arm_length_m
+        grey, red = _color(0.25, 0.25, 0.28), _color(0.9, 0.15, 0.1)
+        rotor = 0.6 * L                                                  # drawn rotor disc diameter [m]
+        # FLU positions of R1 (front, +x), R2 (right, FRD +y = FLU -y), R3 (rear), R4 (left)
+        rotors = [(L, 0.0), (0.0, -L), (-L, 0.0), (0.0, L)]
+        drone = {
+            "timestamp": ts, "frame_id": BODY_FRAME, "id": "drone", "lifetime": {"sec": 0, "nsec": 0},
+            "frame_locked": True, "metadata": [], "lines": [], "triangles": [], "models": [], "spheres": [],
+            "texts": [],
+            "cubes": [{**_at(0.0, 0.0, 0.0), "size": {"x": 2 * L, "y": 0.04, "z": 0.03}, "color": grey},
+                      {**_at(0.0, 0.0, 0.0), "size": {"x": 0.04, "y": 2 * L, "z": 0.03}, "color": grey},
+                      {**_at(0.0, 0.0, 0.0), "size": {"x": 0.5 * L, "y": 0.5 * L, "z": 0.08}, "color": grey}],
+            "cylinders": [{**_at(px, py, 0.03), "size": {"x": rotor, "y": rotor, "z": 0.01},
+                           "bottom_scale": 1.0, "top_scale": 1.0,
+                           "color": _color(0.9, 0.15, 0.1, 0.8) if i == 0 else _color(0.3, 0.5, 0.9, 0.6)}
+                          for i, (px, py) in enumerate(rotors)],
+            "arrows": [{**_at(0.0, 0.0, 0.05), "shaft_length": 1.2 * L, "shaft_diameter": 0.02,
+                        "head_length": 0.1, "head_diameter": 0.05, "color": red}],
+        }
+        entities = [drone]
+        if self._target is not None:
+            e, n, u = frames.ned_to_enu(*self._target)
+            d = 2.0 * self._target_radius_m
+            label = "target N %.1f E %.1f D %.1f m" % self._target
+            entities.append({
+                "timestamp": ts, "frame_id": MAP_FRAME, "id": "target", "lifetime": {"sec": 0, "nsec": 0},
+                "frame_locked": False, "metadata": [{"key": "flight", "value": str(self._flight)}],
+                "lines": [], "triangles": [], "models": [], "arrows": [], "cubes": [], "cylinders": [],
+                "spheres": [{**_at(e, n, u), "size": {"x": d, "y": d, "z": d}, "color": _color(0.1, 0.8, 0.2, 0.5)}],
+                "texts": [{**_at(e, n, u + d), "billboard": True, "font_size": 14.0, "scale_invariant": True,
+                           "color": _color(1.0, 1.0, 1.0), "text": label}]})
+        self._w.add(self._ch_scene, t, _dumps({"deletions": [], "entities": entities}))
+
+    # -- housekeeping ----------------------------------------------------------------------
+
+    def poll(self) -> None:
+        """Call from the loop: closes the open chunk and flushes it every ``flush_period_s`` of wall clock."""
+        if not self._live:
+            return
+        now = time.monotonic()
+        if now - self._last_flush >= self._flush_period_s:
+            self._last_flush = now
+            try:
+                self._w.flush()
+            except OSError as e:
+                self._fail(e)
+
+    def close(self) -> Path:
+        """Finish the file and rename it to NAME.mcap; idempotent, never raises (safe in ``finally``).
+
+        An open flight gets an end event with reason "shutdown". Returns the file's path: the
+        finished ``.mcap``, or the ``.part`` left behind when recording failed (recoverable).
+        """
+        if self._closed:
+            return self.final_path if not self.failed else self.path
+        self._closed = True
+        if not self._live:
+            return self.path
+        if self._flight_open:
+            self.flight_end(self._t_us, self._flight, "shutdown", self._distance, self._min_distance, False)
+        if not self._live:
+            return self.path
+        self._live = False
+        try:
+            self._w.finish()
+            os.fsync(self._file.fileno())
+            self._file.close()
+            os.replace(self.path, self.final_path)
+        except OSError as e:
+            self._fail(e)
+            return self.path
+        return self.final_path
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _vec3(v: Iterable[float]) -> tuple[float, float, float]:
+    x, y, z = (float(c) for c in v)
+    return x, y, z
+
+
+def _section(config: Any, name: str) -> dict:
+    section = config.get(name, {}) if isinstance(config, dict) else getattr(config, name, {})
+    if dataclasses.is_dataclass(section):
+        section = dataclasses.asdict(section)
+    return section if isinstance(section, dict) else {}
+
+
+def _flatten_config(config: Any) -> dict[str, str]:
+    """Sections → one JSON string each (MCAP metadata is str → str)."""
+    if dataclasses.is_dataclass(config):
+        config = dataclasses.asdict(config)
+    return {str(k): v if isinstance(v, str) else _dumps(v).decode() for k, v in dict(config).items()}
