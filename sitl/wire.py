@@ -316,8 +316,24 @@ class Encoder:
         return self._frame(_M.MAVLink_actuator_control_target_message, t_us,
                            c_Mx, c_My, 0.0, (c_T + 1.0) / 2.0, 0.0, 0.0, 0.0, 0.0, 0)
 
-    def sys_status(self, present: int, enabled: int, health: int, load_permille: int,
+    def sys_status(self, armed: bool, crashed: bool, stabilizing: bool, load_permille: int,
                    drop_rate_cpercent: int, errors_comm: int, errors: tuple[int, int, int, int]) -> bytes:
+        """SYS_STATUS with truthful sensor bits and the receiver's drop/error counters.
+
+        Present, enabled and healthy: gyro, accel, mag and GPS (ideal sensors: the sim's ground
+        truth, also flagged EXTERNAL_GROUND_TRUTH) and the pre-arm check (unhealthy after a
+        crash: reset first). Motor outputs: enabled while armed, unhealthy after a crash.
+        Attitude stabilization and altitude control: enabled only while the failsafe hover
+        flies. No battery, barometer, RC or geofence is simulated, so none is claimed.
+        """
+        sensors = (_M.MAV_SYS_STATUS_SENSOR_3D_GYRO | _M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                   | _M.MAV_SYS_STATUS_SENSOR_3D_MAG | _M.MAV_SYS_STATUS_SENSOR_GPS
+                   | _M.MAV_SYS_STATUS_SENSOR_EXTERNAL_GROUND_TRUTH)
+        prearm, motors = _M.MAV_SYS_STATUS_PREARM_CHECK, _M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        control = _M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | _M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+        present = sensors | prearm | motors | control
+        enabled = sensors | prearm | (motors if armed else 0) | (control if stabilizing else 0)
+        health = sensors | control | (0 if crashed else prearm | motors)
         sat = [min(int(e), 0xFFFF) for e in errors]
         # voltage UINT16_MAX, current -1, remaining -1: there is no battery model.
         return self._frame(_M.MAVLink_sys_status_message, present, enabled, health, min(load_permille, 1000),

@@ -1,0 +1,147 @@
+"""``sitl-run``: the simulated quadcopter behind a MAVLink 2 UDP endpoint (DESIGN §3).
+
+    sitl-run                         # UDP 127.0.0.1:14550, real time, recording into logs/
+    sitl-run --lockstep              # the pilot's commands drive sim time (training)
+    sitl-run --instance 2            # port 14570, sysid 3, its own log file
+    sitl-run --out 192.168.1.20:14550 --bind 0.0.0.0   # also push telemetry to a remote QGroundControl
+
+Exit status: 0 after SIGINT/SIGTERM, 2 for a bad command line or configuration (one line naming
+the key), 1 if the port cannot be bound.
+"""
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import signal
+import socket
+import sys
+import time
+
+from sitl import config, wire
+from sitl.config import ConfigError
+from sitl.endpoint import Endpoint
+from sitl.recorder import Recorder, RecorderError
+from sitl.settings import load_sim_settings
+from sitl.vehicle import load_vehicle_params
+
+BASE_PORT = 14550
+SECTIONS = ("vehicle", "sim")
+
+
+def _host_port(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    try:
+        info = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)
+    except socket.gaierror as e:
+        raise argparse.ArgumentTypeError(f"cannot resolve {host!r}: {e.strerror}") from None
+    return info[0][4]
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sitl-run", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--port", type=int, help="UDP port to bind (default 14550 + 10 x instance)")
+    p.add_argument("--bind", default="127.0.0.1",
+                   help="address to bind (default 127.0.0.1; anything else is reachable from the network)")
+    p.add_argument("--out", type=_host_port, action="append", default=[], metavar="HOST:PORT",
+                   help="also stream telemetry to a ground station listening there (repeatable)")
+    p.add_argument("--instance", type=int, default=0, metavar="I",
+                   help="instance number: port 14550 + 10 I, sysid I + 1, own log file (default 0)")
+    p.add_argument("--lockstep", action="store_true", default=None,
+                   help="sim time advances only on control messages (sim.lockstep)")
+    p.add_argument("--speedup", type=float, metavar="X", help="real time: sim runs X times the wall clock (sim.speedup)")
+    p.add_argument("--config", metavar="FILE", help="YAML file with sections vehicle: and sim: overriding the defaults")
+    p.add_argument("--log-dir", default="logs", help="directory of the MCAP recordings (default logs/)")
+    p.add_argument("--no-record", action="store_true", help="do not record")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="require MAVLink 2 signing for every command that changes state; FILE holds "
+                        "64 hex digits or a passphrase (SHA-256 of it, as MAVProxy's 'signing setup')")
+    return p
+
+
+def _error(msg: str) -> int:
+    print(f"sitl-run: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def _log(msg: str) -> None:
+    print(f"sitl-run: {msg}", file=sys.stderr, flush=True)
+
+
+def _open_recorder(args, instance: int, sim, config_dict: dict) -> Recorder | None:
+    """The MCAP recorder of this run (logs/sitl-YYYYMMDD-HHMMSS-i<I>.mcap), or None with --no-record."""
+    if args.no_record:
+        return None
+    run_name = time.strftime("sitl-%Y%m%d-%H%M%S", time.localtime()) + f"-i{instance}"
+    return Recorder(args.log_dir, run_name, config=config_dict, wall_start_ns=time.time_ns(),
+                    origin=sim.origin, instance=instance, run_info=config_dict["run"],
+                    target_radius_m=sim.target_radius_m)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    instance = args.instance
+    if not 0 <= instance <= 249:
+        return _error(f"--instance: must be in 0..249 (sysid = instance + 1), got {instance}")
+    port = args.port if args.port is not None else BASE_PORT + 10 * instance
+    if not 0 < port < 65536:
+        return _error(f"--port: must be in 1..65535, got {port}")
+    try:
+        user = {}
+        if args.config:
+            user = config.read_yaml(args.config)
+            config.check_sections(user, SECTIONS, args.config)
+        params = load_vehicle_params(user)
+        sim = load_sim_settings(user, {"lockstep": args.lockstep, "speedup": args.speedup})
+    except ConfigError as e:
+        return _error(str(e))
+    signing = None
+    if args.signing_key:
+        try:
+            signing = wire.Signing(wire.load_signing_key(args.signing_key))
+        except (OSError, ValueError) as e:
+            return _error(f"--signing-key: {e}")
+    try:
+        bind_ip = str(ipaddress.ip_address(args.bind))
+    except ValueError:
+        return _error(f"--bind: not an IPv4 address: {args.bind!r}")
+    if not ipaddress.ip_address(bind_ip).is_loopback:
+        _log(f"WARNING: binding {bind_ip}: the vehicle is reachable from the network"
+             + ("" if signing else " and accepts unsigned commands (see --signing-key)"))
+
+    config_dict = {"vehicle": config.to_dict(params), "sim": config.to_dict(sim),
+                   "run": {"instance": instance, "sysid": instance + 1, "port": port, "bind": bind_ip,
+                           "outs": [f"{h}:{p}" for h, p in args.out], "signing": bool(signing),
+                           "argv": sys.argv[1:] if argv is None else list(argv)}}
+    try:
+        recorder = _open_recorder(args, instance, sim, config_dict)
+    except RecorderError as e:
+        return _error(f"--log-dir: {e}")
+    try:
+        ep = Endpoint(params, sim, bind=(bind_ip, port), outs=args.out, sysid=instance + 1,
+                      recorder=recorder, signing=signing, log=_log)
+    except OSError as e:
+        if recorder is not None:
+            recorder.close()
+        print(f"sitl-run: error: cannot bind udp {bind_ip}:{port}: {e.strerror or e}", file=sys.stderr)
+        return 1
+
+    signal.signal(signal.SIGINT, lambda *_: ep.stop())
+    signal.signal(signal.SIGTERM, lambda *_: ep.stop())
+    mode = "lockstep" if sim.lockstep else f"real time x{sim.speedup:g}"
+    _log(f"udp {bind_ip}:{port} sysid {instance + 1} {mode}"
+         + (f", telemetry out to {', '.join(f'{h}:{p}' for h, p in args.out)}" if args.out else "")
+         + (", signing required" if signing else "")
+         + (f", recording into {args.log_dir}" if recorder is not None else ", not recording"))
+    try:
+        ep.run()
+    finally:
+        summary = ep.close()
+    _log(f"stopped: {summary}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

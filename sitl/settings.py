@@ -1,0 +1,109 @@
+"""Sim settings (``sim:`` section of sim.yaml): physics numerics plus the endpoint's keys.
+
+:class:`SimSettings` is the validated, frozen configuration read at start-up;
+:class:`LiveSettings` holds the few values that MAVLink PARAM_SET may change while running
+(sitl/params.py), read by the endpoint on every use.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from importlib import resources
+from typing import Literal
+
+import yaml
+
+from sitl import config
+from sitl.config import require
+from sitl.vehicle import PhysicsSettings
+
+MAX_STREAM_RATE_HZ = 50.0       # DESIGN §3: streams never exceed 50 Hz of wall clock per peer
+MAX_SPEEDUP = 1000.0
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Sim and endpoint settings; see sim.yaml for the meaning and unit of each key."""
+    physics: PhysicsSettings
+    lockstep: bool
+    speedup: float
+    coefficient_mode: bool
+    failsafe_timeout_s: float
+    failsafe_action: Literal["hover", "t_min"]
+    target_ned_m: tuple[float, float, float]
+    target_radius_m: float
+    reset_range_m: float
+    origin_lat_deg: float
+    origin_lon_deg: float
+    origin_alt_m: float
+    stream_rate_hz: float
+    status_rate_hz: float
+    peer_timeout_s: float
+    max_peers: int
+    batch_datagrams: bool
+
+    @property
+    def origin(self) -> tuple[float, float, float]:
+        """(lat deg, lon deg, alt m AMSL) of the NED origin."""
+        return (self.origin_lat_deg, self.origin_lon_deg, self.origin_alt_m)
+
+    def validate(self, where: str) -> None:
+        require(0 < self.speedup <= MAX_SPEEDUP, f"{where}.speedup", f"must be in (0, {MAX_SPEEDUP:g}], got {self.speedup}")
+        require(self.failsafe_timeout_s > 0, f"{where}.failsafe_timeout_s", f"must be > 0, got {self.failsafe_timeout_s}")
+        require(self.target_radius_m > 0, f"{where}.target_radius_m", f"must be > 0, got {self.target_radius_m}")
+        require(self.reset_range_m > 0, f"{where}.reset_range_m", f"must be > 0, got {self.reset_range_m}")
+        problem = ned_out_of_range(self.target_ned_m, self.reset_range_m)
+        require(problem is None, f"{where}.target_ned_m", problem or "")
+        require(-90 < self.origin_lat_deg < 90 and self.origin_lat_deg != 0, f"{where}.origin_lat_deg",
+                f"must be in (-90, 90) and non-zero (QGroundControl ignores 0,0), got {self.origin_lat_deg}")
+        require(-180 <= self.origin_lon_deg <= 180 and self.origin_lon_deg != 0, f"{where}.origin_lon_deg",
+                f"must be in [-180, 180] and non-zero, got {self.origin_lon_deg}")
+        for name in ("stream_rate_hz", "status_rate_hz"):
+            rate = getattr(self, name)
+            require(0 < rate <= MAX_STREAM_RATE_HZ, f"{where}.{name}",
+                    f"must be in (0, {MAX_STREAM_RATE_HZ:g}] Hz, got {rate}")
+        require(self.peer_timeout_s > 0, f"{where}.peer_timeout_s", f"must be > 0, got {self.peer_timeout_s}")
+        require(self.max_peers >= 1, f"{where}.max_peers", f"must be >= 1, got {self.max_peers}")
+        require(self.physics.control_period_ms >= 1, f"{where}.physics.control_period_ms",
+                "must be a whole number of milliseconds >= 1 (lockstep stamps are ms)")
+
+
+def ned_out_of_range(ned: tuple[float, float, float], range_m: float) -> str | None:
+    """Why NED point ``ned`` (m) is not a valid start or target, or None if it is.
+
+    Valid: finite, on or above the ground (D <= 0), |N|, |E| and height -D at most ``range_m``.
+    """
+    if not all(math.isfinite(v) for v in ned):
+        return f"must be finite, got {tuple(ned)}"
+    if ned[2] > 0:
+        return f"D = {ned[2]} m is below the ground (NED: D <= 0 is on or above it)"
+    if max(abs(ned[0]), abs(ned[1]), -ned[2]) > range_m:
+        return f"{tuple(ned)} is beyond the reset range of {range_m} m"
+    return None
+
+
+def load_sim_settings(user: dict | None = None, overrides: dict | None = None) -> SimSettings:
+    """Shipped sim.yaml, then the user file's ``sim:`` section, then ``overrides`` (None values skipped).
+
+    The nested ``physics:`` mapping is merged key by key, so a user file may set one physics key.
+    """
+    if user and isinstance(user.get("sim"), dict) and isinstance(user["sim"].get("physics"), dict):
+        shipped = yaml.safe_load((resources.files("sitl") / "configs" / "sim.yaml").read_text())["sim"]
+        user = {**user, "sim": {**user["sim"], "physics": {**shipped["physics"], **user["sim"]["physics"]}}}
+    return config.load(SimSettings, "sim", "sitl", "sim.yaml", user, overrides)
+
+
+@dataclass
+class LiveSettings:
+    """Settings that PARAM_SET may change at run time (SIM_SPEEDUP, SIM_COEF_MODE, SIM_FS_*, SIM_TGT_RADIUS)."""
+    speedup: float
+    coefficient_mode: bool
+    failsafe_timeout_s: float
+    failsafe_action: Literal["hover", "t_min"]
+    target_radius_m: float
+
+    @classmethod
+    def from_settings(cls, sim: SimSettings) -> "LiveSettings":
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{n: getattr(sim, n) for n in names})
