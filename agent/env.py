@@ -1,0 +1,147 @@
+"""`SitlEnv`: the thesis task (§3.1–3.3.4) as a gymnasium environment flying `sitl-run` in lockstep.
+
+reset: the vehicle is placed (MAV_CMD_USER_1) at rest, level, at a random point on the sphere of
+radius r around the target (eq 3.1, or uniform on the sphere: ``task.start_sampling``), with yaw 0
+as in the thesis (§3.2, all state variables but the position are zero); ``options={"start": (x,
+y, z)}`` (and optionally ``"yaw"``) places it at a given point instead (evaluation on fixed starts).
+
+step: the action (c_T, c_My, c_Mx), each in [−1, 1], goes to the vehicle stamped with the current
+sim time; the reply is the state one control period later. Then, as in thesis §3.3 steps 3–6:
+observation (agent/observation.py), distance and advance angle, terminal rules
+(agent/task.py), reward (agent/rewards.py).
+
+``info`` (every step): ``reason`` (None, "success", "timeout", "diverged" or "crash"),
+``distance`` (m), ``t`` (s since the reset), ``T_min`` (s, the point-mass time-optimal bound of
+this episode, agent/tmin.py, from the vehicle's own parameters read over the link: k = T_max/(m g)
+and the speed limits; NaN while ``compute_t_min`` is off), ``success``, ``steps``.
+
+Crash: the vehicle cannot go below z = 0; ground contact ends the episode as ``crash`` — the
+vehicle disarms on a hard touchdown (announced as a flight end "crash"), and a soft landing is
+still a failure of this task (the target is well above the ground).
+
+The link's own failures are not outcomes of the task: :class:`agent.link.LinkLost` and
+:class:`agent.link.VehicleRestarted` propagate; :meth:`SitlEnv.recover` waits for the vehicle
+and the caller discards the interrupted episode.
+"""
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+
+from agent.link import Link, LinkError, State, VehicleInfo
+from agent.observation import ObservationBuilder
+from agent.rewards import reward
+from agent.task import TaskConfig, advance_angle_deg, sample_start, terminal
+from agent.tmin import t_min
+
+GROUND_Z_M = 0.0       # NED z of the ground at home: z >= this is ground contact
+
+
+class SitlEnv(gym.Env):
+    """Fly the vehicle at ``link`` (an :class:`agent.link.Link`, connected here) on ``task``."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, link: Link, task: TaskConfig, record_path: bool = False, compute_t_min: bool = True):
+        self.link = link
+        # agent/tmin.py's numerical bound takes ~0.4 s a start on this machine: training turns it
+        # off for its own episodes (T_min = NaN there) and on for evaluations
+        self.compute_t_min = compute_t_min
+        self.task = task
+        self.info_vehicle: VehicleInfo = link.info or link.connect()
+        self._check_vehicle()
+        self.obs_builder = ObservationBuilder(task)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.obs_builder.obs_dim,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.target = np.asarray(task.target_ned, dtype=float)
+        self.record_path = record_path
+        self.path: list[tuple[float, float, float]] = []
+        self.state: State | None = None
+        self._steps = 0
+        self._t0_ms = 0
+        self._prev_action = None
+        self._distance = math.nan
+        self.T_min = math.nan
+        self.start = None
+        self._t_min_cache: dict[tuple, float] = {}
+
+    def _check_vehicle(self) -> None:
+        v = self.info_vehicle
+        if not v.lockstep:
+            raise LinkError(f"vehicle at {self.link.address} runs in real time; start it with `sitl-run --lockstep`")
+
+    @property
+    def dt(self) -> float:
+        """Control period, s (the vehicle's SIM_CTRL_MS)."""
+        return self.info_vehicle.control_period_s
+
+    def t_min_for(self, start) -> float:
+        """T_min from rest at ``start`` (s); cached per start (evaluations fly the same starts again)."""
+        key = tuple(float(c) for c in start)
+        if key not in self._t_min_cache:
+            v = self.info_vehicle
+            self._t_min_cache[key] = t_min(key, self.target, v.k, v.g_mps2,
+                                           (v.v_max_x_mps, v.v_max_y_mps, v.v_max_z_mps))
+        return self._t_min_cache[key]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        if options.get("start") is not None:
+            start = np.asarray(options["start"], dtype=float)
+        else:
+            start = sample_start(self.np_random, self.target, self.task.radius_m, self.task.start_sampling)
+        yaw = float(options.get("yaw", 0.0))
+        self.state = self.link.reset(tuple(start), yaw, tuple(self.target))
+        self.start = start
+        self.T_min = self.t_min_for(start) if self.compute_t_min else math.nan
+        self._steps = 0
+        self._t0_ms = self.state.t_ms
+        self._prev_action = None
+        self._distance = math.dist(self.state.position, self.target)
+        self.path = [self.state.position] if self.record_path else []
+        return self._observe(), self._info(None)
+
+    def step(self, action):
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(3), -1.0, 1.0)
+        s = self.link.step(float(a[0]), float(a[1]), float(a[2]))
+        self.state = s
+        self._steps += 1
+        if self.record_path:
+            self.path.append(s.position)
+        prev_distance = self._distance
+        self._distance = d = math.dist(s.position, self.target)
+        angle = advance_angle_deg(s.velocity, s.position, self.target)
+        end = self.link.flight_end          # set when the vehicle announces a crash/disarm
+        crashed = s.z >= GROUND_Z_M or (end is not None and end.reason in ("crash", "disarm"))
+        terminated, truncated, reason = terminal(self._steps, self.t, d, angle, crashed, self.task)
+        r = reward(self.task.reward_model, self.task, prev_distance, d, angle, self._steps, self.dt,
+                   reason, a, self._prev_action)
+        self._prev_action = a
+        return self._observe(), float(r), terminated, truncated, self._info(reason)
+
+    @property
+    def t(self) -> float:
+        """Episode time, s (sim time since the reset)."""
+        return (self.state.t_ms - self._t0_ms) / 1000.0 if self.state else 0.0
+
+    def _observe(self) -> np.ndarray:
+        s = self.state
+        return self.obs_builder.build(s.position, s.velocity, (s.phi, s.theta, s.psi), (s.P, s.Q, s.R),
+                                      self.target, self._prev_action)
+
+    def _info(self, reason: str | None) -> dict:
+        return {"reason": reason, "distance": self._distance, "t": self.t, "T_min": self.T_min,
+                "success": reason == "success", "steps": self._steps}
+
+    def recover(self, wait_s: float = 60.0) -> VehicleInfo:
+        """After a link failure: wait for the vehicle (bounded), re-read its parameters."""
+        self.info_vehicle = self.link.reconnect(wait_s)
+        self._check_vehicle()
+        self.state = None
+        return self.info_vehicle
+
+    def close(self) -> None:
+        self.link.close()

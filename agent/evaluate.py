@@ -1,0 +1,110 @@
+"""Evaluation without exploration: episodes, thesis Table 1, the JSON summary.
+
+A *policy* here is any callable ``policy(obs, env) -> action`` (c_T, c_My, c_Mx): the DDPG actor
+without noise, or the classical PD baseline (which reads ``env.state`` and ``env.target``), so
+both go through the same episodes and the same table.
+
+Table 1 (thesis §4): min, max, mean and standard deviation of the final distance to the target
+over all episodes, and of the completion time over the successful ones; plus the success rate
+and the completion time over T_min (the point-mass time-optimal bound, agent/tmin.py) over the
+successful ones. Standard deviations are sample standard deviations (n − 1); one value gives 0.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agent.task import TaskConfig, sample_start
+
+HELDOUT_STREAM = 0x5EED_E7A1   # seeds the held-out starts apart from the training starts
+
+
+@dataclass
+class EpisodeResult:
+    start: tuple[float, float, float]
+    final_distance_m: float
+    t_s: float
+    success: bool
+    reason: str
+    T_min_s: float
+    ret: float
+    steps: int
+    path: list[tuple[float, float, float]] = field(default_factory=list)
+
+
+def heldout_starts(task: TaskConfig, n: int, seed: int) -> list[tuple[float, float, float]]:
+    """``n`` fixed starts on the task's sphere from ``seed`` — a stream no training run draws from."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, HELDOUT_STREAM]))
+    return [tuple(float(c) for c in sample_start(rng, task.target_ned, task.radius_m, task.start_sampling))
+            for _ in range(n)]
+
+
+def run_episode(env, policy, start=None) -> EpisodeResult:
+    """Fly one episode to its end (terminated or truncated) from ``start`` (None: the env samples)."""
+    obs, info = env.reset(options={"start": start} if start is not None else None)
+    start = tuple(float(c) for c in env.start)
+    ret = 0.0
+    while True:
+        obs, r, terminated, truncated, info = env.step(policy(obs, env))
+        ret += r
+        if terminated or truncated:
+            break
+    return EpisodeResult(start, float(info["distance"]), float(info["t"]), bool(info["success"]),
+                         str(info["reason"]), float(info["T_min"]), ret, int(info["steps"]),
+                         list(env.path) if env.record_path else [])
+
+
+def _stats(values) -> dict | None:
+    v = np.asarray(values, dtype=float)
+    if v.size == 0:
+        return {"min": None, "max": None, "mean": None, "std": None}
+    return {"min": float(v.min()), "max": float(v.max()), "mean": float(v.mean()),
+            "std": float(v.std(ddof=1)) if v.size > 1 else 0.0}
+
+
+def summarize(results: list[EpisodeResult], task: TaskConfig) -> dict:
+    """The evaluation summary: exactly the keys of ``agent-fly --json``."""
+    ok = [r for r in results if r.success]
+    ratio = [r.t_s / r.T_min_s for r in ok if r.T_min_s > 0]
+    return {
+        "episodes": len(results),
+        "success_rate": len(ok) / len(results) if results else 0.0,
+        "final_distance_m": _stats([r.final_distance_m for r in results]),
+        "completion_time_s": _stats([r.t_s for r in ok]),
+        "time_over_tmin": {"mean": float(np.mean(ratio)) if ratio else None,
+                           "max": float(np.max(ratio)) if ratio else None},
+        "scenario": {"radius_m": task.radius_m, "terminal_distance_m": task.terminal_distance_m,
+                     "time_limit_s": task.time_limit_s},
+    }
+
+
+def _fmt(v, digits=3) -> str:
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
+
+
+def format_table(summary: dict, results: list[EpisodeResult] | None = None, title: str = "") -> str:
+    """Thesis Table 1 layout, then success rate, outcome counts and completion time / T_min."""
+    d, t = summary["final_distance_m"], summary["completion_time_s"]
+    sc = summary["scenario"]
+    lines = []
+    if title:
+        lines.append(title)
+    lines.append(f"{summary['episodes']} episodes, start on a sphere of r = {sc['radius_m']:g} m, "
+                 f"success within {sc['terminal_distance_m']:g} m, time limit {sc['time_limit_s']:g} s")
+    lines.append(f"{'Aggregate function':<20}{'Target distance [m]':>22}{'Completion time [s]':>22}")
+    for label, key in (("Minimum", "min"), ("Maximum", "max"), ("Average", "mean"), ("Standard deviation", "std")):
+        lines.append(f"{label:<20}{_fmt(d[key]):>22}{_fmt(t[key]):>22}")
+    n_ok = round(summary["success_rate"] * summary["episodes"])
+    line = f"Success rate: {n_ok}/{summary['episodes']} ({100 * summary['success_rate']:.1f} %)"
+    if results:
+        counts: dict[str, int] = {}
+        for r in results:
+            counts[r.reason] = counts.get(r.reason, 0) + 1
+        line += "   outcomes: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
+    lines.append(line)
+    tm = summary["time_over_tmin"]
+    lines.append(f"Completion time / T_min (successful episodes): mean {_fmt(tm['mean'], 2)}, "
+                 f"max {_fmt(tm['max'], 2)}")
+    return "\n".join(lines)

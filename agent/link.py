@@ -1,0 +1,397 @@
+"""The pilot's MAVLink link to the vehicle: a lean lockstep client over one UDP socket.
+
+Speaks to ``sitl-run`` (DESIGN §3) at ``127.0.0.1:PORT`` or ``HOST:PORT``; every MAVLink field
+is encoded and decoded by ``sitl.wire``. This is the training hot path, so :meth:`Link.step` does
+the least it can: one datagram out, read datagrams until the reply stamped with the new sim time
+is complete, nothing else.
+
+Lockstep protocol (DESIGN §3 "Clock"): a command stamped with the current sim time
+(``time_boot_ms`` of the last state) advances exactly one control period and the vehicle answers
+with LOCAL_POSITION_NED + ATTITUDE stamped with the new time; a command with any other stamp
+does not step and the current state comes back. Streams sent meanwhile (stamped with the old
+time, the paused state) are skipped.
+
+Robustness (why each rule is safe):
+
+* a lost command or reply: the same command, with the SAME stamp, is sent again after
+  ``reply_timeout_s``. If the vehicle had stepped, the retry is stale for it and it only sends
+  the current state again, so a retry never double-steps;
+* a vehicle that stops answering (all retries used): :class:`LinkLost` with a clear message;
+  :meth:`Link.reconnect` then waits for the vehicle's heartbeat again (bounded);
+* a vehicle restarted under us (its sim time went back, its boot id changed, or it came back
+  disarmed at home): :class:`VehicleRestarted`, so training discards the episode and goes on.
+"""
+from __future__ import annotations
+
+import socket
+import sys
+import time
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from sitl import wire
+
+GCS_SYSID = 255                 # our own MAVLink identity (the usual ground-station system id)
+GCS_COMPID = 191                # MAV_COMP_ID_ONBOARD_COMPUTER: a companion pilot, not a person
+
+# Parameters the pilot reads over the link (docs/architecture.md "MAVLink parameters").
+VEHICLE_PARAMS = ("VEH_MASS", "VEH_G", "VEH_ARM_L", "VEH_IXX", "VEH_IYY", "VEH_IZZ", "VEH_T_MIN",
+                  "VEH_T_MAX", "VEH_MX_MAX", "VEH_MY_MAX", "VEH_VX_MAX", "VEH_VY_MAX", "VEH_VZ_MAX")
+SIM_PARAMS = ("SIM_CTRL_MS", "SIM_LOCKSTEP", "SIM_COEF_MODE")
+
+_ID_HEARTBEAT = wire.message_id("HEARTBEAT")
+_ID_LOCAL_POSITION = wire.message_id("LOCAL_POSITION_NED")
+_ID_ATTITUDE = wire.message_id("ATTITUDE")
+_ID_COMMAND_ACK = wire.message_id("COMMAND_ACK")
+_ID_PARAM_VALUE = wire.message_id("PARAM_VALUE")
+_ID_STATUSTEXT = wire.message_id("STATUSTEXT")
+
+
+class LinkError(RuntimeError):
+    """A problem on the link to the vehicle, phrased for the user."""
+
+
+class LinkLost(LinkError):
+    """The vehicle stopped answering (every retry of a request timed out)."""
+
+
+class VehicleRestarted(LinkError):
+    """The vehicle is not the one we were flying: its sim time went back or it booted again."""
+
+
+class VehicleDisarmed(LinkError):
+    """The vehicle is disarmed (crash, a ground station's disarm): it will not step until reset."""
+
+
+class CommandDenied(LinkError):
+    """The vehicle answered a command with something other than ACCEPTED."""
+
+
+@dataclass(frozen=True)
+class VehicleInfo:
+    """What the pilot knows of the vehicle, read over the link (SI units).
+
+    ``k`` is the thrust-to-weight ratio T_max/(m g) the time-optimal bound uses (agent/tmin.py).
+    """
+    sysid: int
+    compid: int
+    mass_kg: float
+    g_mps2: float
+    arm_length_m: float
+    Ixx_kgm2: float
+    Iyy_kgm2: float
+    Izz_kgm2: float
+    T_min_N: float
+    T_max_N: float
+    Mx_max_Nm: float
+    My_max_Nm: float
+    v_max_x_mps: float
+    v_max_y_mps: float
+    v_max_z_mps: float
+    control_period_s: float
+    lockstep: bool
+
+    @property
+    def k(self) -> float:
+        return self.T_max_N / (self.mass_kg * self.g_mps2)
+
+
+class State(NamedTuple):
+    """One lockstep state of the vehicle: NED position (m) and velocity (m/s), Euler angles θ
+    pitch, φ roll, ψ yaw (rad), body rates P, Q, R (rad/s), sim time; field names as
+    ``sitl.vehicle.VehicleState``."""
+    t_ms: int
+    x: float
+    y: float
+    z: float
+    x_dot: float
+    y_dot: float
+    z_dot: float
+    theta: float
+    phi: float
+    psi: float
+    P: float
+    Q: float
+    R: float
+
+    @property
+    def t_s(self) -> float:
+        return self.t_ms / 1000.0
+
+    @property
+    def position(self) -> tuple[float, float, float]:
+        return (self.x, self.y, self.z)
+
+    @property
+    def velocity(self) -> tuple[float, float, float]:
+        return (self.x_dot, self.y_dot, self.z_dot)
+
+
+def parse_address(address: str | int) -> tuple[str, int]:
+    """``PORT`` or ``HOST:PORT`` (as given to --udp) -> (host, port); ValueError if malformed."""
+    text = str(address).strip()
+    host, _, port = text.rpartition(":")
+    host = host or "127.0.0.1"
+    try:
+        port_n = int(port)
+    except ValueError:
+        raise ValueError(f"--udp: expected PORT or HOST:PORT, got {text!r}") from None
+    if not 0 < port_n < 65536:
+        raise ValueError(f"--udp: port must be in 1..65535, got {port_n}")
+    return host, port_n
+
+
+class Link:
+    """Lockstep MAVLink client of one vehicle.
+
+    ``reply_timeout_s``: wait for one reply before sending the request again; ``retries``: how
+    many times; ``connect_timeout_s``: wait for the first heartbeat. ``log`` receives one-line
+    messages for the user (default: stderr).
+    """
+
+    def __init__(self, address: str | int, reply_timeout_s: float = 0.25, retries: int = 8,
+                 connect_timeout_s: float = 10.0, log=None):
+        self.host, self.port = parse_address(address)
+        self.address = f"{self.host}:{self.port}"
+        self.reply_timeout_s = reply_timeout_s
+        self.retries = retries
+        self.connect_timeout_s = connect_timeout_s
+        self._log = log or (lambda text: print(f"agent: {text}", file=sys.stderr, flush=True))
+        self._mav = wire.mavlink2.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+        self._mav.robust_parsing = True
+        self._sock: socket.socket | None = None
+        self.info: VehicleInfo | None = None
+        self.target = (1, wire.MAV_COMP_ID_AUTOPILOT1)
+        self.state: State | None = None          # the last lockstep state
+        self.armed: bool | None = None           # from the last HEARTBEAT
+        self.system_status: int | None = None
+        self.flight: int | None = None           # number of the current flight (flight-start announcement)
+        self.flight_end: wire.FlightEvent | None = None   # its end announcement (crash, disarm, ...)
+        self.statustexts: list[str] = []         # recent STATUSTEXT texts (bounded)
+        self.retried = 0                         # commands sent again after a timeout (counter)
+
+    # -- connection ----------------------------------------------------------------------------
+    def connect(self) -> VehicleInfo:
+        """Open the socket, find the vehicle by its heartbeat, read its parameters; bounded."""
+        self.close()
+        infos = socket.getaddrinfo(self.host, self.port, type=socket.SOCK_DGRAM)
+        family, _, _, _, sockaddr = infos[0]
+        sock = socket.socket(family, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        sock.connect(sockaddr)            # one peer: the kernel filters, ICMP errors surface
+        self._sock = sock
+        deadline = time.monotonic() + self.connect_timeout_s
+        heartbeat = None
+        while heartbeat is None:
+            if time.monotonic() >= deadline:
+                raise LinkLost(f"no heartbeat from a vehicle at {self.address} within "
+                               f"{self.connect_timeout_s:g} s (is `sitl-run --lockstep --port {self.port}` running?)")
+            self._send_heartbeat()
+            heartbeat = self._wait_for(lambda m: m.get_msgId() == _ID_HEARTBEAT and m.get_srcComponent() ==
+                                       wire.MAV_COMP_ID_AUTOPILOT1, min(0.5, deadline - time.monotonic()))
+        self.target = (heartbeat.get_srcSystem(), heartbeat.get_srcComponent())
+        values = self.read_params(VEHICLE_PARAMS + SIM_PARAMS)
+        if values["SIM_COEF_MODE"] != 1.0:
+            raise LinkError(f"vehicle at {self.address} does not interpret commands as coefficients "
+                            f"(SIM_COEF_MODE = {values['SIM_COEF_MODE']:g}); set it to 1")
+        self.info = VehicleInfo(
+            sysid=self.target[0], compid=self.target[1],
+            mass_kg=values["VEH_MASS"], g_mps2=values["VEH_G"], arm_length_m=values["VEH_ARM_L"],
+            Ixx_kgm2=values["VEH_IXX"], Iyy_kgm2=values["VEH_IYY"], Izz_kgm2=values["VEH_IZZ"],
+            T_min_N=values["VEH_T_MIN"], T_max_N=values["VEH_T_MAX"],
+            Mx_max_Nm=values["VEH_MX_MAX"], My_max_Nm=values["VEH_MY_MAX"],
+            v_max_x_mps=values["VEH_VX_MAX"], v_max_y_mps=values["VEH_VY_MAX"], v_max_z_mps=values["VEH_VZ_MAX"],
+            control_period_s=values["SIM_CTRL_MS"] / 1000.0, lockstep=values["SIM_LOCKSTEP"] == 1.0)
+        return self.info
+
+    def reconnect(self, wait_s: float = 60.0) -> VehicleInfo:
+        """After :class:`LinkLost`: wait (bounded by ``wait_s``) for the vehicle to answer again."""
+        self._log(f"vehicle at {self.address} is not answering; waiting up to {wait_s:g} s for it ...")
+        deadline = time.monotonic() + wait_s
+        while True:
+            try:
+                saved, self.connect_timeout_s = self.connect_timeout_s, max(0.5, min(5.0, deadline - time.monotonic()))
+                try:
+                    info = self.connect()
+                finally:
+                    self.connect_timeout_s = saved
+                self._log(f"vehicle at {self.address} is back (sysid {info.sysid})")
+                self.state = None                # the next reset tells where it is
+                return info
+            except LinkLost:
+                if time.monotonic() >= deadline:
+                    raise LinkLost(f"vehicle at {self.address} did not come back within {wait_s:g} s") from None
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+    def __enter__(self) -> "Link":
+        self.connect()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def read_params(self, names) -> dict[str, float]:
+        """PARAM_REQUEST_READ each name (all at once, missing ones again), bounded by the retries."""
+        values: dict[str, float] = {}
+        for _ in range(self.retries + 1):
+            missing = [n for n in names if n not in values]
+            if not missing:
+                break
+            for n in missing:
+                self._send(wire.encode_param_read(self._mav, n, self.target))
+            deadline = time.monotonic() + self.reply_timeout_s * 2
+            while any(n not in values for n in missing) and time.monotonic() < deadline:
+                m = self._wait_for(lambda m: m.get_msgId() == _ID_PARAM_VALUE, deadline - time.monotonic())
+                if m is not None:
+                    p = wire.decode_param_value(m)
+                    values[p.name] = p.value
+        missing = [n for n in names if n not in values]
+        if missing:
+            raise LinkLost(f"vehicle at {self.address} did not answer parameter reads: {', '.join(missing)}")
+        return values
+
+    # -- episode control -----------------------------------------------------------------------
+    def reset(self, start_ned, yaw: float, target_ned=None) -> State:
+        """MAV_CMD_USER_1: teleport to ``start_ned`` (m, NED) with ``yaw`` (rad), armed, at rest.
+
+        Waits for COMMAND_ACK ACCEPTED, then the new state; CommandDenied if refused.
+        """
+        previous = self.state
+        for _ in range(self.retries + 1):
+            self._send(wire.encode_reset(self._mav, tuple(start_ned), yaw,
+                                         None if target_ned is None else tuple(target_ned), self.target))
+            ack = self._wait_for(lambda m: m.get_msgId() == _ID_COMMAND_ACK and m.command == wire.MAV_CMD_RESET,
+                                 self.reply_timeout_s)
+            if ack is None:
+                continue
+            result = wire.decode_command_ack(ack).result
+            if result != wire.Result.ACCEPTED:
+                name = result.name if isinstance(result, wire.Result) else str(result)
+                raise CommandDenied(f"vehicle refused the reset to {tuple(start_ned)}: {name}"
+                                    + (f" ({self.statustexts[-1]})" if self.statustexts else ""))
+            # The state after the ACK already is the reset one (streams included): any stamp will do.
+            state = self._await_state(-1, self.reply_timeout_s)
+            if state is None:
+                continue
+            if previous is not None and state.t_ms < previous.t_ms:
+                raise VehicleRestarted(f"vehicle at {self.address} restarted: its sim time went back "
+                                       f"from {previous.t_ms} ms to {state.t_ms} ms")
+            self.flight_end = None
+            self.state = state
+            return state
+        raise LinkLost(f"vehicle at {self.address} did not answer the reset "
+                       f"({self.retries + 1} tries, {self.reply_timeout_s:g} s each)")
+
+    def step(self, c_T: float, c_My: float, c_Mx: float) -> State:
+        """Send the coefficients (each in [-1, 1]) stamped with the current sim time; return the
+        state one control period later. Retries with the same stamp; never double-steps."""
+        stamp = self.state.t_ms
+        for attempt in range(self.retries + 1):
+            if attempt:
+                self.retried += 1
+            self._send(wire.encode_coefficients(self._mav, stamp, c_T, c_My, c_Mx, self.target))
+            state = self._await_state(stamp, self.reply_timeout_s)
+            if state is not None:
+                self.state = state
+                return state
+            if self.armed is False and self.flight_end is not None:
+                # disarmed (crash or disarm): the vehicle answers with the unchanged state; say so
+                raise VehicleDisarmed(f"vehicle at {self.address} is disarmed ({self.flight_end.reason}); reset it first")
+        raise LinkLost(f"vehicle at {self.address} stopped answering lockstep commands "
+                       f"({self.retries + 1} tries, {self.reply_timeout_s:g} s each)")
+
+    # -- receive -------------------------------------------------------------------------------
+    def _send(self, data: bytes) -> None:
+        try:
+            self._sock.send(data)
+        except OSError:          # ECONNREFUSED from an earlier ICMP: nobody listens (yet); retry covers it
+            pass
+
+    def _send_heartbeat(self) -> None:
+        # A companion computer's heartbeat makes us a peer of the vehicle (DESIGN §3 "serves every peer").
+        m2 = wire.mavlink2
+        self._send(self._mav.heartbeat_encode(m2.MAV_TYPE_ONBOARD_CONTROLLER, m2.MAV_AUTOPILOT_INVALID,
+                                              0, 0, m2.MAV_STATE_ACTIVE).pack(self._mav))
+
+    def _recv(self, timeout_s: float):
+        """Messages of one datagram (possibly none); None on timeout."""
+        sock = self._sock
+        sock.settimeout(max(timeout_s, 1e-4))
+        try:
+            data = sock.recv(65535)
+        except (socket.timeout, BlockingIOError):
+            return None
+        except ConnectionRefusedError:   # ICMP port unreachable: the vehicle is gone for now
+            time.sleep(min(timeout_s, 0.05))
+            return []
+        return self._mav.parse_buffer(data) or []
+
+    def _note(self, m) -> None:
+        """Book-keeping for messages that are not what we wait for (heartbeat, STATUSTEXT)."""
+        mid = m.get_msgId()
+        if mid == _ID_HEARTBEAT and m.get_srcComponent() == wire.MAV_COMP_ID_AUTOPILOT1:
+            status = wire.decode_heartbeat(m)
+            self.armed, self.system_status = status.armed, status.system_status
+        elif mid == _ID_STATUSTEXT:
+            text = wire.decode_statustext(m)
+            self.statustexts = self.statustexts[-19:] + [text]
+            ev = wire.parse_flight_event(text)
+            if ev is None:
+                return
+            if ev.kind == "start":
+                self.flight, self.flight_end = ev.flight, None
+            elif self.flight is None or ev.flight == self.flight:
+                self.flight_end = ev
+
+    def _wait_for(self, predicate, timeout_s: float):
+        """The first message matching ``predicate`` within ``timeout_s``, or None."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            msgs = self._recv(remaining)
+            if msgs is None:
+                return None
+            for m in msgs:
+                if m.get_msgId() < 0:               # BAD_DATA
+                    continue
+                self._note(m)
+                if predicate(m):
+                    return m
+
+    def _await_state(self, stamp: int, timeout_s: float) -> State | None:
+        """The state stamped later than ``stamp`` (ms), assembled from LOCAL_POSITION_NED and
+        ATTITUDE of the same stamp; None on timeout; VehicleRestarted if time went back."""
+        deadline = time.monotonic() + timeout_s
+        pos = att = None
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            msgs = self._recv(remaining)
+            if msgs is None:
+                return None
+            for m in msgs:
+                mid = m.get_msgId()
+                if mid == _ID_LOCAL_POSITION:
+                    p = wire.decode_local_position(m)
+                    if p.t_ms > stamp:
+                        pos = p
+                    elif p.t_ms < stamp:
+                        raise VehicleRestarted(f"vehicle at {self.address} restarted: its sim time went back "
+                                               f"from {stamp} ms to {p.t_ms} ms")
+                elif mid == _ID_ATTITUDE:
+                    a = wire.decode_attitude(m)
+                    if a.t_ms > stamp:
+                        att = a
+                elif mid >= 0:
+                    self._note(m)
+                if pos is not None and att is not None and pos.t_ms == att.t_ms:
+                    return State(pos.t_ms, pos.x, pos.y, pos.z, pos.x_dot, pos.y_dot, pos.z_dot,
+                                 att.theta, att.phi, att.psi, att.P, att.Q, att.R)
+
