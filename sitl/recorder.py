@@ -424,7 +424,8 @@ _IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
 
 
 def _at(x: float, y: float, z: float) -> dict:
-    return {"position": {"x": x, "y": y, "z": z}, "orientation": _IDENTITY}
+    """The ``pose`` field of a scene primitive at (x, y, z), axes of its frame."""
+    return {"pose": {"position": {"x": x, "y": y, "z": z}, "orientation": _IDENTITY}}
 
 
 class Recorder:
