@@ -313,13 +313,17 @@ class Endpoint:
             self.rec.state(t, s.to_dict())
         self._say(wire.Severity.INFO, wire.format_flight_event(ev))
 
-    def _flight_end(self, reason: str) -> None:
+    def _flight_end(self, reason: str, announce: bool = True) -> str:
+        """End the flight in the current state; returns its announcement (sent now if ``announce``)."""
         s = self._state()
         ev = self.flights.end(reason, s.x, s.y, s.z, self.live.target_radius_m)
         if self.rec is not None:
             self.rec.flight_end(self.vehicle.sim_time_us, ev.flight, reason, ev.final_distance_m,
                                 ev.min_distance_m, ev.reached)
-        self._say(wire.Severity.INFO, wire.format_flight_event(ev))
+        text = wire.format_flight_event(ev)
+        if announce:
+            self._say(wire.Severity.INFO, text)
+        return text
 
     def _control_period_done(self) -> None:
         """Bookkeeping once per control period: outcome tracking, recording, crash."""
@@ -546,8 +550,7 @@ class Endpoint:
             self._say(wire.Severity.WARNING, f"reset denied: {why}", key="reset")
             return
         v = self.vehicle
-        if self.flights.active:
-            self._flight_end("reset")
+        ended = self._flight_end("reset", announce=False) if self.flights.active else None
         v.reset(req.start_ned, req.yaw)
         self._snap = None
         self._last_cmd_us = v.sim_time_us
@@ -556,7 +559,9 @@ class Endpoint:
             self.flights.target_ned = tuple(req.target_ned)
             if self.rec is not None:
                 self.rec.target(v.sim_time_us, self.flights.target_ned)
-        self._ack(ib, peer, wire.Result.ACCEPTED, self._state_frames(peer.enc))
+        self._ack(ib, peer, wire.Result.ACCEPTED, self._state_frames(peer.enc))   # first: ACK, new state
+        if ended is not None:
+            self._say(wire.Severity.INFO, ended)
         self._flight_start()
         self._heartbeat_now()
 
@@ -573,12 +578,12 @@ class Endpoint:
                 self._last_cmd_us = v.sim_time_us
                 self._flight_start()
         else:
-            if self.flights.active:
-                self._flight_end("disarm")
             v.disarm()
             self._snap = None
             self._exit_failsafe(None)
             self._ack(ib, peer, wire.Result.ACCEPTED)
+            if self.flights.active:
+                self._flight_end("disarm")
         self._heartbeat_now()
 
     def _on_set_mode(self, ib: wire.Inbound, peer: Peer) -> None:
