@@ -536,7 +536,7 @@ class Endpoint:
         rng = self.sim.reset_range_m
         why = None
         if not req.valid:
-            why = "non-finite value (or a partly NaN target)"
+            why = "non-finite value"
         elif abs(req.yaw) > MAX_YAW_RAD:
             why = f"yaw {req.yaw:g} rad beyond +-2 pi"
         else:

@@ -42,13 +42,14 @@ Why a lean writer on the hot path
 ---------------------------------
 The vehicle runs lockstep at thousands of control steps per second and recording must stay
 under 10 % of a step (~25 µs for the state, the command datagram, the reply datagrams and the
-viz topics). ``mcap.Writer.add_message`` costs 5.2 µs per message here (profiled: a ``Message``
-dataclass, four ``struct.pack`` calls and two seeks per record in ``RecordBuilder``, the
-per-message statistics and index bookkeeping; ``enable_crcs``, ``index_types`` and compression
-change it by < 10 %). :class:`_McapWriter` packs a Message record with one precompiled
-``struct`` into the open chunk (0.9 µs) and does the bookkeeping once per chunk; every other
-record (header, schema, channel, chunk, message index, metadata, summary, footer) is serialized
-by ``mcap.records``. The output is standard indexed MCAP (zstd chunks, message indexes, chunk
+viz topics). ``mcap.Writer.add_message`` costs 3.7–5.6 µs per message here (profiled: a
+``Message`` dataclass, four ``struct.pack`` calls and two seeks per record in ``RecordBuilder``,
+the per-message statistics and index bookkeeping; ``enable_crcs``, ``index_types`` and
+compression change it by < 10 %), i.e. 25–35 µs for the five or six messages of one step.
+:class:`_McapWriter` packs a Message record with one precompiled ``struct`` into the open chunk
+(0.7–1.2 µs, bench/bench_recorder.py) and does the index bookkeeping once per chunk; the other
+records (header, schema, channel, chunk, metadata, summary, footer) are serialized by
+``mcap.records``. The output is standard indexed MCAP (zstd chunks, message indexes, chunk
 indexes, statistics, summary offsets), checked by the tests with ``mcap``'s readers.
 
 Crash safety
@@ -83,7 +84,7 @@ import orjson
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, MessageIndex, Metadata,
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Header, Metadata,
                           MetadataIndex, Schema, Statistics, SummaryOffset)
 
 from sitl import __version__, frames, wire
@@ -272,13 +273,13 @@ class _McapWriter:
     theirs, so a linear reader of a truncated file meets them first. Any OSError propagates.
     """
 
-    def __init__(self, stream, chunk_size: int, library: str, zstd_level: int = 1):
+    def __init__(self, stream, chunk_size: int, library: str):
         self._f = stream
         self._offset = 0                                  # bytes handed to the stream so far
         self._chunk_size = chunk_size
         self._chunk = bytearray()
         self._index: list[list[int]] = [[]]               # per channel id: [log_time, offset in chunk, ...]
-        self._zstd = zstandard.ZstdCompressor(level=zstd_level)
+        self._zstd = zstandard.ZstdCompressor(level=1)   # on recorded chunks: 1.6x faster than level 3, same ratio
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
         self._chunk_indexes: list[ChunkIndex] = []
@@ -438,7 +439,7 @@ class Recorder:
     The drawing of the drone uses ``config["vehicle"]["arm_length_m"]`` when present.
 
     Every method is cheap, never raises on I/O errors (see :attr:`failed`) and does nothing after
-    :meth:`close`.
+    :meth:`close`. Not thread-safe: call it from the vehicle loop's thread.
     """
 
     def __init__(self, log_dir: str | Path, run_name: str, config: dict, wall_start_ns: int,
@@ -475,7 +476,7 @@ class Recorder:
         self._closed = False
 
         self.log_dir = Path(log_dir)
-        self.path = self.log_dir / f"{run_name}.mcap.part"    # becomes NAME.mcap on close()
+        self.path = self.log_dir / f"{run_name}.mcap.part"    # where the file is: NAME.mcap after close()
         self.final_path = self.log_dir / f"{run_name}.mcap"
         try:
             self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -491,7 +492,11 @@ class Recorder:
             self._w.add_metadata("run", self._run_metadata(instance, run_info))
             self._w.flush()
         except OSError as e:
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError:
+                pass
+            self.path.unlink(missing_ok=True)             # nothing in it worth recovering
             raise RecorderError(f"cannot record to {self.path}: {e.strerror or e}") from None
         self._last_flush = time.monotonic()
         self._live = True
@@ -650,6 +655,8 @@ class Recorder:
             return
         if self._flight_open:
             self.flight_end(t_us, self._flight, "reset", self._distance, self._min_distance, False)
+            if not self._live:
+                return
         start_ned, target_ned = _vec3(start_ned), _vec3(target_ned)
         self._flight, self._flight_open, self._flight_t_us = int(flight), True, t_us
         self._t_us = max(self._t_us, t_us)
@@ -768,7 +775,7 @@ class Recorder:
         finished ``.mcap``, or the ``.part`` left behind when recording failed (recoverable).
         """
         if self._closed:
-            return self.final_path if not self.failed else self.path
+            return self.path
         self._closed = True
         if not self._live:
             return self.path
@@ -785,7 +792,8 @@ class Recorder:
         except OSError as e:
             self._fail(e)
             return self.path
-        return self.final_path
+        self.path = self.final_path
+        return self.path
 
     def __enter__(self) -> "Recorder":
         return self

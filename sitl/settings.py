@@ -75,11 +75,11 @@ def ned_out_of_range(ned: tuple[float, float, float], range_m: float) -> str | N
     Valid: finite, on or above the ground (D <= 0), |N|, |E| and height -D at most ``range_m``.
     """
     if not all(math.isfinite(v) for v in ned):
-        return f"must be finite, got {tuple(ned)}"
+        return "must be finite"
     if ned[2] > 0:
-        return f"D = {ned[2]} m is below the ground (NED: D <= 0 is on or above it)"
+        return f"D = {ned[2]:g} m is below the ground"
     if max(abs(ned[0]), abs(ned[1]), -ned[2]) > range_m:
-        return f"{tuple(ned)} is beyond the reset range of {range_m} m"
+        return f"beyond the reset range ({range_m:g} m)"
     return None
 
 

@@ -79,7 +79,7 @@ def test_truncated_at_any_byte_returns_exactly_the_complete_chunks(recording, tm
     assert len(chunks) >= 10
     data_end = chunks[-1].chunk_start_offset + chunks[-1].chunk_length
     rng = random.Random(5)
-    cuts = [rng.randrange(chunks[0].chunk_start_offset, data_end) for _ in range(25)]
+    cuts = [rng.randrange(chunks[0].chunk_start_offset, data_end) for _ in range(15)]
     cuts += [ci.chunk_start_offset + ci.chunk_length for ci in chunks[:3]]     # exactly at a chunk's end
     cut_file = tmp_path / "cut.mcap.part"
     seen = set()

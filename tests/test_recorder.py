@@ -22,7 +22,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 
 from sitl import frames
 from sitl.logfile import LogFile, recover
-from sitl.recorder import (FOXGLOVE_SCHEMAS, STATE_SCHEMA, Recorder, RecorderError, make_run_name)
+from sitl.recorder import STATE_SCHEMA, Recorder, RecorderError, make_run_name
 from sitl.vehicle import PhysicsSettings, Vehicle, load_vehicle_params
 
 WALL0 = 1_765_000_000_123_456_789          # ns since the epoch: 2025-12-06 05:46:40.123 UTC
@@ -331,6 +331,17 @@ def test_metadata_config_and_run(rec):
     assert (float(run["origin_lat_deg"]), float(run["origin_lon_deg"]), float(run["origin_alt_m"])) == ORIGIN
 
 
+def test_config_of_dataclasses(tmp_path):
+    params = load_vehicle_params()
+    r = Recorder(tmp_path, "dc", {"vehicle": params, "sim": PhysicsSettings()}, WALL0)
+    r.state(0, state(0))
+    _, msgs, meta = read_all(r.close())
+    assert json.loads(meta["config"]["vehicle"])["mass_kg"] == params.mass_kg
+    assert json.loads(meta["config"]["sim"])["control_period_ms"] == PhysicsSettings().control_period_ms
+    drone = next(e for e in decoded(msgs, "/scene")[0]["entities"] if e["id"] == "drone")
+    assert drone["cylinders"][0]["pose"]["position"]["x"] == params.arm_length_m     # R1 drawn at +L
+
+
 def test_mavlink_channels_per_peer_keep_the_wire_bytes(rec):
     rec.mavlink_in(0, b"\xfd\x01a")                                # sender unknown
     rec.mavlink_out(0, b"\xfd\x02b", ("127.0.0.1", 14551))
@@ -372,7 +383,7 @@ def test_part_file_while_recording_then_rename(tmp_path):
     r.poll()                                                        # flush_period 0: every poll flushes
     live = LogFile(part)
     assert live.truncated and live.message_counts["/vehicle/state"] == 20
-    assert r.close() == final and final.exists() and not part.exists()
+    assert r.close() == final and final.exists() and not part.exists() and r.path == final
     assert r.close() == final                                       # idempotent
     r.state(10**7, state(10**7))                                    # after close: ignored, no error
     r.log(10**7, "info", "late")
@@ -458,6 +469,25 @@ def test_write_failure_mid_run_stops_recording_not_the_vehicle(tmp_path):
     log = LogFile(result["path"])
     assert log.truncated and 0 < log.message_counts["/vehicle/state"] < result["failed_at"]
     assert os.path.getsize(result["path"]) <= 256 * 1024
+
+
+def test_disk_full_at_start_is_a_clear_error(tmp_path):
+    child = textwrap.dedent("""
+        import resource, signal, sys
+        from sitl.recorder import Recorder, RecorderError
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (2048, 2048))     # too small for schemas and metadata
+        try:
+            Recorder(sys.argv[1], "tiny", {}, 1_765_000_000 * 10**9)
+        except RecorderError as e:
+            print(e)
+    """)
+    script = tmp_path / "child.py"
+    script.write_text(child)
+    out = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "cannot record to" in out.stdout and "tiny.mcap.part" in out.stdout and "File too large" in out.stdout
+    assert not (tmp_path / "tiny.mcap.part").exists()
 
 
 def test_kill_9_loses_at_most_the_flush_period_and_recovers(tmp_path):
