@@ -102,12 +102,14 @@ def main() -> None:
             orjson.dumps(r)
     per_call("orjson.dumps(state dict)", best(encode, args.repeat), n)
 
+    sizes = []
+
     def recorder(calls):
         def run():
             rec = Recorder(tmp.name, f"rec{next(runs)}", {"vehicle": {"arm_length_m": 0.25}}, time.time_ns(),
                            origin=(47.397742, 8.545594, 488.0))
             calls(rec)
-            rec.close()
+            sizes.append(rec.close().stat().st_size)
         return run
 
     def flights(rec, i, t_us):
@@ -152,7 +154,8 @@ def main() -> None:
     print(f"per lockstep step (budget {budget_us:.0f} µs = 10 % of a step at {BUDGET_STEPS_PER_S} steps/s):")
     for label, datagrams in (("reply as 1 datagram", [reply_one]), ("reply as 3 datagrams", reply)):
         total = best(recorder(lockstep(datagrams)), args.repeat) / n * 1e6 + stream_share * c_out
-        print(f"  {label:<52s} {total:7.2f} µs  ({100 * total / budget_us:.0f} % of the budget)")
+        print(f"  {label:<52s} {total:7.2f} µs  ({100 * total / budget_us:.0f} % of the budget), "
+              f"{sizes[-1] / n:.0f} B/step on disk")
     print(f"  (sum of the parts, 1 datagram: {c_state + c_in + c_out + c_poll + stream_share * c_out:.2f} µs; "
           f"streams add {stream_share:.3f} datagrams per step)")
 
