@@ -60,8 +60,8 @@ def _f(v: float | None, fmt: str = "8.2f") -> str:
     return "-" if v is None or not math.isfinite(v) else format(v, fmt)
 
 
-def _bar(c: float, width: int = 11) -> str:
-    """A [-1, 1] coefficient as a centred bar: "-----|##---"."""
+def _bar(c: float, width: int = 9) -> str:
+    """A [-1, 1] coefficient as a centred bar: "----|##--"."""
     c = max(-1.0, min(1.0, c))
     mid = width // 2
     pos = mid + int(round(c * mid))
@@ -74,8 +74,8 @@ def _bar(c: float, width: int = 11) -> str:
     return "".join(cells)
 
 
-def render(t: Telemetry, now: float, source: str, width: int = 100) -> list[str]:
-    """The screen as lines (no escape codes), newest state of ``t`` at wall time ``now``."""
+def render(t: Telemetry, now: float, source: str, width: int = 80) -> list[str]:
+    """The screen as lines of at most ``width`` characters (no escape codes); fits 80 columns."""
     lines: list[str] = []
     add = lines.append
     hb_age = t.heartbeat_age(now)
@@ -85,14 +85,14 @@ def render(t: Telemetry, now: float, source: str, width: int = 100) -> list[str]
         link = f"OK  sys {t.vehicle[0]} comp {t.vehicle[1]}"
     else:
         link = f"NO LINK (sys {t.vehicle[0]})"
-    add(f"gcs-watch  {source}   link: {link}   heartbeat age: "
-        f"{'-' if hb_age is None else f'{hb_age:.1f} s'}")
+    add(f"gcs-watch {source}  link: {link}  heartbeat "
+        f"{'-' if hb_age is None else f'{hb_age:.1f} s ago'}")
     st = t.status
     armed = "-" if st is None else ("ARMED" if st.armed else "disarmed")
     state = "-" if st is None else _STATE.get(st.system_status, str(st.system_status))
     speed = t.sim_speed()
     sim = "-" if t.sim_time_ms is None else f"{t.sim_time_ms / 1000:.2f} s"
-    add(f"armed: {armed:<9} state: {state:<10} sim time: {sim:<12} sim speed: "
+    add(f"armed: {armed:<8}  state: {state:<9}  sim time: {sim:<11}  sim speed: "
         f"{'-' if speed is None else f'{speed:.2f}x wall'}")
     add("")
     p, a = t.position, t.attitude
@@ -106,7 +106,7 @@ def render(t: Telemetry, now: float, source: str, width: int = 100) -> list[str]
     if a is not None:
         d = math.degrees
         add(f"attitude  roll phi {d(a.phi):8.2f}  pitch theta {d(a.theta):8.2f}  yaw psi {d(a.psi):8.2f} deg")
-        add(f"rates     P {d(a.P):8.2f}  Q {d(a.Q):8.2f}  R {d(a.R):8.2f} deg/s")
+        add(f"rates     P {d(a.P):9.2f}  Q {d(a.Q):9.2f}  R {d(a.R):9.2f} deg/s")
     else:
         add("attitude  -")
         add("rates     -")
@@ -117,37 +117,45 @@ def render(t: Telemetry, now: float, source: str, width: int = 100) -> list[str]
         f"{_f(dist, '8.2f')} m")
     if t.coefficients is not None:
         c_T, c_My, c_Mx = t.coefficients
-        add(f"applied   c_T  {c_T:+.3f} {_bar(c_T)}   c_My {c_My:+.3f} {_bar(c_My)}   "
+        add(f"applied   c_T {c_T:+.3f} {_bar(c_T)}  c_My {c_My:+.3f} {_bar(c_My)}  "
             f"c_Mx {c_Mx:+.3f} {_bar(c_Mx)}")
     else:
         add("applied   -")
     add("")
     fl = t.flights
     reasons = ", ".join(f"{r} {n}" for r, n in sorted(fl.by_reason.items())) or "-"
-    add(f"flights (since watching): started {fl.started}  ended {fl.ended}  reached target "
-        f"{fl.reached}  outcomes: {reasons}")
-    cur = "-" if fl.current is None else f"flight {fl.current} in progress"
-    last = "-" if fl.last_end is None else (
-        f"flight {fl.last_end.flight}: {fl.last_end.reason}, final {fl.last_end.final_distance_m:.2f} m, "
-        f"closest {fl.last_end.min_distance_m:.2f} m, {'reached' if fl.last_end.reached else 'not reached'}")
-    add(f"now: {cur}   last: {last}")
+    add(f"flights since watching: {fl.started} started, {fl.ended} ended, {fl.reached} reached; "
+        f"outcomes: {reasons}")
+    if fl.current is not None:
+        add(f"  in progress: flight {fl.current}")
+    if fl.last_end is not None:
+        e = fl.last_end
+        add(f"  last ended:  flight {e.flight} {e.reason}, final {e.final_distance_m:.2f} m, "
+            f"closest {e.min_distance_m:.2f} m, {'reached' if e.reached else 'not reached'}")
     add("")
+    add(f"packets: {t.frames} frames in {t.datagrams} datagrams, {t.bytes / 1024:.1f} KiB")
     loss = t.vehicle_loss()
-    loss_txt = "-" if loss is None else f"{loss.lost} lost of {loss.received + loss.lost} ({100 * loss.loss_ratio:.1f} %)"
-    add(f"packets: {t.frames} frames in {t.datagrams} datagrams, {t.bytes / 1024:.1f} KiB   "
-        f"vehicle seq loss: {loss_txt}")
+    if loss is not None:
+        add(f"  vehicle sequence gaps: {loss.lost} frames of {loss.received + loss.lost} "
+            f"({100 * loss.loss_ratio:.1f} %)")
     names = sorted(t.counts, key=lambda n: -t.counts[n])
-    col = []
-    for n in names:
-        col.append(f"  {n:<28} {t.counts[n]:>8} {t.rate(n, now):7.1f}/s")
-    per_row = max(1, width // 50)
+    col = [f"  {n:<26} {t.counts[n]:>7} {t.rate(n, now):6.1f}/s" for n in names]
+    per_row = max(1, width // 46)
     for i in range(0, len(col), per_row):
-        add("".join(c.ljust(50) for c in col[i:i + per_row]).rstrip())
+        add("".join(c.ljust(46) for c in col[i:i + per_row]).rstrip())
     add("")
     add("messages:")
     for sev, text in t.status_lines:
         add(f"  [{_SEVERITY[sev] if 0 <= sev < len(_SEVERITY) else sev}] {text}")
     return [ln[:width] for ln in lines]
+
+
+def _width(out) -> int:
+    """Columns of the terminal ``out`` is (follows resizes), else $COLUMNS, else 80."""
+    try:
+        return os.get_terminal_size(out.fileno()).columns
+    except (OSError, ValueError, AttributeError):
+        return shutil.get_terminal_size((80, 24)).columns
 
 
 # ---------------------------------------------------------------------------------------------
@@ -238,8 +246,7 @@ def run(link: Link, source: str, mode: str, interval: float, duration: float | N
                 next_draw = now + period
                 if mode == "once":
                     continue
-                width = shutil.get_terminal_size((100, 40)).columns
-                lines = render(tel, now, source, width)
+                lines = render(tel, now, source, _width(out))
                 if screen:
                     screen.draw(lines)
                 else:
@@ -251,7 +258,7 @@ def run(link: Link, source: str, mode: str, interval: float, duration: float | N
         if screen:
             screen.__exit__(None, None, None)
     if mode == "once":
-        out.write("\n".join(render(tel, time.monotonic(), source)) + "\n")
+        out.write("\n".join(render(tel, time.monotonic(), source, max(80, _width(out)))) + "\n")
         out.flush()
         return 0 if tel.vehicle is not None else 1
     return 0
