@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 from agent.tmin import _t_min_numeric, t_min, t_min_unlimited
 
@@ -85,7 +86,8 @@ def brute_force_xz(delta_xz, k, vmax_xz, pieces=4, n_dirs=28, n_support=360, lo=
         h = T / pieces
         ok = np.all(np.abs(h * np.cumsum(seq, axis=1)) <= np.asarray(vmax_xz) + 1e-12, axis=(1, 2))
         ends = np.einsum("skd,k->sd", seq[ok], h * h * (pieces - np.arange(pieces) - 0.5))
-        return bool(np.all(delta_xz @ C <= (ends @ C).max(axis=0)))
+        support = (torch.from_numpy(ends) @ torch.from_numpy(C)).amax(dim=0).numpy()   # torch: 1-thread GEMM
+        return bool(np.all(delta_xz @ C <= support))
 
     assert reachable(hi), "brute force: start the bisection from a reachable time"
     while hi - lo > 1e-4:             # hi stays a reachable time throughout
@@ -103,7 +105,12 @@ def test_far_horizontal_target_beats_any_constant_direction_and_matches_brute_fo
     level = one_axis_time(10.0, G * math.sqrt(K_IRIS ** 2 - 1), 12.0)
     assert T < level - 0.01
     assert T > one_axis_time(10.0, K_IRIS * G, 12.0)              # all thrust horizontal: impossible bound
-    T_bf = brute_force_xz(np.array([10.0, 0.0]), K_IRIS, (12.0, 3.0))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)            # numpy's threaded BLAS crawls on a busy 2-core machine
+    try:
+        T_bf = brute_force_xz(np.array([10.0, 0.0]), K_IRIS, (12.0, 3.0))
+    finally:
+        torch.set_num_threads(threads)
     assert T <= T_bf * (1 + 1e-3)           # 4 divides 48: the brute force's controls are among ours
     assert T_bf <= T * 1.03                 # and a coarse exhaustive search lands close above it,
     assert T_bf < level                     # itself faster than any constant direction
