@@ -16,16 +16,8 @@ import csv
 import sys
 from pathlib import Path
 
-from gcs_tools.recording import FlightWindow, Recording
+from gcs_tools.recording import FlightWindow, Recording, file_stem
 from sitl.logfile import LogFileError
-
-
-def _stem(rec: Recording) -> str:
-    name = rec.path.name
-    for ext in (".mcap.part", ".mcap"):
-        if name.endswith(ext):
-            return name[:-len(ext)]
-    return rec.path.stem
 
 
 def write_csv(rows, path: Path) -> int:
@@ -46,7 +38,7 @@ def write_csv(rows, path: Path) -> int:
 def export(rec: Recording, out_dir: Path, flights: list[FlightWindow] | None) -> list[tuple[Path, int]]:
     """CSV files for ``flights`` (None: all; a recording without flights: the whole state)."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    stem = _stem(rec)
+    stem = file_stem(rec.path)
     done = []
     if flights is None and not rec.flights:
         path = out_dir / f"{stem}-all.csv"

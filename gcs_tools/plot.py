@@ -18,6 +18,7 @@ episode, and the evaluation success rate when the log has evaluations.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 from pathlib import Path
@@ -29,8 +30,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from agent.curves import MOVING_AVERAGE, moving_average  # noqa: E402
-from gcs_tools.export import _stem  # noqa: E402
-from gcs_tools.recording import FlightWindow, Recording  # noqa: E402
+from gcs_tools.recording import FlightWindow, Recording, file_stem  # noqa: E402
 from sitl.logfile import LogFileError  # noqa: E402
 
 DPI = 110
@@ -43,7 +43,6 @@ def _columns(rows: list[dict], names: list[str]) -> dict[str, np.ndarray]:
 
 def _terminal_radius(rec: Recording) -> float | None:
     """The task's terminal distance if the recording's config has it (sim target radius), else None."""
-    import json
     for section in ("sim", "task"):
         text = rec.log.metadata.get("config", {}).get(section)
         if not text:
@@ -163,7 +162,7 @@ def plot_learning(rec: Recording, path: Path) -> Path:
 
 def plot_recording(rec: Recording, out_dir: Path, flights: list[int] | None = None) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
-    stem = _stem(rec)
+    stem = file_stem(rec.path)
     if rec.kind == "training":
         return [plot_learning(rec, out_dir / f"{stem}-learning.png")]
     if rec.kind != "flight":

@@ -100,6 +100,15 @@ class Recording:
                 yield m.value
 
 
+def file_stem(path: Path) -> str:
+    """The recording's name without .mcap / .mcap.part (for the names of derived files)."""
+    name = Path(path).name
+    for ext in (".mcap.part", ".mcap"):
+        if name.endswith(ext):
+            return name[:-len(ext)]
+    return Path(path).stem
+
+
 def recordings_in(directory: str | Path) -> list[Path]:
     """The MCAP files of a directory (finished and .part)."""
     d = Path(directory)
