@@ -12,7 +12,7 @@ observation (agent/observation.py), distance and advance angle, terminal rules
 
 ``info`` (every step): ``reason`` (None, "success", "timeout", "diverged" or "crash"),
 ``distance`` (m), ``t`` (s since the reset), ``T_min`` (s, the point-mass time-optimal bound of
-this episode, agent/tmin.py, from the vehicle's own parameters read over the link: k = T_max/(m g)
+this episode to the nearest point of the success sphere, agent/tmin.py, from the vehicle's own parameters read over the link: k = T_max/(m g)
 and the speed limits; NaN while ``compute_t_min`` is off), ``success``, ``steps``.
 
 Crash: the vehicle cannot go below z = 0; ground contact ends the episode as ``crash`` — the
@@ -78,12 +78,16 @@ class SitlEnv(gym.Env):
         return self.info_vehicle.control_period_s
 
     def t_min_for(self, start) -> float:
-        """T_min from rest at ``start`` (s); cached per start (evaluations fly the same starts again)."""
+        """T_min (s) from rest at ``start`` to the nearest point of the success sphere (radius the
+        terminal distance around the target): success is declared there, so a bound to the target
+        itself would not bound the completion time. Cached per start (evaluations repeat starts)."""
         key = tuple(float(c) for c in start)
         if key not in self._t_min_cache:
             v = self.info_vehicle
-            self._t_min_cache[key] = t_min(key, self.target, v.k, v.g_mps2,
-                                           (v.v_max_x_mps, v.v_max_y_mps, v.v_max_z_mps))
+            delta = self.target - np.asarray(key)
+            r = float(np.linalg.norm(delta))
+            goal = np.asarray(key) + delta * max(0.0, 1.0 - self.task.terminal_distance_m / r) if r > 0 else self.target
+            self._t_min_cache[key] = t_min(key, goal, v.k, v.g_mps2, (v.v_max_x_mps, v.v_max_y_mps, v.v_max_z_mps))
         return self._t_min_cache[key]
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -34,9 +34,9 @@ class EpisodeResult:
     path: list[tuple[float, float, float]] = field(default_factory=list)
 
 
-def heldout_starts(task: TaskConfig, n: int, seed: int) -> list[tuple[float, float, float]]:
-    """``n`` fixed starts on the task's sphere from ``seed`` — a stream no training run draws from."""
-    rng = np.random.default_rng(np.random.SeedSequence([seed, HELDOUT_STREAM]))
+def heldout_starts(task: TaskConfig, n: int, seed: int, stream: int = HELDOUT_STREAM) -> list[tuple[float, float, float]]:
+    """``n`` fixed starts on the task's sphere from ``seed`` and ``stream`` — streams no training run draws from."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, stream]))
     return [tuple(float(c) for c in sample_start(rng, task.target_ned, task.radius_m, task.start_sampling))
             for _ in range(n)]
 

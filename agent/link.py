@@ -160,6 +160,7 @@ class Link:
         self._mav = wire.mavlink2.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
         self._mav.robust_parsing = True
         self._sock: socket.socket | None = None
+        self._backlog: list = []                 # messages after the one _wait_for returned, same datagram
         self.info: VehicleInfo | None = None
         self.target = (1, wire.MAV_COMP_ID_AUTOPILOT1)
         self.state: State | None = None          # the last lockstep state
@@ -223,6 +224,7 @@ class Link:
                     raise LinkLost(f"vehicle at {self.address} did not come back within {wait_s:g} s") from None
 
     def close(self) -> None:
+        self._backlog = []
         if self._sock is not None:
             self._sock.close()
             self._sock = None
@@ -278,6 +280,7 @@ class Link:
             if state is None:
                 continue
             if previous is not None and state.t_ms < previous.t_ms:
+                self.state = None                # the next reset starts afresh on the new vehicle
                 raise VehicleRestarted(f"vehicle at {self.address} restarted: its sim time went back "
                                        f"from {previous.t_ms} ms to {state.t_ms} ms")
             self.flight_end = None
@@ -319,6 +322,9 @@ class Link:
 
     def _recv(self, timeout_s: float):
         """Messages of one datagram (possibly none); None on timeout."""
+        if self._backlog:
+            msgs, self._backlog = self._backlog, []
+            return msgs
         sock = self._sock
         sock.settimeout(max(timeout_s, 1e-4))
         try:
@@ -328,7 +334,9 @@ class Link:
         except ConnectionRefusedError:   # ICMP port unreachable: the vehicle is gone for now
             time.sleep(min(timeout_s, 0.05))
             return []
-        return self._mav.parse_buffer(data) or []
+        mav = self._mav
+        mav.buf, mav.buf_index = bytearray(), 0     # each datagram stands alone: no partial frame carries over
+        return mav.parse_buffer(data) or []
 
     def _note(self, m) -> None:
         """Book-keeping for messages that are not what we wait for (heartbeat, STATUSTEXT)."""
@@ -357,11 +365,12 @@ class Link:
             msgs = self._recv(remaining)
             if msgs is None:
                 return None
-            for m in msgs:
+            for i, m in enumerate(msgs):
                 if m.get_msgId() < 0:               # BAD_DATA
                     continue
                 self._note(m)
                 if predicate(m):
+                    self._backlog = msgs[i + 1:]    # e.g. the state batched after a reset's ACK
                     return m
 
     def _await_state(self, stamp: int, timeout_s: float) -> State | None:
@@ -383,6 +392,7 @@ class Link:
                     if p.t_ms > stamp:
                         pos = p
                     elif p.t_ms < stamp:
+                        self.state = None
                         raise VehicleRestarted(f"vehicle at {self.address} restarted: its sim time went back "
                                                f"from {stamp} ms to {p.t_ms} ms")
                 elif mid == _ID_ATTITUDE:

@@ -207,8 +207,8 @@ def main(argv: list[str] | None = None) -> int:
     def interrupted(e: Exception) -> None:
         bar.line(f"agent-train: {e}; episode discarded")
         log.event(agent.env_steps, f"{type(e).__name__}: {e}")
-        if isinstance(e, LinkLost):
-            env.recover(args.link_wait)
+        if isinstance(e, (LinkLost, VehicleRestarted)):
+            env.recover(args.link_wait)      # wait for it; a new vehicle's parameters are read again
 
     recent = collections.deque(maxlen=100)          # (success, return) of recent training episodes
     wall_before = float(progress_state["wall_s"])
@@ -344,7 +344,7 @@ def run_eval(env: SitlEnv, agent: DDPG, starts, task: TaskConfig) -> dict:
                 break
             except INTERRUPTIONS as e:
                 print(f"agent-train: {e}; evaluation restarted", file=sys.stderr)
-                if isinstance(e, LinkLost):
+                if isinstance(e, (LinkLost, VehicleRestarted)):
                     env.recover()
     finally:
         builder.update_stats = saved

@@ -1,0 +1,187 @@
+"""`agent-fly`: fly a pilot over the link without exploration noise and print thesis Table 1.
+
+    agent-fly --udp PORT [--policy PATH] [--pilot ddpg|pd] [--episodes N] [--seed S]
+              [--json PATH] [--plot DIR] [--config FILE]
+
+``--pilot ddpg`` (default) flies a checkpoint written by agent-train (``--policy``; without it the
+shipped default policy, agent/policies/default.pt) with the task settings it was trained on;
+``--pilot pd`` flies the classical PD baseline (agent/pd_pilot.py) through the same episodes, so
+both appear in the same table. Starts are random on the task's sphere, drawn from ``--seed``
+(a stream of their own: neither the training starts nor its held-out evaluation starts).
+A ``--config`` file's ``task:`` section changes the scenario (radius, terminal distance, time
+limit, target) but not what the policy observes.
+
+``--json PATH`` writes exactly: episodes, success_rate, final_distance_m {min, max, mean, std},
+completion_time_s {min, max, mean, std} (successful episodes; null if none), time_over_tmin
+{mean, max}, scenario {radius_m, terminal_distance_m, time_limit_s}.
+``--plot DIR`` writes 3-D trajectory figures like thesis Figs 10–12: ``trajectory-1..3.png``
+(start, target, path of the first three episodes) and ``trajectories.png`` (all of them).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from importlib import resources
+from pathlib import Path
+
+from agent import evaluate
+from agent.ddpg import DDPG, CheckpointError
+from agent.env import SitlEnv
+from agent.link import Link, LinkError
+from agent.task import TaskConfig, load_task_config
+from sitl import config
+from sitl.config import ConfigError
+
+FLY_STREAM = 0xF1E5        # seeds agent-fly's starts apart from training and its held-out starts
+SCENARIO_KEYS = ("radius_m", "terminal_distance_m", "time_limit_s", "target_ned", "start_sampling",
+                 "divergence_after_steps", "divergence_angle_deg")
+
+
+def default_policy_path() -> Path:
+    return Path(str(resources.files("agent") / "policies" / "default.pt"))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="agent-fly", description=__doc__.split("\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--udp", required=True, help="vehicle address: PORT or HOST:PORT (sitl-run --lockstep)")
+    p.add_argument("--policy", help="checkpoint from agent-train (default: the shipped agent/policies/default.pt)")
+    p.add_argument("--pilot", choices=("ddpg", "pd"), default="ddpg", help="ddpg (a policy) or pd (classical baseline)")
+    p.add_argument("--episodes", type=int, default=100, help="episodes to fly (default 100, as thesis Table 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random starts")
+    p.add_argument("--json", metavar="PATH", help="write the summary as JSON")
+    p.add_argument("--plot", metavar="DIR", help="write 3-D trajectory figures (thesis Figs 10-12)")
+    p.add_argument("--config", metavar="FILE", help="YAML with a 'task:' section changing the scenario")
+    return p
+
+
+def load_pilot(args, user: dict | None):
+    """(task config, policy(obs, env), title, observation state or None) for --pilot/--policy."""
+    if args.pilot == "pd":
+        from agent.pd_pilot import PDPilot
+        task = load_task_config(user)
+        return task, None, "PD baseline (agent/pd_pilot.py)", PDPilot
+    path = Path(args.policy) if args.policy else default_policy_path()
+    if not path.exists():
+        raise CheckpointError(f"{path}: policy not found" + ("" if args.policy else
+                              " (no shipped default policy; train one with agent-train, or fly --pilot pd)"))
+    agent, extra = DDPG.from_checkpoint(path)
+    if extra.get("kind") != "quadsitl-policy/1":
+        raise CheckpointError(f"{path}: not a policy written by agent-train (no task/observation settings)")
+    trained = dict(extra["task"])
+    if user and isinstance(user.get("task"), dict):
+        for key, value in user["task"].items():
+            if key not in SCENARIO_KEYS:
+                raise ConfigError(f"task.{key}: cannot change when flying a trained policy "
+                                  f"(scenario keys: {', '.join(SCENARIO_KEYS)})")
+            trained[key] = value
+    task = config.from_dict(TaskConfig, trained, "task")
+    return task, agent, f"DDPG policy {path}", extra.get("observation")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.episodes < 1:
+        print(f"agent-fly: --episodes: must be >= 1, got {args.episodes}", file=sys.stderr)
+        return 2
+    try:
+        user = None
+        if args.config:
+            user = config.read_yaml(args.config)
+            config.check_sections(user, ("task",), args.config)
+        task, agent, title, extra = load_pilot(args, user)
+    except ConfigError as e:
+        print(f"agent-fly: {e}", file=sys.stderr)
+        return 2
+    except CheckpointError as e:
+        print(f"agent-fly: {e}", file=sys.stderr)
+        return 1
+    try:
+        link = Link(args.udp)
+        link.connect()
+        env = SitlEnv(link, task, record_path=bool(args.plot))
+    except (LinkError, ValueError) as e:
+        print(f"agent-fly: {e}", file=sys.stderr)
+        return 1
+    if args.pilot == "pd":
+        pd = extra(env.info_vehicle)
+        policy = lambda obs, e: pd.act(e.state, e.target)     # noqa: E731
+    else:
+        if extra is not None:
+            env.obs_builder.load_state_dict(extra)
+        env.obs_builder.freeze()
+        if env.observation_space.shape[0] != agent.obs_dim:
+            print(f"agent-fly: the policy observes {agent.obs_dim} values, this task gives "
+                  f"{env.observation_space.shape[0]}", file=sys.stderr)
+            return 2
+        policy = lambda obs, e: agent.act(obs, explore=False)   # noqa: E731
+
+    starts = evaluate.heldout_starts(task, args.episodes, args.seed, stream=FLY_STREAM)
+    results = []
+    try:
+        for i, start in enumerate(starts, 1):
+            results.append(evaluate.run_episode(env, policy, start))
+            r = results[-1]
+            print(f"episode {i:3d}: {r.reason:<8} distance {r.final_distance_m:6.3f} m  time {r.t_s:6.2f} s  "
+                  f"T_min {r.T_min_s:5.2f} s", file=sys.stderr, flush=True)
+    except LinkError as e:
+        print(f"agent-fly: {e}", file=sys.stderr)
+        return 1
+    finally:
+        env.close()
+    summary = evaluate.summarize(results, task)
+    print(evaluate.format_table(summary, results, title=f"Pilot: {title}"))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")
+    if args.plot:
+        for path in plot_trajectories(results, task, Path(args.plot)):
+            print(f"wrote {path}")
+    return 0
+
+
+def plot_trajectories(results, task: TaskConfig, out_dir: Path) -> list[Path]:
+    """3-D figures (N, E, altitude = −D) of start, target and path, like thesis Figs 10–12."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tx, ty, tz = task.target_ned
+
+    def draw(ax, episodes):
+        for r in episodes:
+            xs, ys, zs = zip(*r.path)
+            ax.plot(xs, ys, [-z for z in zs], lw=1.2)
+            ax.scatter([r.start[0]], [r.start[1]], [-r.start[2]], color="tab:blue", s=18)
+        ax.scatter([tx], [ty], [-tz], color="tab:red", marker="*", s=120, label="target")
+        ax.set_xlabel("N [m]")
+        ax.set_ylabel("E [m]")
+        ax.set_zlabel("altitude [m]")
+
+    written = []
+    for i, r in enumerate(results[:3], 1):
+        fig = plt.figure(figsize=(6, 5))
+        ax = fig.add_subplot(projection="3d")
+        draw(ax, [r])
+        ax.set_title(f"Episode {i}: {r.reason}, {r.t_s:.2f} s (T_min {r.T_min_s:.2f} s), "
+                     f"final distance {r.final_distance_m:.2f} m", fontsize=9)
+        ax.legend(["path", "start", "target"], loc="upper left", fontsize=8)
+        path = out_dir / f"trajectory-{i}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    draw(ax, results)
+    ax.set_title(f"{len(results)} episodes: start (blue), target (red star), path", fontsize=9)
+    path = out_dir / "trajectories.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    written.append(path)
+    return written
+
+
+if __name__ == "__main__":
+    sys.exit(main())

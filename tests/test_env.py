@@ -1,0 +1,109 @@
+"""SitlEnv over a real `sitl-run --lockstep`: spaces, starts on the sphere, the four outcomes, T_min."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from agent.env import SitlEnv
+from agent.link import Link
+from agent.task import load_task_config
+from agent.tmin import t_min
+
+DT = 0.02
+
+
+@pytest.fixture(scope="module")
+def link(sitl_module):
+    vehicle = sitl_module("--lockstep", "--no-record")
+    lk = Link(vehicle.port, reply_timeout_s=0.2)
+    lk.connect()
+    yield lk
+    lk.close()
+
+
+def make_env(link, **task):
+    return SitlEnv(link, dataclasses.replace(load_task_config(), **task), compute_t_min=False)
+
+
+def test_spaces_and_random_starts_on_the_sphere(link):
+    env = make_env(link)
+    assert env.action_space.shape == (3,) and env.action_space.low.min() == -1 and env.action_space.high.max() == 1
+    obs, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs) and obs.dtype == np.float32
+    starts = []
+    for _ in range(5):
+        env.reset()
+        starts.append(env.start)
+        # the vehicle really is there (float32 on the wire), at rest
+        assert math.dist(env.state.position, env.target) == pytest.approx(10.0, abs=1e-4)
+        assert env.state.velocity == (0.0, 0.0, 0.0)
+    assert len({tuple(s) for s in starts}) == 5
+    env.reset(seed=3)
+    first = env.start
+    env.reset(seed=3)
+    assert np.array_equal(first, env.start)         # seeded: reproducible starts
+
+
+def test_hover_step_info_and_timeout_truncation(link):
+    env = make_env(link, time_limit_s=0.5)
+    env.reset(options={"start": (0.0, 10.0, -30.0)})
+    for i in range(1, 26):
+        obs, r, terminated, truncated, info = env.step(np.zeros(3))
+        assert info["t"] == pytest.approx(i * DT) and info["steps"] == i
+        assert info["distance"] == pytest.approx(10.0, abs=1e-4)      # hover holds still
+        if i < 25:
+            assert not (terminated or truncated) and info["reason"] is None
+    assert truncated and not terminated and info["reason"] == "timeout" and not info["success"]
+
+
+def test_descending_onto_the_target_is_a_success(link):
+    env = make_env(link, radius_m=1.0, terminal_distance_m=0.5)
+    env.reset(options={"start": (0.0, 0.0, -31.0)})                   # 1 m above the target
+    for _ in range(100):
+        obs, r, terminated, truncated, info = env.step(np.array([-1.0, 0.0, 0.0]))
+        if terminated or truncated:
+            break
+    assert terminated and info["reason"] == "success" and info["success"]
+    assert 0.4 <= info["distance"] <= 0.5          # a step at most 3 m/s x 0.02 s inside the sphere
+    # falling from rest at a = g - T_min/m: 0.5 m takes sqrt(2 * 0.5 / a) (before the 3 m/s limit)
+    a = link.info.g_mps2 - link.info.T_min_N / link.info.mass_kg
+    assert info["t"] == pytest.approx(math.sqrt(1.0 / a), abs=DT)
+
+
+def test_flying_away_diverges_after_50_steps(link):
+    env = make_env(link)
+    env.reset(options={"start": (0.0, 0.0, -20.0)})                   # below the target
+    n = 0
+    while True:
+        n += 1
+        obs, r, terminated, truncated, info = env.step(np.array([-1.0, 0.0, 0.0]))   # sink away from it
+        if terminated or truncated:
+            break
+    assert terminated and info["reason"] == "diverged" and n == 50
+
+
+def test_hitting_the_ground_is_a_crash(link):
+    env = make_env(link, target_ned=(0.0, 0.0, -12.0))
+    env.reset(options={"start": (0.0, 0.0, -2.0)})                    # 2 m up, falling at up to 3 m/s
+    for _ in range(49):
+        obs, r, terminated, truncated, info = env.step(np.array([-1.0, 0.0, 0.0]))
+        if terminated or truncated:
+            break
+    assert terminated and info["reason"] == "crash" and env.state.z == 0.0
+
+
+def test_t_min_uses_the_vehicle_parameters_read_over_the_link(link):
+    env = SitlEnv(link, load_task_config())
+    _, info = env.reset(options={"start": (10.0, 0.0, -30.0)})
+    v = link.info
+    # to the nearest point of the success sphere: 9.5 m north of the start, level
+    expected = t_min((10.0, 0.0, -30.0), (0.5, 0.0, -30.0), v.k, v.g_mps2,
+                     (v.v_max_x_mps, v.v_max_y_mps, v.v_max_z_mps))
+    assert info["T_min"] == pytest.approx(expected)
+    # level flight, 9.5 m: between the unlimited closed form sqrt(2 d / A), A = g sqrt(k^2 - 1), and
+    # accelerate-at-A-then-cruise at the 12 m/s north limit (a feasible plan, so an upper bound)
+    A, d, vx = v.g_mps2 * math.sqrt(v.k ** 2 - 1), 9.5, v.v_max_x_mps
+    assert math.sqrt(2 * d / A) < expected <= vx / A + (d - vx ** 2 / (2 * A)) / vx + 1e-3
