@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import collections
 import select
+import signal
 import socket
 import struct
 import sys
@@ -318,6 +319,10 @@ def main(argv: list[str] | None = None) -> int:
     dests = ", ".join([f"{h}:{p}" for h, p in outs] + ([f"peers of {args.bind}:{args.serve}"] if args.serve else []))
     say(f"{len(segment)} datagrams to {peer or '(unnamed)'} over {span:.2f} s of log time, "
         f"at {args.speed:g}x -> {dests}")
+    # Ctrl-C, kill -INT and kill (TERM) all stop cleanly, also when started in the background
+    # (where a shell leaves SIGINT ignored)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         replay(segment, sender, args.speed, args.loop, say)
     except KeyboardInterrupt:

@@ -298,7 +298,9 @@ def main(argv: list[str] | None = None) -> int:
     else:
         mode = "screen" if sys.stdout.isatty() and not args.plain else "plain"
         duration = args.duration
-    # SIGTERM leaves like Ctrl-C: restore the terminal, close the socket
+    # SIGTERM and SIGINT (also when a shell started us in the background with SIGINT ignored)
+    # leave like Ctrl-C: restore the terminal, close the socket
+    signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         return run(link, source, mode, args.interval, duration)
