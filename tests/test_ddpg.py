@@ -1,0 +1,271 @@
+"""DDPG pieces (agent/ddpg.py) checked against their definitions (thesis §2.5, Lillicrap et al.)."""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from agent.ddpg import (DDPG, Actor, CheckpointError, Critic, DDPGConfig, GaussianNoise, OUNoise,
+                        ReplayBuffer, load_preset, soft_update, td_target)
+from sitl.config import ConfigError
+
+SMALL = dataclasses.replace(DDPGConfig(), actor_hidden=(32, 32), critic_hidden=(32, 32), replay_size=2000,
+                            batch_size=16)
+
+
+def fill(agent, n, seed=0):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        o = rng.standard_normal(agent.obs_dim).astype(np.float32)
+        a = rng.uniform(-1, 1, agent.act_dim)
+        agent.observe(o, a, float(rng.standard_normal()), rng.standard_normal(agent.obs_dim).astype(np.float32),
+                      bool(rng.random() < 0.1))
+
+
+# --- presets and config ------------------------------------------------------------------------
+def test_thesis_preset_is_lillicrap_as_the_thesis_lists_it():
+    c = load_preset("thesis")
+    assert (c.actor_hidden, c.critic_hidden) == ((400, 300), (400, 300))
+    assert (c.actor_lr, c.critic_lr, c.gamma, c.tau, c.batch_size, c.replay_size) == (1e-4, 1e-3, 0.99, 0.001, 64, 10 ** 6)
+    assert (c.noise, c.ou_theta, c.noise_sigma, c.ou_mu, c.update_every, c.gradient_steps) == ("ou", 0.15, 0.2, 0.0, 1, 1)
+    assert c == DDPGConfig()          # the dataclass defaults are the thesis preset
+
+
+def test_presets_load_override_and_reject_bad_keys(tmp_path):
+    assert load_preset("fast").batch_size == 256
+    assert load_preset("fast", {"agent": {"batch_size": 128}}).batch_size == 128
+    with pytest.raises(ConfigError, match="unknown"):
+        load_preset("nope")
+    with pytest.raises(ConfigError, match="agent.tau"):
+        load_preset("thesis", {"agent": {"tau": 0.0}})
+    with pytest.raises(ConfigError, match="agent.critic_hidden"):
+        load_preset("thesis", {"agent": {"critic_hidden": [64]}})
+    with pytest.raises(ConfigError, match="agent.learning_rate: unknown key"):
+        load_preset("thesis", {"agent": {"learning_rate": 1e-3}})
+    p = tmp_path / "mine.yaml"
+    p.write_text("agent:\n  actor_hidden: [8, 8]\n  critic_hidden: [8, 8]\n")
+    c = load_preset(p)
+    assert c.actor_hidden == (8, 8) and c.gamma == 0.99
+
+
+# --- networks ----------------------------------------------------------------------------------
+def test_thesis_initialisation_ranges_and_action_at_second_layer():
+    gen = torch.Generator().manual_seed(0)
+    actor, critic = Actor(15, 3, (400, 300), gen), Critic(15, 3, (400, 300), gen)
+    for net in (actor, critic):
+        for layer in net.hidden:
+            b = 1.0 / math.sqrt(layer.in_features)               # U(±1/√f), f = fan-in
+            for p in (layer.weight, layer.bias):
+                assert p.abs().max() <= b and p.abs().max() > 0.95 * b    # inside, and filling, the range
+        for p in (net.out.weight, net.out.bias):                  # final layer U(±3e-3)
+            assert p.abs().max() <= 3e-3
+        assert net.out.weight.abs().max() > 0.95 * 3e-3
+    # The critic sees the observation first; the action joins at the second hidden layer.
+    assert critic.hidden[0].in_features == 15 and critic.hidden[0].out_features == 400
+    assert critic.hidden[1].in_features == 400 + 3 and critic.hidden[1].out_features == 300
+    assert actor.hidden[0].in_features == 15 and actor.out.out_features == 3
+    obs, act = torch.zeros(7, 15), torch.zeros(7, 3)
+    assert critic(obs, act).shape == (7,)
+    a = actor(torch.randn(7, 15) * 100)
+    assert a.shape == (7, 3) and a.abs().max() <= 1.0
+    # Initial outputs near zero (why the final layers are tiny).
+    assert critic(torch.randn(50, 15), torch.rand(50, 3) * 2 - 1).abs().max() < 0.1
+
+
+# --- update formulas ---------------------------------------------------------------------------
+def test_td_target_hand_computed_with_terminal_masking():
+    r, done, q_next = np.array([1.0, 2.0, -1.0]), np.array([0.0, 1.0, 0.0]), np.array([10.0, 10.0, 4.0])
+    # y = r + γ(1 − done)Q': 1 + 0.9*10 = 10; terminated: 2; truncated/ongoing: -1 + 0.9*4 = 2.6
+    np.testing.assert_allclose(td_target(r, done, q_next, 0.9), [10.0, 2.0, 2.6])
+    y = td_target(torch.tensor([1.0]), torch.tensor([0.0]), torch.tensor([3.0]), 0.5)
+    assert y.item() == pytest.approx(2.5)
+
+
+def test_soft_update_is_eq_2_34_exactly():
+    src, tgt = torch.nn.Linear(2, 2), torch.nn.Linear(2, 2)
+    with torch.no_grad():
+        src.weight.fill_(1.0), src.bias.fill_(-2.0)
+        tgt.weight.copy_(torch.tensor([[0.0, 4.0], [2.0, -4.0]])), tgt.bias.fill_(8.0)
+    soft_update(tgt, src, 0.25)
+    # θ' ← τθ + (1 − τ)θ' = 0.25 * 1 + 0.75 * [[0, 4], [2, -4]]
+    torch.testing.assert_close(tgt.weight, torch.tensor([[0.25, 3.25], [1.75, -2.75]]))
+    torch.testing.assert_close(tgt.bias, torch.tensor([-0.5 + 6.0, -0.5 + 6.0]))
+    torch.testing.assert_close(src.weight, torch.ones(2, 2))      # the source is untouched
+
+
+# --- replay ------------------------------------------------------------------------------------
+def test_replay_ring_overwrites_oldest_and_samples_only_valid_rows():
+    buf = ReplayBuffer(obs_dim=2, act_dim=1, capacity=5)
+    for i in range(7):
+        buf.add([i, i], [i], float(i), [i + 1, i + 1], i == 6)
+    assert len(buf) == 5 and buf.ptr == 2
+    assert buf.rew.tolist() == [5.0, 6.0, 2.0, 3.0, 4.0]          # rows 0, 1 overwritten by transitions 5, 6
+    assert buf.done.tolist() == [0.0, 1.0, 0.0, 0.0, 0.0]
+    assert buf.next_obs[1].tolist() == [7.0, 7.0]
+    part = ReplayBuffer(obs_dim=2, act_dim=1, capacity=100)
+    for i in range(3):
+        part.add([i, i], [i], float(i), [i, i], False)
+    obs, act, rew, next_obs, done = part.sample(1000, np.random.default_rng(0))
+    assert obs.shape == (1000, 2) and act.shape == (1000, 1) and rew.shape == (1000,)
+    assert set(rew.tolist()) == {0.0, 1.0, 2.0}                  # never an unwritten (zero-padded) row beyond
+    assert np.all(obs[:, 0] == rew)
+    with pytest.raises(ValueError):
+        ReplayBuffer(2, 1, 4).sample(1, np.random.default_rng(0))
+
+
+# --- noise -------------------------------------------------------------------------------------
+@pytest.mark.parametrize("dt", [1.0, 0.5])
+def test_ou_noise_stationary_statistics_match_eq_2_37(dt):
+    theta, sigma, mu = 0.15, 0.2, 0.0
+    ou = OUNoise(4, np.random.default_rng(1), theta, sigma, mu, dt)
+    xs = np.array([ou() for _ in range(60_000)])[2000:]            # drop the start-up transient
+    a = 1.0 - theta * dt                                          # AR(1): x' = a x + σ√dt ε
+    var = sigma ** 2 * dt / (1.0 - a ** 2)                        # = σ²/(2θ − θ²dt)
+    assert var == pytest.approx(sigma ** 2 / (2 * theta - theta ** 2 * dt))
+    if dt == 1.0:
+        assert math.sqrt(var) == pytest.approx(0.380, abs=1e-3)  # notes §4: std 0.38 at dt = 1
+    assert np.abs(xs.mean(axis=0)).max() < 0.05
+    assert xs.var(axis=0) == pytest.approx([var] * 4, rel=0.08)
+    lag1 = [np.corrcoef(xs[:-1, i], xs[1:, i])[0, 1] for i in range(4)]
+    assert lag1 == pytest.approx([a] * 4, abs=0.01)
+    ou.reset()
+    assert np.all(ou.x == mu)
+
+
+def test_gaussian_noise_is_uncorrelated_with_sigma():
+    gn = GaussianNoise(3, np.random.default_rng(2), sigma=0.3)
+    xs = np.array([gn() for _ in range(40_000)])
+    assert xs.std(axis=0) == pytest.approx([0.3] * 3, rel=0.03)
+    assert abs(np.corrcoef(xs[:-1, 0], xs[1:, 0])[0, 1]) < 0.02
+
+
+# --- agent: acting, schedule, exploration ------------------------------------------------------
+def test_act_is_bounded_deterministic_without_noise_and_noisy_with_it():
+    agent = DDPG(6, 3, SMALL, seed=0)
+    obs = np.ones(6, dtype=np.float32)
+    greedy = agent.act(obs, explore=False)
+    assert greedy.shape == (3,) and np.all(np.abs(greedy) <= 1)
+    np.testing.assert_array_equal(agent.act(obs, explore=False), greedy)
+    noisy = agent.act(obs, explore=True)
+    assert np.all(np.abs(noisy) <= 1) and not np.allclose(noisy, greedy)
+    agent.set_exploration(False)
+    np.testing.assert_array_equal(agent.act(obs, explore=True), greedy)
+
+
+def test_schedule_warmup_update_every_gradient_steps_and_noise_off():
+    cfg = dataclasses.replace(SMALL, warmup_steps=10, update_every=3, gradient_steps=2, noise_off_after_steps=40,
+                              batch_size=4)
+    agent = DDPG(4, 2, cfg, seed=0)
+    obs = np.zeros(4, dtype=np.float32)
+    warm = [agent.act(obs) for _ in range(5)]
+    greedy = agent.act(obs, explore=False)
+    assert all(not np.allclose(w, greedy) for w in warm) and np.ptp(np.array(warm)[:, 0]) > 0.2   # uniform random
+    results = []
+    for _ in range(30):
+        agent.observe(obs, agent.act(obs), 0.0, obs, False)
+        results.append(agent.maybe_update())
+    # steps 1..10 warm-up: nothing; then every 3rd step (12, 15, ..., 30) does 2 updates
+    ran = [i + 1 for i, r in enumerate(results) if r is not None]
+    assert ran == [12, 15, 18, 21, 24, 27, 30] and agent.updates == 14
+    assert set(results[11]) == {"critic_loss", "actor_loss", "q_mean"}
+    fill(agent, 10)
+    assert agent.env_steps == 40 and not agent.noise_active
+    np.testing.assert_array_equal(agent.act(obs, explore=True), agent.act(obs, explore=False))
+
+
+def test_noise_sigma_decays_linearly():
+    cfg = dataclasses.replace(SMALL, noise="gaussian", noise_sigma=0.4, noise_sigma_final=0.1, noise_decay_steps=100)
+    agent = DDPG(3, 1, cfg, seed=0)
+    assert agent.current_sigma == pytest.approx(0.4)
+    fill(agent, 50)
+    assert agent.current_sigma == pytest.approx(0.25)
+    fill(agent, 100)
+    assert agent.current_sigma == pytest.approx(0.1)
+
+
+# --- learning ----------------------------------------------------------------------------------
+def test_updates_reduce_critic_loss_and_improve_the_policy_on_a_synthetic_bandit():
+    # One-step task: reward −‖a − a*(s)‖² with a*(s) = 0.5 tanh(s[:2]), every transition terminal,
+    # so Q(s, a) must learn the reward itself and μ(s) must move to a*(s).
+    cfg = dataclasses.replace(SMALL, actor_hidden=(64, 64), critic_hidden=(64, 64), batch_size=64,
+                              actor_lr=1e-3, critic_lr=3e-3, tau=0.01)
+    agent = DDPG(4, 2, cfg, seed=3)
+    rng = np.random.default_rng(0)
+    best = lambda s: 0.5 * np.tanh(s[..., :2])
+    for _ in range(1000):
+        s = rng.standard_normal(4).astype(np.float32)
+        a = rng.uniform(-1, 1, 2)
+        agent.observe(s, a, -float(np.sum((a - best(s)) ** 2)), s, True)
+    test_s = rng.standard_normal((200, 4)).astype(np.float32)
+    err = lambda: float(np.mean([np.sum((agent.act(s, explore=False) - best(s)) ** 2) for s in test_s]))
+    err0 = err()
+    losses = [agent.update()["critic_loss"] for _ in range(400)]
+    assert np.mean(losses[-40:]) < 0.2 * np.mean(losses[:10])
+    assert err() < 0.5 * err0
+
+
+def test_same_seed_same_agent_different_seed_different():
+    def run(seed):
+        agent = DDPG(5, 2, SMALL, seed=seed)
+        fill(agent, 100)
+        for _ in range(20):
+            agent.update()
+        obs = np.linspace(-1, 1, 5).astype(np.float32)
+        return agent.act(obs, explore=True), agent.actor.out.weight.detach().clone()
+    (a1, w1), (a2, w2), (a3, w3) = run(7), run(7), run(8)
+    np.testing.assert_array_equal(a1, a2)
+    assert torch.equal(w1, w2)
+    assert not np.allclose(a1, a3) and not torch.equal(w1, w3)
+
+
+# --- checkpoints -------------------------------------------------------------------------------
+def test_checkpoint_round_trip_resumes_exactly(tmp_path):
+    agent = DDPG(5, 2, SMALL, seed=1)
+    fill(agent, 200)
+    for _ in range(10):
+        agent.update()
+    obs = np.full(5, 0.3, dtype=np.float32)
+    agent.act(obs)                                               # move the OU state away from μ
+    path = tmp_path / "ck" / "agent.pt"
+    agent.save(path, include_replay=True, extra={"note": "hello", "obs": {"obs_dim": 5}})
+    assert path.exists() and list(path.parent.iterdir()) == [path]    # no temp file left behind
+    clone = DDPG(5, 2, SMALL, seed=99)
+    assert clone.load(path) == {"note": "hello", "obs": {"obs_dim": 5}}
+    assert (clone.env_steps, clone.updates, len(clone.replay)) == (200, 10, 200)
+    for name in ("actor", "critic", "actor_target", "critic_target"):
+        for p, q in zip(getattr(agent, name).parameters(), getattr(clone, name).parameters()):
+            assert torch.equal(p, q)
+    # Same noise state and RNGs: the next noisy action and the next update agree exactly.
+    np.testing.assert_array_equal(agent.act(obs), clone.act(obs))
+    assert agent.update() == clone.update()
+    built, extra = DDPG.from_checkpoint(path)
+    assert built.cfg == SMALL and extra["note"] == "hello"
+    # Without the replay buffer: weights resume, the buffer starts empty.
+    agent.save(path)
+    light = DDPG(5, 2, SMALL, seed=0)
+    light.load(path)
+    assert len(light.replay) == 0 and light.updates == 11
+
+
+def test_damaged_and_incompatible_checkpoints_raise_checkpoint_error_naming_the_file(tmp_path):
+    agent = DDPG(5, 2, SMALL, seed=1)
+    good = tmp_path / "good.pt"
+    agent.save(good)
+    data = good.read_bytes()
+    truncated, garbage = tmp_path / "truncated.pt", tmp_path / "garbage.pt"
+    truncated.write_bytes(data[: len(data) // 2])
+    garbage.write_bytes(b"not a checkpoint at all" * 10)
+    for bad in (truncated, garbage, tmp_path / "missing.pt"):
+        with pytest.raises(CheckpointError, match=bad.name):
+            DDPG(5, 2, SMALL, seed=1).load(bad)
+    with pytest.raises(CheckpointError, match="obs_dim 5 in the file, 6 expected"):
+        DDPG(6, 2, SMALL).load(good)
+    with pytest.raises(CheckpointError, match="act_dim"):
+        DDPG(5, 3, SMALL).load(good)
+    with pytest.raises(CheckpointError, match="actor_hidden"):
+        DDPG(5, 2, dataclasses.replace(SMALL, actor_hidden=(16, 16))).load(good)
+    other = tmp_path / "other.pt"
+    torch.save({"weights": torch.zeros(3)}, other)
+    with pytest.raises(CheckpointError, match="other.pt: not a DDPG checkpoint"):
+        DDPG(5, 2, SMALL).load(other)
