@@ -528,8 +528,15 @@ class Endpoint:
 
     # -- commands ------------------------------------------------------------------------------
 
-    def _ack(self, ib: wire.Inbound, peer: Peer, result: wire.Result, extra=()) -> None:
-        self._send(peer, [peer.enc.command_ack(ib.request.command, result, (ib.sysid, ib.compid)), *extra])
+    def _ack(self, ib: wire.Inbound, peer: Peer, result: wire.Result, then: Callable[[], list] | None = None) -> None:
+        """COMMAND_ACK to the sender, then (same datagram) the frames ``then()`` builds.
+
+        Frames are built in sending order, so sequence numbers and signing timestamps grow.
+        """
+        frames = [peer.enc.command_ack(ib.request.command, result, (ib.sysid, ib.compid))]
+        if then is not None:
+            frames += then()
+        self._send(peer, frames)
 
     def _on_reset(self, ib: wire.Inbound, peer: Peer) -> None:
         req = ib.request
@@ -559,7 +566,7 @@ class Endpoint:
             self.flights.target_ned = tuple(req.target_ned)
             if self.rec is not None:
                 self.rec.target(v.sim_time_us, self.flights.target_ned)
-        self._ack(ib, peer, wire.Result.ACCEPTED, self._state_frames(peer.enc))   # first: ACK, new state
+        self._ack(ib, peer, wire.Result.ACCEPTED, lambda: self._state_frames(peer.enc))   # first: ACK, new state
         if ended is not None:
             self._say(wire.Severity.INFO, ended)
         self._flight_start()
@@ -607,21 +614,20 @@ class Endpoint:
         name = wire.message_name(req.message_id) if req.message_id >= 0 else None
         iv = peer.streams.interval(name) if name else None
         self._ack(ib, peer, wire.Result.ACCEPTED,
-                  [peer.enc.message_interval(req.message_id, 0 if iv is None else iv)])
+                  lambda: [peer.enc.message_interval(req.message_id, 0 if iv is None else iv)])
 
     def _on_request_message(self, ib: wire.Inbound, peer: Peer) -> None:
         mid = ib.request.message_id
         enc = peer.enc
         if mid == wire.message_id("AUTOPILOT_VERSION"):
-            frame = enc.autopilot_version(self._sw_version, self._uid)
-        else:
-            name = wire.message_name(mid) if mid >= 0 else None
-            make = self._stream_frames.get(name) if name else None
-            if make is None:
-                self._ack(ib, peer, wire.Result.UNSUPPORTED)
-                return
-            frame = make(enc, self.vehicle.sim_time_us, self._state())
-        self._ack(ib, peer, wire.Result.ACCEPTED, [frame])
+            self._ack(ib, peer, wire.Result.ACCEPTED, lambda: [enc.autopilot_version(self._sw_version, self._uid)])
+            return
+        name = wire.message_name(mid) if mid >= 0 else None
+        make = self._stream_frames.get(name) if name else None
+        if make is None:
+            self._ack(ib, peer, wire.Result.UNSUPPORTED)
+            return
+        self._ack(ib, peer, wire.Result.ACCEPTED, lambda: [make(enc, self.vehicle.sim_time_us, self._state())])
 
     def _on_other_command(self, ib: wire.Inbound, peer: Peer) -> None:
         self._ack(ib, peer, wire.Result.UNSUPPORTED)
