@@ -1,0 +1,82 @@
+"""Reward models (agent/rewards.py) against the thesis's formulas (§3.3.3) and hand-computed values."""
+import math
+
+import pytest
+
+from agent.rewards import angle_reward, reward
+from agent.task import TaskConfig
+
+CFG = TaskConfig()            # the shipped values: success C 500, failure C 10, model 1 step at 90°
+DT = 0.02
+
+
+@pytest.mark.parametrize("angle, expected", [(0.0, 1.0), (45.0, 1.0), (89.999, 1.0), (90.0, -1.0), (135.0, -1.0),
+                                             (180.0, -1.0)])
+def test_model1_step_function(angle, expected):
+    assert reward("model1", CFG, 10.0, 9.9, angle, 5, DT, None) == expected
+
+
+def test_model1_staircase_is_configurable():
+    cfg = TaskConfig(model1_step_edges_deg=(30.0, 90.0), model1_step_values=(1.0, 0.5, -1.0))
+    assert [angle_reward("model1", cfg, a) for a in (0.0, 29.9, 30.0, 89.9, 90.0, 170.0)] == [1.0, 1.0, 0.5, 0.5, -1.0, -1.0]
+
+
+@pytest.mark.parametrize("angle, expected", [(0.0, 1.0), (45.0, 0.5), (90.0, 0.0), (135.0, -0.5), (180.0, -1.0)])
+def test_model2_linear(angle, expected):
+    assert reward("model2", CFG, 10.0, 9.9, angle, 5, DT, None) == pytest.approx(expected)
+
+
+def test_model3_tangent_in_degrees_reproduces_figure_7():
+    # Algorithm 4: 0.0888 tan(-0.9436 angle + 84.923797313630573), the tangent's argument in degrees.
+    f = lambda a: reward("model3", CFG, 10.0, 9.9, a, 5, DT, None)
+    assert f(0.0) == pytest.approx(0.0888 * math.tan(math.radians(84.923797313630573)), rel=1e-12)
+    assert f(0.0) == pytest.approx(1.0, abs=5e-4)            # ≈ +1 straight at the target
+    assert f(90.0) == pytest.approx(0.0, abs=1e-6)           # zero crossing at 90°
+    assert f(180.0) == pytest.approx(-1.0, abs=5e-4)         # ≈ −1 straight away
+    assert f(30.0) == pytest.approx(0.0888 * math.tan(math.radians(-0.9436 * 30 + 84.923797313630573)))
+    # rises steeply toward 0° (Figure 7's purpose): the last 10° gain more than 30°..60° does
+    assert f(0.0) - f(10.0) > f(30.0) - f(60.0) > 0
+    samples = [f(a) for a in range(0, 181)]
+    assert all(x > y for x, y in zip(samples, samples[1:]))   # monotone, no pole inside [0°, 180°]
+
+
+@pytest.mark.parametrize("model", ["model1", "model2"])
+def test_models_1_2_terminal_rewards(model):
+    # success: C / (n_steps dt) = 500 / (250 * 0.02 s) = 100; failure: -10 per metre of final distance
+    assert reward(model, CFG, 0.6, 0.45, 10.0, 250, DT, "success") == pytest.approx(100.0)
+    for reason in ("timeout", "diverged", "crash"):
+        assert reward(model, CFG, 3.0, 3.2, 10.0, 250, DT, reason) == pytest.approx(-32.0)
+
+
+def test_model3_terminal_rewards():
+    assert reward("model3", CFG, 0.6, 0.45, 10.0, 250, DT, "success") == 500.0
+    assert reward("model3", CFG, 0.6, 0.45, 10.0, 999, DT, "success") == 500.0   # constant, not ∝ 1/time
+    assert reward("model3", CFG, 7.0, 7.5, 10.0, 250, DT, "diverged") == pytest.approx(-75.0)
+
+
+def test_progress_model_hand_computed():
+    cfg = TaskConfig(reward_model="progress", smoothness_gain=0.5)
+    # gain (d_prev − d)/r − c dt − k |Δa|²: 10 (9.0 − 8.8)/10 − 1 * 0.02 − 0.5 * (0.2² + 0.1²) = 0.2 − 0.02 − 0.025
+    r = reward("progress", cfg, 9.0, 8.8, 170.0, 3, DT, None, action=(0.5, 0.1, 0.0), prev_action=(0.3, 0.0, 0.0))
+    assert r == pytest.approx(0.155)
+    assert reward("progress", cfg, 0.6, 0.4, 0.0, 3, DT, "success") == pytest.approx(0.2 - 0.02 + 10.0)
+    assert reward("progress", cfg, 3.0, 3.0, 0.0, 3, DT, "crash") == pytest.approx(-0.02 - 10.0)
+    assert reward("progress", cfg, 3.0, 3.0, 0.0, 3, DT, "diverged") == pytest.approx(-0.02 - 10.0)
+    assert reward("progress", cfg, 3.0, 3.0, 0.0, 3, DT, "timeout") == pytest.approx(-0.02)   # truncation: no penalty
+    assert reward("progress", cfg, 9.0, 8.8, 0.0, 3, DT, None) == pytest.approx(0.18)        # no previous action
+
+
+def test_progress_return_telescopes_so_faster_is_better():
+    # Same path, covered in fewer steps: the progress sums to gain (d0 − dT)/r either way; time costs.
+    def episode_return(n):
+        ds = [10.0 - 9.5 * i / n for i in range(n + 1)]
+        return sum(reward("progress", CFG, ds[i], ds[i + 1], 0.0, i + 1, DT, "success" if i == n - 1 else None)
+                   for i in range(n))
+    fast, slow = episode_return(100), episode_return(700)
+    assert fast == pytest.approx(10.0 * 9.5 / 10.0 - 100 * DT + 10.0)
+    assert fast > slow
+
+
+def test_unknown_model_is_an_error():
+    with pytest.raises(ValueError, match="unknown reward model"):
+        reward("model4", CFG, 1.0, 1.0, 0.0, 1, DT, None)

@@ -1,0 +1,119 @@
+"""Task rules (agent/task.py: eq 3.1, §3.1) and the observation (agent/observation.py, §3.3.4)."""
+import math
+
+import numpy as np
+import pytest
+
+from agent.observation import ObservationBuilder, RunningNorm
+from agent.task import TaskConfig, advance_angle_deg, load_task_config, sample_start, terminal
+from sitl.config import ConfigError
+
+CFG = TaskConfig()
+
+
+def test_shipped_yaml_matches_the_dataclass_and_design_defaults():
+    cfg = load_task_config()
+    assert cfg == TaskConfig()
+    assert (cfg.radius_m, cfg.terminal_distance_m, cfg.time_limit_s) == (10.0, 0.5, 30.0)   # DESIGN §5
+    assert cfg.target_ned[2] < -cfg.radius_m
+
+
+@pytest.mark.parametrize("override, key", [({"target_ned": [0, 0, -9.0]}, "task.target_ned"),
+                                           ({"terminal_distance_m": 12.0}, "task.terminal_distance_m"),
+                                           ({"model1_step_values": [1.0]}, "task.model1_step_values"),
+                                           ({"reward_model": "model9"}, "task.reward_model"),
+                                           ({"radius": 3.0}, "task.radius: unknown key")])
+def test_bad_task_values_name_the_key(override, key):
+    with pytest.raises(ConfigError, match=key):
+        load_task_config({"task": override})
+
+
+def test_sample_start_on_the_sphere_thesis_clusters_at_the_poles_uniform_does_not():
+    rng = np.random.default_rng(0)
+    target = np.array(CFG.target_ned)
+    for mode in ("thesis", "uniform"):
+        starts = np.array([sample_start(rng, target, 10.0, mode) for _ in range(20_000)])
+        assert np.allclose(np.linalg.norm(starts - target, axis=1), 10.0)
+        cos_phi = (starts[:, 2] - target[2]) / 10.0              # eq 3.1: z0 = r cos φ (NED, down)
+        polar = np.mean(np.abs(cos_phi) > 0.9)
+        # thesis: φ ~ U(0, π): P(|cos φ| > 0.9) = 2 acos(0.9)/π = 0.287; uniform on the sphere: 0.1
+        expected = 2 * math.acos(0.9) / math.pi if mode == "thesis" else 0.1
+        assert polar == pytest.approx(expected, abs=0.015)
+        assert abs(np.mean(cos_phi)) < 0.02 and np.all(starts[:, 2] < 0)   # all above the ground
+    with pytest.raises(ValueError):
+        sample_start(rng, target, 10.0, "gaussian")
+
+
+def test_advance_angle():
+    pos, target = np.array([0.0, 0.0, -20.0]), np.array([10.0, 0.0, -20.0])
+    assert advance_angle_deg([3.0, 0.0, 0.0], pos, target) == pytest.approx(0.0)
+    assert advance_angle_deg([-3.0, 0.0, 0.0], pos, target) == pytest.approx(180.0)
+    assert advance_angle_deg([0.0, 0.0, 1.0], pos, target) == pytest.approx(90.0)
+    assert advance_angle_deg([1.0, 1.0, 0.0], pos, target) == pytest.approx(45.0)
+    assert advance_angle_deg([0.0, 0.0, 0.0], pos, target) == 90.0          # at rest: defined as 90°
+    assert advance_angle_deg([1.0, 0.0, 0.0], target, target) == 0.0        # at the target
+
+
+def test_terminal_rules_of_section_3_1():
+    assert terminal(10, 0.2, 0.49, 120.0, False, CFG) == (True, False, "success")
+    assert terminal(10, 0.2, 5.0, 120.0, False, CFG) == (False, False, None)        # before step 50: no divergence
+    assert terminal(50, 1.0, 5.0, 90.0, False, CFG) == (False, False, None)         # 90° is not "more than 90°"
+    assert terminal(50, 1.0, 5.0, 90.5, False, CFG) == (True, False, "diverged")
+    assert terminal(1500, 30.0, 5.0, 10.0, False, CFG) == (False, True, "timeout")  # truncated, not terminated
+    assert terminal(1500, 29.999999999, 5.0, 10.0, False, CFG) == (False, True, "timeout")   # float-summed clock
+    assert terminal(1499, 29.98, 5.0, 10.0, False, CFG) == (False, False, None)
+    assert terminal(3, 0.06, 5.0, 10.0, True, CFG) == (True, False, "crash")
+    assert terminal(3, 0.06, 0.1, 10.0, True, CFG) == (True, False, "crash")        # a crash is a crash
+    assert terminal(1500, 30.0, 0.3, 10.0, False, CFG) == (True, False, "success")  # success beats the clock
+
+
+def test_observation_layout_and_scaling():
+    pos, vel, euler, rates = [3.0, -6.0, -27.0], [6.0, 0.0, -12.0], [0.1, -0.2, 3.0], [5.0, 0.0, -10.0]
+    target = CFG.target_ned
+    ob = ObservationBuilder(CFG)                                 # scale11, sincos
+    o = ob.build(pos, vel, euler, rates, target)
+    assert ob.obs_dim == 15 and o.shape == (15,) and o.dtype == np.float32
+    expected = [3 / 15, -6 / 15, 3 / 15, 0.5, 0.0, -1.0, math.sin(0.1), math.cos(0.1), math.sin(-0.2), math.cos(-0.2),
+                math.sin(3.0), math.cos(3.0), 0.5, 0.0, -1.0]
+    np.testing.assert_allclose(o, expected, rtol=1e-6, atol=1e-7)
+    thesis = ObservationBuilder(TaskConfig(obs_normalization="scale01", obs_attitude="euler"))
+    o01 = thesis.build(pos, vel, euler, rates, target)
+    assert thesis.obs_dim == 12
+    # (v − lo)/(hi − lo): relative x 3 in [−15, 15] -> 0.6; roll 0.1 in [−π, π]; rate −10 in [−10, 10] -> 0
+    np.testing.assert_allclose(o01[[0, 6, 11]], [0.6, (0.1 + math.pi) / (2 * math.pi), 0.0], rtol=1e-6, atol=1e-7)
+    with_action = ObservationBuilder(TaskConfig(obs_prev_action=True))
+    o_a = with_action.build(pos, vel, euler, rates, target, prev_action=[0.5, -0.5, 1.0])
+    assert with_action.obs_dim == 18 and o_a[-3:].tolist() == [0.5, -0.5, 1.0]
+
+
+def test_yaw_wrap_is_continuous_in_sincos():
+    ob = ObservationBuilder(CFG)
+    a = ob.build([0, 0, -30], [0, 0, 0], [0, 0, math.pi - 1e-6], [0, 0, 0], CFG.target_ned)
+    b = ob.build([0, 0, -30], [0, 0, 0], [0, 0, -math.pi + 1e-6], [0, 0, 0], CFG.target_ned)
+    assert np.abs(a - b).max() < 1e-5
+
+
+def test_running_norm_standardizes_and_round_trips():
+    rng = np.random.default_rng(0)
+    data = rng.normal([5.0, -2.0], [3.0, 0.5], size=(5000, 2))
+    rn = RunningNorm(2)
+    for chunk in np.array_split(data, 37):
+        rn.update(chunk)
+    np.testing.assert_allclose(rn.mean, data.mean(axis=0), rtol=1e-6)
+    np.testing.assert_allclose(rn.var, data.var(axis=0), rtol=1e-4)
+    z = rn.normalize(data)
+    assert np.abs(z.mean(axis=0)).max() < 1e-3 and np.allclose(z.std(axis=0), 1.0, atol=1e-3)
+    other = RunningNorm(2)
+    other.load_state_dict(rn.state_dict())
+    np.testing.assert_array_equal(other.normalize(data[:3]), rn.normalize(data[:3]))
+    ob = ObservationBuilder(TaskConfig(obs_normalization="running"))
+    for _ in range(200):
+        ob.build(rng.normal(size=3) * 5, rng.normal(size=3), rng.normal(size=3), rng.normal(size=3), CFG.target_ned)
+    ob.freeze()
+    state = ob.state_dict()
+    x = ob.build([1, 2, -29], [0, 1, 0], [0, 0, 0], [0, 0, 0], CFG.target_ned)
+    assert ob.state_dict() == state                                  # frozen: statistics unchanged
+    fresh = ObservationBuilder(TaskConfig(obs_normalization="running"))
+    fresh.load_state_dict(state)
+    fresh.freeze()
+    np.testing.assert_array_equal(fresh.build([1, 2, -29], [0, 1, 0], [0, 0, 0], [0, 0, 0], CFG.target_ned), x)
