@@ -1,0 +1,169 @@
+"""agent-train over a real `sitl-run --lockstep`: learning, checkpoints, resume after kill -9, errors.
+
+One short real training run (module fixture, ~2 k steps, tiny networks) feeds several tests.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from agent import train
+from agent.ddpg import DDPG
+from sitl.logfile import LogFile
+
+TINY = ("agent:\n  actor_hidden: [32, 32]\n  critic_hidden: [32, 32]\n  warmup_steps: 300\n"
+        "  batch_size: 64\n  update_every: 1\n")
+
+
+def run_train(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "agent.train", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+
+
+@pytest.fixture(scope="module")
+def vehicle(sitl_module):
+    return sitl_module("--lockstep", "--no-record")
+
+
+@pytest.fixture(scope="module")
+def trained(vehicle, tmp_path_factory):
+    """A 2,000-step run with evaluations, its output folder and config file."""
+    d = tmp_path_factory.mktemp("train")
+    cfg = d / "tiny.yaml"
+    cfg.write_text(TINY)
+    out = d / "run"
+    r = run_train("--udp", vehicle.port, "--config", cfg, "--steps", 2000, "--seed", 7, "--out", out,
+                  "--eval-every", 10, "--eval-episodes", 2)
+    assert r.returncode == 0, r.stderr
+    return out, cfg, r
+
+
+def td_loss(critic, agent: DDPG, batch) -> float:
+    """Mean squared Bellman error of ``critic`` on ``batch`` against ``agent``'s target networks."""
+    obs, act, rew, next_obs, done = (torch.from_numpy(x) for x in batch)
+    with torch.no_grad():
+        y = rew + agent.cfg.gamma * (1.0 - done) * agent.critic_target(next_obs, agent.actor_target(next_obs))
+        return float(torch.mean((critic(obs, act) - y) ** 2))
+
+
+def test_training_writes_checkpoints_curves_and_log(trained):
+    out, _, r = trained
+    for name in ("last.pt", "best.pt", "episodes.csv", "evals.csv", "curves.png"):
+        assert (out / name).exists(), name
+    agent, extra = DDPG.from_checkpoint(out / "last.pt")
+    assert agent.env_steps >= 2000 and agent.updates > 1000 and extra["kind"] == train.POLICY_KIND
+    rows = list(csv.DictReader(open(out / "episodes.csv")))
+    assert [int(x["episode"]) for x in rows] == list(range(1, len(rows) + 1))
+    assert int(rows[-1]["step"]) == agent.env_steps
+    assert extra["progress"]["episodes"] == len(rows)
+    evals = list(csv.DictReader(open(out / "evals.csv")))
+    assert len(evals) == len(rows) // 10
+    mcaps = list(out.glob("train-*.mcap"))
+    assert len(mcaps) == 1 and not list(out.glob("*.part"))
+    log = LogFile(mcaps[0])
+    assert log.indexed and not log.truncated and "config" in log.metadata
+    counts = log.message_counts
+    assert counts["/train/episode"] == len(rows) and counts["/train/eval"] == len(evals)
+    assert counts["/train/loss"] > 0
+    first = next(log.messages("/train/episode")).value
+    assert first["episode"] == 1 and first["reason"] in ("success", "timeout", "diverged", "crash")
+    assert "steps/s" in r.stderr
+
+
+def test_training_reduces_the_critic_loss(trained):
+    """The trained critic fits the Bellman targets of the collected data far better than its
+    initialisation (same seed = the very same initial weights)."""
+    out, cfg, _ = trained
+    agent, _ = DDPG.from_checkpoint(out / "last.pt")
+    initial = DDPG(agent.obs_dim, agent.act_dim, agent.cfg, seed=7)
+    batch = agent.replay.sample(min(len(agent.replay), 2000), np.random.default_rng(0))
+    assert len(agent.replay) == agent.env_steps           # the replay buffer was checkpointed too
+    before, after = td_loss(initial.critic, agent, batch), td_loss(agent.critic, agent, batch)
+    assert after < 0.5 * before, (before, after)
+
+
+def test_agent_fly_flies_the_checkpoint_with_the_exact_json_schema(trained, vehicle, tmp_path):
+    out, _, _ = trained
+    js = tmp_path / "fly.json"
+    r = subprocess.run([sys.executable, "-m", "agent.fly", "--udp", str(vehicle.port), "--policy",
+                        str(out / "best.pt"), "--episodes", "3", "--json", str(js)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "Aggregate function" in r.stdout and "Standard deviation" in r.stdout
+    s = json.loads(js.read_text())
+    assert set(s) == {"episodes", "success_rate", "final_distance_m", "completion_time_s", "time_over_tmin", "scenario"}
+    assert set(s["final_distance_m"]) == set(s["completion_time_s"]) == {"min", "max", "mean", "std"}
+    assert set(s["time_over_tmin"]) == {"mean", "max"}
+    assert s["scenario"] == {"radius_m": 10.0, "terminal_distance_m": 0.5, "time_limit_s": 30.0}
+    assert s["episodes"] == 3 and 0.0 <= s["success_rate"] <= 1.0
+    assert s["final_distance_m"]["min"] <= s["final_distance_m"]["mean"] <= s["final_distance_m"]["max"]
+
+
+def test_resume_after_kill_9_continues_the_counters(vehicle, tmp_path):
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY)
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "agent.train", "--udp", str(vehicle.port), "--config", str(cfg),
+                             "--steps", "100000", "--out", str(out), "--eval-every", "0", "--checkpoint-every", "0.5"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if (out / "last.pt").exists() and DDPG.read_checkpoint(out / "last.pt")["env_steps"] >= 800:
+                break
+            time.sleep(0.3)
+        time.sleep(0.7)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    killed = DDPG.read_checkpoint(out / "last.pt")
+    steps0, episodes0 = killed["env_steps"], killed["extra"]["progress"]["episodes"]
+    assert steps0 >= 800 and list(out.glob("*.mcap.part"))          # the killed run's log stayed a .part
+    r = run_train("--udp", vehicle.port, "--out", out, "--resume", "--steps", steps0 + 500)
+    assert r.returncode == 0, r.stderr
+    assert f"resumed from {out / 'last.pt'} at step {steps0}, episode {episodes0}" in r.stderr
+    resumed, extra = DDPG.from_checkpoint(out / "last.pt")
+    assert resumed.env_steps >= steps0 + 500 and resumed.updates > killed["updates"]
+    rows = list(csv.DictReader(open(out / "episodes.csv")))
+    assert [int(x["episode"]) for x in rows] == list(range(1, extra["progress"]["episodes"] + 1))
+    assert int(rows[episodes0]["step"]) > steps0                    # the first episode after the resume
+
+
+def test_corrupt_checkpoint_is_a_clear_error_naming_the_file(vehicle, tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "last.pt").write_bytes(b"PK\x03\x04 not a checkpoint" * 10)
+    r = run_train("--udp", vehicle.port, "--out", out, "--resume")
+    assert r.returncode == 1 and str(out / "last.pt") in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run([sys.executable, "-m", "agent.fly", "--udp", str(vehicle.port), "--policy", str(out / "last.pt")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1 and str(out / "last.pt") in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("text, key", [
+    ("agent:\n  batch_size: -4\n", "agent.batch_size"),
+    ("task:\n  radius_mm: 3\n", "task.radius_mm"),
+    ("agent:\n  gamma: 1.5\n", "agent.gamma"),
+    ("trainer:\n  x: 1\n", "trainer"),
+])
+def test_bad_config_exits_2_naming_the_key(text, key, tmp_path):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(text)
+    # the config is checked before any vehicle is contacted: no sitl-run needed
+    r = run_train("--udp", 9, "--config", cfg, "--out", tmp_path / "run")
+    assert r.returncode == 2, r.stderr
+    assert key in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_unknown_preset_exits_2(tmp_path):
+    r = run_train("--udp", 9, "--preset", "nonesuch", "--out", tmp_path / "run")
+    assert r.returncode == 2 and "nonesuch" in r.stderr
