@@ -57,11 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def load_pilot(args, user: dict | None):
-    """(task config, policy(obs, env), title, observation state or None) for --pilot/--policy."""
+    """(task config, DDPG agent or None for pd, title, observation state or None) for --pilot/--policy."""
     if args.pilot == "pd":
-        from agent.pd_pilot import PDPilot
-        task = load_task_config(user)
-        return task, None, "PD baseline (agent/pd_pilot.py)", PDPilot
+        return load_task_config(user), None, "PD baseline (agent/pd_pilot.py)", None
     path = Path(args.policy) if args.policy else default_policy_path()
     if not path.exists():
         raise CheckpointError(f"{path}: policy not found" + ("" if args.policy else
@@ -98,15 +96,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"agent-fly: {e}", file=sys.stderr)
         return 1
     try:
-        link = Link(args.udp)
+        link = Link(args.udp, connect_timeout_s=30.0)     # a vehicle started just now may still be importing
         link.connect()
         env = SitlEnv(link, task, record_path=bool(args.plot))
     except (LinkError, ValueError) as e:
         print(f"agent-fly: {e}", file=sys.stderr)
         return 1
     if args.pilot == "pd":
-        pd = extra(env.info_vehicle)
-        policy = lambda obs, e: pd.act(e.state, e.target)     # noqa: E731
+        from agent.pd_pilot import PDPilot, VehicleInfo as PDVehicleInfo
+        pd = PDPilot(PDVehicleInfo.from_params(link.params))
+
+        def policy(obs, e):
+            s = e.state
+            return pd.act(s.position, s.velocity, (s.phi, s.theta, s.psi), (s.P, s.Q, s.R), e.target)
     else:
         if extra is not None:
             env.obs_builder.load_state_dict(extra)

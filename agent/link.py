@@ -162,6 +162,7 @@ class Link:
         self._sock: socket.socket | None = None
         self._backlog: list = []                 # messages after the one _wait_for returned, same datagram
         self.info: VehicleInfo | None = None
+        self.params: dict[str, float] = {}       # the parameter values read at connect, by name
         self.target = (1, wire.MAV_COMP_ID_AUTOPILOT1)
         self.state: State | None = None          # the last lockstep state
         self.armed: bool | None = None           # from the last HEARTBEAT
@@ -191,7 +192,7 @@ class Link:
             heartbeat = self._wait_for(lambda m: m.get_msgId() == _ID_HEARTBEAT and m.get_srcComponent() ==
                                        wire.MAV_COMP_ID_AUTOPILOT1, min(0.5, deadline - time.monotonic()))
         self.target = (heartbeat.get_srcSystem(), heartbeat.get_srcComponent())
-        values = self.read_params(VEHICLE_PARAMS + SIM_PARAMS)
+        self.params = values = self.read_params(VEHICLE_PARAMS + SIM_PARAMS)
         if values["SIM_COEF_MODE"] != 1.0:
             raise LinkError(f"vehicle at {self.address} does not interpret commands as coefficients "
                             f"(SIM_COEF_MODE = {values['SIM_COEF_MODE']:g}); set it to 1")

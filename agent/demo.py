@@ -1,0 +1,79 @@
+"""The main job (`python -m agent.demo`, `make fly`): the shipped pilot flies the thesis task.
+
+Starts `sitl-run --lockstep` on a free UDP port, recording into ``logs/``; flies the shipped
+default policy (agent/policies/default.pt) for 100 episodes with agent-fly (the PD baseline,
+announced as such, if no trained policy is shipped); prints thesis Table 1; stops the vehicle
+with SIGINT so that it finishes its recording (``logs/sitl-*.mcap``, open it in Foxglove or with
+``log-info``).
+
+    python -m agent.demo [--episodes N] [--seed S] [--pilot ddpg|pd] [--log-dir DIR] [--json PATH] [--plot DIR]
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from agent import fly
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def sitl_command() -> list[str]:
+    script = Path(sys.executable).with_name("sitl-run")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "sitl.cli"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m agent.demo", description=__doc__.split("\n")[0])
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--pilot", choices=("ddpg", "pd"), help="default: the shipped policy, else the PD baseline")
+    ap.add_argument("--log-dir", default="logs", help="where the vehicle records (default logs/)")
+    ap.add_argument("--json", metavar="PATH")
+    ap.add_argument("--plot", metavar="DIR")
+    args = ap.parse_args(argv)
+
+    pilot = args.pilot
+    if pilot is None:
+        pilot = "ddpg" if fly.default_policy_path().exists() else "pd"
+        if pilot == "pd":
+            print("demo: no trained policy is shipped yet (agent/policies/default.pt): flying the PD baseline",
+                  file=sys.stderr)
+    port = free_udp_port()
+    log_dir = Path(args.log_dir)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    before = set(log_dir.glob("*.mcap"))
+    vehicle = subprocess.Popen(sitl_command() + ["--lockstep", "--port", str(port), "--log-dir", str(log_dir)])
+    try:
+        fly_args = ["--udp", str(port), "--pilot", pilot, "--episodes", str(args.episodes), "--seed", str(args.seed)]
+        if args.json:
+            fly_args += ["--json", args.json]
+        if args.plot:
+            fly_args += ["--plot", args.plot]
+        rc = fly.main(fly_args)
+    finally:
+        if vehicle.poll() is None:
+            vehicle.send_signal(signal.SIGINT)       # the recorder finishes and renames its .part
+            try:
+                vehicle.wait(20)
+            except subprocess.TimeoutExpired:
+                vehicle.kill()
+                vehicle.wait(5)
+    time.sleep(0.1)
+    new = sorted(set(log_dir.glob("*.mcap")) - before)
+    if new:
+        print(f"demo: recording {new[-1]} (log-info {new[-1]}; or open it in Foxglove)")
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

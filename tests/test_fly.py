@@ -1,0 +1,104 @@
+"""agent-fly and the demo over a real `sitl-run --lockstep`: Table 1, JSON, trajectory plots, pilots."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from agent import fly, train
+from agent.ddpg import DDPG, DDPGConfig
+from agent.observation import ObservationBuilder
+from agent.task import load_task_config
+from sitl import config
+from sitl.logfile import LogFile
+
+SUMMARY_KEYS = {"episodes", "success_rate", "final_distance_m", "completion_time_s", "time_over_tmin", "scenario"}
+
+
+def run_fly(*args, timeout=180):
+    return subprocess.run([sys.executable, "-m", "agent.fly", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+
+
+@pytest.fixture(scope="module")
+def vehicle(sitl_module):
+    return sitl_module("--lockstep", "--no-record")
+
+
+@pytest.fixture
+def untrained_policy(tmp_path):
+    """A checkpoint in agent-train's format holding an untrained (random) actor."""
+    task = load_task_config()
+    builder = ObservationBuilder(task)
+    agent = DDPG(builder.obs_dim, 3, dataclasses.replace(DDPGConfig(), actor_hidden=(8,), critic_hidden=(8, 8)))
+    path = tmp_path / "untrained.pt"
+    agent.save(path, extra={"kind": train.POLICY_KIND, "task": config.to_dict(task),
+                            "observation": builder.state_dict()})
+    return path
+
+
+def test_fly_writes_table_json_and_trajectory_figures(vehicle, untrained_policy, tmp_path):
+    js, plots = tmp_path / "out" / "s.json", tmp_path / "plots"
+    r = run_fly("--udp", vehicle.port, "--policy", untrained_policy, "--episodes", 3, "--seed", 5,
+                "--json", js, "--plot", plots)
+    assert r.returncode == 0, r.stderr
+    for row in ("Minimum", "Maximum", "Average", "Standard deviation", "Success rate", "T_min"):
+        assert row in r.stdout
+    s = json.loads(js.read_text())
+    assert set(s) == SUMMARY_KEYS and s["episodes"] == 3
+    assert sorted(p.name for p in plots.iterdir()) == ["trajectories.png", "trajectory-1.png", "trajectory-2.png",
+                                                      "trajectory-3.png"]
+    # the same seed flies the same starts: an untrained actor is deterministic too
+    r2 = run_fly("--udp", vehicle.port, "--policy", untrained_policy, "--episodes", 3, "--seed", 5, "--json", js)
+    assert json.loads(js.read_text()) == s and r2.returncode == 0
+
+
+def test_scenario_keys_can_change_but_not_what_the_policy_sees(vehicle, untrained_policy, tmp_path):
+    cfg = tmp_path / "scn.yaml"
+    cfg.write_text("task:\n  radius_m: 4.0\n  time_limit_s: 5.0\n")
+    js = tmp_path / "s.json"
+    r = run_fly("--udp", vehicle.port, "--policy", untrained_policy, "--episodes", 1, "--config", cfg, "--json", js)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(js.read_text())["scenario"] == {"radius_m": 4.0, "terminal_distance_m": 0.5, "time_limit_s": 5.0}
+    cfg.write_text("task:\n  obs_pos_bound_m: 3.0\n")
+    r = run_fly("--udp", vehicle.port, "--policy", untrained_policy, "--episodes", 1, "--config", cfg)
+    assert r.returncode == 2 and "task.obs_pos_bound_m" in r.stderr
+
+
+def test_missing_policy_is_a_clear_error(vehicle, tmp_path):
+    r = run_fly("--udp", vehicle.port, "--policy", tmp_path / "nope.pt")
+    assert r.returncode == 1 and "nope.pt" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_pd_baseline_flies_the_same_evaluation(vehicle, tmp_path):
+    js = tmp_path / "pd.json"
+    r = run_fly("--udp", vehicle.port, "--pilot", "pd", "--episodes", 5, "--json", js)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(js.read_text())
+    assert set(s) == SUMMARY_KEYS and "PD baseline" in r.stdout
+    assert s["success_rate"] >= 0.8          # a tuned classical pilot reaches the target
+
+
+@pytest.mark.skipif(not fly.default_policy_path().exists(), reason="no shipped policy yet")
+def test_the_shipped_policy_reaches_the_target(vehicle, tmp_path):
+    js = tmp_path / "default.json"
+    r = run_fly("--udp", vehicle.port, "--episodes", 10, "--seed", 11, "--json", js)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(js.read_text())
+    assert s["success_rate"] >= 0.9 and s["completion_time_s"]["mean"] < 13.8
+
+
+def test_demo_flies_and_leaves_a_finished_recording(tmp_path):
+    logs = tmp_path / "logs"
+    r = subprocess.run([sys.executable, "-m", "agent.demo", "--episodes", "2", "--log-dir", str(logs)],
+                       capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0, r.stderr
+    assert "Aggregate function" in r.stdout and "recording" in r.stdout
+    mcaps = list(logs.glob("*.mcap"))
+    assert len(mcaps) == 1 and not list(logs.glob("*.part"))
+    log = LogFile(mcaps[0])
+    assert log.indexed and len(log.flights()) >= 2
