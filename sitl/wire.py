@@ -324,7 +324,9 @@ class Encoder:
         truth, also flagged EXTERNAL_GROUND_TRUTH) and the pre-arm check (unhealthy after a
         crash: reset first). Motor outputs: enabled while armed, unhealthy after a crash.
         Attitude stabilization and altitude control: enabled only while the failsafe hover
-        flies. No battery, barometer, RC or geofence is simulated, so none is claimed.
+        flies. No battery, barometer, RC or geofence is simulated, so none is present; the
+        geofence health bit is set all the same (no fence, so no breach: MAVProxy reads a clear
+        GEOFENCE health bit as "fence breach" even when no fence is present).
         """
         sensors = (_M.MAV_SYS_STATUS_SENSOR_3D_GYRO | _M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                    | _M.MAV_SYS_STATUS_SENSOR_3D_MAG | _M.MAV_SYS_STATUS_SENSOR_GPS
@@ -333,7 +335,7 @@ class Encoder:
         control = _M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | _M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
         present = sensors | prearm | motors | control
         enabled = sensors | prearm | (motors if armed else 0) | (control if stabilizing else 0)
-        health = sensors | control | (0 if crashed else prearm | motors)
+        health = sensors | control | _M.MAV_SYS_STATUS_GEOFENCE | (0 if crashed else prearm | motors)
         sat = [min(int(e), 0xFFFF) for e in errors]
         # voltage UINT16_MAX, current -1, remaining -1: there is no battery model.
         return self._frame(_M.MAVLink_sys_status_message, present, enabled, health, min(load_permille, 1000),
