@@ -21,7 +21,7 @@ Everything is numpy at the boundary (float32 observations, float64 or float32 ac
 deterministic for a seed: the networks are initialised from a torch Generator seeded with it,
 and the noise, the warm-up actions and the replay sampling draw from numpy Generators spawned
 from it. ``torch.set_num_threads(cfg.torch_threads)`` is applied at construction (a process-wide
-setting): on this 2-core machine one thread is as fast or faster for these sizes (bench/bench_ddpg.py).
+setting): on the shared 2-core VM two threads made updates 9-26x *slower* than one (bench/bench_ddpg.py).
 """
 from __future__ import annotations
 

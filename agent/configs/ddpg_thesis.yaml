@@ -21,4 +21,4 @@ agent:
   ou_mu: 0.0
   ou_dt: 1.0                   # per control step (Lillicrap): stationary std 0.38, lag-1 correlation 0.85
   noise_off_after_steps: null  # the thesis switched noise off by hand at episode 32,400: set_exploration(False)
-  torch_threads: 1             # bench/bench_ddpg.py: 1 thread is as fast as 2 on the 2-core machine
+  torch_threads: 1             # bench/bench_ddpg.py on the shared 2-core VM: 2 threads made updates 9-26x slower
