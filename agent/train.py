@@ -33,7 +33,7 @@ import argparse
 import collections
 import dataclasses
 import math
-import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -70,6 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, default=20, help="held-out starts per evaluation")
     p.add_argument("--stop-at-success", type=float, metavar="RATE",
                    help="stop once a held-out evaluation reaches this success rate (e.g. 0.95)")
+    p.add_argument("--demo-episodes", type=int, default=0, metavar="N",
+                   help="new runs: first seed the replay buffer with N episodes flown by the PD baseline "
+                        "(plus the preset's exploration noise), learning from them as they come (default 0)")
     p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="S",
                    help="seconds of wall clock between last.pt checkpoints (default 60)")
     p.add_argument("--no-save-replay", action="store_true", help="leave the replay buffer out of last.pt")
@@ -135,6 +138,19 @@ def policy_extra(env: SitlEnv, task: TaskConfig, progress: dict, train: dict) ->
             "env_rng": env.np_random.bit_generator.state}
 
 
+def pd_policy(env: SitlEnv, agent: DDPG):
+    """The PD baseline plus the agent's exploration noise, as an ``act(obs)`` for demonstrations."""
+    from agent.pd_pilot import PDPilot, VehicleInfo as PDVehicleInfo
+    pd = PDPilot(PDVehicleInfo.from_params(env.link.params))
+
+    def act(obs):
+        s = env.state
+        a = pd.act(s.position, s.velocity, (s.phi, s.theta, s.psi), (s.P, s.Q, s.R), env.target)
+        agent.noise.sigma = agent.current_sigma
+        return np.clip(a + agent.noise(), -1.0, 1.0)
+    return act
+
+
 def _eval_score(summary: dict) -> tuple:
     """Higher is better: success rate, then shorter mean completion time, then closer mean distance."""
     t = summary["completion_time_s"]["mean"]
@@ -177,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"agent-train: {e}", file=sys.stderr)
         return 1
 
-    progress_state = {"episodes": 0, "wall_s": 0.0, "best": None, "evals": 0}
+    progress_state = {"episodes": 0, "wall_s": 0.0, "best": None, "evals": 0, "demo_episodes": 0}
     if agent is None:
         agent = DDPG(env.observation_space.shape[0], 3, agent_cfg, seed=args.seed)
         env.reset(seed=int(np.random.SeedSequence([args.seed, 1]).generate_state(1)[0]))
@@ -210,12 +226,19 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(e, (LinkLost, VehicleRestarted)):
             env.recover(args.link_wait)      # wait for it; a new vehicle's parameters are read again
 
+    def on_sigterm(signum, frame):
+        raise KeyboardInterrupt            # finish like Ctrl-C: last.pt, curves, the log renamed
+    signal.signal(signal.SIGTERM, on_sigterm)
+
     recent = collections.deque(maxlen=100)          # (success, return) of recent training episodes
     wall_before = float(progress_state["wall_s"])
     t_start = time.monotonic()
     last_ckpt = time.monotonic()
     steps_at_start = agent.env_steps
+    t_start_rate = t_start                          # steps/s counts from here (after the demonstrations)
     episodes_at_start = progress_state["episodes"]
+    demo_ok: list[bool] = []
+    pd_act = pd_policy(env, agent) if args.demo_episodes and not args.resume else None
     loss_acc: dict[str, list[float]] = collections.defaultdict(list)
     try:
         while True:
@@ -224,6 +247,9 @@ def main(argv: list[str] | None = None) -> int:
                 break
             if max_steps is not None and agent.env_steps >= max_steps:
                 break
+            # ---- demonstrations first (new runs): PD episodes fill the replay buffer, not the curves
+            demo = progress_state.get("demo_episodes", 0) < args.demo_episodes and not args.resume
+            act = pd_act if demo else (lambda o: agent.act(o, explore=True))
             # ---- one training episode; its transitions are stored when it ends, so an interrupted
             # episode leaves nothing in the replay buffer, and the updates it owes run then
             try:
@@ -232,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
                 transitions = []
                 ret = 0.0
                 while True:
-                    a = agent.act(obs, explore=True)
+                    a = act(obs)
                     next_obs, r, terminated, truncated, info = env.step(a)
                     transitions.append((obs, a, r, next_obs, terminated))
                     ret += r
@@ -248,10 +274,20 @@ def main(argv: list[str] | None = None) -> int:
                 if losses:
                     for k, v in losses.items():
                         loss_acc[k].append(v)
+            if demo:
+                progress_state["demo_episodes"] += 1
+                demo_ok.append(bool(info["success"]))
+                if progress_state["demo_episodes"] == args.demo_episodes:
+                    text = (f"replay seeded with {args.demo_episodes} PD-baseline episodes ({agent.env_steps} steps, "
+                            f"{100 * np.mean(demo_ok):.0f} % successful); DDPG flies from now on")
+                    bar.line(f"agent-train: {text}")
+                    log.event(agent.env_steps, text)
+                    steps_at_start, t_start_rate = agent.env_steps, time.monotonic()
+                continue
             # ---- record the episode
             ep += 1
             progress_state["episodes"] = ep
-            elapsed = time.monotonic() - t_start
+            elapsed = time.monotonic() - t_start_rate
             sps = (agent.env_steps - steps_at_start) / max(elapsed, 1e-9)
             rec = {"episode": ep, "step": agent.env_steps, "return": ret, "final_distance_m": info["distance"],
                    "t_s": info["t"], "reason": info["reason"], "success": bool(info["success"]),
@@ -324,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
     log.close()
     wall = wall_before + time.monotonic() - t_start
     bar.line(f"agent-train: {progress_state['episodes']} episodes, {agent.env_steps} steps, {agent.updates} updates "
-             f"in {wall:.0f} s of wall clock ({(agent.env_steps - steps_at_start) / max(time.monotonic() - t_start, 1e-9):.0f} steps/s); "
+             f"in {wall:.0f} s of wall clock ({(agent.env_steps - steps_at_start) / max(time.monotonic() - t_start_rate, 1e-9):.0f} steps/s); "
              f"checkpoints {last_path}, {best_path}" + (f"; curves {png}" if png else ""))
     env.close()
     return 0

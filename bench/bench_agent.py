@@ -1,12 +1,13 @@
 """Pilot benchmarks: link overhead and time-to-skill (prints a table).
 
-1. **Link overhead.** The same DDPG training loop (agent/train.py's act → step → store → update,
+1. **Link overhead.** The vehicle's raw lockstep rate (a bare client: one socket, pre-built
+   hover commands, nothing but waiting for the reply) against `SitlEnv` over `agent.link`
+   (target ≥ 90 %). Then the same DDPG training loop (agent/train.py's act → step → store → update,
    the same preset) for ``--steps`` env steps, once over the MAVLink link to a real
    `sitl-run --lockstep` and once against an in-process copy of the vehicle behind the same
    `SitlEnv` (an adapter with the Link's interface around `sitl.vehicle.Vehicle` — only this
-   bench builds one; the agent's runtime never imports the dynamics). Also the raw lockstep rate
-   of the link alone (fixed hover command, no learning). Overhead = 1 − rate_link / rate_inproc
-   (target ≤ 10 %).
+   bench builds one; the agent's runtime never imports the dynamics), env alone and with
+   learning. Overhead = 1 − rate_link / rate_inproc (target ≤ 10 % for training).
 2. **Time to skill** (``--skill``): `agent-train` from scratch with the default preset over the
    link until a held-out evaluation reaches ``--success`` (default 90 %): wall time and env
    steps (target ≤ 30 min on this machine).
@@ -32,6 +33,7 @@ from agent.link import Link, State, VehicleInfo
 from agent.task import load_task_config
 from sitl.settings import load_sim_settings
 from sitl.vehicle import Vehicle, load_vehicle_params
+from sitl import wire
 from sitl.wire import FlightEvent
 
 
@@ -108,6 +110,32 @@ def train_rate(env: SitlEnv, preset: str, steps: int, seed: int = 0) -> float:
     return steps / (time.perf_counter() - t0)
 
 
+def bare_client_rate(port: int, steps: int) -> float:
+    """The vehicle's raw lockstep rate: a bare client (one socket, no retries, no checks) hovering."""
+    mav = wire.mavlink2.MAVLink(None, srcSystem=255, srcComponent=191)
+    mav.robust_parsing = True
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.connect(("127.0.0.1", port))
+    sock.settimeout(2.0)
+    pos_id = wire.message_id("LOCAL_POSITION_NED")
+
+    def until_state(newer_than: int) -> int:
+        while True:
+            mav.buf, mav.buf_index = bytearray(), 0
+            for m in mav.parse_buffer(sock.recv(65535)) or []:
+                if m.get_msgId() == pos_id and m.time_boot_ms > newer_than:
+                    return m.time_boot_ms
+    sock.send(wire.encode_reset(mav, (0.0, 0.0, -20.0), 0.0))
+    t_ms = until_state(-1)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        sock.send(wire.encode_coefficients(mav, t_ms, 0.0, 0.0, 0.0))
+        t_ms = until_state(t_ms)
+    rate = steps / (time.perf_counter() - t0)
+    sock.close()
+    return rate
+
+
 def raw_rate(env: SitlEnv, steps: int) -> float:
     """Lockstep steps/s of the env alone, hovering (c = 0), resetting at the end of each episode."""
     env.reset(seed=0)
@@ -151,6 +179,7 @@ def main() -> None:
             env_link = SitlEnv(link, task)
             env_mem = SitlEnv(InProcessLink(), task)
             rows = []
+            bare = bare_client_rate(port, args.steps)
             raw_l, raw_m = raw_rate(env_link, args.steps), raw_rate(env_mem, args.steps)
             rows.append(("env only (hover)", raw_l, raw_m))
             tr_l, tr_m = train_rate(env_link, args.preset, args.steps), train_rate(env_mem, args.preset, args.steps)
@@ -158,6 +187,8 @@ def main() -> None:
             print(f"\n{'loop':<28}{'link [steps/s]':>16}{'in-process [steps/s]':>22}{'link overhead':>16}")
             for name, l, m in rows:
                 print(f"{name:<28}{l:>16.0f}{m:>22.0f}{100 * (1 - l / m):>15.1f}%")
+            print(f"vehicle's raw lockstep rate (bare client): {bare:.0f} steps/s; SitlEnv over the link reaches "
+                  f"{100 * raw_l / bare:.0f} % of it (target >= 90 %)")
             print(f"(retries on the link: {link.retried}; {args.steps} steps each)")
             link.close()
             if args.skill:
