@@ -305,3 +305,30 @@ def test_streams_in_lockstep_show_the_paused_state(pilot):
     pilot.link.drain()
     msgs = [m for m in pilot.link.collect(0.6) if m.get_type() == "LOCAL_POSITION_NED"]
     assert 8 <= len(msgs) <= 16 and all((m.time_boot_ms, m.z) == (lp.time_boot_ms, lp.z) for m in msgs)
+
+
+def test_recording_keeps_every_step_and_one_message_per_datagram(sitl):
+    from sitl.logfile import LogFile
+    v = sitl("--lockstep")                                             # recording on
+    pilot = Pilot(v.link())
+    pilot.reset((0.0, 0.0, -10.0))
+    sent = 0
+    for _ in range(50):
+        pilot.step(0.1)
+        sent += 1
+    peer = f"127.0.0.1:{pilot.link.sock.getsockname()[1]}"
+    assert v.stop() == 0
+    (path,) = v.log_dir.glob("*.mcap")
+    log = LogFile(path)
+    states = [m.value for m in log.messages("/vehicle/state")]
+    assert len(states) >= 51 and states[-1]["t_s"] == pytest.approx(pilot.t_ms / 1000)
+    assert [s["z"] for s in states[-3:]] == sorted(s["z"] for s in states[-3:])[::-1]     # climbing (z down)
+    ins = [m for m in log.messages("/mavlink/in") if m.channel_metadata.get("peer") == peer]
+    commands = [m for m in ins if any(x.get_type() == "SET_ATTITUDE_TARGET"
+                                      for x in mavlink2.MAVLink(None).parse_buffer(m.data) or [])]
+    assert len(commands) == sent                                       # one MCAP message per datagram
+    outs = [m for m in log.messages("/mavlink/out") if m.channel_metadata.get("peer") == peer]
+    replies = [[x.get_type() for x in mavlink2.MAVLink(None).parse_buffer(m.data) or []] for m in outs]
+    assert sum(r == list(STATE) for r in replies) >= sent              # each reply datagram: one message
+    flights = log.flights()
+    assert len(flights) == 1 and flights[0].outcome == "shutdown"
