@@ -21,6 +21,9 @@ Under ``--out`` (default runs/train):
 counters, the training-start sequence, and the replay buffer (unless it was saved with
 ``--no-save-replay``); its task and agent settings come from the checkpoint.
 
+``--demo-episodes N`` (new runs) first fills the replay buffer with N episodes flown by the PD
+baseline plus exploration noise (off-policy demonstrations; not counted as training episodes).
+
 Link trouble is not a task outcome: a lost vehicle is waited for (``--link-wait`` s), a vehicle
 that restarted under us is used afresh; either way the interrupted episode is discarded (its
 transitions are not stored and it is not counted) and training continues.
@@ -72,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop once a held-out evaluation reaches this success rate (e.g. 0.95)")
     p.add_argument("--demo-episodes", type=int, default=0, metavar="N",
                    help="new runs: first seed the replay buffer with N episodes flown by the PD baseline "
-                        "(plus the preset's exploration noise), learning from them as they come (default 0)")
+                        "(plus the preset's exploration noise); learning starts after them (default 0)")
     p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="S",
                    help="seconds of wall clock between last.pt checkpoints (default 60)")
     p.add_argument("--no-save-replay", action="store_true", help="leave the replay buffer out of last.pt")
@@ -270,17 +273,19 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             for tr in transitions:
                 agent.observe(*tr)
-                losses = agent.maybe_update()
+                losses = None if demo else agent.maybe_update()
                 if losses:
                     for k, v in losses.items():
                         loss_acc[k].append(v)
             if demo:
                 progress_state["demo_episodes"] += 1
                 demo_ok.append(bool(info["success"]))
+                bar.update(f"demonstrations: {progress_state['demo_episodes']}/{args.demo_episodes} PD episodes, "
+                           f"{agent.env_steps} steps")
                 if progress_state["demo_episodes"] == args.demo_episodes:
                     text = (f"replay seeded with {args.demo_episodes} PD-baseline episodes ({agent.env_steps} steps, "
-                            f"{100 * np.mean(demo_ok):.0f} % successful); DDPG flies from now on")
-                    bar.line(f"agent-train: {text}")
+                            f"{100 * np.mean(demo_ok):.0f} % successful)")
+                    bar.line(f"agent-train: {text}; DDPG from now on")
                     log.event(agent.env_steps, text)
                     steps_at_start, t_start_rate = agent.env_steps, time.monotonic()
                 continue

@@ -36,13 +36,13 @@ def vehicle(sitl_module):
 
 @pytest.fixture(scope="module")
 def trained(vehicle, tmp_path_factory):
-    """A 2,000-step run with evaluations, its output folder and config file."""
+    """A 2,000-step run (3 PD demonstration episodes first) with evaluations: folder, config, result."""
     d = tmp_path_factory.mktemp("train")
     cfg = d / "tiny.yaml"
     cfg.write_text(TINY)
     out = d / "run"
     r = run_train("--udp", vehicle.port, "--config", cfg, "--steps", 2000, "--seed", 7, "--out", out,
-                  "--eval-every", 10, "--eval-episodes", 2)
+                  "--eval-every", 10, "--eval-episodes", 2, "--demo-episodes", 3)
     assert r.returncode == 0, r.stderr
     return out, cfg, r
 
@@ -77,6 +77,7 @@ def test_training_writes_checkpoints_curves_and_log(trained):
     first = next(log.messages("/train/episode")).value
     assert first["episode"] == 1 and first["reason"] in ("success", "timeout", "diverged", "crash")
     assert "steps/s" in r.stderr
+    assert "replay seeded with 3 PD-baseline episodes" in r.stderr       # not counted as training episodes
 
 
 def test_training_reduces_the_critic_loss(trained):
