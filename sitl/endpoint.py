@@ -37,7 +37,8 @@ PARAMS_PER_TICK = 5          # PARAM_VALUEs per peer per pacing tick ...
 PARAM_TICK_S = 0.01          # ... every 10 ms of wall clock
 HOUSEKEEPING_S = 0.1
 STATUSTEXT_HOLDOFF_S = 1.0   # a repeated warning goes out at most once a second (with a count)
-MAX_LAG_S = 0.25             # real time: sim time the loop may owe before it gives up catching up
+MAX_LAG_S = 0.25             # real time: sim time the loop may owe before it gives up catching up ...
+STEP_SLICE_S = 0.02          # ... and wall clock it spends stepping before it looks at the socket again
 MAX_YAW_RAD = 2 * math.pi    # reset yaw range
 
 # STATUSTEXT severity -> foxglove.Log level of the recording
@@ -139,6 +140,7 @@ class Endpoint:
         self._load_permille = 0
         self._drop_window = (0, 0, now)        # (frames, dropped) at the start of the status window
         self._drop_rate = 0
+        self._lag_reported = 0.0
 
         self._handlers = {
             wire.Control: self._on_control, wire.Rejected: self._on_control,
@@ -175,6 +177,8 @@ class Endpoint:
             wait_ms = max(0.0, min(self._next_timers - now, 0.05)) * 1000.0
             ready = poll.poll(wait_ms)
             t0 = time.monotonic()
+            if not self.lockstep:
+                self._advance_real_time(t0)      # the time that passed ran under the command held until now
             if ready:
                 for _ in range(RECV_BURST):
                     try:
@@ -185,8 +189,6 @@ class Endpoint:
                         continue
                     handle(data, addr)
             now = time.monotonic()
-            if not self.lockstep:
-                self._advance_real_time(now)
             if now >= self._next_timers:
                 self._timers(now)
             self._busy_s += time.monotonic() - t0
@@ -351,16 +353,18 @@ class Endpoint:
     # clock
 
     def _advance_real_time(self, now: float) -> None:
-        """Step the physics to wall clock × speed-up; a lag beyond MAX_LAG_S is given up and counted."""
+        """Step the physics to wall clock × speed-up.
+
+        At most STEP_SLICE_S of wall clock is spent per call, so datagrams and streams are never
+        starved; sim time the CPU cannot deliver (owed beyond MAX_LAG_S) is given up and counted.
+        """
         speed = self.live.speedup
         self._budget_us += (now - self._last_advance) * speed * 1e6
         self._last_advance = now
-        cap = MAX_LAG_S * speed * 1e6
-        if self._budget_us > cap:
-            self.counters.lag_s += (self._budget_us - cap) / 1e6
-            self._budget_us = cap
         dt = self._dt_us
         v = self.vehicle
+        deadline = now + STEP_SLICE_S
+        n = 0
         while self._budget_us >= dt:
             self._budget_us -= dt
             if v.armed:
@@ -371,6 +375,13 @@ class Endpoint:
                 self._control_period_done()
             if v.crashed:
                 self._check_crash()
+            n += 1
+            if n % 64 == 0 and time.monotonic() > deadline:
+                break
+        cap = MAX_LAG_S * speed * 1e6
+        if self._budget_us > cap:
+            self.counters.lag_s += (self._budget_us - cap) / 1e6
+            self._budget_us = cap
 
     def _failsafe_tick(self, v: Vehicle) -> None:
         """Before a physics step: engage the failsafe after the timeout; fly it each control period."""
@@ -436,6 +447,10 @@ class Endpoint:
             self._load_permille = int(1000 * self._busy_s / (now - t0))
             self._busy_s = 0.0
             self._drop_window = (rc.frames, rc.dropped, now)
+        if self.counters.lag_s - self._lag_reported >= 1.0:
+            self._lag_reported = self.counters.lag_s
+            self.log(f"real time: the physics cannot keep up with speed-up {self.live.speedup:g}; "
+                     f"sim time is {self.counters.lag_s:.1f} s behind")
         if self.rec is not None:
             self.rec.poll()
 

@@ -97,3 +97,15 @@ def test_coefficient_mode_parameter_selects_the_carriers(sitl, mode, accepted):
     msgs = link.collect(0.3)
     applied = wire.decode_applied_coefficients([m for m in msgs if m.get_type() == "ACTUATOR_CONTROL_TARGET"][-1])
     assert applied == pytest.approx((0.0, 0.2, 0.0))
+
+
+def test_a_speedup_beyond_the_cpu_is_reported_and_the_link_stays_alive(sitl):
+    v = sitl("--speedup", "1000", "--no-record")
+    link = v.link()
+    link.send(wire.encode_reset(link.mav, (0.0, 0.0, -500.0), 0.0))   # in the air: every step integrates
+    assert link.wait("COMMAND_ACK", 1.0).result == wire.Result.ACCEPTED
+    link.drain()
+    msgs = link.collect(2.5)
+    assert sum(m.get_type() == "LOCAL_POSITION_NED" for m in msgs) >= 25     # streams not starved
+    assert link.command(wire.CMD_REQUEST_MESSAGE, 148, timeout=0.5).result == wire.Result.ACCEPTED
+    assert "cannot keep up with speed-up 1000" in v.stderr()
