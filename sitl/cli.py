@@ -1,4 +1,4 @@
-"""``sitl-run``: the simulated quadcopter behind a MAVLink 2 UDP endpoint (DESIGN §3).
+"""sitl-run: the simulated quadcopter behind a MAVLink 2 UDP endpoint (DESIGN §3).
 
     sitl-run                         # UDP 127.0.0.1:14550, real time, recording into logs/
     sitl-run --lockstep              # the pilot's commands drive sim time (training)

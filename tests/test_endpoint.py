@@ -355,3 +355,10 @@ def test_binding_a_non_loopback_address_is_logged(sitl):
     port = free_udp_port()
     v = sitl("--bind", "0.0.0.0", "--no-record", port=port)
     assert "WARNING: binding 0.0.0.0" in v.stderr()
+
+
+def test_a_busy_port_exits_1_with_one_line(sitl):
+    first = sitl("--no-record")
+    second = sitl("--no-record", port=first.port, wait=False)
+    assert second.proc.wait(20) == 1
+    assert f"cannot bind udp 127.0.0.1:{first.port}" in second.stderr() and "Traceback" not in second.stderr()
