@@ -116,17 +116,15 @@ def main(argv: list[str] | None = None) -> int:
                            "outs": [f"{h}:{p}" for h, p in args.out], "signing": bool(signing),
                            "argv": sys.argv[1:] if argv is None else list(argv)}}
     try:
-        recorder = _open_recorder(args, instance, sim, config_dict)
-    except RecorderError as e:
-        return _error(f"--log-dir: {e}")
-    try:
-        ep = Endpoint(params, sim, bind=(bind_ip, port), outs=args.out, sysid=instance + 1,
-                      recorder=recorder, signing=signing, log=_log)
+        ep = Endpoint(params, sim, bind=(bind_ip, port), outs=args.out, sysid=instance + 1, signing=signing, log=_log)
     except OSError as e:
-        if recorder is not None:
-            recorder.close()
         print(f"sitl-run: error: cannot bind udp {bind_ip}:{port}: {e.strerror or e}", file=sys.stderr)
         return 1
+    try:                                   # after the bind, so a busy port leaves no recording behind
+        recorder = ep.rec = _open_recorder(args, instance, sim, config_dict)
+    except RecorderError as e:
+        ep.sock.close()
+        return _error(f"--log-dir: {e}")
 
     signal.signal(signal.SIGINT, lambda *_: ep.stop())
     signal.signal(signal.SIGTERM, lambda *_: ep.stop())

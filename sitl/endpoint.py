@@ -85,7 +85,11 @@ class Counters:
 
 
 class Endpoint:
-    """The vehicle behind one UDP socket. ``run()`` serves until ``stop()``; ``close()`` ends the run."""
+    """The vehicle behind one UDP socket. ``run()`` serves until ``stop()``; ``close()`` ends the run.
+
+    ``recorder`` (a `sitl.recorder.Recorder`, or None) may also be attached as ``.rec`` before
+    ``run()``: sitl-run binds the socket first, so a busy port leaves no recording behind.
+    """
 
     def __init__(self, params: VehicleParams, sim: SimSettings, *, bind=("127.0.0.1", 14550), outs=(),
                  sysid: int = 1, recorder=None, signing: wire.Signing | None = None,
