@@ -20,7 +20,8 @@ from agent import train
 from agent.ddpg import DDPG
 from sitl.logfile import LogFile
 
-TINY = ("agent:\n  actor_hidden: [32, 32]\n  critic_hidden: [32, 32]\n  warmup_steps: 300\n"
+TINY = ("task:\n  reward_model: progress\n"
+        "agent:\n  actor_hidden: [32, 32]\n  critic_hidden: [32, 32]\n  warmup_steps: 300\n"
         "  batch_size: 64\n  update_every: 1\n")
 
 
