@@ -22,6 +22,43 @@ deterministic for a seed: the networks are initialised from a torch Generator se
 and the noise, the warm-up actions and the replay sampling draw from numpy Generators spawned
 from it. ``torch.set_num_threads(cfg.torch_threads)`` is applied at construction (a process-wide
 setting): on the shared 2-core VM two threads made updates 9-26x *slower* than one (bench/bench_ddpg.py).
+
+Learning from demonstrations (all OFF by default; the thesis preset is Lillicrap's DDPG)
+--------------------------------------------------------------------------------------
+Transitions flown by another pilot (the PD baseline) are stored with ``observe(..., demo=True,
+demo_action=a_pilot)``: the replay keeps an is_demo flag per row and the demonstrator's own
+action (the behaviour-cloning target; the executed, possibly noisy, action stays the critic's
+``a``). Then, in the published forms:
+
+* ``pretrain(n)`` — DDPGfD's pre-training phase (Vecerik et al. 2017, "Leveraging demonstrations
+  for deep RL on robotics problems with sparse rewards", §IV) in the behaviour-cloning form of
+  Nair et al. 2018 ("Overcoming exploration in RL with demonstrations"): n steps, each one
+  critic TD step (eq 2.30/2.31, target actor) on rows drawn from the whole replay and one
+  behaviour-cloning step of the actor, MSE ‖μ(s) − a_demo‖² on demo rows, with its own Adam
+  (``pretrain_lr``: a supervised fit can go faster than the policy-gradient ``actor_lr``); the
+  targets then become hard copies.
+* ``demo_fraction`` — that fraction of every batch is drawn from the demo rows while any exist
+  (DDPGfD keeps and prioritises its demonstrations; Nair et al. draw a fixed N_D of each batch
+  from them), the rest from the agent's own rows.
+* ``bc_weight`` — Nair et al.'s actor loss: λ_BC · L_BC added to the policy term, L_BC the
+  squared error to a_demo on the batch's demo rows *only where Q(s, a_demo) > Q(s, μ(s))*
+  (their Q-filter, ``bc_q_filter``: the actor stops copying where the critic judges it better
+  than the demonstrator). λ_BC decays linearly to 0 over ``bc_decay_updates`` actor updates.
+  With ``bc_q_normalise`` the policy term is −Q/mean|Q| as in TD3+BC (Fujimoto & Gu 2021,
+  λ = α/mean|Q(s, μ(s))|, held constant in the gradient): the thesis rewards reach ±500, so an
+  unnormalised −Q would make any fixed λ_BC negligible or dominant depending on the reward
+  scale. The policy term is scaled this way for the whole run (also after λ_BC reaches 0):
+  Adam is invariant to a constant gradient scale, so the late phase is DDPG's eq 2.33 up to
+  Adam's ε, and the optimizer's moment estimates never see the gradient scale jump.
+* ``actor_delay_updates`` — the first N updates after ``pretrain()`` (or after training starts)
+  train only the critic, so a critic that has not yet fitted the data cannot drag a
+  behaviour-cloned actor away (the same motive as TD3's delayed actor, Fujimoto et al. 2018).
+
+Call sequence::
+
+    agent.observe(obs, a_executed, r, next_obs, terminated, demo=True, demo_action=a_pilot)  # each demo step
+    agent.pretrain()                # cfg.pretrain_updates steps (or pretrain(n)); before any maybe_update()
+    ...the ordinary loop above...
 """
 from __future__ import annotations
 
@@ -89,6 +126,23 @@ class DDPGConfig:
     """env steps after which exploration noise is switched off (thesis §4, ep. 32,400); null = never"""
     torch_threads: int = 1
     """torch intra-op threads (process-wide)"""
+    # --- learning from demonstrations (module docstring; defaults = off, Lillicrap's DDPG)
+    demo_fraction: float = 0.0
+    """fraction of each batch drawn from demo rows while any exist (DDPGfD, Nair et al. 2018); 0 = uniform"""
+    pretrain_updates: int = 0
+    """steps of ``pretrain()`` when called without a count: BC of the actor + critic TD (Nair et al. 2018)"""
+    pretrain_lr: float = 1e-3
+    """Adam learning rate of the behaviour-cloning steps in ``pretrain()`` (their own optimizer)"""
+    bc_weight: float = 0.0
+    """λ_BC, weight of the behaviour-cloning term in the actor loss at the start (0 = no BC term)"""
+    bc_decay_updates: int = 0
+    """actor updates over which λ_BC decays linearly to 0 (0 = constant λ_BC)"""
+    bc_q_filter: bool = True
+    """clone a demo action only where Q(s, a_demo) > Q(s, μ(s)) (Nair et al. 2018's Q-filter)"""
+    bc_q_normalise: bool = True
+    """with bc_weight > 0: policy term −Q/mean|Q| (TD3+BC), so λ_BC does not depend on the reward scale"""
+    actor_delay_updates: int = 0
+    """critic-only updates after pretrain() (or from the first update), before the actor learns"""
 
     def validate(self, where: str = "agent") -> None:
         for key in ("actor_hidden", "critic_hidden"):
@@ -116,6 +170,11 @@ class DDPGConfig:
                 f"must be > 0 with ou_theta*ou_dt < 2 (else eq 2.37 is unstable), got {self.ou_dt}")
         require(self.noise_off_after_steps is None or self.noise_off_after_steps >= 0,
                 f"{where}.noise_off_after_steps", f"must be >= 0 or null, got {self.noise_off_after_steps}")
+        require(0 <= self.demo_fraction <= 1, f"{where}.demo_fraction", f"must be in [0, 1], got {self.demo_fraction}")
+        for key in ("pretrain_updates", "bc_decay_updates", "actor_delay_updates"):
+            require(getattr(self, key) >= 0, f"{where}.{key}", f"must be >= 0, got {getattr(self, key)}")
+        require(self.pretrain_lr > 0, f"{where}.pretrain_lr", f"must be > 0, got {self.pretrain_lr}")
+        require(self.bc_weight >= 0, f"{where}.bc_weight", f"must be >= 0, got {self.bc_weight}")
 
 
 def load_preset(name_or_path: str | os.PathLike, user: dict | None = None) -> DDPGConfig:
@@ -200,9 +259,28 @@ def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
         t.mul_(1.0 - tau).add_(s, alpha=tau)
 
 
+def demo_bc_loss(a_pi: torch.Tensor, a_demo: torch.Tensor, is_demo: torch.Tensor, q_demo: torch.Tensor | None = None,
+                 q_pi: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Behaviour-cloning term of Nair et al. 2018 on a batch; returns (L_BC, rows cloned).
+
+    L_BC = Σ_i ‖μ(s_i) − a_i‖² 1[Q(s_i, a_i) > Q(s_i, μ(s_i))] / N_D over the N_D demo rows i
+    (squared error averaged over the action's components). Without ``q_demo``/``q_pi`` there is
+    no Q-filter: every demo row is cloned. Only ``a_pi`` carries a gradient.
+    """
+    cloned = is_demo if q_demo is None else is_demo & (q_demo > q_pi).detach()
+    err = torch.mean((a_pi - a_demo) ** 2, dim=-1)
+    return torch.sum(err * cloned) / is_demo.sum().clamp(min=1), cloned
+
+
 # ----------------------------------------------------------------------------- replay
 class ReplayBuffer:
-    """R^RB: a ring of preallocated numpy arrays; the oldest transitions go first when full."""
+    """R^RB: a ring of preallocated numpy arrays; the oldest transitions go first when full.
+
+    Each row also holds ``is_demo`` (flown by a demonstrator) and ``demo_act`` (the
+    demonstrator's own action, the behaviour-cloning target; = ``act`` unless given). Demo rows
+    age out of the ring like any other: keep ``replay_size`` above the run's steps to keep them.
+    """
+    COLUMNS = ("obs", "act", "rew", "next_obs", "done", "is_demo", "demo_act")
 
     def __init__(self, obs_dim: int, act_dim: int, capacity: int):
         self.capacity = capacity
@@ -211,22 +289,55 @@ class ReplayBuffer:
         self.rew = np.zeros(capacity, dtype=np.float32)
         self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
         self.done = np.zeros(capacity, dtype=np.float32)    # 1 = terminated (no bootstrap)
+        self.is_demo = np.zeros(capacity, dtype=bool)       # flown by a demonstrator
+        self.demo_act = np.zeros((capacity, act_dim), dtype=np.float32)   # the demonstrator's action
         self.ptr = 0       # next row to write
         self.size = 0      # valid rows
+        self._demo_rows: np.ndarray | None = None   # sorted demo row indices; None = to recompute
 
-    def add(self, obs, act, rew: float, next_obs, terminated: bool) -> None:
+    def add(self, obs, act, rew: float, next_obs, terminated: bool, demo: bool = False, demo_act=None) -> None:
         i = self.ptr
         self.obs[i], self.act[i], self.rew[i] = obs, act, rew
         self.next_obs[i], self.done[i] = next_obs, float(terminated)
+        if demo or self.is_demo[i]:
+            self._demo_rows = None
+        self.is_demo[i], self.demo_act[i] = demo, act if demo_act is None else demo_act
         self.ptr = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
-    def sample(self, batch: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
-        """``batch`` rows drawn uniformly (with replacement) from the valid ones: (obs, act, rew, next_obs, done)."""
+    @property
+    def demo_rows(self) -> np.ndarray:
+        """Indices of the valid demo rows, ascending."""
+        if self._demo_rows is None:
+            self._demo_rows = np.flatnonzero(self.is_demo[:self.size])
+        return self._demo_rows
+
+    def sample_indices(self, batch: int, rng: np.random.Generator, demo_fraction: float = 0.0) -> np.ndarray:
+        """``batch`` row indices drawn with replacement: uniformly over the valid rows, or, with
+        ``demo_fraction`` > 0 and demo rows present, round(demo_fraction · batch) uniformly over the
+        demo rows first and the rest uniformly over the other rows (all demo if there are no others)."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        idx = rng.integers(0, self.size, size=batch)
-        return self.obs[idx], self.act[idx], self.rew[idx], self.next_obs[idx], self.done[idx]
+        d = self.demo_rows if demo_fraction > 0 else ()
+        if len(d) == 0:
+            return rng.integers(0, self.size, size=batch)
+        n_other = self.size - len(d)
+        n_demo = batch if n_other == 0 else int(round(demo_fraction * batch))
+        demo = d[rng.integers(0, len(d), size=n_demo)]
+        # j-th non-demo row = j + (number of demo rows before it); d[k] − k non-demo rows precede
+        # demo row k, so that number is how many of the (ascending) d[k] − k are <= j.
+        j = rng.integers(0, n_other, size=batch - n_demo)
+        other = j + np.searchsorted(d - np.arange(len(d)), j, side="right")
+        return np.concatenate([demo, other])
+
+    def rows(self, idx: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(obs, act, rew, next_obs, done, is_demo, demo_act) of rows ``idx``."""
+        return (self.obs[idx], self.act[idx], self.rew[idx], self.next_obs[idx], self.done[idx],
+                self.is_demo[idx], self.demo_act[idx])
+
+    def sample(self, batch: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+        """``batch`` rows drawn uniformly (with replacement) from the valid ones: (obs, act, rew, next_obs, done)."""
+        return self.rows(self.sample_indices(batch, rng))[:5]
 
     def __len__(self) -> int:
         return self.size
@@ -235,7 +346,7 @@ class ReplayBuffer:
         """Valid rows only, as torch tensors (so checkpoints load with ``weights_only=True``)."""
         n = self.size
         return {"capacity": self.capacity, "ptr": self.ptr, "size": n,
-                **{k: torch.from_numpy(getattr(self, k)[:n].copy()) for k in ("obs", "act", "rew", "next_obs", "done")}}
+                **{k: torch.from_numpy(getattr(self, k)[:n].copy()) for k in self.COLUMNS}}
 
     def load_state_dict(self, state: dict) -> None:
         if state["capacity"] != self.capacity or state["obs"].shape[1:] != self.obs.shape[1:] \
@@ -244,9 +355,11 @@ class ReplayBuffer:
                              f"act {tuple(state['act'].shape[1:])} does not fit capacity {self.capacity}, "
                              f"obs {self.obs.shape[1:]}, act {self.act.shape[1:]}")
         n = state["size"]
-        for k in ("obs", "act", "rew", "next_obs", "done"):
-            getattr(self, k)[:n] = state[k].numpy()
-        self.ptr, self.size = state["ptr"], n
+        # checkpoints from before learning from demonstrations have no demo columns: no demo rows
+        cols = {"is_demo": torch.zeros(n, dtype=torch.bool), "demo_act": state["act"], **state}
+        for k in self.COLUMNS:
+            getattr(self, k)[:n] = cols[k].numpy()
+        self.ptr, self.size, self._demo_rows = state["ptr"], n, None
 
 
 # ----------------------------------------------------------------------------- exploration noise
@@ -332,7 +445,9 @@ class DDPG:
         else:
             self.noise = GaussianNoise(act_dim, self.rngs["noise"], cfg.noise_sigma)
         self.env_steps = 0        # transitions observed
-        self.updates = 0          # gradient updates done
+        self.updates = 0          # gradient updates done (pretrain() steps not included)
+        self.rl_start_update = 0  # self.updates when the last pretrain() ended: actor delay and λ_BC count from here
+        self.pretrain_steps = 0   # pretrain() steps done
         self.exploring = True     # set_exploration(False): the thesis's noise-off phase
         self._obs_t = torch.zeros(obs_dim)   # reused input buffer of the single-observation forward
 
@@ -371,10 +486,24 @@ class DDPG:
         self.exploring = bool(on)
 
     # --- learning -------------------------------------------------------------------------------
-    def observe(self, obs, action, reward: float, next_obs, terminated: bool) -> None:
-        """Store (s, a, r, s', terminated) in R^RB; ``terminated`` False on truncation (module docstring)."""
-        self.replay.add(obs, action, reward, next_obs, terminated)
+    def observe(self, obs, action, reward: float, next_obs, terminated: bool,
+                demo: bool = False, demo_action=None) -> None:
+        """Store (s, a, r, s', terminated) in R^RB; ``terminated`` False on truncation (module docstring).
+
+        ``demo``: flown by a demonstrator; ``demo_action`` its own (e.g. noise-free) action in s,
+        the behaviour-cloning target (default: ``action``).
+        """
+        self.replay.add(obs, action, reward, next_obs, terminated, demo, demo_action)
         self.env_steps += 1
+
+    @property
+    def current_bc_weight(self) -> float:
+        """λ_BC now: ``bc_weight`` decaying linearly to 0 over ``bc_decay_updates`` actor updates."""
+        c = self.cfg
+        if c.bc_decay_updates == 0:
+            return c.bc_weight
+        actor_updates = max(0, self.updates - self.rl_start_update - c.actor_delay_updates)
+        return c.bc_weight * max(0.0, 1.0 - actor_updates / c.bc_decay_updates)
 
     def maybe_update(self) -> dict | None:
         """Run the update round the schedule asks for now; its mean losses, or None if none ran."""
@@ -382,28 +511,95 @@ class DDPG:
         if self.env_steps <= c.warmup_steps or len(self.replay) < c.batch_size or self.env_steps % c.update_every:
             return None
         logs = [self.update() for _ in range(c.gradient_steps)]
-        return {k: float(np.mean([d[k] for d in logs])) for k in logs[0]}
+        keys = dict.fromkeys(k for d in logs for k in d)     # the BC keys are absent while the actor waits
+        return {k: float(np.mean([d[k] for d in logs if k in d])) for k in keys}
 
-    def update(self) -> dict:
-        """One update of Algorithm 1: critic (eq 2.30/2.31), actor (eq 2.33), targets (eq 2.34)."""
-        obs, act, rew, next_obs, done = (torch.from_numpy(x) for x in
-                                         self.replay.sample(self.cfg.batch_size, self.rngs["replay"]))
+    def _critic_step(self, obs, act, rew, next_obs, done) -> tuple[torch.Tensor, float]:
+        """One Adam step on L(θ^Q) = 1/N Σ (Q(s,a) − y)² (eq 2.30), y from the targets (eq 2.31); (Q(s,a), L)."""
         with torch.no_grad():
             q_next = self.critic_target(next_obs, self.actor_target(next_obs))
             y = td_target(rew, done, q_next, self.cfg.gamma)
         q = self.critic(obs, act)
-        critic_loss = torch.mean((q - y) ** 2)                     # L(θ^Q) = 1/N Σ (Q(s,a) − y)²
+        critic_loss = torch.mean((q - y) ** 2)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
-        actor_loss = -self.critic(obs, self.actor(obs)).mean()    # ascend J(μ): ∇ through Q into μ (eq 2.33)
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        self.actor_opt.step()
-        soft_update(self.critic_target, self.critic, self.cfg.tau)
-        soft_update(self.actor_target, self.actor, self.cfg.tau)
+        return q, critic_loss.item()
+
+    def update(self) -> dict:
+        """One update of Algorithm 1: critic (eq 2.30/2.31), actor (eq 2.33), targets (eq 2.34).
+
+        With ``bc_weight`` > 0 the actor loss adds λ_BC · L_BC (:func:`demo_bc_loss`) and its policy
+        term is normalised (module docstring); ``actor_delay_updates`` skips the actor step. The
+        logged ``actor_loss`` is always −mean Q(s, μ(s)), the eq 2.33 objective.
+        """
+        c = self.cfg
+        idx = self.replay.sample_indices(c.batch_size, self.rngs["replay"], c.demo_fraction)
+        obs, act, rew, next_obs, done, is_demo, demo_act = (torch.from_numpy(x) for x in self.replay.rows(idx))
+        q, critic_loss = self._critic_step(obs, act, rew, next_obs, done)
+        logs = {}
+        if self.updates - self.rl_start_update < c.actor_delay_updates:
+            with torch.no_grad():
+                actor_loss = -self.critic(obs, self.actor(obs)).mean()
+        else:
+            a_pi = self.actor(obs)
+            q_pi = self.critic(obs, a_pi)
+            actor_loss = -q_pi.mean()                              # ascend J(μ): ∇ through Q into μ (eq 2.33)
+            loss = actor_loss
+            if c.bc_weight > 0:
+                if c.bc_q_normalise:                               # TD3+BC: λ = 1/mean|Q|, not differentiated
+                    loss = actor_loss / q_pi.abs().mean().detach().clamp(min=1e-6)
+                lam = self.current_bc_weight
+                with torch.no_grad():
+                    q_demo = self.critic(obs, demo_act) if c.bc_q_filter else None
+                bc, cloned = demo_bc_loss(a_pi, demo_act, is_demo, q_demo, q_pi if c.bc_q_filter else None)
+                loss = loss + lam * bc
+                # bc_cloned: the share of the batch's demo rows the Q-filter let through
+                logs = {"bc_loss": bc.item(), "bc_weight": lam,
+                        "bc_cloned": cloned.sum().item() / max(1, is_demo.sum().item())}
+            self.actor_opt.zero_grad(set_to_none=True)
+            loss.backward()
+            self.actor_opt.step()
+        soft_update(self.critic_target, self.critic, c.tau)
+        soft_update(self.actor_target, self.actor, c.tau)
         self.updates += 1
-        return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item(), "q_mean": q.mean().item()}
+        return {"critic_loss": critic_loss, "actor_loss": actor_loss.item(), "q_mean": q.mean().item(),
+                **logs}
+
+    def pretrain(self, n_updates: int | None = None) -> dict:
+        """Pre-train on the demonstrations (DDPGfD, Vecerik et al. 2017; Nair et al. 2018): ``n_updates``
+        (default ``cfg.pretrain_updates``) steps of one critic TD step on rows from the whole replay
+        (target actor, eq 2.30/2.31) and one behaviour-cloning step of the actor, MSE between μ(s)
+        (after tanh) and a_demo on demo rows (Adam at ``pretrain_lr``); targets soft-updated as
+        they go (eq 2.34) and hard-copied at the end. Call before DDPG's own updates.
+        Returns the final {"bc_loss", "critic_loss"} (NaN for 0 steps).
+        """
+        c = self.cfg
+        n = c.pretrain_updates if n_updates is None else int(n_updates)
+        if n < 0:
+            raise ValueError(f"pretrain: n_updates must be >= 0, got {n}")
+        demo = self.replay.demo_rows
+        if len(demo) == 0:
+            raise ValueError("pretrain: the replay buffer holds no demonstration rows (observe(..., demo=True))")
+        rng = self.rngs["replay"]
+        bc_opt = torch.optim.Adam(self.actor.parameters(), lr=c.pretrain_lr)
+        bc = critic = float("nan")
+        for _ in range(n):
+            _, critic = self._critic_step(*(torch.from_numpy(x) for x in self.replay.sample(c.batch_size, rng)))
+            d = demo[rng.integers(0, len(demo), size=c.batch_size)]
+            obs, a_demo = torch.from_numpy(self.replay.obs[d]), torch.from_numpy(self.replay.demo_act[d])
+            bc_loss = torch.mean((self.actor(obs) - a_demo) ** 2)
+            bc_opt.zero_grad(set_to_none=True)
+            bc_loss.backward()
+            bc_opt.step()
+            soft_update(self.critic_target, self.critic, c.tau)
+            soft_update(self.actor_target, self.actor, c.tau)
+            bc = bc_loss.item()
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.pretrain_steps += n
+        self.rl_start_update = self.updates
+        return {"bc_loss": bc, "critic_loss": critic}
 
     # --- checkpoints ----------------------------------------------------------------------------
     def state_dict(self, include_replay: bool = False) -> dict:
@@ -417,6 +613,7 @@ class DDPG:
             "noise": self.noise.state_dict(),
             "rngs": {k: g.bit_generator.state for k, g in self.rngs.items()},
             "env_steps": self.env_steps, "updates": self.updates, "exploring": self.exploring,
+            "rl_start_update": self.rl_start_update, "pretrain_steps": self.pretrain_steps,
             "replay": self.replay.state_dict() if include_replay else None,
         }
 
@@ -444,6 +641,9 @@ class DDPG:
                 self.replay.load_state_dict(state["replay"])
             self.env_steps, self.updates = int(state["env_steps"]), int(state["updates"])
             self.exploring = bool(state["exploring"])
+            # absent from checkpoints written before learning from demonstrations
+            self.rl_start_update = int(state.get("rl_start_update", 0))
+            self.pretrain_steps = int(state.get("pretrain_steps", 0))
         except (KeyError, ValueError, RuntimeError, TypeError) as e:
             raise CheckpointError(f"{source}: incompatible or damaged checkpoint: {e}") from None
 

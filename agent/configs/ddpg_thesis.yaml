@@ -22,3 +22,12 @@ agent:
   ou_dt: 1.0                   # per control step (Lillicrap): stationary std 0.38, lag-1 correlation 0.85
   noise_off_after_steps: null  # the thesis switched noise off by hand at episode 32,400: set_exploration(False)
   torch_threads: 1             # bench/bench_ddpg.py on the shared 2-core VM: 2 threads made updates 9-26x slower
+  # learning from demonstrations (agent/ddpg.py docstring; Vecerik 2017, Nair 2018): off: Lillicrap learns from its own experience only
+  demo_fraction: 0.0           # share of each batch from demo rows (e.g. 0.25)
+  pretrain_updates: 0          # pretrain() steps: BC of the actor + critic TD, then hard target copies
+  pretrain_lr: 1.0e-3          # Adam rate of the BC steps in pretrain()
+  bc_weight: 0.0               # lambda_BC of the Q-filtered BC term in the actor loss (0 = none)
+  bc_decay_updates: 0          # actor updates over which lambda_BC decays linearly to 0 (0 = constant)
+  bc_q_filter: true            # clone only where Q(s, a_demo) > Q(s, mu(s))
+  bc_q_normalise: true         # with bc_weight > 0: policy term -Q/mean|Q| (TD3+BC)
+  actor_delay_updates: 0       # critic-only updates after pretrain() / from the start
