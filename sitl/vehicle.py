@@ -35,6 +35,7 @@ and flags, so the same reset and commands give bit-identical states whatever cam
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass, fields
 from typing import Literal
 
@@ -182,19 +183,20 @@ class VehicleState:
     saturated: bool              # the mixer clamped a rotor: targets not all met
 
     def to_dict(self) -> dict:
-        """Flat numeric fields for JSON recording: omega1..omega4, booleans as 0/1."""
-        d: dict = {}
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name == "omega":
-                for i, o in enumerate(value, 1):
-                    d[f"omega{i}"] = o
-            elif isinstance(value, bool):
-                d[f.name] = int(value)
-            else:
-                d[f.name] = value
+        """Flat numeric fields for JSON recording: omega1..omega4, booleans as 0/1.
+
+        Called every recorded control step, so the field lists are computed once (below the class).
+        """
+        d = dict(zip(_STATE_FLOATS, _get_state_floats(self)))
+        d["omega1"], d["omega2"], d["omega3"], d["omega4"] = self.omega
+        d["armed"], d["on_ground"], d["crashed"], d["saturated"] = (
+            int(self.armed), int(self.on_ground), int(self.crashed), int(self.saturated))
         return d
 
+
+_STATE_FLAGS = ("armed", "on_ground", "crashed", "saturated")
+_STATE_FLOATS = tuple(f.name for f in fields(VehicleState) if f.name != "omega" and f.name not in _STATE_FLAGS)
+_get_state_floats = operator.attrgetter(*_STATE_FLOATS)
 
 _STOPPED = (0.0, 0.0, 0.0, 0.0)
 
