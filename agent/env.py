@@ -6,7 +6,8 @@ as in the thesis (§3.2, all state variables but the position are zero); ``optio
 y, z)}`` (and optionally ``"yaw"``) places it at a given point instead (evaluation on fixed starts).
 
 step: the action (c_T, c_My, c_Mx), each in [−1, 1], goes to the vehicle stamped with the current
-sim time; the reply is the state one control period later. Then, as in thesis §3.3 steps 3–6:
+sim time; the reply is the state one control period later (``action_repeat`` > 1: the same
+action for that many control periods, the rules below applied after each, rewards summed). Then, as in thesis §3.3 steps 3–6:
 observation (agent/observation.py), distance and advance angle, terminal rules
 (agent/task.py), reward (agent/rewards.py).
 
@@ -44,8 +45,14 @@ class SitlEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, link: Link, task: TaskConfig, record_path: bool = False, compute_t_min: bool = True):
+    def __init__(self, link: Link, task: TaskConfig, record_path: bool = False, compute_t_min: bool = True,
+                 action_repeat: int = 1):
+        if action_repeat < 1:
+            raise ValueError(f"action_repeat: must be >= 1, got {action_repeat}")
         self.link = link
+        # the pilot decides every action_repeat control periods (the vehicle still steps each one;
+        # terminal rules and rewards are applied at every control step, rewards summed)
+        self.action_repeat = action_repeat
         # agent/tmin.py's numerical bound takes ~0.4 s a start on this machine: training turns it
         # off for its own episodes (T_min = NaN there) and on for evaluations
         self.compute_t_min = compute_t_min
@@ -110,6 +117,16 @@ class SitlEnv(gym.Env):
 
     def step(self, action):
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(3), -1.0, 1.0)
+        total = 0.0
+        for _ in range(self.action_repeat):
+            r, terminated, truncated, reason = self._control_step(a)
+            total += r
+            if terminated or truncated:
+                break
+        return self._observe(), total, terminated, truncated, self._info(reason)
+
+    def _control_step(self, a: np.ndarray):
+        """One control period with command ``a``: (reward, terminated, truncated, reason)."""
         s = self.link.step(float(a[0]), float(a[1]), float(a[2]))
         self.state = s
         self._steps += 1
@@ -124,7 +141,7 @@ class SitlEnv(gym.Env):
         r = reward(self.task.reward_model, self.task, prev_distance, d, angle, self._steps, self.dt,
                    reason, a, self._prev_action)
         self._prev_action = a
-        return self._observe(), float(r), terminated, truncated, self._info(reason)
+        return float(r), terminated, truncated, reason
 
     @property
     def t(self) -> float:

@@ -57,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def load_pilot(args, user: dict | None):
-    """(task config, DDPG agent or None for pd, title, observation state or None) for --pilot/--policy."""
+    """(task config, DDPG agent or None for pd, title, the checkpoint's extra or None) for --pilot/--policy."""
     if args.pilot == "pd":
         return load_task_config(user), None, "PD baseline (agent/pd_pilot.py)", None
     path = Path(args.policy) if args.policy else default_policy_path()
@@ -75,7 +75,7 @@ def load_pilot(args, user: dict | None):
                                   f"(scenario keys: {', '.join(SCENARIO_KEYS)})")
             trained[key] = value
     task = config.from_dict(TaskConfig, trained, "task")
-    return task, agent, f"DDPG policy {path}", extra.get("observation")
+    return task, agent, f"DDPG policy {path}", extra
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,7 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         link = Link(args.udp, connect_timeout_s=30.0)     # a vehicle started just now may still be importing
         link.connect()
-        env = SitlEnv(link, task, record_path=bool(args.plot))
+        repeat = (extra or {}).get("env", {}).get("action_repeat", 1)
+        env = SitlEnv(link, task, record_path=bool(args.plot), action_repeat=repeat)
     except (LinkError, ValueError) as e:
         print(f"agent-fly: {e}", file=sys.stderr)
         return 1
@@ -110,8 +111,8 @@ def main(argv: list[str] | None = None) -> int:
             s = e.state
             return pd.act(s.position, s.velocity, (s.phi, s.theta, s.psi), (s.P, s.Q, s.R), e.target)
     else:
-        if extra is not None:
-            env.obs_builder.load_state_dict(extra)
+        if extra.get("observation") is not None:
+            env.obs_builder.load_state_dict(extra["observation"])
         env.obs_builder.freeze()
         if env.observation_space.shape[0] != agent.obs_dim:
             print(f"agent-fly: the policy observes {agent.obs_dim} values, this task gives "

@@ -73,6 +73,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, default=20, help="held-out starts per evaluation")
     p.add_argument("--stop-at-success", type=float, metavar="RATE",
                    help="stop once a held-out evaluation reaches this success rate (e.g. 0.95)")
+    p.add_argument("--action-repeat", type=int, default=1, metavar="K",
+                   help="new runs: the pilot decides every K control periods (default 1: every period)")
+    p.add_argument("--init", metavar="CHECKPOINT",
+                   help="new runs: start from this checkpoint's network weights (actor, critic and their targets); "
+                        "optimizers, noise and counters start fresh, task and agent settings come from this run")
     p.add_argument("--demo-episodes", type=int, default=0, metavar="N",
                    help="new runs: first seed the replay buffer with N episodes flown by the PD baseline "
                         "(plus the preset's exploration noise); learning starts after them (default 0)")
@@ -137,8 +142,19 @@ def load_configs(args) -> tuple[TaskConfig, object]:
 def policy_extra(env: SitlEnv, task: TaskConfig, progress: dict, train: dict) -> dict:
     """What agent-fly needs beside the weights (and agent-train --resume beside the agent's own state)."""
     return {"kind": POLICY_KIND, "task": config.to_dict(task), "observation": env.obs_builder.state_dict(),
+            "env": {"action_repeat": env.action_repeat},
             "vehicle": dataclasses.asdict(env.info_vehicle), "progress": progress, "train": train,
             "env_rng": env.np_random.bit_generator.state}
+
+
+def init_weights(agent: DDPG, path: str) -> None:
+    """Copy the four networks of checkpoint ``path`` into ``agent`` (shapes must agree)."""
+    state = DDPG.read_checkpoint(path)
+    try:
+        for name in ("actor", "critic", "actor_target", "critic_target"):
+            getattr(agent, name).load_state_dict(state[name])
+    except (KeyError, RuntimeError) as e:
+        raise CheckpointError(f"{path}: networks do not fit this run's settings: {str(e).splitlines()[0]}") from None
 
 
 def pd_policy(env: SitlEnv, agent: DDPG):
@@ -181,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
     except CheckpointError as e:
         print(f"agent-train: {e}", file=sys.stderr)
         return 1
-    for name in ("steps", "episodes", "eval_episodes"):
+    for name in ("steps", "episodes", "eval_episodes", "action_repeat"):
         v = getattr(args, name)
         if v is not None and v < (1 if name != "eval_episodes" else 0):
             print(f"agent-train: --{name.replace('_', '-')}: must be >= 1, got {v}", file=sys.stderr)
@@ -191,7 +207,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         link = Link(args.udp)
         link.connect()
-        env = SitlEnv(link, task, compute_t_min=False)   # T_min for evaluations only (its cost)
+        repeat = extra.get("env", {}).get("action_repeat", 1) if args.resume else args.action_repeat
+        env = SitlEnv(link, task, compute_t_min=False, action_repeat=repeat)   # T_min for evaluations only
     except (LinkError, ValueError) as e:
         print(f"agent-train: {e}", file=sys.stderr)
         return 1
@@ -199,6 +216,12 @@ def main(argv: list[str] | None = None) -> int:
     progress_state = {"episodes": 0, "wall_s": 0.0, "best": None, "evals": 0, "demo_episodes": 0}
     if agent is None:
         agent = DDPG(env.observation_space.shape[0], 3, agent_cfg, seed=args.seed)
+        if args.init:
+            try:
+                init_weights(agent, args.init)
+            except CheckpointError as e:
+                print(f"agent-train: {e}", file=sys.stderr)
+                return 1
         env.reset(seed=int(np.random.SeedSequence([args.seed, 1]).generate_state(1)[0]))
         preset, seed = args.preset, args.seed
     else:
@@ -206,7 +229,8 @@ def main(argv: list[str] | None = None) -> int:
         env.np_random.bit_generator.state = extra["env_rng"]
         progress_state.update(extra["progress"])
         preset, seed = extra["train"]["preset"], extra["train"]["seed"]
-    train_meta = {"seed": seed, "preset": preset, "udp": args.udp}
+    train_meta = {"seed": seed, "preset": preset, "udp": args.udp,
+                  "init": extra["train"].get("init") if args.resume else args.init}
     eval_starts = evaluate.heldout_starts(task, args.eval_episodes, seed)
 
     out.mkdir(parents=True, exist_ok=True)

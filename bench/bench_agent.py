@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import socket
 import subprocess
 import sys
@@ -94,7 +95,9 @@ def start_vehicle(port: int, log_dir: str) -> subprocess.Popen:
 
 def train_rate(env: SitlEnv, preset: str, steps: int, seed: int = 0) -> float:
     """Env steps/s of the agent-train loop (act, step, store, update) over ``steps`` steps."""
-    agent = DDPG(env.observation_space.shape[0], 3, load_preset(preset), seed=seed)
+    # no warm-up: every step of the measurement pays for its updates, as in steady training
+    cfg = dataclasses.replace(load_preset(preset), warmup_steps=0)
+    agent = DDPG(env.observation_space.shape[0], 3, cfg, seed=seed)
     env.reset(seed=seed)
     obs, _ = env.reset()
     t0 = time.perf_counter()
