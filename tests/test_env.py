@@ -107,3 +107,25 @@ def test_t_min_uses_the_vehicle_parameters_read_over_the_link(link):
     # accelerate-at-A-then-cruise at the 12 m/s north limit (a feasible plan, so an upper bound)
     A, d, vx = v.g_mps2 * math.sqrt(v.k ** 2 - 1), 9.5, v.v_max_x_mps
     assert math.sqrt(2 * d / A) < expected <= vx / A + (d - vx ** 2 / (2 * A)) / vx + 1e-3
+
+
+def test_action_repeat_holds_the_command_and_checks_every_period(link):
+    env = SitlEnv(link, dataclasses.replace(load_task_config(), radius_m=1.0), compute_t_min=False, action_repeat=3)
+    env.reset(options={"start": (0.0, 0.0, -31.0)})                   # 1 m above the target
+    obs, r, terminated, truncated, info = env.step(np.zeros(3))        # hover: 3 periods, summed reward
+    assert info["steps"] == 3 and info["t"] == pytest.approx(3 * DT) and not terminated
+    while not terminated:
+        obs, r, terminated, truncated, info = env.step(np.array([-1.0, 0.0, 0.0]))
+    # success is detected at the period it happens, not at the end of the repeat: the same
+    # period as flying the same commands one period at a time (the vehicle is deterministic)
+    ref = SitlEnv(link, env.task, compute_t_min=False)
+    ref.reset(options={"start": (0.0, 0.0, -31.0)})
+    for _ in range(3):
+        ref.step(np.zeros(3))
+    done = False
+    while not done:
+        _, _, done, _, ref_info = ref.step(np.array([-1.0, 0.0, 0.0]))
+    assert info["reason"] == ref_info["reason"] == "success"
+    assert info["steps"] == ref_info["steps"] and info["distance"] == ref_info["distance"]
+    with pytest.raises(ValueError, match="action_repeat"):
+        SitlEnv(link, load_task_config(), action_repeat=0)
