@@ -158,7 +158,9 @@ def init_weights(agent: DDPG, path: str) -> None:
 
 
 def pd_policy(env: SitlEnv, agent: DDPG):
-    """The PD baseline plus the agent's exploration noise, as an ``act(obs)`` for demonstrations."""
+    """The PD baseline plus the agent's exploration noise, as ``act(obs) -> (executed, pd_action)``
+    for demonstrations: the executed action trains the critic, the noise-free PD action is the
+    behaviour-cloning target (cloning the noisy one would be biased)."""
     from agent.pd_pilot import PDPilot, VehicleInfo as PDVehicleInfo
     pd = PDPilot(PDVehicleInfo.from_params(env.link.params))
 
@@ -166,7 +168,7 @@ def pd_policy(env: SitlEnv, agent: DDPG):
         s = env.state
         a = pd.act(s.position, s.velocity, (s.phi, s.theta, s.psi), (s.P, s.Q, s.R), env.target)
         agent.noise.sigma = agent.current_sigma
-        return np.clip(a + agent.noise(), -1.0, 1.0)
+        return np.clip(a + agent.noise(), -1.0, 1.0), a
     return act
 
 
@@ -276,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
                 break
             # ---- demonstrations first (new runs): PD episodes fill the replay buffer, not the curves
             demo = progress_state.get("demo_episodes", 0) < args.demo_episodes and not args.resume
-            act = pd_act if demo else (lambda o: agent.act(o, explore=True))
+            act = pd_act if demo else (lambda o: (agent.act(o, explore=True), None))
             # ---- one training episode; its transitions are stored when it ends, so an interrupted
             # episode leaves nothing in the replay buffer, and the updates it owes run then
             try:
@@ -285,9 +287,9 @@ def main(argv: list[str] | None = None) -> int:
                 transitions = []
                 ret = 0.0
                 while True:
-                    a = act(obs)
+                    a, a_demo = act(obs)
                     next_obs, r, terminated, truncated, info = env.step(a)
-                    transitions.append((obs, a, r, next_obs, terminated))
+                    transitions.append((obs, a, r, next_obs, terminated, a_demo))
                     ret += r
                     obs = next_obs
                     if terminated or truncated:
@@ -295,8 +297,8 @@ def main(argv: list[str] | None = None) -> int:
             except INTERRUPTIONS as e:
                 interrupted(e)
                 continue
-            for tr in transitions:
-                agent.observe(*tr)
+            for *tr, a_demo in transitions:
+                agent.observe(*tr, demo=demo, demo_action=a_demo)
                 losses = None if demo else agent.maybe_update()
                 if losses:
                     for k, v in losses.items():
@@ -309,6 +311,10 @@ def main(argv: list[str] | None = None) -> int:
                 if progress_state["demo_episodes"] == args.demo_episodes:
                     text = (f"replay seeded with {args.demo_episodes} PD-baseline episodes ({agent.env_steps} steps, "
                             f"{100 * np.mean(demo_ok):.0f} % successful)")
+                    if agent.cfg.pretrain_updates:       # DDPGfD: clone the demonstrator, fit the critic
+                        pre = agent.pretrain()
+                        text += (f"; pre-trained {agent.cfg.pretrain_updates} updates (behaviour-cloning loss "
+                                 f"{pre['bc_loss']:.4f}, critic loss {pre['critic_loss']:.4f})")
                     bar.line(f"agent-train: {text}; DDPG from now on")
                     log.event(agent.env_steps, text)
                     steps_at_start, t_start_rate = agent.env_steps, time.monotonic()
