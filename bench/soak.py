@@ -96,8 +96,10 @@ class Sample:
     watcher_rss_mb: float
     pilot_rss_mb: float
     steps_per_s: float
+    vehicle_cpu_us_per_step: float    # the vehicle's CPU time per step: flat under the other jobs' load too
     watcher_msgs_per_s: float
     recording_mb: float
+    load: float                       # 1-minute load average of the machine
 
 
 class Check(NamedTuple):
@@ -122,13 +124,14 @@ def flatness_checks(samples: list[Sample], max_rss_growth_mb: float, max_rate_dr
         first, last = thirds([getattr(s, field) for s in samples])
         out.append(Check(f"{name} flat", last - first < max_rss_growth_mb,
                          f"{first:.1f} -> {last:.1f} MB ({last - first:+.2f} MB, limit {max_rss_growth_mb:g})"))
-    for name, field in (("step rate", "steps_per_s"), ("watcher rate", "watcher_msgs_per_s")):
+    for name, field in (("step rate", "steps_per_s"), ("vehicle CPU per step", "vehicle_cpu_us_per_step"),
+                        ("watcher rate", "watcher_msgs_per_s")):
         values = [getattr(s, field) for s in samples]
         first, last = thirds(values)
         drift = abs(last - first) / first if first > 0 else math.inf
         out.append(Check(f"{name} flat", drift < max_rate_drift and min(values) > 0,
-                         f"{first:,.0f} -> {last:,.0f} /s ({100 * drift:.1f} %, limit {100 * max_rate_drift:g} %), "
-                         f"min {min(values):,.0f} /s"))
+                         f"{first:,.1f} -> {last:,.1f} ({100 * drift:.1f} %, limit {100 * max_rate_drift:g} %), "
+                         f"min {min(values):,.1f}"))
     return out
 
 
@@ -276,6 +279,13 @@ def rss_mb(pid: int | str) -> float:
     raise RuntimeError(f"no VmRSS for pid {pid}")
 
 
+def cpu_s(pid: int) -> float:
+    """User + system CPU time (s) of a process, from /proc/PID/stat (fields 14 and 15)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()       # after the command name: field 3 onwards
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -403,29 +413,31 @@ def soak(a: argparse.Namespace, work: Path, out=sys.stdout) -> dict:
               f"recording into {log_dir}; {platform.python_implementation()} {platform.python_version()}, "
               f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}, nice {os.nice(0)}", file=out)
         print("", file=out)
-        print("| t (s) | vehicle RSS (MB) | watcher RSS (MB) | pilot RSS (MB) | steps/s | watcher msg/s "
-              "| recording (MB) |", file=out)
-        print("|---:|---:|---:|---:|---:|---:|---:|", file=out, flush=True)
+        print("| t (s) | vehicle RSS (MB) | watcher RSS (MB) | pilot RSS (MB) | steps/s | vehicle CPU (µs/step) "
+              "| watcher msg/s | recording (MB) | load |", file=out)
+        print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|", file=out, flush=True)
 
         pilot.run_until(time.monotonic() + a.warmup)
         watch.poll()
         t0 = last_t = time.monotonic()
-        last_steps, last_blocks, last_frames = pilot.steps, watch.blocks, watch.frames
+        last_steps, last_blocks, last_frames, last_cpu = pilot.steps, watch.blocks, watch.frames, cpu_s(vehicle.pid)
         samples: list[Sample] = []
         for i in range(1, n_samples + 1):
             pilot.run_until(t0 + i * a.sample_every)
             now = time.monotonic()
             watch.poll()
-            blocks = watch.blocks - last_blocks
+            blocks, steps, cpu = watch.blocks - last_blocks, pilot.steps - last_steps, cpu_s(vehicle.pid)
             parts = sorted(log_dir.glob("*.mcap.part"))
             s = Sample(t_s=now - t0, vehicle_rss_mb=rss_mb(vehicle.pid), watcher_rss_mb=rss_mb(watcher.pid),
-                       pilot_rss_mb=rss_mb("self"), steps_per_s=(pilot.steps - last_steps) / (now - last_t),
+                       pilot_rss_mb=rss_mb("self"), steps_per_s=steps / (now - last_t),
+                       vehicle_cpu_us_per_step=1e6 * (cpu - last_cpu) / steps if steps else math.inf,
                        watcher_msgs_per_s=(watch.frames - last_frames) / (blocks * interval) if blocks else 0.0,
-                       recording_mb=parts[-1].stat().st_size / 1e6 if parts else 0.0)
+                       recording_mb=parts[-1].stat().st_size / 1e6 if parts else 0.0, load=os.getloadavg()[0])
             samples.append(s)
             print(f"| {s.t_s:.0f} | {s.vehicle_rss_mb:.1f} | {s.watcher_rss_mb:.1f} | {s.pilot_rss_mb:.1f} | "
-                  f"{s.steps_per_s:,.0f} | {s.watcher_msgs_per_s:,.0f} | {s.recording_mb:.1f} |", file=out, flush=True)
-            last_t, last_steps, last_blocks, last_frames = now, pilot.steps, watch.blocks, watch.frames
+                  f"{s.steps_per_s:,.0f} | {s.vehicle_cpu_us_per_step:.0f} | {s.watcher_msgs_per_s:,.0f} | "
+                  f"{s.recording_mb:.1f} | {s.load:.1f} |", file=out, flush=True)
+            last_t, last_steps, last_blocks, last_frames, last_cpu = now, pilot.steps, watch.blocks, watch.frames, cpu
         wall_s = time.monotonic() - t0
 
         flood_counts = None

@@ -2,8 +2,9 @@
 
 The real run is the whole mechanism in about 12 s: sitl-run --lockstep recording, the pilot at full
 speed with resets, gcs-watch attached, the flood; every accounting check must hold exactly, and no
-memory may grow. The rate limit only catches a stall or a collapse: 1 s windows on a shared 2-core
-machine vary by up to +-50 % with the other jobs' load, so rate flatness is the 10-minute soak's to show.
+memory may grow. The rate-drift checks are left to the long soak: on a shared 2-core machine 1 s windows
+vary up to 4x with the other jobs' load (measured: 849 then 3,572 steps/s), so here the rates must
+only never stall; the drift criterion itself is tested on series above.
 """
 from __future__ import annotations
 
@@ -21,11 +22,16 @@ soak = sys.modules["soak"] = importlib.util.module_from_spec(_spec)   # dataclas
 _spec.loader.exec_module(soak)
 
 
-def series(rss=None, rate=None, n: int = 12) -> list:
+def series(rss=None, rate=None, cpu=None, n: int = 12) -> list:
     rss = rss or [40.0] * n
     rate = rate or [3000.0] * n
+    cpu = cpu or [170.0] * n
     return [soak.Sample(t_s=10.0 * (i + 1), vehicle_rss_mb=rss[i], watcher_rss_mb=27.0, pilot_rss_mb=33.0,
-                        steps_per_s=rate[i], watcher_msgs_per_s=140.0, recording_mb=10.0 * i) for i in range(n)]
+                        steps_per_s=rate[i], vehicle_cpu_us_per_step=cpu[i], watcher_msgs_per_s=140.0,
+                        recording_mb=10.0 * i, load=2.0) for i in range(n)]
+
+
+RATE_CHECKS = {"step rate flat", "vehicle CPU per step flat", "watcher rate flat"}
 
 
 def failed(checks) -> set[str]:
@@ -45,6 +51,8 @@ def test_a_leak_fails_the_rss_check():
 def test_a_slowing_pilot_fails_the_rate_check():
     slowing = [3000.0 * (1 - 0.03 * i) for i in range(12)]    # -27 % first -> last third
     assert failed(soak.flatness_checks(series(rate=slowing), 10.0, 0.15)) == {"step rate flat"}
+    costlier = [170.0 * (1 + 0.03 * i) for i in range(12)]     # the vehicle's cost per step grows 27 %
+    assert failed(soak.flatness_checks(series(cpu=costlier), 10.0, 0.15)) == {"vehicle CPU per step flat"}
     stalled = [3000.0] * 11 + [0.0]
     assert "step rate flat" in failed(soak.flatness_checks(series(rate=stalled), 10.0, 0.9))
 
@@ -54,19 +62,21 @@ def test_too_few_samples_is_no_verdict():
 
 
 @pytest.mark.timeout(90)
-def test_short_soak_loses_nothing_and_stays_flat(tmp_path):
+def test_short_soak_loses_nothing_leaks_nothing_never_stalls(tmp_path):
     out = tmp_path / "soak.json"
     proc = subprocess.run([sys.executable, str(SOAK_PATH), "--duration", "6", "--sample-every", "1", "--warmup", "1",
-                           "--flood-rate", "200", "--max-rss-growth-mb", "5", "--max-rate-drift", "0.75",
-                           "--json", str(out)], capture_output=True, text=True, timeout=80)
-    assert out.exists(), proc.stdout + proc.stderr
+                           "--flood-rate", "200", "--max-rss-growth-mb", "5", "--json", str(out)],
+                          capture_output=True, text=True, timeout=80)
+    assert proc.returncode in (0, 1) and out.exists(), proc.stdout + proc.stderr     # 1: a check failed
     r = json.loads(out.read_text())
-    bad = [c for c in r["checks"] if not c["ok"]]
-    assert proc.returncode == 0 and not bad, proc.stdout + proc.stderr
+    bad = [c for c in r["checks"] if not c["ok"] and c["name"] not in RATE_CHECKS]
+    assert not bad, proc.stdout
     names = {c["name"] for c in r["checks"]}
     assert {"every step recorded", "every datagram recorded", "flood counted by cause",
-            "watcher saw every flight start", "vehicle RSS flat", "step rate flat"} <= names
+            "watcher saw every flight start", "vehicle RSS flat", "pilot RSS flat", "watcher RSS flat"} <= names
     assert len(r["samples"]) == 6
+    assert min(s["steps_per_s"] for s in r["samples"]) > 100                   # never stalled ...
+    assert min(s["watcher_msgs_per_s"] for s in r["samples"]) > 50             # ... nor starved the watcher (~140/s)
     assert r["pilot"]["steps"] > 2000 and r["pilot"]["resets"] >= 4            # several episodes at full speed
     assert sum(r["flood"]["sent"].values()) >= 1000                            # ~200/s for ~7 s, all counted
     assert r["recording"]["message_counts"]["/vehicle/state"] == r["pilot"]["steps"] + r["pilot"]["resets"]
