@@ -17,16 +17,17 @@ Everything runs on 127.0.0.1; every process is started here and stopped here (SI
   another system. It never catches up on lost time, so the rate is a bound.
 
 Every ``--sample-every`` seconds it prints one row: RSS of the vehicle, watcher and pilot
-(/proc/PID/status VmRSS), pilot steps/s, the watcher's received MAVLink frames/s, the recording's
-size. At the end the flood stops, the pilot takes one more step (so the vehicle has read every flood
+(/proc/PID/status VmRSS), pilot steps/s, the vehicle's CPU time per step (/proc/PID/stat), the
+watcher's received MAVLink frames/s, the recording's size, the load average. At the end the flood stops, the pilot takes one more step (so the vehicle has read every flood
 datagram), the vehicle gets SIGINT and the recording is read back with ``sitl.logfile``.
 
 Checks (exit status 1 if any fails): the recording is finished (not truncated) and holds one
 /vehicle/state per step and per reset, one /mavlink/in message per datagram the vehicle received and
 one /mavlink/out per datagram it sent, every flight, and ends at the pilot's last sim time; the
 vehicle counted every flood datagram by its cause; the watcher saw every flight start; RSS growth
-between the first and last third of the samples < ``--max-rss-growth-mb``; step rate and watcher
-rate drift between them < ``--max-rate-drift``.
+between the first and last third of the samples < ``--max-rss-growth-mb``; step rate, vehicle CPU
+per step and watcher rate drift between them < ``--max-rate-drift``. On a shared machine the rates
+follow the other jobs' load (docs/reliability.md), so judge rate drift on a quiet one.
 """
 from __future__ import annotations
 
