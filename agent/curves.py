@@ -8,6 +8,7 @@ success rate when there is one (``evals.csv``).
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 
 import numpy as np
@@ -70,25 +71,43 @@ def moving_average(values: np.ndarray, window: int = MOVING_AVERAGE) -> np.ndarr
 
 
 def plot_curves(episodes_csv: Path, evals_csv: Path | None, png: Path) -> Path:
+    """Learning curves of a run folder's ``episodes.csv`` (+ ``evals.csv``) into ``png``."""
+    def num(v):
+        return math.nan if v in (None, "") else float(v)
+    episodes = [{"episode": int(r["episode"]), "return": num(r["return"]),
+                 "final_distance_m": num(r["final_distance_m"])} for r in _read(Path(episodes_csv))]
+    evals = [{"episode": int(r["episode"]), "success_rate": num(r["success_rate"])}
+             for r in (_read(Path(evals_csv)) if evals_csv else [])]
+    return draw_learning_curves(episodes, evals, Path(png))
+
+
+def draw_learning_curves(episodes: list[dict], evals: list[dict], png: Path) -> Path:
+    """Thesis Figs 8–9: per training episode the final score and final distance (faint) with their
+    moving averages, and the held-out success rate of the evaluations; written atomically.
+
+    ``episodes``: dicts with ``episode``, ``return``, ``final_distance_m`` (None = missing);
+    ``evals``: dicts with ``episode``, ``success_rate``. Shared by agent-train and log-plot.
+    """
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = _read(Path(episodes_csv))
-    evals = _read(Path(evals_csv)) if evals_csv else []
-    ep = np.array([int(r["episode"]) for r in rows])
-    ret = np.array([float(r["return"]) for r in rows])
-    dist = np.array([float(r["final_distance_m"]) for r in rows])
+    def column(key):
+        return np.array([math.nan if e.get(key) is None else e[key] for e in episodes], dtype=float)
+    ep, ret, dist = column("episode"), column("return"), column("final_distance_m")
     n_axes = 3 if evals else 2
-    fig, axes = plt.subplots(n_axes, 1, figsize=(8, 2.6 * n_axes), sharex=True)
+    fig, axes = plt.subplots(n_axes, 1, figsize=(8, 2.7 * n_axes), sharex=True)
+    axes[0].plot(ep, ret, color="tab:blue", alpha=0.15, lw=0.6)
     axes[0].plot(ep, moving_average(ret), color="tab:blue")
     axes[0].set_ylabel(f"final score\n({MOVING_AVERAGE}-ep. mean)")
     axes[0].set_title("Training (cf. thesis Figs 8-9)")
+    axes[1].plot(ep, dist, color="tab:red", alpha=0.15, lw=0.6)
     axes[1].plot(ep, moving_average(dist), color="tab:red")
     axes[1].set_ylabel(f"final distance [m]\n({MOVING_AVERAGE}-ep. mean)")
-    axes[1].set_yscale("log")
+    if dist.size and np.nanmin(dist) > 0:
+        axes[1].set_yscale("log")
     if evals:
-        axes[2].plot([int(r["episode"]) for r in evals], [100 * float(r["success_rate"]) for r in evals],
+        axes[2].plot([e["episode"] for e in evals], [100 * (e.get("success_rate") or 0.0) for e in evals],
                      "o-", color="tab:green")
         axes[2].set_ylabel("held-out\nsuccess [%]")
         axes[2].set_ylim(-5, 105)

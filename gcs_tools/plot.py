@@ -29,7 +29,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from agent.curves import MOVING_AVERAGE, moving_average  # noqa: E402
+from agent.curves import draw_learning_curves  # noqa: E402
 from gcs_tools.recording import FlightWindow, Recording, file_stem  # noqa: E402
 from sitl.logfile import LogFileError  # noqa: E402
 
@@ -131,33 +131,7 @@ def plot_learning(rec: Recording, path: Path) -> Path:
     evals = [m.value for m in rec.messages(["/train/eval"])]
     if not eps:
         raise ValueError(f"{rec.path.name}: no training episodes recorded")
-    ep = np.array([e["episode"] for e in eps])
-    ret = np.array([math.nan if e.get("return") is None else e["return"] for e in eps], dtype=float)
-    dist = np.array([math.nan if e.get("final_distance_m") is None else e["final_distance_m"] for e in eps],
-                    dtype=float)
-    n_axes = 3 if evals else 2
-    fig, axes = plt.subplots(n_axes, 1, figsize=(8, 2.8 * n_axes), sharex=True)
-    axes[0].plot(ep, ret, color="tab:blue", alpha=0.15, lw=0.6)
-    axes[0].plot(ep, moving_average(ret), color="tab:blue")
-    axes[0].set_ylabel(f"final score\n({MOVING_AVERAGE}-episode mean)")
-    axes[0].set_title("Learning curves (cf. thesis Figs 8-9)")
-    axes[1].plot(ep, dist, color="tab:red", alpha=0.15, lw=0.6)
-    axes[1].plot(ep, moving_average(dist), color="tab:red")
-    axes[1].set_ylabel(f"final distance [m]\n({MOVING_AVERAGE}-episode mean)")
-    if np.nanmin(dist) > 0:
-        axes[1].set_yscale("log")
-    if evals:
-        axes[2].plot([e["episode"] for e in evals], [100 * e.get("success_rate", 0.0) for e in evals],
-                     "o-", color="tab:green")
-        axes[2].set_ylabel("evaluation\nsuccess [%]")
-        axes[2].set_ylim(-5, 105)
-    axes[-1].set_xlabel("training episode")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return draw_learning_curves(eps, evals, Path(path))
 
 
 def plot_recording(rec: Recording, out_dir: Path, flights: list[int] | None = None) -> list[Path]:
