@@ -13,6 +13,7 @@
    steps (target ≤ 30 min on this machine).
 
     python bench/bench_agent.py [--steps 3000] [--preset fast] [--skill] [--success 0.9]
+                                [--skill-config FILE] [--skill-demo-episodes N]
 """
 from __future__ import annotations
 
@@ -150,13 +151,14 @@ def raw_rate(env: SitlEnv, steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def time_to_skill(port: int, preset: str, success: float, max_steps: int) -> tuple[float, int, float]:
+def time_to_skill(port: int, preset: str, success: float, max_steps: int,
+                  extra_args: list[str]) -> tuple[float, int, float]:
     """agent-train from scratch until held-out success >= ``success``: (wall s, env steps, success)."""
     out = tempfile.mkdtemp(prefix="bench-agent-")
     t0 = time.monotonic()
     subprocess.run([sys.executable, "-m", "agent.train", "--udp", str(port), "--preset", preset,
                     "--steps", str(max_steps), "--out", out, "--eval-every", "50", "--eval-episodes", "20",
-                    "--stop-at-success", str(success), "--progress-every", "60"], check=True)
+                    "--stop-at-success", str(success), "--progress-every", "60", *extra_args], check=True)
     wall = time.monotonic() - t0
     rows = list(csv.DictReader(open(Path(out) / "evals.csv")))
     last = rows[-1] if rows else {"step": 0, "success_rate": 0}
@@ -170,6 +172,8 @@ def main() -> None:
     ap.add_argument("--skill", action="store_true", help="also measure time to held-out success")
     ap.add_argument("--success", type=float, default=0.9)
     ap.add_argument("--skill-max-steps", type=int, default=600_000)
+    ap.add_argument("--skill-config", help="agent-train --config for the time-to-skill run (e.g. agent/policies/default-train.yaml)")
+    ap.add_argument("--skill-demo-episodes", type=int, default=0, help="agent-train --demo-episodes for it")
     args = ap.parse_args()
 
     task = load_task_config()
@@ -195,8 +199,10 @@ def main() -> None:
             print(f"(retries on the link: {link.retried}; {args.steps} steps each)")
             link.close()
             if args.skill:
-                wall, steps, succ = time_to_skill(port, args.preset, args.success, args.skill_max_steps)
-                print(f"\ntime to {100 * args.success:.0f} % held-out success (preset {args.preset}): "
+                extra = (["--config", args.skill_config] if args.skill_config else []) + \
+                    (["--demo-episodes", str(args.skill_demo_episodes)] if args.skill_demo_episodes else [])
+                wall, steps, succ = time_to_skill(port, args.preset, args.success, args.skill_max_steps, extra)
+                print(f"\ntime to {100 * args.success:.0f} % held-out success (preset {args.preset} {' '.join(extra)}): "
                       f"{wall / 60:.1f} min wall, {steps} env steps (reached {100 * succ:.0f} %)")
         finally:
             proc.terminate()
