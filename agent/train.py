@@ -64,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="YAML file with 'task:' and/or 'agent:' sections overriding the defaults")
     p.add_argument("--preset", default="fast", help="DDPG preset: fast (default), thesis, or a .yaml path")
     stop = p.add_mutually_exclusive_group()
-    stop.add_argument("--steps", type=int, help="train until this many env steps in total (default 300000)")
+    stop.add_argument("--steps", type=int, help="train until this many agent steps (decisions) in total (default 300000)")
     stop.add_argument("--episodes", type=int, help="train until this many episodes in total")
     p.add_argument("--seed", type=int, default=0, help="seed of the networks, noise, training and held-out starts")
     p.add_argument("--out", default="runs/train", help="folder for checkpoints, curves and the training log")
