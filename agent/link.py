@@ -317,9 +317,7 @@ class Link:
 
     def _send_heartbeat(self) -> None:
         # A companion computer's heartbeat makes us a peer of the vehicle (DESIGN §3 "serves every peer").
-        m2 = wire.mavlink2
-        self._send(self._mav.heartbeat_encode(m2.MAV_TYPE_ONBOARD_CONTROLLER, m2.MAV_AUTOPILOT_INVALID,
-                                              0, 0, m2.MAV_STATE_ACTIVE).pack(self._mav))
+        self._send(wire.encode_heartbeat(self._mav, "companion"))
 
     def _recv(self, timeout_s: float):
         """Messages of one datagram (possibly none); None on timeout."""

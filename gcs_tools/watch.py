@@ -26,12 +26,12 @@ import socket
 import sys
 import time
 
-from pymavlink.dialects.v20 import common as mavlink2
+from sitl import wire
 
 from gcs_tools.telemetry import Telemetry
 
 GCS_SYSID = 255                    # the usual ground-station id (QGroundControl, MAVProxy)
-GCS_COMPID = mavlink2.MAV_COMP_ID_MISSIONPLANNER   # 190
+GCS_COMPID = wire.mavlink2.MAV_COMP_ID_MISSIONPLANNER   # 190
 HEARTBEAT_PERIOD_S = 1.0
 LINK_TIMEOUT_S = 3.0               # no HEARTBEAT for this long: "NO LINK" (MAVSDK's timeout too)
 REFRESH_S = 0.25
@@ -170,7 +170,7 @@ class Link:
         if listen is not None:
             self.sock.bind(listen)
         self.sock.setblocking(False)
-        self._mav = mavlink2.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+        self._mav = wire.mavlink2.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
         self._next_hb = 0.0
 
     def heartbeat_due(self, now: float) -> None:
@@ -178,10 +178,8 @@ class Link:
         if self.vehicle is None or now < self._next_hb:
             return
         self._next_hb = now + HEARTBEAT_PERIOD_S
-        hb = self._mav.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
-                                        mavlink2.MAV_STATE_ACTIVE)
         try:
-            self.sock.sendto(hb.pack(self._mav), self.vehicle)
+            self.sock.sendto(wire.encode_heartbeat(self._mav, "gcs"), self.vehicle)
         except OSError:
             pass                                 # vehicle not up yet (ICMP port unreachable)
         self._mav.seq = (self._mav.seq + 1) % 256

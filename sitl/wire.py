@@ -613,7 +613,7 @@ def _msgid(v: float) -> int:
 
 def _decode_command(m, is_int: bool):
     cmd = m.command
-    p1, p2, p3, p4 = m.param1, m.param2, m.param3, m.param4
+    p1, p2, p4 = m.param1, m.param2, m.param4
     if cmd == MAV_CMD_RESET and not is_int:
         start = (m.param1, m.param2, m.param3)
         tgt = (m.param5, m.param6, m.param7)
@@ -817,6 +817,13 @@ def encode_reset(mav, start_ned: tuple[float, float, float], yaw: float,
     t = target_ned if target_ned is not None else (math.nan, math.nan, math.nan)
     return _pack(mav, mav.command_long_encode(target[0], target[1], MAV_CMD_RESET, 0,
                                               start_ned[0], start_ned[1], start_ned[2], yaw, t[0], t[1], t[2]))
+
+
+def encode_heartbeat(mav, kind: str = "gcs") -> bytes:
+    """A client's own HEARTBEAT (``kind`` "gcs" or "companion"): MAV_AUTOPILOT_INVALID, as ground
+    stations and companion computers send; any datagram makes the sender a peer of the vehicle."""
+    mav_type = mavlink2.MAV_TYPE_GCS if kind == "gcs" else mavlink2.MAV_TYPE_ONBOARD_CONTROLLER
+    return _pack(mav, mav.heartbeat_encode(mav_type, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE))
 
 
 def encode_arm(mav, arm: bool, target: tuple[int, int] = (1, MAV_COMP_ID_AUTOPILOT1)) -> bytes:

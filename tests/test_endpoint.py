@@ -346,7 +346,7 @@ def test_out_pushes_telemetry_to_a_listening_station(sitl):
     end = time.monotonic() + 8
     while not {"HEARTBEAT", "LOCAL_POSITION_NED"} <= types_seen and time.monotonic() < end:
         data, _ = gcs.recvfrom(65535)
-        types_seen |= {m.get_type() for m in mavlink2.MAVLink(None).parse_buffer(data) or []}
+        types_seen |= {m.get_type() for m in mav.parse_buffer(data) or []}
     gcs.close()
     assert {"HEARTBEAT", "LOCAL_POSITION_NED"} <= types_seen
 

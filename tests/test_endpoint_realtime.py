@@ -45,7 +45,7 @@ def test_held_command_and_failsafe_hover(sitl):
     st = link.wait("SYS_STATUS", 1.5)
     assert st.onboard_control_sensors_enabled & mavlink2.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
     # the PD levels it (~1 s of sim) and holds the height
-    att = link.wait("ATTITUDE", 5.0, lambda m: abs(m.pitch) < 0.03 and abs(m.roll) < 0.03)
+    link.wait("ATTITUDE", 5.0, lambda m: abs(m.pitch) < 0.03 and abs(m.roll) < 0.03)
     time.sleep(0.5)
     link.drain()
     lp = link.wait("LOCAL_POSITION_NED", 1.0)
