@@ -36,6 +36,7 @@ from agent.task import load_task_config
 from sitl.settings import load_sim_settings
 from sitl.vehicle import Vehicle, load_vehicle_params
 from sitl import wire
+from sitl.cli import free_udp_port
 from sitl.wire import FlightEvent
 
 
@@ -81,12 +82,6 @@ class InProcessLink:
 
     def close(self) -> None:
         pass
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def start_vehicle(port: int, log_dir: str) -> subprocess.Popen:

@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 from sitl import wire
+from sitl.cli import free_udp_port
 from sitl.settings import load_sim_settings
 from sitl.vehicle import Vehicle, load_vehicle_params
 
@@ -137,18 +138,12 @@ class Client:
         return n / (time.perf_counter() - t0), t_ms
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 RETRIES = [0]                                     # commands resent after a lost datagram, all runs
 
 
 def bench_link(args: list[str], seconds: float, repeats: int) -> float:
     """Lockstep steps/s against a real ``sitl-run --lockstep ARGS`` in its own process."""
-    port = free_port()
+    port = free_udp_port()
     proc = subprocess.Popen([sys.executable, "-m", "sitl.cli", "--lockstep", "--port", str(port), *args], cwd=REPO,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -205,7 +200,7 @@ def main() -> None:
 
 def bench_echo(seconds: float, repeats: int) -> float:
     """The link floor: the same client against :func:`echo_server` in its own process."""
-    port = free_port()
+    port = free_udp_port()
     proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--echo-server", str(port)], cwd=REPO,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

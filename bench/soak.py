@@ -54,6 +54,7 @@ from pymavlink.dialects.v10 import common as mavlink1
 from pymavlink.dialects.v20 import common as mavlink2
 
 from agent.link import Link, VehicleDisarmed
+from sitl.cli import free_udp_port
 from sitl.logfile import LogFile
 
 REPO = Path(__file__).resolve().parents[1]
@@ -285,12 +286,6 @@ def cpu_s(pid: int) -> float:
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()       # after the command name: field 3 onwards
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def console(script: str, module: str) -> list[str]:

@@ -28,6 +28,13 @@ BASE_PORT = 14550
 SECTIONS = ("vehicle", "sim")
 
 
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that is free now (for starting a vehicle on a port nobody uses)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def _host_port(text: str) -> tuple[str, int]:
     host, sep, port = text.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:

@@ -23,15 +23,9 @@ import pytest
 
 from sitl import wire  # noqa: F401  (sets MAVLINK20 before pymavlink is imported anywhere)
 from pymavlink.dialects.v20 import common as mavlink2
+from sitl.cli import free_udp_port  # noqa: F401  (re-exported for the tests)
 
 START_TIMEOUT_S = 20.0          # imports on a busy 2-core machine take a few seconds
-
-
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that nothing is bound to right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Link:
