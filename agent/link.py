@@ -290,6 +290,37 @@ class Link:
         raise LinkLost(f"vehicle at {self.address} did not answer the reset "
                        f"({self.retries + 1} tries, {self.reply_timeout_s:g} s each)")
 
+    def reset_motion(self, vel_ned, phi: float, theta: float, P: float, Q: float) -> State:
+        """MAV_CMD_USER_2, after :meth:`reset` and before the first :meth:`step`: start the flight in
+        motion with NED velocity ``vel_ned`` (m/s), roll ``phi`` and pitch ``theta`` (rad) and body
+        rates ``P``, ``Q`` (rad/s, FRD); yaw and R stay as the reset set them (DESIGN "Reset in motion").
+
+        Waits for COMMAND_ACK ACCEPTED, then the state at the same sim time showing the motion;
+        CommandDenied if refused (a step already ran, or a value out of range). Sending it again
+        after a lost answer is safe: the same motion is set again.
+        """
+        vel = tuple(vel_ned)
+        for _ in range(self.retries + 1):
+            self._send(wire.encode_reset_motion(self._mav, vel, phi, theta, P, Q, self.target))
+            ack = self._wait_for(lambda m: m.get_msgId() == _ID_COMMAND_ACK and
+                                 m.command == wire.MAV_CMD_RESET_MOTION, self.reply_timeout_s)
+            if ack is None:
+                continue
+            result = wire.decode_command_ack(ack).result
+            if result != wire.Result.ACCEPTED:
+                name = result.name if isinstance(result, wire.Result) else str(result)
+                raise CommandDenied(f"vehicle refused the reset motion (velocity {vel}, roll {phi:g}, pitch "
+                                    f"{theta:g}, rates {P:g}, {Q:g}): {name}"
+                                    + (f" ({self.statustexts[-1]})" if self.statustexts else ""))
+            # The state right after the ACK (same datagram) is the one in motion, at the reset's stamp.
+            state = self._await_state(-1, self.reply_timeout_s)
+            if state is None:
+                continue
+            self.state = state
+            return state
+        raise LinkLost(f"vehicle at {self.address} did not answer the reset motion "
+                       f"({self.retries + 1} tries, {self.reply_timeout_s:g} s each)")
+
     def step(self, c_T: float, c_My: float, c_Mx: float) -> State:
         """Send the coefficients (each in [-1, 1]) stamped with the current sim time; return the
         state one control period later. Retries with the same stamp; never double-steps."""

@@ -116,6 +116,7 @@ class Endpoint:
         self._dt_us = sim.physics.physics_dt_us
         self._last_cmd_us = 0                   # sim time of the last valid command (failsafe timer)
         self._snap = None                       # cached snapshot; None whenever the vehicle changed
+        self._pending_start = None              # (t_us, state) of a flight start not yet recorded
         self._stream_defaults = StreamDefaults(sim.stream_rate_hz, sim.status_rate_hz)
         self._uid = sysid
         self._sw_version = _sw_version()
@@ -148,7 +149,7 @@ class Endpoint:
 
         self._handlers = {
             wire.Control: self._on_control, wire.Rejected: self._on_control,
-            wire.Reset: self._on_reset, wire.Arm: self._on_arm, wire.SetMode: self._on_set_mode,
+            wire.Reset: self._on_reset, wire.ResetMotion: self._on_reset_motion, wire.Arm: self._on_arm, wire.SetMode: self._on_set_mode,
             wire.MessageInterval: self._on_message_interval, wire.GetMessageInterval: self._on_get_interval,
             wire.RequestMessage: self._on_request_message, wire.OtherCommand: self._on_other_command,
             wire.ParamList: self._on_param_list, wire.ParamRead: self._on_param_read,
@@ -314,15 +315,26 @@ class Endpoint:
         s = self._state()
         ev = self.flights.start(s.x, s.y, s.z)
         if self.rec is not None:
-            t = self.vehicle.sim_time_us
-            self.rec.flight_start(t, ev.flight, (s.x, s.y, s.z), s.psi, self.flights.target_ned)
-            self.rec.state(t, s.to_dict())
+            # Recorded when the flight's first step (or end) comes, so that a reset in motion
+            # (MAV_CMD_USER_2) at the same sim time is part of its recorded start.
+            self._pending_start = (self.vehicle.sim_time_us, s)
         self._say(wire.Severity.INFO, wire.format_flight_event(ev))
+
+    def _record_start(self) -> None:
+        """Write the pending flight start: /flight start event (with its motion) and the state."""
+        t, s = self._pending_start
+        self._pending_start = None
+        self.rec.flight_start(t, self.flights.number, (s.x, s.y, s.z), s.psi, self.flights.target_ned,
+                              velocity_ned=(s.x_dot, s.y_dot, s.z_dot), phi=s.phi, theta=s.theta,
+                              rates_frd=(s.P, s.Q, s.R))
+        self.rec.state(t, s.to_dict())
 
     def _flight_end(self, reason: str, announce: bool = True) -> str:
         """End the flight in the current state; returns its announcement (sent now if ``announce``)."""
         s = self._state()
         ev = self.flights.end(reason, s.x, s.y, s.z, self.live.target_radius_m)
+        if self._pending_start is not None:
+            self._record_start()
         if self.rec is not None:
             self.rec.flight_end(self.vehicle.sim_time_us, ev.flight, reason, ev.final_distance_m,
                                 ev.min_distance_m, ev.reached)
@@ -337,6 +349,8 @@ class Endpoint:
         if self.flights.active:
             self.flights.sample(s.x, s.y, s.z)
         if self.rec is not None:
+            if self._pending_start is not None:
+                self._record_start()
             self.rec.state(self.vehicle.sim_time_us, s.to_dict())
 
     def _check_crash(self) -> None:
@@ -590,6 +604,30 @@ class Endpoint:
             self._say(wire.Severity.INFO, ended)
         self._flight_start()
         self._heartbeat_now()
+
+    def _on_reset_motion(self, ib: wire.Inbound, peer: Peer) -> None:
+        """MAV_CMD_USER_2: the motion of the flight just reset (no step runs); DENIED, unchanged, if invalid."""
+        req, v = ib.request, self.vehicle
+        bound = self.sim.reset_rate_max_rad_s
+        why = None
+        if not req.valid:
+            why = "non-finite value"
+        elif max(abs(req.P), abs(req.Q)) > bound:
+            why = f"rates P {req.P:g}, Q {req.Q:g} rad/s beyond +-{bound:g} (SIM_RST_RATE)"
+        else:
+            try:
+                v.set_motion(req.vel_ned, req.phi, req.theta, req.P, req.Q)
+            except ValueError as e:
+                why = str(e)
+        if why is not None:
+            self.counters.rejected += 1
+            self._ack(ib, peer, wire.Result.DENIED)
+            self._say(wire.Severity.WARNING, f"reset motion denied: {why}", key="reset_motion")
+            return
+        self._snap = None
+        if self._pending_start is not None:                      # the flight's recorded start carries it
+            self._pending_start = (v.sim_time_us, self._state())
+        self._ack(ib, peer, wire.Result.ACCEPTED, lambda: self._state_frames(peer.enc))   # first: ACK, new state
 
     def _on_arm(self, ib: wire.Inbound, peer: Peer) -> None:
         v = self.vehicle

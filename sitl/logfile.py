@@ -66,6 +66,11 @@ class Flight:
     min_distance_m: float | None = None
     reached: bool = False
     targets: list[tuple[float, tuple[float, float, float]]] = field(default_factory=list)  # later target moves
+    # the start's motion (reset in motion, MAV_CMD_USER_2); at rest and level for a plain reset
+    velocity_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)   # m/s, NED
+    roll_rad: float = 0.0                                       # φ
+    pitch_rad: float = 0.0                                      # θ
+    rates_frd: tuple[float, float, float] = (0.0, 0.0, 0.0)     # P, Q, R rad/s, body FRD
 
 
 class _Salvage:
@@ -226,7 +231,10 @@ def _flight(start: dict, end: dict | None, outcome: str) -> Flight:
                   yaw_rad=start["yaw_rad"], target_ned=tuple(start["target_ned"]), outcome=outcome,
                   end_t_s=end.get("t_s"), duration_s=end.get("duration_s"),
                   final_distance_m=end.get("final_distance_m"), min_distance_m=end.get("min_distance_m"),
-                  reached=bool(end.get("reached", False)), targets=start["targets"])
+                  reached=bool(end.get("reached", False)), targets=start["targets"],
+                  velocity_ned=tuple(start.get("velocity_ned", (0.0, 0.0, 0.0))),
+                  roll_rad=start.get("roll_rad", 0.0), pitch_rad=start.get("pitch_rad", 0.0),
+                  rates_frd=tuple(start.get("rates_frd", (0.0, 0.0, 0.0))))
 
 
 @dataclass(frozen=True)

@@ -52,6 +52,7 @@ class Parameters:
             Param("SIM_INTEGRATOR", lambda: float(INTEGRATORS.index(ph.integrator)), None),
             Param("SIM_LOCKSTEP", lambda: float(sim.lockstep), None),
             Param("SIM_CRASH_SPD", lambda: float(ph.crash_speed_mps), None),
+            Param("SIM_RST_RATE", lambda: float(sim.reset_rate_max_rad_s), None),
         ]
         rw = [
             Param("SIM_SPEEDUP", lambda: live.speedup, self._set_speedup),

@@ -231,6 +231,9 @@ FLIGHT_SCHEMA = {
         "flight": {"type": "integer"}, "t_s": _num("sim time [s]"),
         "start_ned": _array({"type": "number"}, "start position N, E, D [m]"),
         "yaw_rad": _num("start yaw ψ [rad]"),
+        "velocity_ned": _array({"type": "number"}, "start velocity N, E, D [m/s] (reset in motion)"),
+        "roll_rad": _num("start roll φ [rad]"), "pitch_rad": _num("start pitch θ [rad]"),
+        "rates_frd": _array({"type": "number"}, "start body rates P, Q, R [rad/s], FRD"),
         "target_ned": _array({"type": "number"}, "target position N, E, D [m]"),
         "reason": {"type": "string", "description": "why the flight ended"},
         "duration_s": _num("sim time since the start [s]"),
@@ -649,8 +652,13 @@ class Recorder:
     # -- events ----------------------------------------------------------------------------
 
     def flight_start(self, t_us: int, flight: int, start_ned: Iterable[float], yaw: float,
-                     target_ned: Iterable[float]) -> None:
-        """A new flight (reset/teleport): /flight start event, the drone jumps there, a new trail."""
+                     target_ned: Iterable[float], velocity_ned: Iterable[float] = (0.0, 0.0, 0.0),
+                     phi: float = 0.0, theta: float = 0.0, rates_frd: Iterable[float] = (0.0, 0.0, 0.0)) -> None:
+        """A new flight (reset/teleport): /flight start event, the drone jumps there, a new trail.
+
+        The start's motion (DESIGN "Reset in motion"): ``velocity_ned`` m/s NED, roll ``phi`` and
+        pitch ``theta`` rad, body rates ``rates_frd`` (P, Q, R) rad/s; at rest and level by default.
+        """
         if not self._live:
             return
         if self._flight_open:
@@ -669,8 +677,9 @@ class Recorder:
         try:
             self._w.add(self._ch_flight, t, _dumps({
                 "event": "start", "flight": self._flight, "t_s": t_us / 1e6, "start_ned": start_ned,
-                "yaw_rad": yaw, "target_ned": target_ned}))
-            self._viz(t_us, t, *start_ned, 0.0, 0.0, yaw)
+                "yaw_rad": yaw, "target_ned": target_ned, "velocity_ned": _vec3(velocity_ned),
+                "roll_rad": float(phi), "pitch_rad": float(theta), "rates_frd": _vec3(rates_frd)}))
+            self._viz(t_us, t, *start_ned, theta, phi, yaw)
             self._scene(t_us, t)
         except OSError as e:
             self._fail(e)

@@ -34,6 +34,7 @@ class SimSettings:
     target_ned_m: tuple[float, float, float]
     target_radius_m: float
     reset_range_m: float
+    reset_rate_max_rad_s: float
     origin_lat_deg: float
     origin_lon_deg: float
     origin_alt_m: float
@@ -53,6 +54,8 @@ class SimSettings:
         require(self.failsafe_timeout_s > 0, f"{where}.failsafe_timeout_s", f"must be > 0, got {self.failsafe_timeout_s}")
         require(self.target_radius_m > 0, f"{where}.target_radius_m", f"must be > 0, got {self.target_radius_m}")
         require(self.reset_range_m > 0, f"{where}.reset_range_m", f"must be > 0, got {self.reset_range_m}")
+        require(self.reset_rate_max_rad_s >= 0 and math.isfinite(self.reset_rate_max_rad_s),
+                f"{where}.reset_rate_max_rad_s", f"must be finite and >= 0, got {self.reset_rate_max_rad_s}")
         problem = ned_out_of_range(self.target_ned_m, self.reset_range_m)
         require(problem is None, f"{where}.target_ned_m", problem or "")
         require(-90 < self.origin_lat_deg < 90 and self.origin_lat_deg != 0, f"{where}.origin_lat_deg",

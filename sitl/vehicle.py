@@ -41,8 +41,8 @@ from typing import Literal
 
 from sitl import config
 from sitl.config import require
-from sitl.dynamics import THETA, PHI, PSI, Z, limit_speed, make_state_derivative, ned_velocity
-from sitl.frames import canonical_euler
+from sitl.dynamics import PHI, PSI, R_, THETA, X, Y, Z, limit_speed, make_state_derivative, ned_velocity
+from sitl.frames import canonical_euler, ned_to_body, rotate
 from sitl.integrators import make_integrator
 from sitl.mixer import Mix, mix, rotor_wrench
 
@@ -214,6 +214,7 @@ class Vehicle:
         self._h = physics.physics_dt_s
         self._sim_time_us = 0
         self._wrench = None
+        self._motion_settable = False           # True from reset() to the first step (set_motion)
         self._place((0.0, 0.0, 0.0), 0.0)
         self._armed = False
         self._update_rotors()
@@ -240,6 +241,45 @@ class Vehicle:
         self._place((x, y, z), psi)
         self._armed = True
         self._update_rotors()
+        self._motion_settable = True
+
+    def set_motion(self, vel_ned: tuple[float, float, float], phi: float, theta: float, P: float,
+                   Q: float) -> None:
+        """Set the motion of the flight just reset, at the same sim time (DESIGN "Reset in motion").
+
+        ``vel_ned`` = (x_dot, y_dot, z_dot) m/s NED; roll ``phi`` and pitch ``theta`` rad; body FRD
+        rates ``P``, ``Q`` rad/s. Position, yaw psi and yaw rate R stay as ``reset()`` set them. The
+        body velocity is (u, v, w) = R^T (x_dot, y_dot, z_dot) with the rotation of the new attitude
+        (eq 3.26, the inverse of 3.25); the integrator history is cleared. Allowed only after
+        ``reset()`` and before the first physics step; ValueError (state unchanged) otherwise, and for
+        non-finite values, a velocity beyond the per-axis speed limits or |phi|, |theta| >= pi/2.
+        """
+        if not self._motion_settable:
+            raise ValueError("motion: only between a reset and the first step of its flight")
+        try:
+            x_dot, y_dot, z_dot = (float(c) for c in vel_ned)
+            phi, theta, P, Q = float(phi), float(theta), float(P), float(Q)
+        except (TypeError, ValueError):
+            raise ValueError(f"motion: must be a velocity of three numbers and four numbers, got "
+                             f"{vel_ned!r}, {phi!r}, {theta!r}, {P!r}, {Q!r}") from None
+        p = self.params
+        for name, value in (("vel_ned[0]", x_dot), ("vel_ned[1]", y_dot), ("vel_ned[2]", z_dot),
+                            ("phi", phi), ("theta", theta), ("P", P), ("Q", Q)):
+            if not math.isfinite(value):
+                raise ValueError(f"{name}: must be finite, got {value!r}")
+        for name, value, limit in (("vel_ned[0]", x_dot, p.v_max_x_mps), ("vel_ned[1]", y_dot, p.v_max_y_mps),
+                                   ("vel_ned[2]", z_dot, p.v_max_z_mps)):
+            if abs(value) > limit:
+                raise ValueError(f"{name}: {value:g} m/s is beyond the speed limit of its axis ({limit:g} m/s)")
+        for name, value in (("phi", phi), ("theta", theta)):
+            if abs(value) >= 0.5 * math.pi:
+                raise ValueError(f"{name}: |{value:g}| rad must be below pi/2")
+        x, y, z, psi, R = self._s[X], self._s[Y], self._s[Z], self._s[PSI], self._s[R_]
+        u, v, w = rotate(ned_to_body(theta, phi, psi), x_dot, y_dot, z_dot)   # 3.26
+        self._s = (x, y, z, u, v, w, theta, phi, psi, P, Q, R)
+        # Resting on the ground only if nothing moves; else the first step integrates (and may touch down).
+        self._on_ground = z == 0.0 and not any((x_dot, y_dot, z_dot, phi, theta, P, Q))
+        self._integrator.reset()
 
     def _place(self, ned: tuple[float, float, float], psi: float) -> None:
         x, y, z = ned
@@ -261,6 +301,7 @@ class Vehicle:
     def disarm(self) -> None:
         """Disarm: rotors stop, command cleared."""
         self._armed = False
+        self._motion_settable = False
         self._c = (0.0, 0.0, 0.0)
         self._update_rotors()
 
@@ -291,6 +332,7 @@ class Vehicle:
     def step_physics(self) -> None:
         """Advance one physics step of ``physics.physics_dt_s`` under the held command."""
         self._sim_time_us += self._dt_us
+        self._motion_settable = False
         s = self._s
         if self._on_ground:
             T = self._wrench[0]

@@ -54,7 +54,8 @@ except ImportError:  # pragma: no cover - fastcrc ships with this project's venv
 # Identity and fixed protocol values (DESIGN §3)
 
 MAV_COMP_ID_AUTOPILOT1 = 1
-MAV_CMD_RESET = 31010              # MAV_CMD_USER_1: reset / teleport (DESIGN "Reset / teleport")
+MAV_CMD_RESET = mavlink2.MAV_CMD_USER_1          # 31010: reset / teleport (DESIGN "Reset / teleport")
+MAV_CMD_RESET_MOTION = mavlink2.MAV_CMD_USER_2   # 31011: reset in motion (DESIGN "Reset in motion")
 COEFFICIENT_TYPE_MASK = 132        # ATTITUDE_IGNORE 128 + BODY_YAW_RATE_IGNORE 4
 STATUSTEXT_LEN = 50                # characters per STATUSTEXT chunk
 MAX_DATAGRAM = 1400                # batch frames into datagrams no larger than this (MTU-safe)
@@ -471,6 +472,20 @@ class Reset(NamedTuple):
     valid: bool                      # False: non-finite values or a partly-NaN target
 
 
+class ResetMotion(NamedTuple):
+    """MAV_CMD_USER_2: the motion of the flight just reset.
+
+    ``vel_ned`` (N, E, D) m/s NED; roll ``phi`` and pitch ``theta`` rad; body FRD rates ``P``, ``Q`` rad/s.
+    """
+    command: int
+    vel_ned: tuple[float, float, float]
+    phi: float
+    theta: float
+    P: float
+    Q: float
+    valid: bool                      # False: a non-finite value
+
+
 class Arm(NamedTuple):
     command: int
     arm: bool
@@ -621,6 +636,10 @@ def _decode_command(m, is_int: bool):
         valid = all(math.isfinite(v) for v in (*start, p4)) and (all(nan) or
                                                                  all(math.isfinite(v) for v in tgt))
         return Reset(cmd, start, p4, None if all(nan) else tgt, valid)
+    if cmd == MAV_CMD_RESET_MOTION and not is_int:
+        values = (m.param1, m.param2, m.param3, p4, m.param5, m.param6, m.param7)
+        return ResetMotion(cmd, values[:3], p4, m.param5, m.param6, m.param7,
+                           all(math.isfinite(v) for v in values))
     if cmd == CMD_ARM_DISARM:
         return Arm(cmd, p1 == 1.0, p2 == FORCE_ARM_MAGIC)
     if cmd == CMD_DO_SET_MODE:
@@ -817,6 +836,17 @@ def encode_reset(mav, start_ned: tuple[float, float, float], yaw: float,
     t = target_ned if target_ned is not None else (math.nan, math.nan, math.nan)
     return _pack(mav, mav.command_long_encode(target[0], target[1], MAV_CMD_RESET, 0,
                                               start_ned[0], start_ned[1], start_ned[2], yaw, t[0], t[1], t[2]))
+
+
+def encode_reset_motion(mav, vel_ned: tuple[float, float, float], phi: float, theta: float, P: float, Q: float,
+                        target: tuple[int, int] = (1, MAV_COMP_ID_AUTOPILOT1)) -> bytes:
+    """COMMAND_LONG MAV_CMD_USER_2 (31011): the motion of the flight just reset, before its first step.
+
+    ``vel_ned`` (N, E, D) m/s NED; roll ``phi``, pitch ``theta`` rad; body FRD roll and pitch rates
+    ``P``, ``Q`` rad/s. Yaw and yaw rate R stay as the reset set them.
+    """
+    return _pack(mav, mav.command_long_encode(target[0], target[1], MAV_CMD_RESET_MOTION, 0,
+                                              vel_ned[0], vel_ned[1], vel_ned[2], phi, theta, P, Q))
 
 
 def encode_heartbeat(mav, kind: str = "gcs") -> bytes:

@@ -20,7 +20,7 @@ ARCHITECTURE_PARAMS = [
     "VEH_MASS", "VEH_G", "VEH_ARM_L", "VEH_IXX", "VEH_IYY", "VEH_IZZ", "VEH_KT", "VEH_KMT", "VEH_W_MAX",
     "VEH_T_MIN", "VEH_T_MAX", "VEH_MX_MAX", "VEH_MY_MAX", "VEH_VX_MAX", "VEH_VY_MAX", "VEH_VZ_MAX",
     "SIM_CTRL_MS", "SIM_SUBSTEPS", "SIM_INTEGRATOR", "SIM_LOCKSTEP", "SIM_SPEEDUP", "SIM_COEF_MODE",
-    "SIM_FS_TIMEOUT", "SIM_FS_ACTION", "SIM_CRASH_SPD", "SIM_TGT_RADIUS"]
+    "SIM_FS_TIMEOUT", "SIM_FS_ACTION", "SIM_CRASH_SPD", "SIM_RST_RATE", "SIM_TGT_RADIUS"]
 
 
 def f32(v: float) -> float:
@@ -179,6 +179,7 @@ def test_parameters_list_read_set(link):
     assert by_name["VEH_T_MAX"].param_value == f32(veh["T_max_N"])
     assert by_name["SIM_CTRL_MS"].param_value == sim["physics"]["control_period_ms"]
     assert by_name["SIM_LOCKSTEP"].param_value == 0.0 and by_name["SIM_COEF_MODE"].param_value == 1.0
+    assert by_name["SIM_RST_RATE"].param_value == sim["reset_rate_max_rad_s"]
 
     link.send(wire.encode_param_read(link.mav, "VEH_VZ_MAX"))
     assert link.wait("PARAM_VALUE", 1.0).param_value == f32(veh["v_max_z_mps"])

@@ -277,12 +277,16 @@ def test_flight_events_and_scene(rec):
     fly(rec, 50)
     rec.target(50 * STEP_US, (7, 8, -9))
     rec.flight_end(60 * STEP_US, 1, "success", 0.4, 0.3, True)
-    rec.flight_start(60 * STEP_US, 2, (0, 0, -10), 0.0, (5, 5, -12))
+    rec.flight_start(60 * STEP_US, 2, (0, 0, -10), 0.0, (5, 5, -12), velocity_ned=(1, -2, 0.5), phi=0.1,
+                     theta=-0.2, rates_frd=(0.3, 0.4, 0.0))                     # a start in motion
     fly(rec, 10, t0_us=60 * STEP_US)
     _, msgs, _ = read_all(rec.close())
     events = decoded(msgs, "/flight")
     assert events[0] == {"event": "start", "flight": 1, "t_s": 0.0, "start_ned": [1.0, 2.0, -10.0], "yaw_rad": 0.5,
-                         "target_ned": [5.0, 6.0, -12.0]}
+                         "target_ned": [5.0, 6.0, -12.0], "velocity_ned": [0.0, 0.0, 0.0], "roll_rad": 0.0,
+                         "pitch_rad": 0.0, "rates_frd": [0.0, 0.0, 0.0]}
+    assert {k: events[3][k] for k in ("velocity_ned", "roll_rad", "pitch_rad", "rates_frd")} == {
+        "velocity_ned": [1.0, -2.0, 0.5], "roll_rad": 0.1, "pitch_rad": -0.2, "rates_frd": [0.3, 0.4, 0.0]}
     assert events[1] == {"event": "target", "flight": 1, "t_s": 1.0, "target_ned": [7.0, 8.0, -9.0]}
     assert events[2] == {"event": "end", "flight": 1, "t_s": 1.2, "reason": "success", "duration_s": 1.2,
                          "final_distance_m": 0.4, "min_distance_m": 0.3, "reached": True}

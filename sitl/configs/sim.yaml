@@ -20,6 +20,7 @@ sim:
   target_ned_m: [0.0, 0.0, -10.0]   # initial target (N, E, D); a reset may move it
   target_radius_m: 0.5          # a flight "reached" the target if it came this close (DESIGN §5 terminal distance)
   reset_range_m: 1000.0         # reset start/target: |N|, |E| and height above home at most this
+  reset_rate_max_rad_s: 4.0     # reset in motion (MAV_CMD_USER_2): |P|, |Q| at most this (rad/s)
 
   # Geodetic origin of the NED frame (home, on the ground): GLOBAL_POSITION_INT and HOME_POSITION.
   # PX4 SITL's default home (Zurich, Irchel park), familiar to QGroundControl users.
