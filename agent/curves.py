@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 EPISODE_FIELDS = ["episode", "step", "return", "final_distance_m", "t_s", "reason", "success", "T_min_s"]
-EVAL_FIELDS = ["episode", "step", "success_rate", "mean_return", "mean_final_distance_m",
+EVAL_FIELDS = ["episode", "step", "wall_s", "success_rate", "mean_return", "mean_final_distance_m",
                "mean_completion_time_s", "mean_time_over_tmin"]
 MOVING_AVERAGE = 100   # episodes, as in the thesis (§4: "100-episode moving average")
 

@@ -1,21 +1,40 @@
-"""Deep Deterministic Policy Gradient (thesis §2.5, Algorithm 1; Lillicrap et al. 2016).
+"""DDPG and TD3 in one readable learner (thesis §2.5, Algorithm 1; Lillicrap et al. 2016; Fujimoto et al. 2018).
 
 One module, top to bottom: hyper-parameters (:class:`DDPGConfig`, presets in
 agent/configs/ddpg_<name>.yaml), networks (:class:`Actor`, :class:`Critic`), replay
-(:class:`ReplayBuffer`), exploration noise (:class:`OUNoise`, :class:`GaussianNoise`), the two
-update formulas (:func:`td_target`, eq 2.31; :func:`soft_update`, eq 2.34) and the agent
-(:class:`DDPG`), whose loop per control step is::
+(:class:`ReplayBuffer`), n-step returns (:func:`n_step_rows`), exploration noise
+(:class:`OUNoise`, :class:`GaussianNoise`), the update formulas (:func:`td_target`, eq 2.31;
+:func:`soft_update`, eq 2.34; :func:`smoothed_target_action`, :func:`twin_min`) and the
+learner (:class:`DDPG`), whose loop per control step is::
 
     a = agent.act(obs, explore=True)           # μ(s|θ^μ) + N_t (eq 2.35), in [-1, 1]
     next_obs, r, terminated, truncated, _ = env.step(a)
     agent.observe(obs, a, r, next_obs, terminated)   # store (s, a, r, s', terminated) in R^RB
-    agent.maybe_update()                       # critic, actor, targets per cfg's schedule
+    agent.maybe_update()                       # critic(s), actor, targets per cfg's schedule
     if terminated or truncated: agent.reset_noise(); obs, _ = env.reset()
+
+or, with n-step returns, a whole episode at its end: ``agent.observe_episode(...)``.
+
+``algorithm: ddpg`` is Algorithm 1 exactly (one critic, an actor step every update; the
+``thesis`` preset is Lillicrap's hyper-parameters). ``algorithm: td3`` adds Fujimoto's three
+changes, each a config key: twin critics whose minimum forms the target (clipped double-Q:
+overestimation is what a single critic suffers next to ±10 terminal steps), target-policy
+smoothing (clipped Gaussian noise on μ'(s'), ``target_noise``/``target_noise_clip``) and a
+delayed actor (the actor and all targets step every ``policy_delay`` critic updates).
+
+n-step returns (``n_step``): a stored row is (s_t, a_t, Σ_{k<m} γ^k r_{t+k}, s_{t+m}, done, γ^m)
+with m = n or fewer at the episode's end; the TD target bootstraps with the row's own γ^m, and
+a terminated end cuts it (done = 1). m = 1 is the ordinary one-step transition.
 
 Terminal masking: only a *terminated* transition (success, crash, divergence) cuts the
 bootstrap, y = r. A time-limit *truncation* is not a property of the state (the observation
 holds no clock), so its transition is stored with terminated = False and the target keeps
-γ Q'(s', μ'(s')) — store the real final observation as ``next_obs`` there.
+γ^m Q'(s', μ'(s')) — store the real final observation as ``next_obs`` there.
+
+Warm-up (``warmup_steps``, ``warmup: uniform | policy``): uniform random actions (SB3's
+default) tumble this vehicle within a second (one unit of c_M is ~34 rad/s²), so the other
+choice acts with the initial actor plus the exploration noise; the initial actor outputs ~0,
+and c = (0, 0, 0) is a hover. No updates run during warm-up either way.
 
 Everything is numpy at the boundary (float32 observations, float64 or float32 actions) and
 deterministic for a seed: the networks are initialised from a torch Generator seeded with it,
@@ -23,49 +42,16 @@ and the noise, the warm-up actions and the replay sampling draw from numpy Gener
 from it. ``torch.set_num_threads(cfg.torch_threads)`` is applied at construction (a process-wide
 setting): on the shared 2-core VM two threads made updates 9-26x *slower* than one (bench/bench_ddpg.py).
 
-Learning from demonstrations (all OFF by default; the thesis preset is Lillicrap's DDPG)
---------------------------------------------------------------------------------------
-Transitions flown by another pilot (the PD baseline) are stored with ``observe(..., demo=True,
-demo_action=a_pilot)``: the replay keeps an is_demo flag per row and the demonstrator's own
-action (the behaviour-cloning target; the executed, possibly noisy, action stays the critic's
-``a``). Then, in the published forms:
-
-* ``pretrain(n)`` — DDPGfD's pre-training phase (Vecerik et al. 2017, "Leveraging demonstrations
-  for deep RL on robotics problems with sparse rewards", §IV) in the behaviour-cloning form of
-  Nair et al. 2018 ("Overcoming exploration in RL with demonstrations"): n steps, each one
-  critic TD step (eq 2.30/2.31, target actor) on rows drawn from the whole replay and one
-  behaviour-cloning step of the actor, MSE ‖μ(s) − a_demo‖² on demo rows, with its own Adam
-  (``pretrain_lr``: a supervised fit can go faster than the policy-gradient ``actor_lr``); the
-  targets then become hard copies.
-* ``demo_fraction`` — that fraction of every batch is drawn from the demo rows while any exist
-  (DDPGfD keeps and prioritises its demonstrations; Nair et al. draw a fixed N_D of each batch
-  from them), the rest from the agent's own rows.
-* ``bc_weight`` — Nair et al.'s actor loss: λ_BC · L_BC added to the policy term, L_BC the
-  squared error to a_demo on the batch's demo rows *only where Q(s, a_demo) > Q(s, μ(s))*
-  (their Q-filter, ``bc_q_filter``: the actor stops copying where the critic judges it better
-  than the demonstrator). λ_BC decays linearly to 0 over ``bc_decay_updates`` actor updates.
-  With ``bc_q_normalise`` the policy term is −Q/mean|Q| as in TD3+BC (Fujimoto & Gu 2021,
-  λ = α/mean|Q(s, μ(s))|, held constant in the gradient): the thesis rewards reach ±500, so an
-  unnormalised −Q would make any fixed λ_BC negligible or dominant depending on the reward
-  scale. The policy term is scaled this way for the whole run (also after λ_BC reaches 0):
-  Adam is invariant to a constant gradient scale, so the late phase is DDPG's eq 2.33 up to
-  Adam's ε, and the optimizer's moment estimates never see the gradient scale jump.
-* ``actor_delay_updates`` — the first N updates after ``pretrain()`` (or after training starts)
-  train only the critic, so a critic that has not yet fitted the data cannot drag a
-  behaviour-cloned actor away (the same motive as TD3's delayed actor, Fujimoto et al. 2018).
-
-Call sequence::
-
-    agent.observe(obs, a_executed, r, next_obs, terminated, demo=True, demo_action=a_pilot)  # each demo step
-    agent.pretrain()                # cfg.pretrain_updates steps (or pretrain(n)); before any maybe_update()
-    ...the ordinary loop above...
+Learning from demonstrations is an extension beside this module (agent/demos.py); this
+learner only offers it the hooks: demo rows in the replay (``is_demo``, ``demo_act``,
+``demo_fraction`` of each batch) and :meth:`DDPG.actor_objective`. Checkpoint files are read
+and written by agent/checkpoint.py.
 """
 from __future__ import annotations
 
 import copy
 import dataclasses
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -74,28 +60,37 @@ import numpy as np
 import torch
 from torch import nn
 
+from agent import checkpoint
+from agent.checkpoint import CheckpointError
 from sitl import config
 from sitl.config import require
 
-CHECKPOINT_FORMAT = "quadsitl-ddpg/1"
+__all__ = ["DDPG", "DDPGConfig", "Actor", "Critic", "ReplayBuffer", "OUNoise", "GaussianNoise", "CheckpointError",
+           "td_target", "soft_update", "smoothed_target_action", "twin_min", "n_step_rows", "load_preset"]
 
 
 # ----------------------------------------------------------------------------- hyper-parameters
 @dataclass(frozen=True)
 class DDPGConfig:
-    """DDPG hyper-parameters (``agent:`` section). Defaults = the thesis preset (§2.5.2.2)."""
+    """Learner hyper-parameters (``agent:`` section). Defaults = the thesis preset (§2.5.2.2)."""
+    algorithm: Literal["ddpg", "td3"] = "ddpg"
+    """ddpg: Algorithm 1; td3: twin critics, target-policy smoothing, delayed actor (Fujimoto 2018)"""
     actor_hidden: tuple[int, ...] = (400, 300)
     """hidden layer widths of μ (ReLU; tanh output)"""
     critic_hidden: tuple[int, ...] = (400, 300)
-    """hidden layer widths of Q (ReLU); the action enters at the second hidden layer"""
+    """hidden layer widths of Q (ReLU)"""
+    critic_action_layer: Literal["second", "input"] = "second"
+    """where the action enters Q: the second hidden layer (Lillicrap) or the input (Fujimoto, SB3)"""
     actor_lr: float = 1e-4
     """α, Adam learning rate of the actor"""
     critic_lr: float = 1e-3
-    """β, Adam learning rate of the critic"""
+    """β, Adam learning rate of the critic(s)"""
     critic_weight_decay: float = 0.0
     """L2 on the critic's weights (Lillicrap used 1e-2; the thesis lists none)"""
     gamma: float = 0.99
-    """γ, discount factor"""
+    """γ, discount factor per agent decision"""
+    n_step: int = 1
+    """n of the n-step return (1 = Algorithm 1's one-step target)"""
     tau: float = 0.001
     """τ^DDPG, target update rate (eq 2.34)"""
     batch_size: int = 64
@@ -103,11 +98,19 @@ class DDPGConfig:
     replay_size: int = 1_000_000
     """capacity of the replay buffer R^RB (transitions)"""
     warmup_steps: int = 0
-    """first env steps: uniform random actions and no updates"""
+    """first env steps: no updates, actions per ``warmup``"""
+    warmup: Literal["uniform", "policy"] = "uniform"
+    """warm-up actions: uniform random in [-1, 1], or the initial actor plus exploration noise"""
     update_every: int = 1
     """env steps between update rounds"""
     gradient_steps: int = 1
-    """updates (critic + actor + targets) per round"""
+    """critic updates per round"""
+    policy_delay: int = 1
+    """critic updates per actor (and target) update (TD3: 2; Algorithm 1: 1)"""
+    target_noise: float = 0.0
+    """σ of the Gaussian added to μ'(s') in the target (TD3 smoothing: 0.2; 0 = none)"""
+    target_noise_clip: float = 0.5
+    """the smoothing noise is clipped to ± this (TD3: 0.5)"""
     noise: Literal["ou", "gaussian"] = "ou"
     """exploration noise N: Ornstein-Uhlenbeck (eq 2.37) or uncorrelated Gaussian"""
     noise_sigma: float = 0.2
@@ -126,7 +129,7 @@ class DDPGConfig:
     """env steps after which exploration noise is switched off (thesis §4, ep. 32,400); null = never"""
     torch_threads: int = 1
     """torch intra-op threads (process-wide)"""
-    # --- learning from demonstrations (module docstring; defaults = off, Lillicrap's DDPG)
+    # --- learning from demonstrations (agent/demos.py; defaults = off, Lillicrap's DDPG)
     demo_fraction: float = 0.0
     """fraction of each batch drawn from demo rows while any exist (DDPGfD, Nair et al. 2018); 0 = uniform"""
     pretrain_updates: int = 0
@@ -144,13 +147,23 @@ class DDPGConfig:
     actor_delay_updates: int = 0
     """critic-only updates after pretrain() (or from the first update), before the actor learns"""
 
+    @property
+    def twin(self) -> bool:
+        """Two critics, their minimum in the target (TD3)."""
+        return self.algorithm == "td3"
+
+    @property
+    def uses_demonstrations(self) -> bool:
+        """Any of the demonstration-learning keys switched on (agent/demos.py)."""
+        return self.demo_fraction > 0 or self.pretrain_updates > 0 or self.bc_weight > 0
+
     def validate(self, where: str = "agent") -> None:
         for key in ("actor_hidden", "critic_hidden"):
             sizes = getattr(self, key)
             require(all(n >= 1 for n in sizes), f"{where}.{key}", f"layer widths must be >= 1, got {list(sizes)}")
         require(len(self.actor_hidden) >= 1, f"{where}.actor_hidden", "needs at least one hidden layer")
         require(len(self.critic_hidden) >= 2, f"{where}.critic_hidden",
-                f"needs at least two hidden layers (the action enters at the second), got {list(self.critic_hidden)}")
+                f"needs at least two hidden layers, got {list(self.critic_hidden)}")
         for key in ("actor_lr", "critic_lr"):
             require(getattr(self, key) > 0, f"{where}.{key}", f"must be > 0, got {getattr(self, key)}")
         require(self.critic_weight_decay >= 0, f"{where}.critic_weight_decay", f"must be >= 0, got {self.critic_weight_decay}")
@@ -161,9 +174,9 @@ class DDPGConfig:
                 f"must be >= batch_size ({self.batch_size}), got {self.replay_size}")
         for key in ("warmup_steps", "noise_decay_steps"):
             require(getattr(self, key) >= 0, f"{where}.{key}", f"must be >= 0, got {getattr(self, key)}")
-        for key in ("update_every", "gradient_steps", "torch_threads"):
+        for key in ("update_every", "gradient_steps", "torch_threads", "n_step", "policy_delay"):
             require(getattr(self, key) >= 1, f"{where}.{key}", f"must be >= 1, got {getattr(self, key)}")
-        for key in ("noise_sigma", "noise_sigma_final"):
+        for key in ("noise_sigma", "noise_sigma_final", "target_noise", "target_noise_clip"):
             require(getattr(self, key) >= 0, f"{where}.{key}", f"must be >= 0, got {getattr(self, key)}")
         require(self.ou_theta > 0, f"{where}.ou_theta", f"must be > 0, got {self.ou_theta}")
         require(0 < self.ou_dt and self.ou_theta * self.ou_dt < 2, f"{where}.ou_dt",
@@ -177,22 +190,38 @@ class DDPGConfig:
         require(self.bc_weight >= 0, f"{where}.bc_weight", f"must be >= 0, got {self.bc_weight}")
 
 
-def load_preset(name_or_path: str | os.PathLike, user: dict | None = None) -> DDPGConfig:
-    """Preset ``name`` (agent/configs/ddpg_<name>.yaml) or a YAML file path, then ``user``'s ``agent:`` keys."""
+def preset_names() -> list[str]:
+    """The shipped presets: agent/configs/ddpg_<name>.yaml."""
+    return sorted(p.name[5:-5] for p in (Path(__file__).parent / "configs").glob("ddpg_*.yaml"))
+
+
+def preset_path(name_or_path: str | os.PathLike) -> Path:
+    """The file of preset ``name`` (agent/configs/ddpg_<name>.yaml), or ``name_or_path`` itself if it is a path."""
     text = str(name_or_path)
     if text.endswith((".yaml", ".yml")) or os.sep in text:
-        data = config.read_yaml(text)
-        section = data.get("agent")
-        if not isinstance(section, dict):
-            raise config.ConfigError(f"{text}: needs an 'agent:' section of DDPG hyper-parameters")
-        merged = dict(section)
-        if user and isinstance(user.get("agent"), dict):
-            merged.update(user["agent"])
-        return config.from_dict(DDPGConfig, merged, "agent")
-    presets = sorted(p.name[5:-5] for p in (Path(__file__).parent / "configs").glob("ddpg_*.yaml"))
-    if text not in presets:
-        raise config.ConfigError(f"agent preset '{text}': unknown (presets: {', '.join(presets)}; or give a .yaml path)")
-    return config.load(DDPGConfig, "agent", "agent", f"ddpg_{text}.yaml", user)
+        return Path(text)
+    if text not in preset_names():
+        raise config.ConfigError(f"agent preset '{text}': unknown (presets: {', '.join(preset_names())}; or give a .yaml path)")
+    return Path(__file__).parent / "configs" / f"ddpg_{text}.yaml"
+
+
+def read_preset(name_or_path: str | os.PathLike) -> dict:
+    """A preset file: its ``agent:`` section (learner hyper-parameters, required) and, optionally,
+    a ``task:`` section of task keys the preset sets (agent.task.load_task_config's ``preset``)."""
+    path = preset_path(name_or_path)
+    data = config.read_yaml(path)
+    if not isinstance(data.get("agent"), dict):
+        raise config.ConfigError(f"{path}: needs an 'agent:' section of DDPG hyper-parameters")
+    config.check_sections(data, ("agent", "task"), str(path))
+    return data
+
+
+def load_preset(name_or_path: str | os.PathLike, user: dict | None = None) -> DDPGConfig:
+    """Preset ``name`` (agent/configs/ddpg_<name>.yaml) or a YAML file path, then ``user``'s ``agent:`` keys."""
+    merged = dict(read_preset(name_or_path)["agent"])
+    if user and isinstance(user.get("agent"), dict):
+        merged.update(user["agent"])
+    return config.from_dict(DDPGConfig, merged, "agent")
 
 
 # ----------------------------------------------------------------------------- networks
@@ -225,31 +254,56 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-    """Q(s, a|θ^Q): obs → ReLU layer 1; [layer 1, action] → ReLU layer 2 (…) → Q (§2.5.2.2)."""
+    """Q(s, a|θ^Q) with ReLU layers. ``action_layer="second"`` (Lillicrap, §2.5.2.2): obs → layer 1;
+    [layer 1, action] → layer 2 (…) → Q. ``"input"`` (Fujimoto): [obs, action] → layers → Q."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], gen: torch.Generator):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], gen: torch.Generator,
+                 action_layer: str = "second"):
         super().__init__()
-        ins = (obs_dim, hidden[0] + act_dim, *hidden[1:-1])   # the action joins the input of layer 2
+        self.action_at_input = action_layer == "input"
+        if self.action_at_input:
+            ins = (obs_dim + act_dim, *hidden[:-1])
+        else:
+            ins = (obs_dim, hidden[0] + act_dim, *hidden[1:-1])   # the action joins the input of layer 2
         self.hidden = nn.ModuleList(_fan_in_init(nn.Linear(a, b), gen) for a, b in zip(ins, hidden))
         self.out = _fan_in_init(nn.Linear(hidden[-1], 1), gen, FINAL_INIT)
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        x = torch.relu(self.hidden[0](obs))
-        x = torch.cat([x, act], dim=-1)
-        for layer in self.hidden[1:]:
-            x = torch.relu(layer(x))
+        if self.action_at_input:
+            x = torch.cat([obs, act], dim=-1)
+            for layer in self.hidden:
+                x = torch.relu(layer(x))
+        else:
+            x = torch.relu(self.hidden[0](obs))
+            x = torch.cat([x, act], dim=-1)
+            for layer in self.hidden[1:]:
+                x = torch.relu(layer(x))
         return self.out(x).squeeze(-1)
 
 
 # ----------------------------------------------------------------------------- update formulas
-def td_target(r, done, q_next, gamma: float):
+def td_target(r, done, q_next, gamma):
     """y = r + γ (1 − done) Q'(s', μ'(s')) (eq 2.31, Algorithm 1); done = *terminated* only.
 
-    A terminated transition has no future, y = r. Truncated (time-limit) transitions must be
-    passed with done = 0: the state is not terminal and its value is still bootstrapped.
-    Works on torch tensors and numpy arrays alike.
+    ``gamma`` may be a number or, for n-step rows, each row's own γ^m. A terminated transition
+    has no future, y = r. Truncated (time-limit) transitions must be passed with done = 0: the
+    state is not terminal and its value is still bootstrapped. Works on torch tensors and numpy
+    arrays alike.
     """
     return r + gamma * (1.0 - done) * q_next
+
+
+def twin_min(q1, q2):
+    """TD3's clipped double-Q: the smaller of the two target critics' values, per row."""
+    return torch.minimum(q1, q2)
+
+
+def smoothed_target_action(a_next: torch.Tensor, sigma: float, clip: float, gen: torch.Generator | None = None):
+    """TD3 target-policy smoothing: μ'(s') + clip(ε, −c, c), ε ~ N(0, σ²), then clipped to [−1, 1]."""
+    if sigma == 0:
+        return a_next
+    eps = torch.randn(a_next.shape, generator=gen) * sigma
+    return (a_next + eps.clamp(-clip, clip)).clamp(-1.0, 1.0)
 
 
 @torch.no_grad()
@@ -259,46 +313,55 @@ def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
         t.mul_(1.0 - tau).add_(s, alpha=tau)
 
 
-def demo_bc_loss(a_pi: torch.Tensor, a_demo: torch.Tensor, is_demo: torch.Tensor, q_demo: torch.Tensor | None = None,
-                 q_pi: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    """Behaviour-cloning term of Nair et al. 2018 on a batch; returns (L_BC, rows cloned).
+def n_step_rows(rewards, terminated: bool, gamma: float, n: int):
+    """n-step targets of one episode's rewards r_0 … r_{T−1} (the last step terminated or not).
 
-    L_BC = Σ_i ‖μ(s_i) − a_i‖² 1[Q(s_i, a_i) > Q(s_i, μ(s_i))] / N_D over the N_D demo rows i
-    (squared error averaged over the action's components). Without ``q_demo``/``q_pi`` there is
-    no Q-filter: every demo row is cloned. Only ``a_pi`` carries a gradient.
+    Returns, per step t, ``(R_t, j_t, g_t, done_t)``: R_t = Σ_{k=0}^{m−1} γ^k r_{t+k} with
+    m = min(n, T − t); the bootstrap observation is the next-observation of step j_t = t + m − 1;
+    g_t = γ^m; done_t = terminated and j_t is the last step (only then is there no bootstrap).
     """
-    cloned = is_demo if q_demo is None else is_demo & (q_demo > q_pi).detach()
-    err = torch.mean((a_pi - a_demo) ** 2, dim=-1)
-    return torch.sum(err * cloned) / is_demo.sum().clamp(min=1), cloned
+    T = len(rewards)
+    out = []
+    for t in range(T):
+        m = min(n, T - t)
+        R = sum(gamma ** k * float(rewards[t + k]) for k in range(m))
+        j = t + m - 1
+        out.append((R, j, gamma ** m, bool(terminated and j == T - 1)))
+    return out
 
 
 # ----------------------------------------------------------------------------- replay
 class ReplayBuffer:
     """R^RB: a ring of preallocated numpy arrays; the oldest transitions go first when full.
 
-    Each row also holds ``is_demo`` (flown by a demonstrator) and ``demo_act`` (the
-    demonstrator's own action, the behaviour-cloning target; = ``act`` unless given). Demo rows
-    age out of the ring like any other: keep ``replay_size`` above the run's steps to keep them.
+    Each row holds (s, a, R, s', done, γ^m): R and γ^m are the n-step return and the discount of
+    its bootstrap (γ for a one-step row). Each row also holds ``is_demo`` (flown by a
+    demonstrator) and ``demo_act`` (the demonstrator's own action, the behaviour-cloning target;
+    = ``act`` unless given). Demo rows age out of the ring like any other.
     """
-    COLUMNS = ("obs", "act", "rew", "next_obs", "done", "is_demo", "demo_act")
+    COLUMNS = ("obs", "act", "rew", "next_obs", "done", "discount", "is_demo", "demo_act")
 
-    def __init__(self, obs_dim: int, act_dim: int, capacity: int):
+    def __init__(self, obs_dim: int, act_dim: int, capacity: int, gamma: float = 0.99):
         self.capacity = capacity
+        self.gamma = gamma                  # the discount of a one-step row (add without ``discount``)
         self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
         self.act = np.zeros((capacity, act_dim), dtype=np.float32)
         self.rew = np.zeros(capacity, dtype=np.float32)
         self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.done = np.zeros(capacity, dtype=np.float32)    # 1 = terminated (no bootstrap)
-        self.is_demo = np.zeros(capacity, dtype=bool)       # flown by a demonstrator
+        self.done = np.zeros(capacity, dtype=np.float32)        # 1 = terminated (no bootstrap)
+        self.discount = np.zeros(capacity, dtype=np.float32)    # γ^m of the bootstrap
+        self.is_demo = np.zeros(capacity, dtype=bool)           # flown by a demonstrator
         self.demo_act = np.zeros((capacity, act_dim), dtype=np.float32)   # the demonstrator's action
         self.ptr = 0       # next row to write
         self.size = 0      # valid rows
         self._demo_rows: np.ndarray | None = None   # sorted demo row indices; None = to recompute
 
-    def add(self, obs, act, rew: float, next_obs, terminated: bool, demo: bool = False, demo_act=None) -> None:
+    def add(self, obs, act, rew: float, next_obs, terminated: bool, demo: bool = False, demo_act=None,
+            discount: float | None = None) -> None:
         i = self.ptr
         self.obs[i], self.act[i], self.rew[i] = obs, act, rew
         self.next_obs[i], self.done[i] = next_obs, float(terminated)
+        self.discount[i] = self.gamma if discount is None else discount
         if demo or self.is_demo[i]:
             self._demo_rows = None
         self.is_demo[i], self.demo_act[i] = demo, act if demo_act is None else demo_act
@@ -331,13 +394,12 @@ class ReplayBuffer:
         return np.concatenate([demo, other])
 
     def rows(self, idx: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(obs, act, rew, next_obs, done, is_demo, demo_act) of rows ``idx``."""
-        return (self.obs[idx], self.act[idx], self.rew[idx], self.next_obs[idx], self.done[idx],
-                self.is_demo[idx], self.demo_act[idx])
+        """(obs, act, rew, next_obs, done, discount, is_demo, demo_act) of rows ``idx``."""
+        return tuple(getattr(self, k)[idx] for k in self.COLUMNS)
 
     def sample(self, batch: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
-        """``batch`` rows drawn uniformly (with replacement) from the valid ones: (obs, act, rew, next_obs, done)."""
-        return self.rows(self.sample_indices(batch, rng))[:5]
+        """``batch`` rows drawn uniformly (with replacement): (obs, act, rew, next_obs, done, discount)."""
+        return self.rows(self.sample_indices(batch, rng))[:6]
 
     def __len__(self) -> int:
         return self.size
@@ -349,14 +411,15 @@ class ReplayBuffer:
                 **{k: torch.from_numpy(getattr(self, k)[:n].copy()) for k in self.COLUMNS}}
 
     def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict`; rows from files without a discount column are one-step (γ)."""
         if state["capacity"] != self.capacity or state["obs"].shape[1:] != self.obs.shape[1:] \
                 or state["act"].shape[1:] != self.act.shape[1:]:
             raise ValueError(f"replay buffer of capacity {state['capacity']}, obs {tuple(state['obs'].shape[1:])}, "
                              f"act {tuple(state['act'].shape[1:])} does not fit capacity {self.capacity}, "
                              f"obs {self.obs.shape[1:]}, act {self.act.shape[1:]}")
         n = state["size"]
-        # checkpoints from before learning from demonstrations have no demo columns: no demo rows
-        cols = {"is_demo": torch.zeros(n, dtype=torch.bool), "demo_act": state["act"], **state}
+        cols = {"is_demo": torch.zeros(n, dtype=torch.bool), "demo_act": state["act"],
+                "discount": torch.full((n,), self.gamma, dtype=torch.float32), **state}
         for k in self.COLUMNS:
             getattr(self, k)[:n] = cols[k].numpy()
         self.ptr, self.size, self._demo_rows = state["ptr"], n, None
@@ -414,47 +477,61 @@ class GaussianNoise:
         self.sigma = float(state["sigma"])
 
 
-# ----------------------------------------------------------------------------- the agent
-class CheckpointError(RuntimeError):
-    """A checkpoint that cannot be used: missing, corrupt, truncated or incompatible (names the file)."""
-
-
+# ----------------------------------------------------------------------------- the learner
 class DDPG:
-    """The DDPG agent: four networks, two Adam optimizers, replay, noise, update schedule."""
+    """DDPG (``cfg.algorithm == "ddpg"``) or TD3 (``"td3"``) on obs_dim → act_dim; see the module docstring."""
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: DDPGConfig | None = None, seed: int = 0):
-        self.cfg = cfg = cfg or DDPGConfig()
+    def __init__(self, obs_dim: int, act_dim: int, cfg: DDPGConfig, seed: int = 0):
         cfg.validate()
-        self.obs_dim, self.act_dim, self.seed = obs_dim, act_dim, seed
         torch.set_num_threads(cfg.torch_threads)
+        self.cfg, self.obs_dim, self.act_dim, self.seed = cfg, obs_dim, act_dim, seed
         gen = torch.Generator().manual_seed(seed)
-        # Initialise θ^Q, θ^μ randomly; θ^Q' ← θ^Q, θ^μ' ← θ^μ (Algorithm 1).
         self.actor = Actor(obs_dim, act_dim, cfg.actor_hidden, gen)
-        self.critic = Critic(obs_dim, act_dim, cfg.critic_hidden, gen)
-        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
-        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.critics = [Critic(obs_dim, act_dim, cfg.critic_hidden, gen, cfg.critic_action_layer)
+                        for _ in range(2 if cfg.twin else 1)]
+        self.actor_target = copy.deepcopy(self.actor)
+        self.critic_targets = [copy.deepcopy(c) for c in self.critics]
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr,
+        self.critic_opt = torch.optim.Adam([p for c in self.critics for p in c.parameters()], lr=cfg.critic_lr,
                                            weight_decay=cfg.critic_weight_decay)
-        self.replay = ReplayBuffer(obs_dim, act_dim, cfg.replay_size)
+        self.replay = ReplayBuffer(obs_dim, act_dim, cfg.replay_size, cfg.gamma)
         noise_seq, warmup_seq, replay_seq = np.random.SeedSequence(seed).spawn(3)
         self.rngs = {"noise": np.random.default_rng(noise_seq), "warmup": np.random.default_rng(warmup_seq),
                      "replay": np.random.default_rng(replay_seq)}
+        self.torch_gen = torch.Generator().manual_seed(seed + 1)   # target-policy smoothing noise
         if cfg.noise == "ou":
             self.noise = OUNoise(act_dim, self.rngs["noise"], cfg.ou_theta, cfg.noise_sigma, cfg.ou_mu, cfg.ou_dt)
         else:
             self.noise = GaussianNoise(act_dim, self.rngs["noise"], cfg.noise_sigma)
         self.env_steps = 0        # transitions observed
-        self.updates = 0          # gradient updates done (pretrain() steps not included)
+        self.updates = 0          # critic updates done (pretrain() steps not included)
+        self.actor_updates = 0    # actor updates done
         self.rl_start_update = 0  # self.updates when the last pretrain() ended: actor delay and λ_BC count from here
-        self.pretrain_steps = 0   # pretrain() steps done
+        self.pretrain_steps = 0   # pretrain() steps done (agent/demos.py)
         self.exploring = True     # set_exploration(False): the thesis's noise-off phase
         self._obs_t = torch.zeros(obs_dim)   # reused input buffer of the single-observation forward
 
+    # the names of Algorithm 1 (one critic), kept for DDPG readers and old callers
+    @property
+    def critic(self) -> Critic:
+        return self.critics[0]
+
+    @critic.setter
+    def critic(self, net: nn.Module) -> None:
+        self.critics[0] = net
+
+    @property
+    def critic_target(self) -> Critic:
+        return self.critic_targets[0]
+
+    @critic_target.setter
+    def critic_target(self, net: nn.Module) -> None:
+        self.critic_targets[0] = net
+
     # --- acting ---------------------------------------------------------------------------------
     def act(self, obs: np.ndarray, explore: bool = True) -> np.ndarray:
-        """Action in [−1, 1]^act_dim: μ(s) (+ noise if exploring; uniform random during warm-up)."""
-        if explore and self.env_steps < self.cfg.warmup_steps:
+        """Action in [−1, 1]^act_dim: μ(s) (+ noise if exploring; uniform random during a uniform warm-up)."""
+        if explore and self.env_steps < self.cfg.warmup_steps and self.cfg.warmup == "uniform":
             return self.rngs["warmup"].uniform(-1.0, 1.0, self.act_dim)
         self._obs_t.copy_(torch.from_numpy(np.asarray(obs, dtype=np.float32)))
         with torch.inference_mode():
@@ -485,202 +562,167 @@ class DDPG:
         """Switch exploration noise on/off for ``act(explore=True)`` (thesis §4 turned it off late)."""
         self.exploring = bool(on)
 
-    # --- learning -------------------------------------------------------------------------------
-    def observe(self, obs, action, reward: float, next_obs, terminated: bool,
-                demo: bool = False, demo_action=None) -> None:
-        """Store (s, a, r, s', terminated) in R^RB; ``terminated`` False on truncation (module docstring).
+    # --- storing --------------------------------------------------------------------------------
+    def observe(self, obs, action, reward: float, next_obs, terminated: bool, demo: bool = False,
+                demo_action=None, discount: float | None = None) -> None:
+        """Store (s, a, r, s', terminated, discount) in R^RB; ``terminated`` False on truncation
+        (module docstring); ``discount`` γ^m of an n-step row (default γ: a one-step row).
 
         ``demo``: flown by a demonstrator; ``demo_action`` its own (e.g. noise-free) action in s,
         the behaviour-cloning target (default: ``action``).
         """
-        self.replay.add(obs, action, reward, next_obs, terminated, demo, demo_action)
+        self.replay.add(obs, action, reward, next_obs, terminated, demo, demo_action, discount)
         self.env_steps += 1
 
-    @property
-    def current_bc_weight(self) -> float:
-        """λ_BC now: ``bc_weight`` decaying linearly to 0 over ``bc_decay_updates`` actor updates."""
-        c = self.cfg
-        if c.bc_decay_updates == 0:
-            return c.bc_weight
-        actor_updates = max(0, self.updates - self.rl_start_update - c.actor_delay_updates)
-        return c.bc_weight * max(0.0, 1.0 - actor_updates / c.bc_decay_updates)
+    def observe_episode(self, obs, actions, rewards, next_obs, terminated: bool, demo: bool = False,
+                        demo_actions=None):
+        """Store one finished episode as ``cfg.n_step`` rows (:func:`n_step_rows`) and run the
+        updates its steps owe (:meth:`maybe_update` after each row, as if stored step by step);
+        returns the list of loss dicts of the update rounds that ran."""
+        logs = []
+        for t, (R, j, g, done) in enumerate(n_step_rows(rewards, terminated, self.cfg.gamma, self.cfg.n_step)):
+            self.observe(obs[t], actions[t], R, next_obs[j], done, demo,
+                         None if demo_actions is None else demo_actions[t], discount=g)
+            if not demo:
+                losses = self.maybe_update()
+                if losses:
+                    logs.append(losses)
+        return logs
 
+    # --- learning -------------------------------------------------------------------------------
     def maybe_update(self) -> dict | None:
         """Run the update round the schedule asks for now; its mean losses, or None if none ran."""
         c = self.cfg
         if self.env_steps <= c.warmup_steps or len(self.replay) < c.batch_size or self.env_steps % c.update_every:
             return None
         logs = [self.update() for _ in range(c.gradient_steps)]
-        keys = dict.fromkeys(k for d in logs for k in d)     # the BC keys are absent while the actor waits
+        keys = dict.fromkeys(k for d in logs for k in d)     # actor keys are absent on critic-only updates
         return {k: float(np.mean([d[k] for d in logs if k in d])) for k in keys}
 
-    def _critic_step(self, obs, act, rew, next_obs, done) -> tuple[torch.Tensor, float]:
-        """One Adam step on L(θ^Q) = 1/N Σ (Q(s,a) − y)² (eq 2.30), y from the targets (eq 2.31); (Q(s,a), L)."""
+    def target_q(self, next_obs: torch.Tensor) -> torch.Tensor:
+        """Q'(s', a') with a' = μ'(s') (smoothed for TD3), the minimum over the twin target critics."""
+        a_next = smoothed_target_action(self.actor_target(next_obs), self.cfg.target_noise,
+                                        self.cfg.target_noise_clip, self.torch_gen)
+        qs = [c(next_obs, a_next) for c in self.critic_targets]
+        return qs[0] if len(qs) == 1 else twin_min(*qs)
+
+    def critic_step(self, obs, act, rew, next_obs, done, discount) -> tuple[torch.Tensor, float]:
+        """One Adam step on L(θ^Q) = 1/N Σ_i (Q_i(s,a) − y)² summed over the critic(s) (eq 2.30),
+        y from the targets (eq 2.31); returns (Q_1(s,a), L)."""
         with torch.no_grad():
-            q_next = self.critic_target(next_obs, self.actor_target(next_obs))
-            y = td_target(rew, done, q_next, self.cfg.gamma)
-        q = self.critic(obs, act)
-        critic_loss = torch.mean((q - y) ** 2)
+            y = td_target(rew, done, self.target_q(next_obs), discount)
+        qs = [c(obs, act) for c in self.critics]
+        loss = sum(torch.mean((q - y) ** 2) for q in qs)
         self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
+        loss.backward()
         self.critic_opt.step()
-        return q, critic_loss.item()
+        return qs[0], loss.item()
+
+    def actor_objective(self, obs, a_pi, q_pi, batch) -> tuple[torch.Tensor, dict]:
+        """The actor's loss, −mean Q_1(s, μ(s)) (eq 2.33); agent/demos.py adds its BC term here."""
+        return -q_pi.mean(), {}
 
     def update(self) -> dict:
-        """One update of Algorithm 1: critic (eq 2.30/2.31), actor (eq 2.33), targets (eq 2.34).
-
-        With ``bc_weight`` > 0 the actor loss adds λ_BC · L_BC (:func:`demo_bc_loss`) and its policy
-        term is normalised (module docstring); ``actor_delay_updates`` skips the actor step. The
-        logged ``actor_loss`` is always −mean Q(s, μ(s)), the eq 2.33 objective.
-        """
+        """One update: critic(s) (eq 2.30/2.31); every ``policy_delay``-th one also the actor
+        (eq 2.33) and the targets (eq 2.34). The logged ``actor_loss`` is −mean Q_1(s, μ(s))."""
         c = self.cfg
         idx = self.replay.sample_indices(c.batch_size, self.rngs["replay"], c.demo_fraction)
-        obs, act, rew, next_obs, done, is_demo, demo_act = (torch.from_numpy(x) for x in self.replay.rows(idx))
-        q, critic_loss = self._critic_step(obs, act, rew, next_obs, done)
-        logs = {}
-        if self.updates - self.rl_start_update < c.actor_delay_updates:
-            with torch.no_grad():
-                actor_loss = -self.critic(obs, self.actor(obs)).mean()
-        else:
-            a_pi = self.actor(obs)
-            q_pi = self.critic(obs, a_pi)
-            actor_loss = -q_pi.mean()                              # ascend J(μ): ∇ through Q into μ (eq 2.33)
-            loss = actor_loss
-            if c.bc_weight > 0:
-                if c.bc_q_normalise:                               # TD3+BC: λ = 1/mean|Q|, not differentiated
-                    loss = actor_loss / q_pi.abs().mean().detach().clamp(min=1e-6)
-                lam = self.current_bc_weight
+        batch = [torch.from_numpy(x) for x in self.replay.rows(idx)]
+        obs, act, rew, next_obs, done, discount = batch[:6]
+        q, critic_loss = self.critic_step(obs, act, rew, next_obs, done, discount)
+        logs = {"critic_loss": critic_loss, "q_mean": q.mean().item()}
+        if (self.updates + 1) % c.policy_delay == 0:
+            if self.updates - self.rl_start_update < c.actor_delay_updates:
                 with torch.no_grad():
-                    q_demo = self.critic(obs, demo_act) if c.bc_q_filter else None
-                bc, cloned = demo_bc_loss(a_pi, demo_act, is_demo, q_demo, q_pi if c.bc_q_filter else None)
-                loss = loss + lam * bc
-                # bc_cloned: the share of the batch's demo rows the Q-filter let through
-                logs = {"bc_loss": bc.item(), "bc_weight": lam,
-                        "bc_cloned": cloned.sum().item() / max(1, is_demo.sum().item())}
-            self.actor_opt.zero_grad(set_to_none=True)
-            loss.backward()
-            self.actor_opt.step()
-        soft_update(self.critic_target, self.critic, c.tau)
-        soft_update(self.actor_target, self.actor, c.tau)
-        self.updates += 1
-        return {"critic_loss": critic_loss, "actor_loss": actor_loss.item(), "q_mean": q.mean().item(),
-                **logs}
-
-    def pretrain(self, n_updates: int | None = None) -> dict:
-        """Pre-train on the demonstrations (DDPGfD, Vecerik et al. 2017; Nair et al. 2018): ``n_updates``
-        (default ``cfg.pretrain_updates``) steps of one critic TD step on rows from the whole replay
-        (target actor, eq 2.30/2.31) and one behaviour-cloning step of the actor, MSE between μ(s)
-        (after tanh) and a_demo on demo rows (Adam at ``pretrain_lr``); targets soft-updated as
-        they go (eq 2.34) and hard-copied at the end. Call before DDPG's own updates.
-        Returns the final {"bc_loss", "critic_loss"} (NaN for 0 steps).
-        """
-        c = self.cfg
-        n = c.pretrain_updates if n_updates is None else int(n_updates)
-        if n < 0:
-            raise ValueError(f"pretrain: n_updates must be >= 0, got {n}")
-        demo = self.replay.demo_rows
-        if len(demo) == 0:
-            raise ValueError("pretrain: the replay buffer holds no demonstration rows (observe(..., demo=True))")
-        rng = self.rngs["replay"]
-        bc_opt = torch.optim.Adam(self.actor.parameters(), lr=c.pretrain_lr)
-        bc = critic = float("nan")
-        for _ in range(n):
-            _, critic = self._critic_step(*(torch.from_numpy(x) for x in self.replay.sample(c.batch_size, rng)))
-            d = demo[rng.integers(0, len(demo), size=c.batch_size)]
-            obs, a_demo = torch.from_numpy(self.replay.obs[d]), torch.from_numpy(self.replay.demo_act[d])
-            bc_loss = torch.mean((self.actor(obs) - a_demo) ** 2)
-            bc_opt.zero_grad(set_to_none=True)
-            bc_loss.backward()
-            bc_opt.step()
-            soft_update(self.critic_target, self.critic, c.tau)
+                    logs["actor_loss"] = -self.critic(obs, self.actor(obs)).mean().item()
+            else:
+                a_pi = self.actor(obs)
+                q_pi = self.critic(obs, a_pi)
+                loss, extra = self.actor_objective(obs, a_pi, q_pi, batch)
+                self.actor_opt.zero_grad(set_to_none=True)
+                loss.backward()
+                self.actor_opt.step()
+                self.actor_updates += 1
+                logs.update(actor_loss=-q_pi.mean().item(), **extra)
+            for target, source in zip(self.critic_targets, self.critics):
+                soft_update(target, source, c.tau)
             soft_update(self.actor_target, self.actor, c.tau)
-            bc = bc_loss.item()
-        self.actor_target.load_state_dict(self.actor.state_dict())
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        self.pretrain_steps += n
-        self.rl_start_update = self.updates
-        return {"bc_loss": bc, "critic_loss": critic}
+        self.updates += 1
+        return logs
 
     # --- checkpoints ----------------------------------------------------------------------------
     def state_dict(self, include_replay: bool = False) -> dict:
         """Everything needed to resume: weights, targets, optimizers, noise, RNGs, counters (+ replay)."""
-        return {
-            "format": CHECKPOINT_FORMAT, "obs_dim": self.obs_dim, "act_dim": self.act_dim, "seed": self.seed,
-            "config": dataclasses.asdict(self.cfg),
-            "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
-            "actor_target": self.actor_target.state_dict(), "critic_target": self.critic_target.state_dict(),
+        state = {
+            "format": checkpoint.CHECKPOINT_FORMAT, "obs_dim": self.obs_dim, "act_dim": self.act_dim,
+            "seed": self.seed, "config": dataclasses.asdict(self.cfg),
+            "actor": self.actor.state_dict(), "actor_target": self.actor_target.state_dict(),
             "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
             "noise": self.noise.state_dict(),
             "rngs": {k: g.bit_generator.state for k, g in self.rngs.items()},
-            "env_steps": self.env_steps, "updates": self.updates, "exploring": self.exploring,
-            "rl_start_update": self.rl_start_update, "pretrain_steps": self.pretrain_steps,
+            "torch_gen": self.torch_gen.get_state(),
+            "env_steps": self.env_steps, "updates": self.updates, "actor_updates": self.actor_updates,
+            "exploring": self.exploring, "rl_start_update": self.rl_start_update,
+            "pretrain_steps": self.pretrain_steps,
             "replay": self.replay.state_dict() if include_replay else None,
         }
+        for i, (net, target) in enumerate(zip(self.critics, self.critic_targets)):
+            suffix = "" if i == 0 else str(i + 1)          # critic, critic2 (TD3)
+            state["critic" + suffix], state["critic" + suffix + "_target"] = net.state_dict(), target.state_dict()
+        return state
 
     def load_state_dict(self, state: dict, source: str = "state") -> None:
         """Restore :meth:`state_dict`; CheckpointError (naming ``source``) if it does not fit this agent."""
-        if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        if not isinstance(state, dict) or state.get("format") not in checkpoint.READABLE_FORMATS:
             found = state.get("format") if isinstance(state, dict) else type(state).__name__
-            raise CheckpointError(f"{source}: not a DDPG checkpoint (format {found!r}, expected {CHECKPOINT_FORMAT!r})")
+            raise CheckpointError(f"{source}: not a DDPG checkpoint (format {found!r}, "
+                                  f"expected {checkpoint.CHECKPOINT_FORMAT!r})")
         for key, mine in (("obs_dim", self.obs_dim), ("act_dim", self.act_dim)):
             if state.get(key) != mine:
                 raise CheckpointError(f"{source}: incompatible checkpoint: {key} {state.get(key)} in the file, "
                                       f"{mine} expected by this agent")
-        for key in ("actor_hidden", "critic_hidden"):
-            theirs, mine = tuple(state["config"].get(key, ())), tuple(getattr(self.cfg, key))
+        for key in ("actor_hidden", "critic_hidden", "algorithm"):
+            theirs = state["config"].get(key, "ddpg" if key == "algorithm" else ())
+            theirs = theirs if isinstance(theirs, str) else tuple(theirs)
+            mine = getattr(self.cfg, key)
             if theirs != mine:
-                raise CheckpointError(f"{source}: incompatible checkpoint: {key} {list(theirs)} in the file, "
-                                      f"{list(mine)} expected by this agent")
+                raise CheckpointError(f"{source}: incompatible checkpoint: {key} {theirs} in the file, "
+                                      f"{mine} expected by this agent")
         try:
-            for name in ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt"):
-                getattr(self, name).load_state_dict(state[name])
+            nets = {"actor": self.actor, "actor_target": self.actor_target, "actor_opt": self.actor_opt,
+                    "critic_opt": self.critic_opt}
+            for i, (net, target) in enumerate(zip(self.critics, self.critic_targets)):
+                suffix = "" if i == 0 else str(i + 1)
+                nets["critic" + suffix], nets["critic" + suffix + "_target"] = net, target
+            for name, obj in nets.items():
+                obj.load_state_dict(state[name])
             self.noise.load_state_dict(state["noise"])
             for k, g in self.rngs.items():
                 g.bit_generator.state = state["rngs"][k]
+            if "torch_gen" in state:
+                self.torch_gen.set_state(state["torch_gen"])
             if state.get("replay") is not None:
                 self.replay.load_state_dict(state["replay"])
             self.env_steps, self.updates = int(state["env_steps"]), int(state["updates"])
+            self.actor_updates = int(state.get("actor_updates", self.updates))   # /1 files: one per update
             self.exploring = bool(state["exploring"])
-            # absent from checkpoints written before learning from demonstrations
             self.rl_start_update = int(state.get("rl_start_update", 0))
             self.pretrain_steps = int(state.get("pretrain_steps", 0))
         except (KeyError, ValueError, RuntimeError, TypeError) as e:
             raise CheckpointError(f"{source}: incompatible or damaged checkpoint: {e}") from None
 
     def save(self, path: str | os.PathLike, include_replay: bool = False, extra: dict | None = None) -> None:
-        """Write a checkpoint atomically (temp file in the same folder, then os.replace).
-
-        ``extra``: the caller's own picklable-as-weights data (e.g. the observation builder's
-        ``state_dict()``, the task config), returned by :meth:`load`.
-        """
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
+        """Write a checkpoint atomically (agent/checkpoint.py). ``extra``: the caller's own data
+        (plain values and tensors: e.g. the observation builder's ``state_dict()``, the task
+        config), returned by :meth:`load`."""
         state = self.state_dict(include_replay)
         state["extra"] = extra or {}
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                torch.save(state, f)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        checkpoint.write_atomic(state, path)
 
     @staticmethod
     def read_checkpoint(path: str | os.PathLike) -> dict:
         """The checkpoint's contents; CheckpointError naming the file if it is missing, corrupt or truncated."""
-        try:
-            state = torch.load(path, map_location="cpu", weights_only=True)
-        except FileNotFoundError:
-            raise CheckpointError(f"{path}: checkpoint file not found") from None
-        except Exception as e:   # torch raises RuntimeError, pickle/EOF/zip errors for damaged files
-            raise CheckpointError(f"{path}: not a readable DDPG checkpoint (corrupt or truncated): "
-                                  f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
-        if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-            raise CheckpointError(f"{path}: not a DDPG checkpoint (no '{CHECKPOINT_FORMAT}' format tag)")
-        return state
+        return checkpoint.read(path)
 
     def load(self, path: str | os.PathLike) -> dict:
         """Restore a checkpoint written by :meth:`save` into this agent; returns its ``extra`` dict."""
@@ -689,12 +731,24 @@ class DDPG:
         return state.get("extra", {})
 
     @classmethod
-    def from_checkpoint(cls, path: str | os.PathLike) -> tuple["DDPG", dict]:
-        """A new agent built from the checkpoint's own dims and config, restored; and its ``extra``."""
-        state = cls.read_checkpoint(path)
+    def config_of(cls, state: dict, path) -> DDPGConfig:
+        """The learner config a checkpoint was written with (keys added since take their
+        Algorithm-1 defaults, so /1 files rebuild the learner that wrote them)."""
         try:
-            cfg = config.from_dict(DDPGConfig, state["config"], "agent")
-            agent = cls(int(state["obs_dim"]), int(state["act_dim"]), cfg, int(state.get("seed", 0)))
+            return config.from_dict(DDPGConfig, state["config"], "agent")
+        except (KeyError, TypeError, ValueError, config.ConfigError) as e:
+            raise CheckpointError(f"{path}: incompatible checkpoint: {e}") from None
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike) -> tuple["DDPG", dict]:
+        """A new agent built from the checkpoint's own dims and config, restored; and its ``extra``.
+        A checkpoint that used demonstrations comes back as agent/demos.py's learner."""
+        state = cls.read_checkpoint(path)
+        cfg = cls.config_of(state, path)
+        from agent.demos import learner_class
+        klass = learner_class(cfg) if cls is DDPG else cls
+        try:
+            agent = klass(int(state["obs_dim"]), int(state["act_dim"]), cfg, int(state.get("seed", 0)))
         except (KeyError, TypeError, ValueError) as e:
             raise CheckpointError(f"{path}: incompatible checkpoint: {e}") from None
         agent.load_state_dict(state, source=str(path))

@@ -1,15 +1,26 @@
 """`SitlEnv`: the thesis task (§3.1–3.3.4) as a gymnasium environment flying `sitl-run` in lockstep.
 
-reset: the vehicle is placed (MAV_CMD_USER_1) at rest, level, at a random point on the sphere of
-radius r around the target (eq 3.1, or uniform on the sphere: ``task.start_sampling``), with yaw 0
-as in the thesis (§3.2, all state variables but the position are zero); ``options={"start": (x,
-y, z)}`` (and optionally ``"yaw"``) places it at a given point instead (evaluation on fixed starts).
+Two modes (DESIGN §5: training and evaluation are separate). ``training = False`` (evaluation,
+the default): the thesis task — starts on the sphere, the task's terminal rules, time limit and
+reward. ``training = True``: the task's ``train:`` part — its start distribution
+(agent.task.sample_training_start: exploring starts, some in motion) and its own rules and
+reward (``TaskConfig.training()``). The observation is the same in both.
 
-step: the action (c_T, c_My, c_Mx), each in [−1, 1], goes to the vehicle stamped with the current
-sim time; the reply is the state one control period later (``action_repeat`` > 1: the same
-action for that many control periods, the rules below applied after each, rewards summed). Then, as in thesis §3.3 steps 3–6:
-observation (agent/observation.py), distance and advance angle, terminal rules
-(agent/task.py), reward (agent/rewards.py).
+reset: the vehicle is placed (MAV_CMD_USER_1) at rest, level, with yaw 0 as in the thesis (§3.2,
+all state variables but the position are zero): in evaluation at a random point on the sphere of
+radius r around the target (eq 3.1, or uniform on the sphere: ``task.start_sampling``);
+``options={"start": (x, y, z)}`` (and optionally ``"yaw"``) places it at a given point instead
+(evaluation on fixed starts), and ``"motion"`` (an agent.task.Motion) sets its velocity,
+attitude and rates right after (MAV_CMD_USER_2, reset in motion). A training start in motion
+goes the same way.
+
+step: the action (a_T, a_My, a_Mx), each in [−1, 1], becomes the coefficients (c_T, c_My, c_Mx)
+= (a_T, s·a_My, s·a_Mx) with s = ``task.action_moment_scale`` (1 = the thesis's full moment
+authority), sent to the vehicle stamped with the current sim time; the reply is the state one
+control period later (``task.action_repeat`` K > 1: the pilot decides every K control periods,
+the same command held, the rules below applied after each period, rewards summed). Then, as in
+thesis §3.3 steps 3–6: observation (agent/observation.py), distance and advance angle, terminal
+rules (agent/task.py), reward (agent/rewards.py).
 
 ``info`` (every step): ``reason`` (None, "success", "timeout", "diverged" or "crash"),
 ``distance`` (m), ``t`` (s since the reset), ``T_min`` (s, the point-mass time-optimal bound of
@@ -34,7 +45,8 @@ import numpy as np
 from agent.link import Link, LinkError, State, VehicleInfo
 from agent.observation import ObservationBuilder
 from agent.rewards import reward
-from agent.task import TaskConfig, advance_angle_deg, sample_start, terminal
+from agent.task import (AT_REST, Motion, TaskConfig, advance_angle_deg, sample_start, sample_training_start,
+                        terminal, tilt_deg)
 from agent.tmin import t_min
 
 GROUND_Z_M = 0.0       # NED z of the ground at home: z >= this is ground contact
@@ -46,17 +58,21 @@ class SitlEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, link: Link, task: TaskConfig, record_path: bool = False, compute_t_min: bool = True,
-                 action_repeat: int = 1):
+                 action_repeat: int | None = None, training: bool = False):
+        action_repeat = task.action_repeat if action_repeat is None else action_repeat
         if action_repeat < 1:
             raise ValueError(f"action_repeat: must be >= 1, got {action_repeat}")
         self.link = link
         # the pilot decides every action_repeat control periods (the vehicle still steps each one;
         # terminal rules and rewards are applied at every control step, rewards summed)
         self.action_repeat = action_repeat
+        self.moment_scale = task.action_moment_scale
+        self.training = training
         # agent/tmin.py's numerical bound takes ~0.4 s a start on this machine: training turns it
         # off for its own episodes (T_min = NaN there) and on for evaluations
         self.compute_t_min = compute_t_min
         self.task = task
+        self._train_rules = task.training()
         self.info_vehicle: VehicleInfo = link.info or link.connect()
         self._check_vehicle()
         self.obs_builder = ObservationBuilder(task)
@@ -72,12 +88,23 @@ class SitlEnv(gym.Env):
         self._distance = math.nan
         self.T_min = math.nan
         self.start = None
+        self.motion = AT_REST
         self._t_min_cache: dict[tuple, float] = {}
 
     def _check_vehicle(self) -> None:
         v = self.info_vehicle
         if not v.lockstep:
             raise LinkError(f"vehicle at {self.link.address} runs in real time; start it with `sitl-run --lockstep`")
+
+    @property
+    def rules(self) -> TaskConfig:
+        """The terminal rules, time limit and reward in force: the task's, or training's own."""
+        return self._train_rules if self.training else self.task
+
+    @property
+    def v_max_mps(self) -> tuple[float, float, float]:
+        v = self.info_vehicle
+        return (v.v_max_x_mps, v.v_max_y_mps, v.v_max_z_mps)
 
     @property
     def dt(self) -> float:
@@ -100,14 +127,21 @@ class SitlEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         options = options or {}
+        motion = options.get("motion") or AT_REST
         if options.get("start") is not None:
             start = np.asarray(options["start"], dtype=float)
+        elif self.training:
+            start, motion = sample_training_start(self.np_random, self.task, self.v_max_mps)
         else:
             start = sample_start(self.np_random, self.target, self.task.radius_m, self.task.start_sampling)
         yaw = float(options.get("yaw", 0.0))
         self.state = self.link.reset(tuple(start), yaw, tuple(self.target))
-        self.start = start
-        self.T_min = self.t_min_for(start) if self.compute_t_min else math.nan
+        motion = Motion(*motion)
+        if not motion.at_rest:
+            self.state = self.link.reset_motion(motion.vel_ned, motion.phi, motion.theta, motion.P, motion.Q)
+        self.start, self.motion = start, motion
+        # T_min is the bound from rest: it is reported for starts at rest only
+        self.T_min = self.t_min_for(start) if self.compute_t_min and motion.at_rest else math.nan
         self._steps = 0
         self._t0_ms = self.state.t_ms
         self._prev_action = None
@@ -126,8 +160,9 @@ class SitlEnv(gym.Env):
         return self._observe(), total, terminated, truncated, self._info(reason)
 
     def _control_step(self, a: np.ndarray):
-        """One control period with command ``a``: (reward, terminated, truncated, reason)."""
-        s = self.link.step(float(a[0]), float(a[1]), float(a[2]))
+        """One control period with action ``a`` (moments scaled): (reward, terminated, truncated, reason)."""
+        k = self.moment_scale
+        s = self.link.step(float(a[0]), k * float(a[1]), k * float(a[2]))
         self.state = s
         self._steps += 1
         if self.record_path:
@@ -137,9 +172,11 @@ class SitlEnv(gym.Env):
         angle = advance_angle_deg(s.velocity, s.position, self.target)
         end = self.link.flight_end          # set when the vehicle announces a crash/disarm
         crashed = s.z >= GROUND_Z_M or (end is not None and end.reason in ("crash", "disarm"))
-        terminated, truncated, reason = terminal(self._steps, self.t, d, angle, crashed, self.task)
-        r = reward(self.task.reward_model, self.task, prev_distance, d, angle, self._steps, self.dt,
-                   reason, a, self._prev_action)
+        rules = self.rules
+        terminated, truncated, reason = terminal(self._steps, self.t, d, angle, crashed, rules,
+                                                 tilt_deg(s.phi, s.theta))
+        r = reward(rules.reward_model, rules, prev_distance, d, angle, self._steps, self.dt,
+                   reason, a, self._prev_action, (s.P, s.Q))
         self._prev_action = a
         return float(r), terminated, truncated, reason
 

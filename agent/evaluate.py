@@ -16,9 +16,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.task import TaskConfig, sample_start
+from agent.task import AT_REST, TaskConfig, sample_motion, sample_start
 
 HELDOUT_STREAM = 0x5EED_E7A1   # seeds the held-out starts apart from the training starts
+MOTION_STREAM = 0x0A71_0E      # seeds the motions of the "motion" scenario
+# The "motion" scenario (thesis §5 future work: random initial attitude and velocity): each start
+# of the sphere in motion, velocity per axis ~ N(0, (1 m/s)²) inside the speed limits, roll and
+# pitch ~ U(±0.35 rad = ±20°), roll and pitch rates ~ U(±1 rad/s).
+MOTION_SCENARIO = {"velocity_std_mps": 1.0, "tilt_max_rad": 0.35, "rate_max_rad_s": 1.0}
 
 
 @dataclass
@@ -41,9 +46,22 @@ def heldout_starts(task: TaskConfig, n: int, seed: int, stream: int = HELDOUT_ST
             for _ in range(n)]
 
 
-def run_episode(env, policy, start=None) -> EpisodeResult:
-    """Fly one episode to its end (terminated or truncated) from ``start`` (None: the env samples)."""
-    obs, info = env.reset(options={"start": start} if start is not None else None)
+def scenario_motions(scenario: str, n: int, seed: int, v_max_mps) -> list:
+    """The motion of each of ``n`` starts: all at rest for ``thesis``; drawn from ``seed`` (a
+    stream of its own) with MOTION_SCENARIO for ``motion``."""
+    if scenario == "thesis":
+        return [AT_REST] * n
+    if scenario != "motion":
+        raise ValueError(f"scenario must be 'thesis' or 'motion', got {scenario!r}")
+    rng = np.random.default_rng(np.random.SeedSequence([seed, MOTION_STREAM]))
+    return [sample_motion(rng, v_max_mps=v_max_mps, **MOTION_SCENARIO) for _ in range(n)]
+
+
+def run_episode(env, policy, start=None, motion=None) -> EpisodeResult:
+    """Fly one episode to its end (terminated or truncated) from ``start`` (None: the env samples),
+    in ``motion`` (an agent.task.Motion; None: at rest)."""
+    options = {"start": start, "motion": motion} if start is not None else None
+    obs, info = env.reset(options=options)
     start = tuple(float(c) for c in env.start)
     ret = 0.0
     while True:
@@ -64,8 +82,8 @@ def _stats(values) -> dict | None:
             "std": float(v.std(ddof=1)) if v.size > 1 else 0.0}
 
 
-def summarize(results: list[EpisodeResult], task: TaskConfig) -> dict:
-    """The evaluation summary: exactly the keys of ``agent-fly --json``."""
+def summarize(results: list[EpisodeResult], task: TaskConfig, scenario: str = "thesis") -> dict:
+    """The evaluation summary: the keys of ``agent-fly --json`` (agent-fly adds ``policy``)."""
     ok = [r for r in results if r.success]
     ratio = [r.t_s / r.T_min_s for r in ok if r.T_min_s > 0]
     return {
@@ -75,8 +93,9 @@ def summarize(results: list[EpisodeResult], task: TaskConfig) -> dict:
         "completion_time_s": _stats([r.t_s for r in ok]),
         "time_over_tmin": {"mean": float(np.mean(ratio)) if ratio else None,
                            "max": float(np.max(ratio)) if ratio else None},
-        "scenario": {"radius_m": task.radius_m, "terminal_distance_m": task.terminal_distance_m,
-                     "time_limit_s": task.time_limit_s},
+        "scenario": {"name": scenario, "radius_m": task.radius_m, "terminal_distance_m": task.terminal_distance_m,
+                     "time_limit_s": task.time_limit_s,
+                     "motion": dict(MOTION_SCENARIO) if scenario == "motion" else None},
     }
 
 
@@ -91,8 +110,11 @@ def format_table(summary: dict, results: list[EpisodeResult] | None = None, titl
     lines = []
     if title:
         lines.append(title)
-    lines.append(f"{summary['episodes']} episodes, start on a sphere of r = {sc['radius_m']:g} m, "
-                 f"success within {sc['terminal_distance_m']:g} m, time limit {sc['time_limit_s']:g} s")
+    lines.append(f"{summary['episodes']} episodes, start on a sphere of r = {sc['radius_m']:g} m "
+                 + ("at rest" if not sc.get("motion") else
+                    "in motion (velocity ~N(0, {velocity_std_mps:g} m/s) per axis, roll/pitch ~U(±{tilt_max_rad:g} rad), "
+                    "rates ~U(±{rate_max_rad_s:g} rad/s))".format(**sc["motion"]))
+                 + f", success within {sc['terminal_distance_m']:g} m, time limit {sc['time_limit_s']:g} s")
     lines.append(f"{'Aggregate function':<20}{'Target distance [m]':>22}{'Completion time [s]':>22}")
     for label, key in (("Minimum", "min"), ("Maximum", "max"), ("Average", "mean"), ("Standard deviation", "std")):
         lines.append(f"{label:<20}{_fmt(d[key]):>22}{_fmt(t[key]):>22}")

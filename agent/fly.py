@@ -1,7 +1,7 @@
 """`agent-fly`: fly a pilot over the link without exploration noise and print thesis Table 1.
 
     agent-fly --udp PORT [--policy PATH] [--pilot ddpg|pd] [--episodes N] [--seed S]
-              [--json PATH] [--plot DIR] [--config FILE]
+              [--scenario thesis|motion] [--json PATH] [--plot DIR] [--config FILE]
 
 ``--pilot ddpg`` (default) flies a checkpoint written by agent-train (``--policy``; without it the
 shipped default policy, agent/policies/default.pt) with the task settings it was trained on;
@@ -11,9 +11,16 @@ both appear in the same table. Starts are random on the task's sphere, drawn fro
 A ``--config`` file's ``task:`` section changes the scenario (radius, terminal distance, time
 limit, target) but not what the policy observes.
 
+``--scenario motion`` (thesis "future work"): the same starts, but each flight begins in motion —
+random velocity, roll, pitch and rates (agent.evaluate.MOTION_SCENARIO, set by the vehicle's
+reset in motion) — under the same rules; the table and the JSON name it. T_min is a bound from
+rest, so time_over_tmin is null there.
+
 ``--json PATH`` writes exactly: episodes, success_rate, final_distance_m {min, max, mean, std},
 completion_time_s {min, max, mean, std} (successful episodes; null if none), time_over_tmin
-{mean, max}, scenario {radius_m, terminal_distance_m, time_limit_s}.
+{mean, max}, scenario {name, radius_m, terminal_distance_m, time_limit_s, motion}, and policy
+{algorithm, preset, env_steps, demonstrations, observation}: what flew (``--pilot pd``:
+algorithm "pd", demonstrations 0, observation null).
 ``--plot DIR`` writes 3-D trajectory figures like thesis Figs 10–12: ``trajectory-1..3.png``
 (start, target, path of the first three episodes) and ``trajectories.png`` (all of them).
 """
@@ -29,13 +36,18 @@ from agent import evaluate
 from agent.ddpg import DDPG, CheckpointError
 from agent.env import SitlEnv
 from agent.link import Link, LinkError
+from agent.observation import describe as describe_observation
 from agent.task import TaskConfig, load_task_config
+from agent.trainer import POLICY_KIND
 from sitl import config
 from sitl.config import ConfigError
 
 FLY_STREAM = 0xF1E5        # seeds agent-fly's starts apart from training and its held-out starts
 SCENARIO_KEYS = ("radius_m", "terminal_distance_m", "time_limit_s", "target_ned", "start_sampling",
-                 "divergence_after_steps", "divergence_angle_deg")
+                 "divergence", "divergence_after_steps", "divergence_angle_deg")
+# Task keys added after the first checkpoints were written, with the values those policies flew
+# with (full moment authority, no near-field copy); a checkpoint that has them keeps its own.
+LEGACY_TASK = {"action_moment_scale": 1.0, "obs_near_field_m": 0.0, "train": {"start": "task", "rules": {}}}
 
 
 def default_policy_path() -> Path:
@@ -50,6 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pilot", choices=("ddpg", "pd"), default="ddpg", help="ddpg (a policy) or pd (classical baseline)")
     p.add_argument("--episodes", type=int, default=100, help="episodes to fly (default 100, as thesis Table 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts")
+    p.add_argument("--scenario", choices=("thesis", "motion"), default="thesis",
+                   help="thesis (at rest, level; default) or motion (random initial velocity, attitude, rates)")
     p.add_argument("--json", metavar="PATH", help="write the summary as JSON")
     p.add_argument("--plot", metavar="DIR", help="write 3-D trajectory figures (thesis Figs 10-12)")
     p.add_argument("--config", metavar="FILE", help="YAML with a 'task:' section changing the scenario")
@@ -59,15 +73,17 @@ def build_parser() -> argparse.ArgumentParser:
 def load_pilot(args, user: dict | None):
     """(task config, DDPG agent or None for pd, title, the checkpoint's extra or None) for --pilot/--policy."""
     if args.pilot == "pd":
-        return load_task_config(user), None, "PD baseline (agent/pd_pilot.py)", None
+        # PD computes the coefficients itself, every control period: no moment scale, no repeat
+        task = load_task_config(user, {"action_moment_scale": 1.0, "action_repeat": 1})
+        return task, None, "PD baseline (agent/pd_pilot.py)", None
     path = Path(args.policy) if args.policy else default_policy_path()
     if not path.exists():
         raise CheckpointError(f"{path}: policy not found" + ("" if args.policy else
                               " (no shipped default policy; train one with agent-train, or fly --pilot pd)"))
     agent, extra = DDPG.from_checkpoint(path)
-    if extra.get("kind") != "quadsitl-policy/1":
+    if extra.get("kind") != POLICY_KIND:
         raise CheckpointError(f"{path}: not a policy written by agent-train (no task/observation settings)")
-    trained = dict(extra["task"])
+    trained = {**LEGACY_TASK, "action_repeat": extra.get("env", {}).get("action_repeat", 1), **extra["task"]}
     if user and isinstance(user.get("task"), dict):
         for key, value in user["task"].items():
             if key not in SCENARIO_KEYS:
@@ -75,7 +91,19 @@ def load_pilot(args, user: dict | None):
                                   f"(scenario keys: {', '.join(SCENARIO_KEYS)})")
             trained[key] = value
     task = config.from_dict(TaskConfig, trained, "task")
-    return task, agent, f"DDPG policy {path}", extra
+    return task, agent, f"{agent.cfg.algorithm.upper()} policy {path}", extra
+
+
+def policy_facts(agent: DDPG | None, task: TaskConfig, extra: dict | None) -> dict:
+    """The ``policy`` block of the JSON: the checkpoint's own (agent-train writes it), or, for
+    checkpoints older than that block, the same facts read from the rest of the checkpoint."""
+    if agent is None:
+        return {"algorithm": "pd", "preset": None, "env_steps": 0, "demonstrations": 0, "observation": None}
+    if "policy" in extra:
+        return extra["policy"]
+    return {"algorithm": agent.cfg.algorithm, "preset": extra.get("train", {}).get("preset"),
+            "env_steps": agent.env_steps, "demonstrations": int(extra.get("progress", {}).get("demo_episodes", 0)),
+            "observation": describe_observation(task)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,8 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         link = Link(args.udp, connect_timeout_s=30.0)     # a vehicle started just now may still be importing
         link.connect()
-        repeat = (extra or {}).get("env", {}).get("action_repeat", 1)
-        env = SitlEnv(link, task, record_path=bool(args.plot), action_repeat=repeat)
+        env = SitlEnv(link, task, record_path=bool(args.plot))
     except (LinkError, ValueError) as e:
         print(f"agent-fly: {e}", file=sys.stderr)
         return 1
@@ -121,10 +148,11 @@ def main(argv: list[str] | None = None) -> int:
         policy = lambda obs, e: agent.act(obs, explore=False)   # noqa: E731
 
     starts = evaluate.heldout_starts(task, args.episodes, args.seed, stream=FLY_STREAM)
+    motions = evaluate.scenario_motions(args.scenario, args.episodes, args.seed, env.v_max_mps)
     results = []
     try:
-        for i, start in enumerate(starts, 1):
-            results.append(evaluate.run_episode(env, policy, start))
+        for i, (start, motion) in enumerate(zip(starts, motions), 1):
+            results.append(evaluate.run_episode(env, policy, start, motion))
             r = results[-1]
             print(f"episode {i:3d}: {r.reason:<8} distance {r.final_distance_m:6.3f} m  time {r.t_s:6.2f} s  "
                   f"T_min {r.T_min_s:5.2f} s", file=sys.stderr, flush=True)
@@ -133,7 +161,8 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     finally:
         env.close()
-    summary = evaluate.summarize(results, task)
+    summary = evaluate.summarize(results, task, args.scenario)
+    summary["policy"] = policy_facts(agent, task, extra)
     print(evaluate.format_table(summary, results, title=f"Pilot: {title}"))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)

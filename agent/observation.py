@@ -1,12 +1,26 @@
 """The pilot's observation: what the link gives, relative to the target, scaled (thesis §3.3.4).
 
-Layout (``obs_attitude: sincos``, 15 values; ``euler``: 12; ``obs_prev_action`` appends 3)::
+Layout, in this order (the default, ``obs_attitude: rotation`` with the near-field copy and the
+previous action, has 24 values; the thesis's ``euler`` layout without them 12)::
 
-    [0:3]   position relative to the target, pos − target (NED, m)
-    [3:6]   velocity (NED, m/s)
-    [6:12]  sin φ, cos φ, sin θ, cos θ, sin ψ, cos ψ  (roll, pitch, yaw)   | [6:9] φ, θ, ψ (rad)
+    [0:3]   position relative to the target, e = pos − target (NED, m)
+    [..+3]  near-field copy tanh(e / obs_near_field_m), optional (obs_near_field_m > 0)
+    [..+3]  velocity (NED, m/s)
+    attitude, one of
+      rotation: the 9 entries of R = body FRD → NED (eq 3.25), row by row
+      sincos:   sin φ, cos φ, sin θ, cos θ, sin ψ, cos ψ  (roll, pitch, yaw)
+      euler:    φ, θ, ψ (rad), the thesis state
     [..+3]  body rates P, Q, R (rad/s)
     [..+3]  previous action (c_T, c_My, c_Mx), optional
+
+Why the rotation matrix (the default): it is continuous everywhere (Euler angles wrap, and
+sin/cos of Euler angles is still singular at θ = ±90°), and its last row is the thrust axis in
+NED (−R[2] points along the thrust): the quantity that decides where the vehicle accelerates is
+then a linear feature, not a product of trigonometric ones. Why the near-field copy: with the
+position scaled by ±10 m, the 0.5 m success sphere is 0.05 input units wide; tanh(e / 1 m) is
+~linear inside a metre and saturates outside, so the last metre — where success is decided —
+gets a feature of its own. Why the previous action: the moment commands act through two
+integrations, so the state alone does not show what the vehicle was last told to do.
 
 Why relative position: the target is static, so the policy needs only where it is from the
 target; this makes it translation-invariant. Why sin/cos of all three angles: the Euler
@@ -30,7 +44,8 @@ Scaling (``obs_normalization``):
   ``state_dict()`` with the policy.
 
 Bounds (task.yaml): ±obs_pos_bound_m for relative position, ±obs_vel_bound_mps for velocity,
-±obs_rate_bound_rad_s for rates, [−1, 1] for sin/cos and actions, ±π for raw Euler angles.
+±obs_rate_bound_rad_s for rates, [−1, 1] for the near-field copy, rotation entries, sin/cos and
+actions, ±π for raw Euler angles.
 """
 from __future__ import annotations
 
@@ -39,6 +54,16 @@ import math
 import numpy as np
 
 from agent.task import TaskConfig
+from sitl.frames import body_to_ned
+
+
+def describe(cfg: TaskConfig) -> dict:
+    """What a policy observes and how it acts, in words and numbers (the ``policy.observation``
+    block of agent-fly --json and of checkpoints)."""
+    return {"dim": ObservationBuilder(cfg).obs_dim, "attitude": cfg.obs_attitude,
+            "normalization": cfg.obs_normalization, "near_field_m": cfg.obs_near_field_m,
+            "prev_action": cfg.obs_prev_action, "action_moment_scale": cfg.action_moment_scale,
+            "action_repeat": cfg.action_repeat}
 
 
 class RunningNorm:
@@ -78,8 +103,9 @@ class ObservationBuilder:
     def __init__(self, cfg: TaskConfig):
         self.cfg = cfg
         p, v, w = cfg.obs_pos_bound_m, cfg.obs_vel_bound_mps, cfg.obs_rate_bound_rad_s
-        att = [1.0] * 6 if cfg.obs_attitude == "sincos" else [math.pi] * 3
-        bound = [p] * 3 + [v] * 3 + att + [w] * 3 + ([1.0] * 3 if cfg.obs_prev_action else [])
+        att = {"rotation": [1.0] * 9, "sincos": [1.0] * 6, "euler": [math.pi] * 3}[cfg.obs_attitude]
+        near = [1.0] * 3 if cfg.obs_near_field_m > 0 else []
+        bound = [p] * 3 + near + [v] * 3 + att + [w] * 3 + ([1.0] * 3 if cfg.obs_prev_action else [])
         self.hi = np.array(bound, dtype=np.float64)
         self.lo = -self.hi
         self.obs_dim = len(bound)
@@ -89,12 +115,18 @@ class ObservationBuilder:
     def raw(self, pos_ned, vel_ned, euler_phi_theta_psi, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
         """The unscaled features in SI units (float64), in the layout of the module docstring."""
         phi, theta, psi = (float(a) for a in euler_phi_theta_psi)
-        if self.cfg.obs_attitude == "sincos":
+        cfg = self.cfg
+        if cfg.obs_attitude == "rotation":
+            att = [x for row in body_to_ned(theta, phi, psi) for x in row]
+        elif cfg.obs_attitude == "sincos":
             att = [math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), math.sin(psi), math.cos(psi)]
         else:
             att = [phi, theta, psi]
-        parts = [np.asarray(pos_ned, dtype=np.float64) - np.asarray(target_ned, dtype=np.float64),
-                 np.asarray(vel_ned, dtype=np.float64), att, np.asarray(rates_PQR, dtype=np.float64)]
+        e = np.asarray(pos_ned, dtype=np.float64) - np.asarray(target_ned, dtype=np.float64)
+        parts = [e]
+        if cfg.obs_near_field_m > 0:
+            parts.append(np.tanh(e / cfg.obs_near_field_m))
+        parts += [np.asarray(vel_ned, dtype=np.float64), att, np.asarray(rates_PQR, dtype=np.float64)]
         if self.cfg.obs_prev_action:
             parts.append(np.zeros(3) if prev_action is None else np.asarray(prev_action, dtype=np.float64))
         return np.concatenate(parts)

@@ -34,12 +34,27 @@ reward, so a longer episode earns more — consistent with the thesis's 13.8 s m
     − time_penalty_per_s · dt                 a constant cost of time: the return is best when fastest
     − smoothness_gain · |a − a_prev|²         optional command smoothness (Swift-style), 0 = off
 
-plus ``success_bonus`` on success and ``−failure_penalty`` on crash or divergence. The progress
+plus ``success_bonus`` on success and ``−failure_penalty`` on crash or divergence (and on
+training's own failures, ``tilted`` and ``lost``). The progress
 term is potential-based shaping (Ng et al. 1999) with Φ = −gain·d/r (exactly so for γ = 1; for
 γ < 1 it differs by a small pull (1−γ)·gain·d/r toward the target), so it densifies "reach the
 target, as fast as possible" without changing what is optimal. A timeout adds nothing: it is a
 truncation, the learner bootstraps through it, and a penalty there would punish a state for a
 clock it cannot see.
+
+``min_time`` (ours; the default of training, docs/learning.md): the same shaping in metres, not
+in fractions of the task radius, so a start 1 m away and one 12 m away get the same reward per
+metre closed::
+
+    progress_per_m · (d_prev − d)             potential-based progress, Φ = −progress_per_m · d
+    − time_penalty_per_s · dt                 a constant cost of time: the optimum is the fastest flight
+    − rate_cost · (P² + Q²) · dt              optional: damps roll/pitch rates (0 = off)
+
+plus ``success_bonus`` once on success and ``−failure_penalty`` on crash, divergence, ``tilted``
+or ``lost``. Because Φ depends on the distance alone, the optimum of the shaped return is the
+optimum of "bonus − time cost": reach the success sphere as early as possible, at any speed —
+the final velocity is free, so the fastest policy crosses the sphere without braking. The
+penalty exceeds the largest cost-to-go of a slow flight, so ending an episode early never pays.
 """
 from __future__ import annotations
 
@@ -64,16 +79,20 @@ def angle_reward(model: str, cfg: TaskConfig, advance_angle_deg: float) -> float
     raise ValueError(f"no per-step angle reward for model {model!r}")
 
 
+FAILURES = ("crash", "diverged", "tilted", "lost")
+
+
 def reward(model: str, cfg: TaskConfig, prev_distance: float, distance: float,
            advance_angle_deg: float, n_steps: int, dt: float, terminated_reason: str | None,
-           action=None, prev_action=None) -> float:
+           action=None, prev_action=None, rates_PQ=(0.0, 0.0)) -> float:
     """Reward of one control step (see the module docstring for each model).
 
     ``prev_distance``/``distance``: m to the target before/after the step; ``n_steps``: control
     steps taken so far, this one included; ``dt``: control period, s; ``terminated_reason``: the
     step's outcome from :func:`agent.task.terminal` ("timeout" included), None if it goes on;
     ``action``/``prev_action``: the commands (c_T, c_My, c_Mx) of this step and the one before
-    (only the progress model's smoothness term reads them; None = no previous action).
+    (only the progress model's smoothness term reads them; None = no previous action);
+    ``rates_PQ``: body roll and pitch rates after the step, rad/s (min_time's rate cost).
     """
     if model in ("model1", "model2", "model3"):
         if terminated_reason is None:
@@ -91,7 +110,16 @@ def reward(model: str, cfg: TaskConfig, prev_distance: float, distance: float,
             r -= cfg.smoothness_gain * float(np.dot(da, da))
         if terminated_reason == "success":
             r += cfg.success_bonus
-        elif terminated_reason in ("crash", "diverged"):
+        elif terminated_reason in FAILURES:
             r -= cfg.failure_penalty
         return r
-    raise ValueError(f"unknown reward model {model!r} (expected one of model1, model2, model3, progress)")
+    if model == "min_time":
+        P, Q = rates_PQ
+        r = cfg.progress_per_m * (prev_distance - distance) - cfg.time_penalty_per_s * dt \
+            - cfg.rate_cost * (P * P + Q * Q) * dt
+        if terminated_reason == "success":
+            r += cfg.success_bonus
+        elif terminated_reason in FAILURES:
+            r -= cfg.failure_penalty
+        return r
+    raise ValueError(f"unknown reward model {model!r} (expected one of model1, model2, model3, progress, min_time)")

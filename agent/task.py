@@ -9,17 +9,67 @@ control step. The reward models live in agent/rewards.py, the observation in age
 """
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
-from typing import Literal
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
 import numpy as np
+import yaml
+from importlib import resources
 
 from sitl import config
 from sitl.config import require
 
-REWARD_MODELS = ("model1", "model2", "model3", "progress")
-REASONS = ("success", "timeout", "diverged", "crash")
+REWARD_MODELS = ("model1", "model2", "model3", "progress", "min_time")
+REASONS = ("success", "timeout", "diverged", "crash", "tilted", "lost")   # tilted, lost: training rules only
+
+# Task keys that the ``train:`` part may set its own way (TrainConfig.rules); the evaluation
+# always keeps the task's own values (DESIGN §5). Observation keys are not among them: a
+# policy sees the same features in training and in evaluation.
+TRAIN_RULE_KEYS = ("terminal_distance_m", "time_limit_s", "divergence", "divergence_after_steps",
+                   "divergence_angle_deg", "tilt_limit_deg", "max_distance_m", "reward_model",
+                   "model1_step_edges_deg", "model1_step_values", "success_reward_constant",
+                   "failure_reward_constant", "progress_gain", "time_penalty_per_s", "success_bonus",
+                   "failure_penalty", "smoothness_gain", "progress_per_m", "rate_cost")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """The ``task.train:`` part: how *training* episodes start and end (task.yaml explains each key).
+
+    ``start: task`` starts every training episode as the evaluation does (the thesis sphere, at
+    rest, level); ``exploring`` draws a share ``eval_start_fraction`` that way and the rest at a
+    distance uniform in ``start_distance_m`` in a direction uniform on the sphere, a share
+    ``moving_fraction`` of them in motion (reset in motion, DESIGN §3: velocity per axis
+    N(0, velocity_std_mps²) inside the speed limits, roll and pitch U(±tilt_max_rad), roll and
+    pitch rates U(±rate_max_rad_s)). ``rules``: task keys (TRAIN_RULE_KEYS) that training sets
+    its own way, e.g. its time limit, no divergence rule, its reward.
+    """
+    start: Literal["task", "exploring"] = "exploring"
+    start_distance_m: tuple[float, float] = (0.7, 12.0)
+    eval_start_fraction: float = 0.25
+    moving_fraction: float = 0.7
+    velocity_std_mps: float = 1.0
+    tilt_max_rad: float = 0.3
+    rate_max_rad_s: float = 1.0
+    rules: Any = field(default_factory=dict)
+
+    def validate(self, where: str = "task.train") -> None:
+        lo, hi = self.start_distance_m
+        require(0 < lo <= hi, f"{where}.start_distance_m", f"must be 0 < min <= max, got {list(self.start_distance_m)}")
+        for key in ("eval_start_fraction", "moving_fraction"):
+            v = getattr(self, key)
+            require(0 <= v <= 1, f"{where}.{key}", f"must be in [0, 1], got {v}")
+        for key in ("velocity_std_mps", "rate_max_rad_s"):
+            require(getattr(self, key) >= 0, f"{where}.{key}", f"must be >= 0, got {getattr(self, key)}")
+        require(0 <= self.tilt_max_rad < math.pi / 2, f"{where}.tilt_max_rad",
+                f"must be in [0, pi/2), got {self.tilt_max_rad}")
+        require(isinstance(self.rules, dict), f"{where}.rules", f"must be a mapping of task keys, got {self.rules!r}")
+        for key in self.rules:
+            require(key in TRAIN_RULE_KEYS, f"{where}.rules.{key}",
+                    f"not a key training may set (one of: {', '.join(TRAIN_RULE_KEYS)})")
 
 
 @dataclass(frozen=True)
@@ -30,10 +80,13 @@ class TaskConfig:
     time_limit_s: float = 30.0
     target_ned: tuple[float, float, float] = (0.0, 0.0, -30.0)
     start_sampling: Literal["thesis", "uniform"] = "thesis"
+    divergence: bool = True
     divergence_after_steps: int = 50
     divergence_angle_deg: float = 90.0
+    tilt_limit_deg: float = 0.0
+    max_distance_m: float = 0.0
     # reward (agent/rewards.py)
-    reward_model: Literal["model1", "model2", "model3", "progress"] = "model1"
+    reward_model: Literal["model1", "model2", "model3", "progress", "min_time"] = "model1"
     model1_step_edges_deg: tuple[float, ...] = (90.0,)
     model1_step_values: tuple[float, ...] = (1.0, -1.0)
     success_reward_constant: float = 500.0
@@ -43,14 +96,21 @@ class TaskConfig:
     success_bonus: float = 10.0
     failure_penalty: float = 10.0
     smoothness_gain: float = 0.0
-    # observation (agent/observation.py)
+    progress_per_m: float = 1.0
+    rate_cost: float = 0.0
+    # observation (agent/observation.py) and action
     obs_normalization: Literal["scale01", "scale11", "running"] = "scale11"
-    obs_attitude: Literal["sincos", "euler"] = "sincos"
-    obs_prev_action: bool = False
-    obs_pos_bound_m: float = 15.0
-    obs_vel_bound_mps: float = 12.0
-    obs_rate_bound_rad_s: float = 10.0
+    obs_attitude: Literal["sincos", "euler", "rotation"] = "rotation"
+    obs_prev_action: bool = True
+    obs_near_field_m: float = 1.0
+    obs_pos_bound_m: float = 10.0
+    obs_vel_bound_mps: float = 4.0
+    obs_rate_bound_rad_s: float = 4.0
     obs_running_clip: float = 10.0
+    action_moment_scale: float = 0.5
+    action_repeat: int = 2
+    # training (TrainConfig): starts, rules and reward of training episodes
+    train: TrainConfig = field(default_factory=TrainConfig)
 
     def validate(self, where: str = "task") -> None:
         require(self.radius_m > 0, f"{where}.radius_m", f"must be > 0, got {self.radius_m}")
@@ -71,15 +131,53 @@ class TaskConfig:
         require(all(0 < e < 180 for e in edges) and list(edges) == sorted(set(edges)),
                 f"{where}.model1_step_edges_deg", f"must be increasing, inside (0, 180), got {list(edges)}")
         for key in ("success_reward_constant", "failure_reward_constant", "progress_gain",
-                    "time_penalty_per_s", "success_bonus", "failure_penalty", "smoothness_gain"):
+                    "time_penalty_per_s", "success_bonus", "failure_penalty", "smoothness_gain",
+                    "progress_per_m", "rate_cost", "tilt_limit_deg", "max_distance_m", "obs_near_field_m"):
             require(getattr(self, key) >= 0, f"{where}.{key}", f"must be >= 0, got {getattr(self, key)}")
+        require(self.tilt_limit_deg <= 180, f"{where}.tilt_limit_deg", f"must be in [0, 180], got {self.tilt_limit_deg}")
         for key in ("obs_pos_bound_m", "obs_vel_bound_mps", "obs_rate_bound_rad_s", "obs_running_clip"):
             require(getattr(self, key) > 0, f"{where}.{key}", f"must be > 0, got {getattr(self, key)}")
+        require(0 < self.action_moment_scale <= 1, f"{where}.action_moment_scale",
+                f"must be in (0, 1], got {self.action_moment_scale}")
+        require(self.action_repeat >= 1, f"{where}.action_repeat", f"must be >= 1, got {self.action_repeat}")
+        if isinstance(self.train, TrainConfig):
+            self.train.validate(f"{where}.train")
+            if self.train.rules:                     # the training view must be a valid task too
+                self.training().validate(f"{where}.train.rules")
+
+    def training(self) -> "TaskConfig":
+        """The task as training episodes use it: the ``train.rules`` keys replaced (starts: ``train``)."""
+        if not self.train.rules:
+            return self
+        hints = typing.get_type_hints(TaskConfig)
+        values = {k: config._coerce(hints[k], v, f"task.train.rules.{k}") for k, v in self.train.rules.items()}
+        return dataclasses.replace(self, train=dataclasses.replace(self.train, rules={}), **values)
 
 
-def load_task_config(user: dict | None = None, overrides: dict | None = None) -> TaskConfig:
-    """Shipped task.yaml, then the user file's ``task:`` section, then ``overrides``."""
-    return config.load(TaskConfig, "task", "agent", "task.yaml", user, overrides)
+def _deep_merge(base: dict, top: dict) -> dict:
+    """``base`` with ``top``'s keys laid over it; nested mappings merge key by key (``train:``),
+    except an empty mapping, which replaces (``rules: {}``: no rules of training's own)."""
+    out = dict(base)
+    for k, v in top.items():
+        out[k] = _deep_merge(out[k], v) if v and isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def load_task_config(user: dict | None = None, overrides: dict | None = None,
+                     preset: dict | None = None) -> TaskConfig:
+    """Shipped task.yaml, then a preset's ``task:`` keys (agent/configs/ddpg_<name>.yaml), then the
+    user file's ``task:`` section, then ``overrides`` (flat; None values ignored). Nested parts
+    (``train:``, ``train.rules:``) merge key by key, so a user file may set one key of them."""
+    data = yaml.safe_load((resources.files("agent") / "configs" / "task.yaml").read_text())["task"]
+    for layer in ((preset or {}).get("task"), (user or {}).get("task")):
+        if layer is None:
+            continue
+        if not isinstance(layer, dict):
+            raise config.ConfigError(f"task: must be a mapping of keys, got {type(layer).__name__}")
+        data = _deep_merge(data, layer)
+    if overrides:
+        data.update({k: v for k, v in overrides.items() if v is not None})
+    return config.from_dict(TaskConfig, data, "task")
 
 
 def sample_start(rng: np.random.Generator, target_ned, radius_m: float,
@@ -122,23 +220,79 @@ def advance_angle_deg(vel_ned, pos_ned, target_ned) -> float:
     return math.degrees(math.acos(min(1.0, max(-1.0, cos_angle))))
 
 
+def tilt_deg(phi: float, theta: float) -> float:
+    """Angle between the body z axis and the NED down axis, degrees: cos(tilt) = cos φ cos θ (eq 3.26)."""
+    return math.degrees(math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta)))))
+
+
 def terminal(step: int, t_s: float, distance_m: float, advance_angle_deg: float,
-             crashed: bool, cfg: TaskConfig) -> tuple[bool, bool, str | None]:
+             crashed: bool, cfg: TaskConfig, tilt: float = 0.0) -> tuple[bool, bool, str | None]:
     """Terminal rules of thesis §3.1 after a control step: ``(terminated, truncated, reason)``.
 
-    ``step``: control steps taken in this episode (1 after the first); ``t_s``: episode time.
-    In priority order: ``crash`` (ground contact too fast, reported by the vehicle; terminated,
-    failure), ``success`` (distance <= terminal distance; terminated), ``diverged`` (from step
-    ``divergence_after_steps`` on, advance angle > ``divergence_angle_deg``; terminated, failure),
-    ``timeout`` (t_s >= time limit; *truncated*: the state is not terminal, so the learner must
-    keep bootstrapping from it). Otherwise ``(False, False, None)``.
+    ``step``: control steps taken in this episode (1 after the first); ``t_s``: episode time;
+    ``tilt``: degrees (:func:`tilt_deg`). In priority order: ``crash`` (ground contact too fast,
+    reported by the vehicle; terminated, failure), ``success`` (distance <= terminal distance;
+    terminated), ``diverged`` (with ``divergence`` on, from step ``divergence_after_steps`` on,
+    advance angle > ``divergence_angle_deg``; terminated, failure), and two rules of ours that
+    only training turns on (0 = off): ``tilted`` (tilt above ``tilt_limit_deg``) and ``lost``
+    (farther than ``max_distance_m``), both terminated failures; then ``timeout`` (t_s >= time
+    limit; *truncated*: the state is not terminal, so the learner must keep bootstrapping from
+    it). Otherwise ``(False, False, None)``.
     """
     if crashed:
         return True, False, "crash"
     if distance_m <= cfg.terminal_distance_m:
         return True, False, "success"
-    if step >= cfg.divergence_after_steps and advance_angle_deg > cfg.divergence_angle_deg:
+    if cfg.divergence and step >= cfg.divergence_after_steps and advance_angle_deg > cfg.divergence_angle_deg:
         return True, False, "diverged"
+    if cfg.tilt_limit_deg and tilt > cfg.tilt_limit_deg:
+        return True, False, "tilted"
+    if cfg.max_distance_m and distance_m > cfg.max_distance_m:
+        return True, False, "lost"
     if t_s >= cfg.time_limit_s - 1e-9:   # float-accumulated episode time: 1500 x 0.02 s may be 29.999...
         return False, True, "timeout"
     return False, False, None
+
+
+class Motion(typing.NamedTuple):
+    """The motion of a start (reset in motion, DESIGN §3): NED velocity (m/s), roll φ and pitch θ
+    (rad), body roll and pitch rates P, Q (rad/s). All zero = at rest and level."""
+    vel_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    phi: float = 0.0
+    theta: float = 0.0
+    P: float = 0.0
+    Q: float = 0.0
+
+    @property
+    def at_rest(self) -> bool:
+        return not any(self.vel_ned) and not (self.phi or self.theta or self.P or self.Q)
+
+
+AT_REST = Motion()
+
+
+def sample_motion(rng: np.random.Generator, velocity_std_mps: float, tilt_max_rad: float, rate_max_rad_s: float,
+                  v_max_mps) -> Motion:
+    """A random motion: velocity per axis N(0, σ²) clipped inside the speed limits ``v_max_mps``
+    (3 values, m/s; 1 % inside, since the vehicle denies a velocity beyond them), roll and pitch
+    U(±tilt_max), roll and pitch rates U(±rate_max)."""
+    vmax = 0.99 * np.asarray(v_max_mps, dtype=float)
+    vel = np.clip(rng.normal(0.0, velocity_std_mps, 3), -vmax, vmax)
+    phi, theta = rng.uniform(-tilt_max_rad, tilt_max_rad, 2)
+    P, Q = rng.uniform(-rate_max_rad_s, rate_max_rad_s, 2)
+    return Motion(tuple(float(v) for v in vel), float(phi), float(theta), float(P), float(Q))
+
+
+def sample_training_start(rng: np.random.Generator, task: TaskConfig, v_max_mps) -> tuple[np.ndarray, Motion]:
+    """A training start (position NED, m; :class:`Motion`) drawn from ``task.train`` (TrainConfig)."""
+    tr = task.train
+    target = np.asarray(task.target_ned, dtype=float)
+    if tr.start == "task" or rng.random() < tr.eval_start_fraction:
+        return sample_start(rng, target, task.radius_m, task.start_sampling), AT_REST
+    u = rng.normal(size=3)
+    u /= np.linalg.norm(u)                         # uniform direction on the sphere
+    start = target + rng.uniform(*tr.start_distance_m) * u
+    start[2] = min(start[2], -0.5)                 # NED: keep it above the ground
+    if rng.random() < tr.moving_fraction:
+        return start, sample_motion(rng, tr.velocity_std_mps, tr.tilt_max_rad, tr.rate_max_rad_s, v_max_mps)
+    return start, AT_REST

@@ -106,7 +106,8 @@ def test_replay_ring_overwrites_oldest_and_samples_only_valid_rows():
     part = ReplayBuffer(obs_dim=2, act_dim=1, capacity=100)
     for i in range(3):
         part.add([i, i], [i], float(i), [i, i], False)
-    obs, act, rew, next_obs, done = part.sample(1000, np.random.default_rng(0))
+    obs, act, rew, next_obs, done, discount = part.sample(1000, np.random.default_rng(0))
+    assert np.all(discount == part.gamma)                             # one-step rows: γ
     assert obs.shape == (1000, 2) and act.shape == (1000, 1) and rew.shape == (1000,)
     assert set(rew.tolist()) == {0.0, 1.0, 2.0}                  # never an unwritten (zero-padded) row beyond
     assert np.all(obs[:, 0] == rew)

@@ -1,4 +1,4 @@
-"""Learning from demonstrations in agent/ddpg.py (DDPGfD, Vecerik et al. 2017; Nair et al. 2018; TD3+BC)."""
+"""Learning from demonstrations, agent/demos.py beside the learner (DDPGfD, Vecerik et al. 2017; Nair et al. 2018; TD3+BC)."""
 import copy
 import dataclasses
 
@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from agent.ddpg import DDPG, DDPGConfig, ReplayBuffer, demo_bc_loss, load_preset
+from agent.ddpg import DDPGConfig, ReplayBuffer, load_preset
+from agent.demos import DemoDDPG as DDPG, demo_bc_loss, learner_class
 from sitl.config import ConfigError
 
 SMALL = dataclasses.replace(DDPGConfig(), actor_hidden=(32, 32), critic_hidden=(32, 32), replay_size=4000,
@@ -35,8 +36,9 @@ class HandCritic(torch.nn.Module):
 
 # --- config ------------------------------------------------------------------------------------
 def test_new_keys_default_off_in_both_presets_and_are_validated():
-    for name in ("thesis", "fast"):
+    for name in ("thesis", "fast", "td3"):
         c = load_preset(name)
+        assert learner_class(c) is not DDPG                             # the plain learner: no extension
         assert (c.demo_fraction, c.pretrain_updates, c.bc_weight, c.bc_decay_updates, c.actor_delay_updates) == \
             (0.0, 0, 0.0, 0, 0)
     assert load_preset("thesis") == DDPGConfig()
@@ -59,7 +61,7 @@ def test_is_demo_flag_and_demo_action_are_stored_overwritten_and_sampled():
     for i in range(4, 8):                                              # the ring overwrites rows 0 and 1
         buf.add([i], [0.0], float(i), [i], False)
     assert buf.demo_rows.tolist() == [3]
-    obs, act, rew, next_obs, done, is_demo, demo_act = buf.rows(buf.sample_indices(500, np.random.default_rng(0)))
+    obs, act, rew, next_obs, done, discount, is_demo, demo_act = buf.rows(buf.sample_indices(500, np.random.default_rng(0)))
     assert np.array_equal(is_demo, rew == 3.0) and is_demo.any()     # the flag travels with its row
     assert np.all(demo_act[is_demo] == -0.25)
 
@@ -171,7 +173,7 @@ def test_update_applies_the_q_filter_of_its_own_critic_to_its_batch():
     agent.critic, agent.critic_target = HandCritic(), HandCritic().requires_grad_(False)
     agent.critic_opt = torch.optim.Adam(agent.critic.parameters(), lr=0.0)      # hold the hand critic fixed
     idx = agent.replay.sample_indices(128, copy.deepcopy(agent.rngs["replay"]), 0.5)   # the batch update() draws
-    obs, _, _, _, _, is_demo, demo_act = (torch.from_numpy(x) for x in agent.replay.rows(idx))
+    obs, _, _, _, _, _, is_demo, demo_act = (torch.from_numpy(x) for x in agent.replay.rows(idx))
     with torch.no_grad():
         q_pi = agent.critic(obs, agent.actor(obs))
         prefer_demo = agent.critic(obs, demo_act) > q_pi

@@ -1,4 +1,5 @@
-"""SitlEnv over a real `sitl-run --lockstep`: spaces, starts on the sphere, the four outcomes, T_min."""
+"""SitlEnv over a real `sitl-run --lockstep`: spaces, starts on the sphere, the four outcomes, T_min,
+the moment scale, and the training mode (its own starts, some in motion, and its own rules)."""
 from __future__ import annotations
 
 import dataclasses
@@ -9,7 +10,7 @@ import pytest
 
 from agent.env import SitlEnv
 from agent.link import Link
-from agent.task import load_task_config
+from agent.task import Motion, load_task_config
 from agent.tmin import t_min
 
 DT = 0.02
@@ -25,6 +26,8 @@ def link(sitl_module):
 
 
 def make_env(link, **task):
+    """One decision per control period, full moment authority (the thesis's), unless ``task`` says otherwise."""
+    task = {"action_repeat": 1, "action_moment_scale": 1.0, **task}
     return SitlEnv(link, dataclasses.replace(load_task_config(), **task), compute_t_min=False)
 
 
@@ -110,7 +113,8 @@ def test_t_min_uses_the_vehicle_parameters_read_over_the_link(link):
 
 
 def test_action_repeat_holds_the_command_and_checks_every_period(link):
-    env = SitlEnv(link, dataclasses.replace(load_task_config(), radius_m=1.0), compute_t_min=False, action_repeat=3)
+    env = SitlEnv(link, dataclasses.replace(load_task_config(), radius_m=1.0, action_moment_scale=1.0),
+                  compute_t_min=False, action_repeat=3)
     env.reset(options={"start": (0.0, 0.0, -31.0)})                   # 1 m above the target
     obs, r, terminated, truncated, info = env.step(np.zeros(3))        # hover: 3 periods, summed reward
     assert info["steps"] == 3 and info["t"] == pytest.approx(3 * DT) and not terminated
@@ -118,7 +122,7 @@ def test_action_repeat_holds_the_command_and_checks_every_period(link):
         obs, r, terminated, truncated, info = env.step(np.array([-1.0, 0.0, 0.0]))
     # success is detected at the period it happens, not at the end of the repeat: the same
     # period as flying the same commands one period at a time (the vehicle is deterministic)
-    ref = SitlEnv(link, env.task, compute_t_min=False)
+    ref = SitlEnv(link, env.task, compute_t_min=False, action_repeat=1)
     ref.reset(options={"start": (0.0, 0.0, -31.0)})
     for _ in range(3):
         ref.step(np.zeros(3))
@@ -129,3 +133,66 @@ def test_action_repeat_holds_the_command_and_checks_every_period(link):
     assert info["steps"] == ref_info["steps"] and info["distance"] == ref_info["distance"]
     with pytest.raises(ValueError, match="action_repeat"):
         SitlEnv(link, load_task_config(), action_repeat=0)
+
+
+def test_moment_scale_scales_the_pitching_moment_the_vehicle_applies(link):
+    """One period of a full pitch action from hover: Q = M_y/I_yy · dt (eq 3.19b, no gyroscopic term at
+    rest; a 1 N·m moment does not saturate at hover thrust), halved by a moment scale of 0.5."""
+    v = link.info
+    rates = {}
+    for scale in (1.0, 0.5):
+        env = make_env(link, action_moment_scale=scale)
+        env.reset(options={"start": (0.0, 0.0, -30.0)})
+        env.step(np.array([0.0, 1.0, 0.0]))
+        rates[scale] = env.state.Q
+    assert rates[1.0] == pytest.approx(v.My_max_Nm / v.Iyy_kgm2 * DT, rel=1e-3)
+    assert rates[0.5] == pytest.approx(0.5 * rates[1.0], rel=1e-3)
+
+
+def test_training_mode_draws_its_own_starts_in_motion_and_applies_its_own_rules(link):
+    task = load_task_config()
+    env = SitlEnv(link, task, compute_t_min=False, training=True)
+    env.reset(seed=11)
+    moving = at_rest = 0
+    for _ in range(40):
+        env.reset()
+        d = math.dist(env.start, env.target)
+        assert task.train.start_distance_m[0] - 1e-9 <= d <= task.train.start_distance_m[1] + 1e-9 or \
+            d == pytest.approx(task.radius_m)
+        if env.motion.at_rest:
+            at_rest += 1
+            assert env.state.velocity == (0.0, 0.0, 0.0)
+        else:
+            moving += 1
+            # the vehicle really flies in that motion (float32 on the wire)
+            np.testing.assert_allclose(env.state.velocity, env.motion.vel_ned, atol=1e-4)
+            assert env.state.phi == pytest.approx(env.motion.phi, abs=1e-5)
+            assert env.state.Q == pytest.approx(env.motion.Q, abs=1e-5)
+    assert moving > 10 and at_rest > 5
+    # training's rules: no divergence, its own time limit and terminal distance
+    assert env.rules.divergence is False and env.rules.time_limit_s == task.train.rules["time_limit_s"]
+    env.training = False
+    assert env.rules == task and env.rules.divergence is True and env.rules.time_limit_s == 30.0
+
+
+def test_evaluation_ignores_the_train_overrides(link):
+    """The same flight that diverges at step 50 under the thesis rules flies on in training mode."""
+    task = dataclasses.replace(load_task_config(), action_repeat=1, action_moment_scale=1.0)
+    for training, expect in ((False, "diverged"), (True, None)):
+        env = SitlEnv(link, task, compute_t_min=False, training=training)
+        env.reset(options={"start": (0.0, 0.0, -20.0)})                # below the target
+        for n in range(1, 61):
+            _, _, terminated, truncated, info = env.step(np.array([-1.0, 0.0, 0.0]))   # sink away from it
+            if terminated or truncated:
+                break
+        assert info["reason"] == expect and (n == 50 if expect else n == 60)
+
+
+def test_an_evaluation_start_in_motion(link):
+    env = make_env(link)
+    env.compute_t_min = True
+    m = Motion((1.0, -0.5, 0.3), 0.1, -0.2, 0.5, -0.4)
+    env.reset(options={"start": (0.0, 10.0, -30.0), "motion": m})
+    np.testing.assert_allclose(env.state.velocity, m.vel_ned, atol=1e-4)
+    assert (env.state.phi, env.state.theta) == pytest.approx((0.1, -0.2), abs=1e-5)
+    assert math.isnan(env.T_min)                    # T_min is a bound from rest

@@ -16,7 +16,8 @@ from agent.task import load_task_config
 from sitl import config
 from sitl.logfile import LogFile
 
-SUMMARY_KEYS = {"episodes", "success_rate", "final_distance_m", "completion_time_s", "time_over_tmin", "scenario"}
+SUMMARY_KEYS = {"episodes", "success_rate", "final_distance_m", "completion_time_s", "time_over_tmin", "scenario",
+                "policy"}
 
 
 def run_fly(*args, timeout=180):
@@ -63,7 +64,8 @@ def test_scenario_keys_can_change_but_not_what_the_policy_sees(vehicle, untraine
     js = tmp_path / "s.json"
     r = run_fly("--udp", vehicle.port, "--policy", untrained_policy, "--episodes", 1, "--config", cfg, "--json", js)
     assert r.returncode == 0, r.stderr
-    assert json.loads(js.read_text())["scenario"] == {"radius_m": 4.0, "terminal_distance_m": 0.5, "time_limit_s": 5.0}
+    assert json.loads(js.read_text())["scenario"] == {"name": "thesis", "radius_m": 4.0, "terminal_distance_m": 0.5,
+                                                      "time_limit_s": 5.0, "motion": None}
     cfg.write_text("task:\n  obs_pos_bound_m: 3.0\n")
     r = run_fly("--udp", vehicle.port, "--policy", untrained_policy, "--episodes", 1, "--config", cfg)
     assert r.returncode == 2 and "task.obs_pos_bound_m" in r.stderr
@@ -81,6 +83,42 @@ def test_pd_baseline_flies_the_same_evaluation(vehicle, tmp_path):
     s = json.loads(js.read_text())
     assert set(s) == SUMMARY_KEYS and "PD baseline" in r.stdout
     assert s["success_rate"] >= 0.8          # a tuned classical pilot reaches the target
+    assert s["policy"] == {"algorithm": "pd", "preset": None, "env_steps": 0, "demonstrations": 0,
+                           "observation": None}
+
+
+def test_motion_scenario_starts_each_flight_in_motion_and_says_so(vehicle, tmp_path):
+    js = tmp_path / "motion.json"
+    r = run_fly("--udp", vehicle.port, "--pilot", "pd", "--episodes", 4, "--scenario", "motion", "--json", js)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(js.read_text())
+    assert s["scenario"]["name"] == "motion" and s["scenario"]["motion"] == fly.evaluate.MOTION_SCENARIO
+    assert "in motion" in r.stdout
+    assert s["time_over_tmin"] == {"mean": None, "max": None}        # T_min bounds a start at rest
+    # the same seed at rest is another evaluation: the starts are the same, the flights are not
+    js0 = tmp_path / "rest.json"
+    assert run_fly("--udp", vehicle.port, "--pilot", "pd", "--episodes", 4, "--json", js0).returncode == 0
+    assert json.loads(js0.read_text())["final_distance_m"] != s["final_distance_m"]
+
+
+def test_a_checkpoint_from_before_the_train_part_flies_as_it_was_trained(vehicle, tmp_path):
+    """Checkpoints written before this task layout lack its new keys: they fly with the values
+    they were trained with (full moments, no near-field copy), not with today's defaults."""
+    old_task = dataclasses.replace(load_task_config(), obs_attitude="sincos", obs_prev_action=False,
+                                   obs_near_field_m=0.0, obs_pos_bound_m=15.0, action_moment_scale=1.0)
+    builder = ObservationBuilder(old_task)
+    agent = DDPG(builder.obs_dim, 3, dataclasses.replace(DDPGConfig(), actor_hidden=(8,), critic_hidden=(8, 8)))
+    stored = {k: v for k, v in config.to_dict(old_task).items()
+              if k not in ("action_moment_scale", "obs_near_field_m", "action_repeat", "train", "divergence",
+                           "tilt_limit_deg", "max_distance_m", "progress_per_m", "rate_cost")}
+    path = tmp_path / "old.pt"
+    agent.save(path, extra={"kind": train.POLICY_KIND, "task": stored, "observation": builder.state_dict(),
+                            "env": {"action_repeat": 1}})
+    task, _, _, _ = fly.load_pilot(fly.build_parser().parse_args(["--udp", "1", "--policy", str(path)]), None)
+    assert (task.action_moment_scale, task.obs_near_field_m, task.action_repeat) == (1.0, 0.0, 1)
+    assert ObservationBuilder(task).obs_dim == builder.obs_dim == 15
+    r = run_fly("--udp", vehicle.port, "--policy", path, "--episodes", 1)
+    assert r.returncode == 0, r.stderr
 
 
 @pytest.mark.skipif(not fly.default_policy_path().exists(), reason="no shipped policy yet")

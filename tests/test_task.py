@@ -1,4 +1,5 @@
 """Task rules (agent/task.py: eq 3.1, §3.1) and the observation (agent/observation.py, §3.3.4)."""
+import dataclasses
 import math
 
 import numpy as np
@@ -13,7 +14,9 @@ CFG = TaskConfig()
 
 def test_shipped_yaml_matches_the_dataclass_and_design_defaults():
     cfg = load_task_config()
-    assert cfg == TaskConfig()
+    # the dataclass holds every default but training's own rules, which live in task.yaml alone
+    assert dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, rules={})) == TaskConfig()
+    assert cfg.train.rules["divergence"] is False and cfg.train.rules["reward_model"] == "min_time"
     assert (cfg.radius_m, cfg.terminal_distance_m, cfg.time_limit_s) == (10.0, 0.5, 30.0)   # DESIGN §5
     assert cfg.target_ned[2] < -cfg.radius_m
 
@@ -67,27 +70,51 @@ def test_terminal_rules_of_section_3_1():
     assert terminal(1500, 30.0, 0.3, 10.0, False, CFG) == (True, False, "success")  # success beats the clock
 
 
+SINCOS = TaskConfig(obs_attitude="sincos", obs_prev_action=False, obs_near_field_m=0.0, obs_pos_bound_m=15.0,
+                    obs_vel_bound_mps=12.0, obs_rate_bound_rad_s=10.0)
+
+
 def test_observation_layout_and_scaling():
     pos, vel, euler, rates = [3.0, -6.0, -27.0], [6.0, 0.0, -12.0], [0.1, -0.2, 3.0], [5.0, 0.0, -10.0]
     target = CFG.target_ned
-    ob = ObservationBuilder(CFG)                                 # scale11, sincos
+    ob = ObservationBuilder(SINCOS)                              # scale11, sincos
     o = ob.build(pos, vel, euler, rates, target)
     assert ob.obs_dim == 15 and o.shape == (15,) and o.dtype == np.float32
     expected = [3 / 15, -6 / 15, 3 / 15, 0.5, 0.0, -1.0, math.sin(0.1), math.cos(0.1), math.sin(-0.2), math.cos(-0.2),
                 math.sin(3.0), math.cos(3.0), 0.5, 0.0, -1.0]
     np.testing.assert_allclose(o, expected, rtol=1e-6, atol=1e-7)
-    thesis = ObservationBuilder(TaskConfig(obs_normalization="scale01", obs_attitude="euler"))
+    thesis = ObservationBuilder(dataclasses.replace(SINCOS, obs_normalization="scale01", obs_attitude="euler"))
     o01 = thesis.build(pos, vel, euler, rates, target)
     assert thesis.obs_dim == 12
     # (v − lo)/(hi − lo): relative x 3 in [−15, 15] -> 0.6; roll 0.1 in [−π, π]; rate −10 in [−10, 10] -> 0
     np.testing.assert_allclose(o01[[0, 6, 11]], [0.6, (0.1 + math.pi) / (2 * math.pi), 0.0], rtol=1e-6, atol=1e-7)
-    with_action = ObservationBuilder(TaskConfig(obs_prev_action=True))
+    with_action = ObservationBuilder(dataclasses.replace(SINCOS, obs_prev_action=True))
     o_a = with_action.build(pos, vel, euler, rates, target, prev_action=[0.5, -0.5, 1.0])
     assert with_action.obs_dim == 18 and o_a[-3:].tolist() == [0.5, -0.5, 1.0]
 
 
-def test_yaw_wrap_is_continuous_in_sincos():
+def test_default_observation_rotation_matrix_near_field_and_previous_action():
+    """Default layout: e/10, tanh(e/1 m), v/4, R (body FRD -> NED) row by row, rates/4, previous action."""
     ob = ObservationBuilder(CFG)
+    assert ob.obs_dim == 24
+    phi = 0.3                                                    # roll only: R = Rx(φ)
+    target = np.array(CFG.target_ned)
+    e = np.array([0.4, -2.0, 1.0])
+    o = ob.build(target + e, [2.0, 0.0, -1.0], [phi, 0.0, 0.0], [1.0, -2.0, 0.5], target, prev_action=[0.1, 0.2, -0.3])
+    c, s = math.cos(phi), math.sin(phi)
+    expected = [*(e / 10), *np.tanh(e / 1.0), 0.5, 0.0, -0.25, 1, 0, 0, 0, c, -s, 0, s, c, 0.25, -0.5, 0.125,
+                0.1, 0.2, -0.3]
+    np.testing.assert_allclose(o, expected, rtol=1e-6, atol=1e-7)
+    # the last row of R is the body z axis in NED: level -> (0, 0, 1); the thrust points along -z
+    level = ob.build(target, [0, 0, 0], [0.0, 0.0, 1.2], [0, 0, 0], target)
+    np.testing.assert_allclose(level[15:18], [0, 0, 1], atol=1e-7)
+    # the near-field copy resolves the success sphere: 0.5 m is 0.05 of the scaled position, 0.46 of the copy
+    near = ob.build(target + [0.5, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], target)
+    assert near[0] == pytest.approx(0.05) and near[3] == pytest.approx(math.tanh(0.5), rel=1e-6)
+
+
+def test_yaw_wrap_is_continuous_in_sincos():
+    ob = ObservationBuilder(SINCOS)
     a = ob.build([0, 0, -30], [0, 0, 0], [0, 0, math.pi - 1e-6], [0, 0, 0], CFG.target_ned)
     b = ob.build([0, 0, -30], [0, 0, 0], [0, 0, -math.pi + 1e-6], [0, 0, 0], CFG.target_ned)
     assert np.abs(a - b).max() < 1e-5

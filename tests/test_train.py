@@ -13,6 +13,7 @@ import sys
 import time
 
 import numpy as np
+import orjson
 import pytest
 import torch
 
@@ -43,16 +44,16 @@ def trained(vehicle, tmp_path_factory):
     cfg.write_text(TINY)
     out = d / "run"
     r = run_train("--udp", vehicle.port, "--config", cfg, "--steps", 2000, "--seed", 7, "--out", out,
-                  "--eval-every", 10, "--eval-episodes", 2, "--demo-episodes", 3)
+                  "--eval-every", 500, "--eval-episodes", 2, "--demo-episodes", 3)
     assert r.returncode == 0, r.stderr
     return out, cfg, r
 
 
 def td_loss(critic, agent: DDPG, batch) -> float:
     """Mean squared Bellman error of ``critic`` on ``batch`` against ``agent``'s target networks."""
-    obs, act, rew, next_obs, done = (torch.from_numpy(x) for x in batch)
+    obs, act, rew, next_obs, done, discount = (torch.from_numpy(x) for x in batch)
     with torch.no_grad():
-        y = rew + agent.cfg.gamma * (1.0 - done) * agent.critic_target(next_obs, agent.actor_target(next_obs))
+        y = rew + discount * (1.0 - done) * agent.target_q(next_obs)
         return float(torch.mean((critic(obs, act) - y) ** 2))
 
 
@@ -67,7 +68,10 @@ def test_training_writes_checkpoints_curves_and_log(trained):
     assert int(rows[-1]["step"]) == agent.env_steps
     assert extra["progress"]["episodes"] == len(rows)
     evals = list(csv.DictReader(open(out / "evals.csv")))
-    assert len(evals) == len(rows) // 10
+    assert len(evals) == agent.env_steps // 500                        # one per 500 env steps passed
+    assert extra["policy"] == {"algorithm": "td3", "preset": "td3", "env_steps": agent.env_steps,
+                               "demonstrations": 3, "observation": extra["policy"]["observation"]}
+    assert extra["policy"]["observation"]["dim"] == agent.obs_dim == 24
     mcaps = list(out.glob("train-*.mcap"))
     assert len(mcaps) == 1 and not list(out.glob("*.part"))
     log = LogFile(mcaps[0])
@@ -76,7 +80,8 @@ def test_training_writes_checkpoints_curves_and_log(trained):
     assert counts["/train/episode"] == len(rows) and counts["/train/eval"] == len(evals)
     assert counts["/train/loss"] > 0
     first = next(log.messages("/train/episode")).value
-    assert first["episode"] == 1 and first["reason"] in ("success", "timeout", "diverged", "crash")
+    assert first["episode"] == 1 and first["reason"] in ("success", "timeout", "diverged", "crash", "tilted", "lost")
+    assert orjson.loads(log.metadata["config"]["policy"])["demonstrations"] == 3
     assert "steps/s" in r.stderr
     assert "replay seeded with 3 PD-baseline episodes" in r.stderr       # not counted as training episodes
 
@@ -102,10 +107,16 @@ def test_agent_fly_flies_the_checkpoint_with_the_exact_json_schema(trained, vehi
     assert r.returncode == 0, r.stderr
     assert "Aggregate function" in r.stdout and "Standard deviation" in r.stdout
     s = json.loads(js.read_text())
-    assert set(s) == {"episodes", "success_rate", "final_distance_m", "completion_time_s", "time_over_tmin", "scenario"}
+    assert set(s) == {"episodes", "success_rate", "final_distance_m", "completion_time_s", "time_over_tmin", "scenario",
+                      "policy"}
     assert set(s["final_distance_m"]) == set(s["completion_time_s"]) == {"min", "max", "mean", "std"}
     assert set(s["time_over_tmin"]) == {"mean", "max"}
-    assert s["scenario"] == {"radius_m": 10.0, "terminal_distance_m": 0.5, "time_limit_s": 30.0}
+    assert s["scenario"] == {"name": "thesis", "radius_m": 10.0, "terminal_distance_m": 0.5, "time_limit_s": 30.0,
+                             "motion": None}
+    # what flew: the trainer's facts, stored in the checkpoint (3 PD demonstration episodes went in)
+    assert s["policy"]["algorithm"] == "td3" and s["policy"]["demonstrations"] == 3
+    assert s["policy"]["preset"] == "td3" and s["policy"]["env_steps"] > 0
+    assert set(s["policy"]) == {"algorithm", "preset", "env_steps", "demonstrations", "observation"}
     assert s["episodes"] == 3 and 0.0 <= s["success_rate"] <= 1.0
     assert s["final_distance_m"]["min"] <= s["final_distance_m"]["mean"] <= s["final_distance_m"]["max"]
 

@@ -9,18 +9,25 @@
 #  - 5,000 warm-up steps of uniform random actions (fills the buffer with diverse data before learning);
 #  - Gaussian noise 0.3 -> 0.05 over 300k steps (exploration decay, thesis §2.5.1.6).
 agent:
+  algorithm: ddpg
+  critic_action_layer: second
   actor_hidden: [64, 64]
   critic_hidden: [64, 64]
   actor_lr: 1.0e-3
   critic_lr: 1.0e-3
   critic_weight_decay: 0.0
   gamma: 0.99
+  n_step: 1
   tau: 0.005
   batch_size: 256
   replay_size: 1000000
   warmup_steps: 5000
+  warmup: uniform
   update_every: 2
   gradient_steps: 1
+  policy_delay: 1
+  target_noise: 0.0
+  target_noise_clip: 0.5
   noise: gaussian
   noise_sigma: 0.3
   noise_sigma_final: 0.05

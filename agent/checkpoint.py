@@ -1,0 +1,57 @@
+"""Checkpoint files: atomic writes, tolerant reads, clear errors (one role: file I/O).
+
+A checkpoint is a ``torch.save`` of a plain dict of tensors, numbers, strings and lists, so it
+loads with ``weights_only=True`` (no pickled code runs on load). The learner's own state comes
+from :meth:`agent.ddpg.DDPG.state_dict`; the trainer adds an ``extra`` dict (task, observation
+statistics, counters, what trained it).
+
+Formats: ``quadsitl-ddpg/1`` (DDPG only, before TD3 and n-step returns) and ``quadsitl-ddpg/2``
+(this one: TD3's second critic, n-step discounts in the replay). A /1 file still loads: its
+missing keys take the values that reproduce the old learner (one critic, 1-step targets).
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+CHECKPOINT_FORMAT = "quadsitl-ddpg/2"
+READABLE_FORMATS = ("quadsitl-ddpg/1", CHECKPOINT_FORMAT)
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be used: missing, corrupt, truncated or incompatible (names the file)."""
+
+
+def write_atomic(state: dict, path: str | os.PathLike) -> None:
+    """``torch.save(state)`` to a temp file in the same folder, fsync, then rename over ``path``:
+    a kill at any moment leaves either the previous file or the new one, whole."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(state, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def read(path: str | os.PathLike) -> dict:
+    """The checkpoint's contents; CheckpointError naming the file if it is missing, corrupt,
+    truncated or not one of ours."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: checkpoint file not found") from None
+    except Exception as e:   # torch raises RuntimeError, pickle/EOF/zip errors for damaged files
+        raise CheckpointError(f"{path}: not a readable DDPG checkpoint (corrupt or truncated): "
+                              f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
+    if not isinstance(state, dict) or state.get("format") not in READABLE_FORMATS:
+        raise CheckpointError(f"{path}: not a DDPG checkpoint (no '{CHECKPOINT_FORMAT}' format tag)")
+    return state
