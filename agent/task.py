@@ -41,17 +41,18 @@ class TrainConfig:
 
     ``start: task`` starts every training episode as the evaluation does (the thesis sphere, at
     rest, level); ``exploring`` draws a share ``eval_start_fraction`` that way and the rest at a
-    distance uniform in ``start_distance_m`` in a direction uniform on the sphere, a share
-    ``moving_fraction`` of them in motion (reset in motion, DESIGN §3: velocity per axis
-    N(0, velocity_std_mps²) inside the speed limits, roll and pitch U(±tilt_max_rad), roll and
-    pitch rates U(±rate_max_rad_s)). ``rules``: task keys (TRAIN_RULE_KEYS) that training sets
-    its own way, e.g. its time limit, no divergence rule, its reward.
+    distance uniform in ``start_distance_m`` in a direction uniform on the sphere, in motion
+    (reset in motion, DESIGN §3): roll and pitch U(±tilt_max_rad), roll and pitch rates
+    U(±rate_max_rad_s), and for a share ``velocity_fraction`` of them a velocity per axis
+    N(0, velocity_std_mps²) inside the speed limits (the others start with zero velocity).
+    ``rules``: task keys (TRAIN_RULE_KEYS) that training sets its own way, e.g. its time limit,
+    no divergence rule, its reward.
     """
     start: Literal["task", "exploring"] = "exploring"
     start_distance_m: tuple[float, float] = (0.7, 12.0)
     eval_start_fraction: float = 0.25
-    moving_fraction: float = 0.7
-    velocity_std_mps: float = 1.0
+    velocity_fraction: float = 0.7
+    velocity_std_mps: float = 3.0
     tilt_max_rad: float = 0.3
     rate_max_rad_s: float = 1.0
     rules: Any = field(default_factory=dict)
@@ -59,7 +60,7 @@ class TrainConfig:
     def validate(self, where: str = "task.train") -> None:
         lo, hi = self.start_distance_m
         require(0 < lo <= hi, f"{where}.start_distance_m", f"must be 0 < min <= max, got {list(self.start_distance_m)}")
-        for key in ("eval_start_fraction", "moving_fraction"):
+        for key in ("eval_start_fraction", "velocity_fraction"):
             v = getattr(self, key)
             require(0 <= v <= 1, f"{where}.{key}", f"must be in [0, 1], got {v}")
         for key in ("velocity_std_mps", "rate_max_rad_s"):
@@ -293,6 +294,5 @@ def sample_training_start(rng: np.random.Generator, task: TaskConfig, v_max_mps)
     u /= np.linalg.norm(u)                         # uniform direction on the sphere
     start = target + rng.uniform(*tr.start_distance_m) * u
     start[2] = min(start[2], -0.5)                 # NED: keep it above the ground
-    if rng.random() < tr.moving_fraction:
-        return start, sample_motion(rng, tr.velocity_std_mps, tr.tilt_max_rad, tr.rate_max_rad_s, v_max_mps)
-    return start, AT_REST
+    std = tr.velocity_std_mps if rng.random() < tr.velocity_fraction else 0.0
+    return start, sample_motion(rng, std, tr.tilt_max_rad, tr.rate_max_rad_s, v_max_mps)

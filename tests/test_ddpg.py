@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from agent.ddpg import (DDPG, Actor, CheckpointError, Critic, DDPGConfig, GaussianNoise, OUNoise,
-                        ReplayBuffer, load_preset, soft_update, td_target)
+                        ReplayBuffer, load_preset, n_step_rows, smoothed_target_action, soft_update, td_target,
+                        twin_min)
 from sitl.config import ConfigError
 
 SMALL = dataclasses.replace(DDPGConfig(), actor_hidden=(32, 32), critic_hidden=(32, 32), replay_size=2000,
@@ -270,3 +271,105 @@ def test_damaged_and_incompatible_checkpoints_raise_checkpoint_error_naming_the_
     torch.save({"weights": torch.zeros(3)}, other)
     with pytest.raises(CheckpointError, match="other.pt: not a DDPG checkpoint"):
         DDPG(5, 2, SMALL).load(other)
+
+
+# --- TD3 pieces (Fujimoto et al. 2018) and n-step returns -----------------------------------------
+TD3_SMALL = dataclasses.replace(SMALL, algorithm="td3", policy_delay=2, target_noise=0.2, target_noise_clip=0.5,
+                                critic_action_layer="input")
+
+
+def test_twin_min_is_the_rowwise_minimum_of_the_two_target_critics():
+    q1, q2 = torch.tensor([1.0, -2.0, 3.0]), torch.tensor([0.5, -1.0, 4.0])
+    assert twin_min(q1, q2).tolist() == [0.5, -2.0, 3.0]
+    agent = DDPG(4, 2, dataclasses.replace(TD3_SMALL, target_noise=0.0), seed=0)
+    assert len(agent.critics) == len(agent.critic_targets) == 2
+    obs = torch.randn(64, 4)
+    a = agent.actor_target(obs)
+    expected = torch.minimum(agent.critic_targets[0](obs, a), agent.critic_targets[1](obs, a))
+    torch.testing.assert_close(agent.target_q(obs), expected)          # the target uses the smaller value
+    assert not torch.allclose(agent.critic_targets[0](obs, a), agent.critic_targets[1](obs, a))   # two distinct nets
+
+
+def test_target_smoothing_noise_is_clipped_and_the_action_stays_in_range():
+    gen = torch.Generator().manual_seed(0)
+    a = torch.zeros(20000, 3)
+    smoothed = smoothed_target_action(a, sigma=0.2, clip=0.5, gen=gen)
+    assert smoothed.abs().max() <= 0.5 + 1e-7 and smoothed.abs().max() > 0.49     # the clip bites at 2.5 σ
+    assert smoothed.std().item() == pytest.approx(0.2, rel=0.05)                 # mostly inside the clip
+    edge = smoothed_target_action(torch.full((1000, 3), 0.9), 0.2, 0.5, gen)
+    assert edge.max() <= 1.0 and edge.min() >= 0.4 - 1e-6 and (edge == 1.0).any()   # then clipped to [−1, 1]
+    assert torch.equal(smoothed_target_action(a, 0.0, 0.5, gen), a)               # σ = 0: DDPG's target action
+
+
+def test_delayed_actor_steps_every_second_critic_update_and_the_targets_with_it():
+    agent = DDPG(4, 2, TD3_SMALL, seed=1)
+    fill(agent, 200)
+    for k in range(6):
+        actor0 = [p.clone() for p in agent.actor.parameters()]
+        critic0 = [p.clone() for p in agent.critic.parameters()]
+        target0 = [p.clone() for p in agent.critic_target.parameters()]
+        logs = agent.update()
+        actor_moved = any(not torch.equal(a, b) for a, b in zip(actor0, agent.actor.parameters()))
+        target_moved = any(not torch.equal(a, b) for a, b in zip(target0, agent.critic_target.parameters()))
+        assert any(not torch.equal(a, b) for a, b in zip(critic0, agent.critic.parameters()))   # critics: every update
+        assert actor_moved == target_moved == (k % 2 == 1) == ("actor_loss" in logs)
+    assert (agent.updates, agent.actor_updates) == (6, 3)
+
+
+def test_n_step_rows_by_hand():
+    g = 0.9
+    rows = n_step_rows([1.0, 2.0, 3.0, 4.0], terminated=True, gamma=g, n=3)
+    assert [j for _, j, _, _ in rows] == [2, 3, 3, 3]
+    assert rows[0][0] == pytest.approx(1 + g * 2 + g * g * 3) and rows[0][2] == pytest.approx(g ** 3)
+    assert rows[1][0] == pytest.approx(2 + g * 3 + g * g * 4) and rows[1][3]          # reaches the terminal step
+    assert rows[2][0] == pytest.approx(3 + g * 4) and rows[2][2] == pytest.approx(g ** 2) and rows[2][3]
+    assert rows[3][0] == pytest.approx(4.0) and rows[3][2] == pytest.approx(g) and rows[3][3]
+    assert not rows[0][3]                                                              # bootstraps from s_3
+    # truncated (time limit): no row is done, the last ones bootstrap with fewer steps
+    trunc = n_step_rows([1.0, 2.0], terminated=False, gamma=g, n=3)
+    assert trunc == [(pytest.approx(1 + g * 2), 1, pytest.approx(g ** 2), False), (2.0, 1, pytest.approx(g), False)]
+    # n = 1: the one-step transitions of Algorithm 1
+    assert n_step_rows([5.0, 6.0], True, g, 1) == [(5.0, 0, g, False), (6.0, 1, g, True)]
+
+
+def test_observe_episode_stores_n_step_rows_and_the_target_uses_their_discount():
+    cfg = dataclasses.replace(SMALL, n_step=3, gamma=0.5, warmup_steps=10 ** 6)   # no updates: just storage
+    agent = DDPG(2, 1, cfg, seed=0)
+    obs = [np.full(2, i, np.float32) for i in range(5)]
+    nxt = [np.full(2, i + 1, np.float32) for i in range(5)]
+    agent.observe_episode(obs, [np.zeros(1)] * 5, [1.0] * 5, nxt, terminated=True)
+    r = agent.replay
+    assert r.rew[:5].tolist() == pytest.approx([1.75, 1.75, 1.75, 1.5, 1.0])
+    assert r.discount[:5].tolist() == pytest.approx([0.125, 0.125, 0.125, 0.25, 0.5])
+    assert r.done[:5].tolist() == [0, 0, 1, 1, 1]
+    assert r.next_obs[:5, 0].tolist() == [3, 4, 5, 5, 5]                  # s_{t+m}
+    y = td_target(torch.tensor(r.rew[:5]), torch.tensor(r.done[:5]), torch.ones(5), torch.tensor(r.discount[:5]))
+    assert y.tolist() == pytest.approx([1.875, 1.875, 1.75, 1.5, 1.0])
+
+
+def test_policy_warmup_acts_with_the_initial_actor_plus_noise_not_uniform():
+    cfg = dataclasses.replace(SMALL, warmup_steps=100, warmup="policy", noise="gaussian", noise_sigma=0.1,
+                              noise_sigma_final=0.1)
+    agent = DDPG(4, 3, cfg, seed=0)
+    acts = np.array([agent.act(np.zeros(4, np.float32)) for _ in range(500)])
+    assert np.abs(acts).max() < 0.6 and acts.std() == pytest.approx(0.1, rel=0.15)   # near hover, σ 0.1
+    uniform = DDPG(4, 3, dataclasses.replace(cfg, warmup="uniform"), seed=0)
+    u = np.array([uniform.act(np.zeros(4, np.float32)) for _ in range(500)])
+    assert u.std() == pytest.approx(1 / math.sqrt(3), rel=0.1)                       # U(−1, 1)
+    assert agent.maybe_update() is None                                             # no updates in warm-up
+
+
+def test_td3_checkpoint_round_trips_both_critics(tmp_path):
+    agent = DDPG(4, 2, TD3_SMALL, seed=2)
+    fill(agent, 100)
+    for _ in range(3):
+        agent.update()
+    agent.save(tmp_path / "td3.pt", include_replay=True)
+    clone, _ = DDPG.from_checkpoint(tmp_path / "td3.pt")
+    assert clone.cfg.algorithm == "td3" and len(clone.critics) == 2
+    for a, b in zip(agent.critics[1].parameters(), clone.critics[1].parameters()):
+        assert torch.equal(a, b)
+    assert agent.update() == clone.update()                  # same RNGs (replay, smoothing noise): same step
+    ddpg = DDPG(4, 2, dataclasses.replace(TD3_SMALL, algorithm="ddpg"), seed=0)
+    with pytest.raises(CheckpointError, match="algorithm"):
+        ddpg.load(tmp_path / "td3.pt")

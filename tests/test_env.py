@@ -168,7 +168,7 @@ def test_training_mode_draws_its_own_starts_in_motion_and_applies_its_own_rules(
             np.testing.assert_allclose(env.state.velocity, env.motion.vel_ned, atol=1e-4)
             assert env.state.phi == pytest.approx(env.motion.phi, abs=1e-5)
             assert env.state.Q == pytest.approx(env.motion.Q, abs=1e-5)
-    assert moving > 10 and at_rest > 5
+    assert moving > 20 and at_rest > 3           # exploring starts move; a quarter start as the evaluation does
     # training's rules: no divergence, its own time limit and terminal distance
     assert env.rules.divergence is False and env.rules.time_limit_s == task.train.rules["time_limit_s"]
     env.training = False

@@ -49,10 +49,11 @@ task:
     start: exploring             # task (every episode as the evaluation starts) | exploring (below)
     start_distance_m: [0.7, 12.0]  # exploring: distance to the target, uniform; direction uniform on the sphere
     eval_start_fraction: 0.25    # exploring: share of episodes started as the evaluation does (sphere, at rest, level)
-    moving_fraction: 0.7         # exploring: share of the other starts in motion (reset in motion, DESIGN §3)
-    velocity_std_mps: 1.0        # in motion: NED velocity per axis ~ N(0, this^2), inside the speed limits
-    tilt_max_rad: 0.3            # in motion: roll, pitch ~ U(+-this)
-    rate_max_rad_s: 1.0          # in motion: roll rate P, pitch rate Q ~ U(+-this)
+    # the other starts are in motion (reset in motion, DESIGN §3):
+    tilt_max_rad: 0.3            # roll, pitch ~ U(+-this)
+    rate_max_rad_s: 1.0          # roll rate P, pitch rate Q ~ U(+-this)
+    velocity_fraction: 0.7       # share of them with a velocity (the rest start with zero velocity)
+    velocity_std_mps: 3.0        # NED velocity per axis ~ N(0, this^2), inside the speed limits
     rules:                       # task keys training sets its own way (agent.task.TRAIN_RULE_KEYS)
       time_limit_s: 8.0          # a shorter limit (a truncation: bootstrapped, no penalty)
       divergence: false          # no "one pass or die": the critic must see the last metre

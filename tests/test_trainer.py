@@ -1,0 +1,120 @@
+"""The trainer's pieces driven in-process over a real `sitl-run --lockstep` (agent/trainer.py)."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from agent import evaluate
+from agent.ddpg import DDPG, load_preset
+from agent.env import SitlEnv
+from agent.link import Link
+from agent.task import load_task_config
+from agent.trainer import RunSettings, Trainer
+
+SEED = 3
+
+
+@pytest.fixture(scope="module")
+def link(sitl_module):
+    vehicle = sitl_module("--lockstep", "--no-record")
+    lk = Link(vehicle.port, reply_timeout_s=0.3)
+    lk.connect()
+    yield lk
+    lk.close()
+
+
+def tiny_agent(obs_dim: int) -> DDPG:
+    cfg = load_preset("td3", {"agent": {"actor_hidden": [32, 32], "critic_hidden": [32, 32], "batch_size": 64,
+                                        "warmup_steps": 200}})
+    return DDPG(obs_dim, 3, cfg, seed=SEED)
+
+
+@pytest.fixture(scope="module")
+def run(link, tmp_path_factory):
+    """1,500 env steps of the default task and the td3 preset (tiny nets), one evaluation."""
+    task = load_task_config()
+    env = SitlEnv(link, task, compute_t_min=False, training=True)
+    env.reset(seed=SEED)
+    agent = tiny_agent(env.observation_space.shape[0])
+    initial = tiny_agent(env.observation_space.shape[0])
+    out = tmp_path_factory.mktemp("trainer")
+    trainer = Trainer(env, agent, task, out, RunSettings(steps=1500, eval_every=1000, eval_episodes=3),
+                      {"seed": SEED, "preset": "td3", "udp": link.address, "init": None})
+    trainer.run()
+    return trainer, initial
+
+
+def test_training_episodes_follow_the_train_part(run):
+    trainer, _ = run
+    task = trainer.task
+    assert trainer.state["episodes"] > 5 and trainer.agent.env_steps >= 1500
+    # the replay holds 3-step rows: interior rows bootstrap with γ³, rows at an episode's end with fewer
+    gamma = trainer.agent.cfg.gamma
+    d = trainer.agent.replay.discount[:trainer.agent.env_steps].astype(np.float64)
+    allowed = np.array([gamma, gamma ** 2, gamma ** 3])
+    assert np.abs(d[:, None] - allowed[None, :]).min(axis=1).max() < 1e-6
+    assert np.mean(np.isclose(d, gamma ** 3)) > 0.8
+    # training's own rules: an 8 s truncation, no divergence (no training episode ends "diverged")
+    rows = trainer.curves.episodes_path.read_text().splitlines()[1:]
+    reasons = {r.split(",")[5] for r in rows}
+    assert "diverged" not in reasons and reasons <= {"success", "timeout", "crash", "tilted", "lost"}
+    assert max(float(r.split(",")[4]) for r in rows) <= task.train.rules["time_limit_s"] + 1e-6
+
+
+def test_the_learning_signal(run):
+    """The critic fits the collected data's n-step Bellman targets far better than its initialisation,
+    and the actor moved toward what its critic values: Q(s, μ(s)) rose on the visited states."""
+    trainer, initial = run
+    agent = trainer.agent
+    batch = [torch.from_numpy(x) for x in agent.replay.sample(1000, np.random.default_rng(0))]
+    obs, act, rew, next_obs, done, discount = batch
+    with torch.no_grad():
+        y = rew + discount * (1 - done) * agent.target_q(next_obs)
+        before = float(torch.mean((initial.critic(obs, act) - y) ** 2))
+        after = float(torch.mean((agent.critic(obs, act) - y) ** 2))
+        q_trained = float(agent.critic(obs, agent.actor(obs)).mean())
+        q_initial = float(agent.critic(obs, initial.actor(obs)).mean())
+    assert after < 0.5 * before, (before, after)
+    assert q_trained > q_initial, (q_trained, q_initial)
+
+
+def test_evaluation_flies_the_held_out_starts_under_the_thesis_rules(run):
+    trainer, _ = run
+    summary = trainer.evaluate()
+    task = trainer.task
+    assert summary["episodes"] == 3 and summary["scenario"]["time_limit_s"] == 30.0
+    starts = evaluate.heldout_starts(task, 3, SEED)
+    assert trainer.eval_starts == starts
+    for s in starts:
+        assert math.dist(s, task.target_ned) == pytest.approx(task.radius_m)
+    # the evaluation leaves the env in training mode, with its running episode counters untouched
+    assert trainer.env.training and not trainer.env.compute_t_min
+    assert trainer.state["evals"] == 1 and (trainer.out / "best.pt").exists()
+
+
+def test_policy_facts_say_what_flew(run):
+    trainer, _ = run
+    facts = trainer.policy_facts()
+    assert facts["algorithm"] == "td3" and facts["preset"] == "td3" and facts["demonstrations"] == 0
+    assert facts["env_steps"] == trainer.agent.env_steps
+    assert facts["observation"]["attitude"] == "rotation" and facts["observation"]["dim"] == 24
+    saved = DDPG.read_checkpoint(trainer.out / "last.pt")["extra"]["policy"]
+    assert saved == facts
+
+
+def test_the_thesis_preset_trains_on_thesis_episodes(link):
+    """--preset thesis: every training episode is a thesis episode (sphere, at rest, the §3.1 rules)."""
+    from agent.ddpg import read_preset
+    task = load_task_config(preset=read_preset("thesis"))
+    assert task.training() == task and task.obs_attitude == "euler" and task.action_moment_scale == 1.0
+    env = SitlEnv(link, task, compute_t_min=False, training=True)
+    env.reset(seed=1)
+    for _ in range(5):
+        env.reset()
+        assert math.dist(env.start, env.target) == pytest.approx(10.0) and env.motion.at_rest
+    assert env.rules.divergence and env.rules.reward_model == "model1" and env.rules.time_limit_s == 30.0
+    assert dataclasses.asdict(load_preset("thesis"))["algorithm"] == "ddpg"
