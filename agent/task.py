@@ -44,7 +44,8 @@ class TrainConfig:
     distance uniform in ``start_distance_m`` in a direction uniform on the sphere, in motion
     (reset in motion, DESIGN §3): roll and pitch U(±tilt_max_rad), roll and pitch rates
     U(±rate_max_rad_s), and for a share ``velocity_fraction`` of them a velocity per axis
-    N(0, velocity_std_mps²) inside the speed limits (the others start with zero velocity).
+    N(0, velocity_std_mps²) plus U(0, velocity_toward_mps) toward the target, inside the speed
+    limits (the others start with zero velocity).
     ``rules``: task keys (TRAIN_RULE_KEYS) that training sets its own way, e.g. its time limit,
     no divergence rule, its reward.
     """
@@ -53,6 +54,7 @@ class TrainConfig:
     eval_start_fraction: float = 0.25
     velocity_fraction: float = 0.7
     velocity_std_mps: float = 3.0
+    velocity_toward_mps: float = 0.0
     tilt_max_rad: float = 0.3
     rate_max_rad_s: float = 1.0
     rules: Any = field(default_factory=dict)
@@ -63,7 +65,7 @@ class TrainConfig:
         for key in ("eval_start_fraction", "velocity_fraction"):
             v = getattr(self, key)
             require(0 <= v <= 1, f"{where}.{key}", f"must be in [0, 1], got {v}")
-        for key in ("velocity_std_mps", "rate_max_rad_s"):
+        for key in ("velocity_std_mps", "velocity_toward_mps", "rate_max_rad_s"):
             require(getattr(self, key) >= 0, f"{where}.{key}", f"must be >= 0, got {getattr(self, key)}")
         require(0 <= self.tilt_max_rad < math.pi / 2, f"{where}.tilt_max_rad",
                 f"must be in [0, pi/2), got {self.tilt_max_rad}")
@@ -273,12 +275,16 @@ AT_REST = Motion()
 
 
 def sample_motion(rng: np.random.Generator, velocity_std_mps: float, tilt_max_rad: float, rate_max_rad_s: float,
-                  v_max_mps) -> Motion:
-    """A random motion: velocity per axis N(0, σ²) clipped inside the speed limits ``v_max_mps``
-    (3 values, m/s; 1 % inside, since the vehicle denies a velocity beyond them), roll and pitch
-    U(±tilt_max), roll and pitch rates U(±rate_max)."""
+                  v_max_mps, toward=None, velocity_toward_mps: float = 0.0) -> Motion:
+    """A random motion: velocity per axis N(0, σ²), plus U(0, velocity_toward_mps) along the unit
+    vector ``toward`` if given, clipped inside the speed limits ``v_max_mps`` (3 values, m/s; 1 %
+    inside, since the vehicle denies a velocity beyond them), roll and pitch U(±tilt_max), roll
+    and pitch rates U(±rate_max)."""
     vmax = 0.99 * np.asarray(v_max_mps, dtype=float)
-    vel = np.clip(rng.normal(0.0, velocity_std_mps, 3), -vmax, vmax)
+    vel = rng.normal(0.0, velocity_std_mps, 3)
+    if toward is not None and velocity_toward_mps > 0:
+        vel = vel + np.asarray(toward) * rng.uniform(0.0, velocity_toward_mps)
+    vel = np.clip(vel, -vmax, vmax)
     phi, theta = rng.uniform(-tilt_max_rad, tilt_max_rad, 2)
     P, Q = rng.uniform(-rate_max_rad_s, rate_max_rad_s, 2)
     return Motion(tuple(float(v) for v in vel), float(phi), float(theta), float(P), float(Q))
@@ -294,5 +300,7 @@ def sample_training_start(rng: np.random.Generator, task: TaskConfig, v_max_mps)
     u /= np.linalg.norm(u)                         # uniform direction on the sphere
     start = target + rng.uniform(*tr.start_distance_m) * u
     start[2] = min(start[2], -0.5)                 # NED: keep it above the ground
-    std = tr.velocity_std_mps if rng.random() < tr.velocity_fraction else 0.0
-    return start, sample_motion(rng, std, tr.tilt_max_rad, tr.rate_max_rad_s, v_max_mps)
+    if rng.random() < tr.velocity_fraction:
+        return start, sample_motion(rng, tr.velocity_std_mps, tr.tilt_max_rad, tr.rate_max_rad_s, v_max_mps,
+                                    -u, tr.velocity_toward_mps)
+    return start, sample_motion(rng, 0.0, tr.tilt_max_rad, tr.rate_max_rad_s, v_max_mps)

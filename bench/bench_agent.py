@@ -12,7 +12,7 @@
    link until a held-out evaluation reaches ``--success`` (default 90 %): wall time and env
    steps (target ≤ 30 min on this machine).
 
-    python bench/bench_agent.py [--steps 3000] [--preset fast] [--skill] [--success 0.9]
+    python bench/bench_agent.py [--steps 3000] [--preset td3] [--skill] [--success 0.9]
                                 [--skill-config FILE] [--skill-demo-episodes N]
 """
 from __future__ import annotations
@@ -152,7 +152,7 @@ def time_to_skill(port: int, preset: str, success: float, max_steps: int,
     out = tempfile.mkdtemp(prefix="bench-agent-")
     t0 = time.monotonic()
     subprocess.run([sys.executable, "-m", "agent.train", "--udp", str(port), "--preset", preset,
-                    "--steps", str(max_steps), "--out", out, "--eval-every", "50", "--eval-episodes", "20",
+                    "--steps", str(max_steps), "--out", out, "--eval-every", "10000", "--eval-episodes", "20",
                     "--stop-at-success", str(success), "--progress-every", "60", *extra_args], check=True)
     wall = time.monotonic() - t0
     rows = list(csv.DictReader(open(Path(out) / "evals.csv")))
@@ -163,10 +163,10 @@ def time_to_skill(port: int, preset: str, success: float, max_steps: int,
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=3000, help="env steps per rate measurement")
-    ap.add_argument("--preset", default="fast")
+    ap.add_argument("--preset", default="td3")
     ap.add_argument("--skill", action="store_true", help="also measure time to held-out success")
     ap.add_argument("--success", type=float, default=0.9)
-    ap.add_argument("--skill-max-steps", type=int, default=600_000)
+    ap.add_argument("--skill-max-steps", type=int, default=300_000)
     ap.add_argument("--skill-config", help="agent-train --config for the time-to-skill run (e.g. agent/policies/default-train.yaml)")
     ap.add_argument("--skill-demo-episodes", type=int, default=0, help="agent-train --demo-episodes for it")
     args = ap.parse_args()

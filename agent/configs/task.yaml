@@ -53,7 +53,8 @@ task:
     tilt_max_rad: 0.3            # roll, pitch ~ U(+-this)
     rate_max_rad_s: 1.0          # roll rate P, pitch rate Q ~ U(+-this)
     velocity_fraction: 0.7       # share of them with a velocity (the rest start with zero velocity)
-    velocity_std_mps: 3.0        # NED velocity per axis ~ N(0, this^2), inside the speed limits
+    velocity_std_mps: 3.0        # NED velocity per axis ~ N(0, this^2), ...
+    velocity_toward_mps: 0.0     # ... plus U(0, this) toward the target, inside the speed limits
     rules:                       # task keys training sets its own way (agent.task.TRAIN_RULE_KEYS)
       time_limit_s: 8.0          # a shorter limit (a truncation: bootstrapped, no penalty)
       divergence: false          # no "one pass or die": the critic must see the last metre
