@@ -5,8 +5,10 @@
     sitl-run --instance 2            # port 14570, sysid 3, its own log file
     sitl-run --out 192.168.1.20:14550 --bind 0.0.0.0   # also push telemetry to a remote QGroundControl
 
+    sitl-run --lockstep --foxglove   # also the live view for Foxglove on ws://127.0.0.1:8765
+
 Exit status: 0 after SIGINT/SIGTERM, 2 for a bad command line or configuration (one line naming
-the key), 1 if the port cannot be bound.
+the key), 1 if the UDP or the --foxglove port cannot be bound.
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ import time
 from sitl import config, wire
 from sitl.config import ConfigError
 from sitl.endpoint import Endpoint
+from sitl.live import DEFAULT_PORT, LiveView, LiveViewError, tee
 from sitl.recorder import Recorder, RecorderError
 from sitl.settings import load_sim_settings
 from sitl.vehicle import load_vehicle_params
@@ -62,6 +65,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", help="YAML file with sections vehicle: and sim: overriding the defaults")
     p.add_argument("--log-dir", default="logs", help="directory of the MCAP recordings (default logs/)")
     p.add_argument("--no-record", action="store_true", help="do not record")
+    p.add_argument("--foxglove", nargs="?", type=int, const=DEFAULT_PORT, metavar="PORT",
+                   help=f"serve the live view to Foxglove on ws://BIND:PORT (default {DEFAULT_PORT})")
     p.add_argument("--signing-key", metavar="FILE",
                    help="require MAVLink 2 signing for every command that changes state; FILE holds "
                         "64 hex digits or a passphrase (SHA-256 of it, as MAVProxy's 'signing setup')")
@@ -77,12 +82,12 @@ def _log(msg: str) -> None:
     print(f"sitl-run: {msg}", file=sys.stderr, flush=True)
 
 
-def _open_recorder(args, instance: int, sim, config_dict: dict) -> Recorder | None:
+def _open_recorder(args, instance: int, sim, config_dict: dict, wall_start_ns: int) -> Recorder | None:
     """The MCAP recorder of this run (logs/sitl-YYYYMMDD-HHMMSS-i<I>.mcap), or None with --no-record."""
     if args.no_record:
         return None
     run_name = time.strftime("sitl-%Y%m%d-%H%M%S", time.localtime()) + f"-i{instance}"
-    return Recorder(args.log_dir, run_name, config=config_dict, wall_start_ns=time.time_ns(),
+    return Recorder(args.log_dir, run_name, config=config_dict, wall_start_ns=wall_start_ns,
                     origin=sim.origin, instance=instance, run_info=config_dict["run"],
                     target_radius_m=sim.target_radius_m)
 
@@ -95,6 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     port = args.port if args.port is not None else BASE_PORT + 10 * instance
     if not 0 < port < 65536:
         return _error(f"--port: must be in 1..65535, got {port}")
+    if args.foxglove is not None and not 0 <= args.foxglove < 65536:
+        return _error(f"--foxglove: must be in 0..65535 (0: any free port), got {args.foxglove}")
     try:
         user = {}
         if args.config:
@@ -127,11 +134,23 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:
         print(f"sitl-run: error: cannot bind udp {bind_ip}:{port}: {e.strerror or e}", file=sys.stderr)
         return 1
+    wall_start_ns = time.time_ns()         # the time origin of the recording and of the live view
     try:                                   # after the bind, so a busy port leaves no recording behind
-        recorder = ep.rec = _open_recorder(args, instance, sim, config_dict)
+        live = None if args.foxglove is None else LiveView(config_dict, wall_start_ns, port=args.foxglove,
+                                                           host=bind_ip, origin=sim.origin,
+                                                           target_radius_m=sim.target_radius_m)
+    except LiveViewError as e:
+        ep.sock.close()
+        print(f"sitl-run: error: {e}", file=sys.stderr)
+        return 1
+    try:
+        recorder = _open_recorder(args, instance, sim, config_dict, wall_start_ns)
     except RecorderError as e:
         ep.sock.close()
+        if live is not None:
+            live.close()
         return _error(f"--log-dir: {e}")
+    ep.rec = tee(recorder, live)
 
     signal.signal(signal.SIGINT, lambda *_: ep.stop())
     signal.signal(signal.SIGTERM, lambda *_: ep.stop())
@@ -139,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     _log(f"udp {bind_ip}:{port} sysid {instance + 1} {mode}"
          + (f", telemetry out to {', '.join(f'{h}:{p}' for h, p in args.out)}" if args.out else "")
          + (", signing required" if signing else "")
-         + (f", recording into {args.log_dir}" if recorder is not None else ", not recording"))
+         + (f", recording into {args.log_dir}" if recorder is not None else ", not recording")
+         + (f", live view on {live.server.url}" if live is not None else ""))
     try:
         ep.run()
     finally:

@@ -437,6 +437,8 @@ class Recorder:
     origin (lat [deg], lon [deg], alt [m]) of the NED frame: without it there is no /vehicle/gps.
     ``run_info`` adds entries to the ``run`` metadata record (e.g. lockstep, speed-up, port).
     The drawing of the drone uses ``config["vehicle"]["arm_length_m"]`` when present.
+    ``writer`` (:mod:`sitl.live`) takes the file's place: ``log_dir`` and ``run_name`` are unused,
+    every message goes to ``writer.add(channel_id, log_time, data)``; :meth:`close` is the file's.
 
     Every method is cheap, never raises on I/O errors (see :attr:`failed`) and does nothing after
     :meth:`close`. Not thread-safe: call it from the vehicle loop's thread.
@@ -447,7 +449,8 @@ class Recorder:
                  instance: int = 0, run_info: dict | None = None, target_radius_m: float = 0.5,
                  mavlink_dialect: str = "common", chunk_size: int = 512 * 1024,
                  pose_rate_hz: float = 50.0, path_rate_hz: float = 2.0, path_sample_hz: float = 5.0,
-                 path_max_poses: int = 600, gps_rate_hz: float = 5.0, scene_period_s: float = 1.0):
+                 path_max_poses: int = 600, gps_rate_hz: float = 5.0, scene_period_s: float = 1.0,
+                 writer=None):
         self._t0 = int(wall_start_ns)
         self._flush_period_s = float(flush_period_s)
         self._dialect = mavlink_dialect
@@ -474,6 +477,11 @@ class Recorder:
         self.failure: str | None = None          # why recording stopped (None while fine)
         self._live = False                       # False once closed or failed: every method returns at once
         self._closed = False
+        if writer is not None:      # sitl.live: the same messages to a live server instead of a file
+            self._w = writer
+            self._register_channels()
+            self._live = True
+            return
 
         self.log_dir = Path(log_dir)
         self.path = self.log_dir / f"{run_name}.mcap.part"    # where the file is: NAME.mcap after close()

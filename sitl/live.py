@@ -1,0 +1,242 @@
+"""Live view (DESIGN §4): the recording's topics served over the Foxglove WebSocket protocol.
+
+    sitl-run --lockstep --foxglove            # ws://127.0.0.1:8765; Foxglove: Open connection ->
+                                              # Foxglove WebSocket, then import gcs_tools/layouts/quadsitl.json
+
+The server is `foxglove-sdk`'s (a Rust WebSocket server on its own threads, protocol
+``foxglove.sdk.v1``): no hand-written server here. Three pieces:
+
+* :class:`LiveServer` — one server in its own ``foxglove.Context``: channels with exactly the
+  recording's schemas (name, encoding and bytes), :meth:`LiveServer.publish` that hands a payload
+  over only when some client subscribed to its channel, and the server's clock (``Time``
+  capability) set to the messages' log time, so the app's timeline is the recording's (wall-clock
+  start of the run + sim time) and the 3D panel finds its transforms. Used by the vehicle's view,
+  by ``log-replay --foxglove`` (the recorded payloads as they are) and by ``agent-train
+  --foxglove`` (its own topics, :mod:`agent.live`).
+* :class:`LiveView` — the vehicle's view: a :class:`sitl.recorder.Recorder` whose writer is the
+  server, so the live payloads are built by the recorder's own code and equal the recording's.
+  Topics ``/vehicle/state``, ``/flight``, ``/tf``, ``/vehicle/pose``, ``/vehicle/path``,
+  ``/scene``, ``/log``, ``/vehicle/gps`` (not the raw ``/mavlink/*`` datagrams).
+* :func:`tee` — the recorder and the live view in the endpoint's one recorder slot.
+
+Never slowing the flight: the vehicle's loop only ever hands bytes to the SDK, which queues
+them per client (``BACKLOG`` messages; when a client does not read, its oldest data messages are
+dropped) and sends them from its own threads. The per-step state is looked at only while a
+client is subscribed, and then at most ``RATE_HZ`` times per second of wall clock, however fast
+lockstep steps (thousands per second); flight events and log lines all go out as they happen.
+The trail, GPS fix and scene keep the recorder's sim-time rates (at most that often, too).
+Connecting, disconnecting or stalling a viewer changes nothing in the flight or the recording:
+the recorder is always called first and the view never raises into the loop.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import foxglove
+import orjson
+from foxglove.websocket import Capability
+
+from sitl.recorder import Recorder
+
+log = logging.getLogger(__name__)
+
+DEFAULT_PORT = 8765      # Foxglove's own default for a WebSocket connection
+RATE_HZ = 30.0           # wall-clock rate of the live state/poses: smooth to the eye, ~0 cost per step
+BACKLOG = 256            # messages queued per client before its oldest data messages are dropped
+
+
+class LiveViewError(RuntimeError):
+    """The live view cannot start (port busy, address not local); one line, names the address."""
+
+
+class _Subscriptions(set):
+    """foxglove ServerListener: the (client, channel) subscriptions, kept on the server's threads
+    (set.add / set.discard are atomic under the GIL)."""
+
+    def on_subscribe(self, client, channel) -> None:
+        self.add((client.id, channel.id))
+
+    def on_unsubscribe(self, client, channel) -> None:       # also on disconnect
+        self.discard((client.id, channel.id))
+
+
+class LiveServer:
+    """A Foxglove WebSocket server on ``host:port`` (port 0: any free port; see :attr:`port`)."""
+
+    def __init__(self, port: int = DEFAULT_PORT, host: str = "127.0.0.1", name: str = "quadsitl"):
+        self.host = host
+        self._context = foxglove.Context()
+        self._subscriptions = _Subscriptions()
+        try:
+            self._server = foxglove.start_server(
+                name=name, host=host, port=port, context=self._context, capabilities=[Capability.Time],
+                server_listener=self._subscriptions, message_backlog_size=BACKLOG)
+        except RuntimeError as e:                      # "FoxgloveError: Failed to bind port: ... (os error 98)"
+            reason = str(e).removeprefix("FoxgloveError: ")
+            raise LiveViewError(f"cannot serve Foxglove on ws://{host}:{port}: {reason}") from None
+        self.port = self._server.port
+        self._time_ns = 0
+        self._closed = False
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.port}"
+
+    @property
+    def watched(self) -> bool:
+        """Some client is subscribed to some channel."""
+        return bool(self._subscriptions)
+
+    def channel(self, topic: str, schema_name: str, schema_encoding: str, schema_data: bytes,
+                message_encoding: str = "json", metadata: dict[str, str] | None = None) -> foxglove.Channel:
+        """A channel advertised with exactly this schema (as a recording's Schema record holds it)."""
+        return foxglove.Channel(topic, message_encoding=message_encoding, context=self._context, metadata=metadata,
+                                schema=foxglove.Schema(name=schema_name, encoding=schema_encoding, data=schema_data))
+
+    def json_channel(self, topic: str, schema: dict) -> foxglove.Channel:
+        """A JSON channel whose jsonschema is ``schema`` (named by its ``title``), encoded as the recorder does."""
+        return self.channel(topic, schema["title"], "jsonschema", orjson.dumps(schema))
+
+    def publish(self, channel: foxglove.Channel, log_time_ns: int, data: bytes) -> None:
+        """``data`` on ``channel`` at ``log_time_ns`` (also the server's clock); nothing when nobody subscribed."""
+        if self._closed:
+            return
+        try:
+            if log_time_ns > self._time_ns:
+                self._time_ns = log_time_ns
+                self._server.broadcast_time(log_time_ns)
+            if channel.has_sinks():
+                channel.log(data, log_time=log_time_ns)
+        except Exception as e:  # noqa: BLE001 - the view must never raise into the vehicle's loop
+            log.warning("live view stopped: %s", e)
+            self.close()
+
+    def restart(self) -> None:
+        """A new session (the clients clear their state): for a replay that starts over in time."""
+        self._time_ns = 0
+        self._server.clear_session()
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._server.stop()
+
+
+class _RecorderWriter:
+    """The writer interface `sitl.recorder.Recorder` writes through, on a :class:`LiveServer`."""
+
+    def __init__(self, server: LiveServer):
+        self._server = server
+        self._schemas: list[tuple[str, str, bytes]] = []
+        self._channels: list[foxglove.Channel | None] = [None]     # MCAP-style ids from 1
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        self._schemas.append((name, encoding, data))
+        return len(self._schemas)
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str]) -> int:
+        name, encoding, data = self._schemas[schema_id - 1]
+        self._channels.append(self._server.channel(topic, name, encoding, data, message_encoding, metadata))
+        return len(self._channels) - 1
+
+    def add(self, channel_id: int, log_time: int, data: bytes) -> None:
+        self._server.publish(self._channels[channel_id], log_time, data)
+
+
+class LiveView:
+    """The vehicle's live view on ``ws://host:port``, with the recorder's interface (module docstring).
+
+    ``config``, ``wall_start_ns``, ``origin`` and ``target_radius_m`` are the recorder's, so
+    payloads and log times equal the recording's.
+    """
+
+    def __init__(self, config: dict, wall_start_ns: int, *, port: int = DEFAULT_PORT, host: str = "127.0.0.1",
+                 origin: tuple[float, float, float] | None = None, target_radius_m: float = 0.5,
+                 rate_hz: float = RATE_HZ):
+        self.server = server = LiveServer(port, host)          # LiveViewError when it cannot serve there
+        # pose_rate_hz: every wall-clock tick draws the pose (the recorder's 50 Hz of sim time would
+        # drop ticks when the sim runs slower than real time)
+        self._rec = Recorder(None, None, config, wall_start_ns, origin=origin, target_radius_m=target_radius_m,
+                             pose_rate_hz=1000.0, writer=_RecorderWriter(server))
+        self._period_s = 1.0 / rate_hz
+        self._next_s = 0.0
+
+    def state(self, t_us: int, state: dict) -> None:
+        """Every control step; looked at only while watched, at most ``rate_hz`` per second of wall clock."""
+        if not self.server.watched:
+            return
+        now = time.monotonic()
+        if now < self._next_s:
+            return
+        # keep the phase (an average of rate_hz when steps come every 20 ms), unless a tick was missed
+        self._next_s = now + self._period_s if now - self._next_s > self._period_s else self._next_s + self._period_s
+        self._rec.state(t_us, state)
+
+    def flight_start(self, t_us: int, flight: int, start_ned, yaw: float, target_ned) -> None:
+        self._rec.flight_start(t_us, flight, start_ned, yaw, target_ned)
+
+    def target(self, t_us: int, target_ned) -> None:
+        self._rec.target(t_us, target_ned)
+
+    def flight_end(self, t_us: int, flight: int, reason: str, final_distance_m: float, min_distance_m: float,
+                   reached: bool) -> None:
+        self._rec.flight_end(t_us, flight, reason, final_distance_m, min_distance_m, reached)
+
+    def log(self, t_us: int, level: str | int, text: str) -> None:
+        self._rec.log(t_us, level, text)
+
+    def mavlink_in(self, t_us: int, datagram: bytes, peer=None) -> None:
+        """Raw MAVLink is recorded, not served live."""
+
+    def mavlink_out(self, t_us: int, datagram: bytes, peer=None) -> None:
+        """Raw MAVLink is recorded, not served live."""
+
+    def poll(self) -> None:
+        """Nothing to flush: the server sends on its own threads."""
+
+    def close(self) -> None:
+        self.server.close()
+
+
+class _Tee:
+    """The recorder and the live view behind one recorder interface; the recorder always first."""
+
+    def __init__(self, recorder: Recorder, live: LiveView):
+        self.recorder, self.live = recorder, live
+        self.mavlink_in = recorder.mavlink_in           # bound methods: no extra call per datagram
+        self.mavlink_out = recorder.mavlink_out
+        self.poll = recorder.poll
+
+    def state(self, t_us: int, state: dict) -> None:
+        self.recorder.state(t_us, state)
+        self.live.state(t_us, state)
+
+    def flight_start(self, *args) -> None:
+        self.recorder.flight_start(*args)
+        self.live.flight_start(*args)
+
+    def target(self, *args) -> None:
+        self.recorder.target(*args)
+        self.live.target(*args)
+
+    def flight_end(self, *args) -> None:
+        self.recorder.flight_end(*args)
+        self.live.flight_end(*args)
+
+    def log(self, *args) -> None:
+        self.recorder.log(*args)
+        self.live.log(*args)
+
+    def close(self):
+        try:
+            return self.recorder.close()
+        finally:
+            self.live.close()
+
+
+def tee(recorder: Recorder | None, live: LiveView | None):
+    """What the endpoint records to: both, either one, or None."""
+    if recorder is None or live is None:
+        return recorder if live is None else live
+    return _Tee(recorder, live)
