@@ -4,6 +4,7 @@
     log-replay REC.mcap --flight 3 --speed 4 --out udp:127.0.0.1:14551 --out udp:10.0.0.7:14550
     log-replay REC.mcap --serve 14560 --loop                 # like sitl-run: serve whoever connects
     log-replay REC.mcap --flight 3 --tlog flight3.tlog       # MAVProxy/QGC telemetry log, no sending
+    log-replay REC.mcap --flight 3 --foxglove                # to the Foxglove app on ws://127.0.0.1:8765
 
 What is sent: the vehicle's recorded ``/mavlink/out`` datagrams to one peer of the recording
 (``--peer``; by default the peer that received the most, i.e. the pilot in lockstep, which got
@@ -28,6 +29,14 @@ log time) followed by the raw frame; both directions of the chosen peer (``/mavl
 ``/mavlink/in``), in time order, signatures removed, as recorded (no inserted heartbeats).
 pymavlink's ``mavutil.mavlink_connection(PATH)``, ``mavlogdump.py``, MAVExplorer and
 QGroundControl read it. Without ``--out``/``--serve`` only the tlog is written.
+
+``--foxglove [PORT]`` serves the recording to the Foxglove app as ``sitl-run --foxglove`` serves a
+live flight (`sitl.live`; default port 8765, ``--bind`` for the address): every JSON topic of the
+window (a flight recording: ``/vehicle/state``, ``/flight``, ``/tf``, ``/vehicle/pose``,
+``/vehicle/path``, ``/scene``, ``/log``, ``/vehicle/gps``) with its recorded schema, each message's
+recorded bytes at its recorded log time, at the recorded pace × ``--speed``, the server's clock
+following. Playing starts when a client subscribes; ``--loop`` starts over with a new session
+(the app clears its state, time goes back). The shipped layout works on it as on the file.
 """
 from __future__ import annotations
 
@@ -44,12 +53,14 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs_tools.recording import FlightWindow, Recording
+from sitl.live import DEFAULT_PORT, LiveServer, LiveViewError
 from sitl.logfile import LogFileError
 from sitl import wire
 
 HEARTBEAT_KEEP_S = 1.5       # wall clock between heartbeats seen by the ground station, at most
                              # (clients time out after 3 s, MAVSDK/QGC; a 1 Hz recording never triggers it)
 PEER_TIMEOUT_S = 10.0        # --serve: a peer silent this long is dropped (as sitl-run does)
+DRAIN_S = 1.0                # --foxglove: the server lives this long after the last message, to send it
 _TLOG_STAMP = struct.Struct(">Q")
 
 
@@ -269,6 +280,45 @@ def replay(segment: list[tuple[int, list[Frame]]], sender: Sender, speed: float,
         sender.restart()
 
 
+# ---------------------------------------------------------------------------------------------
+# Foxglove
+
+def foxglove_segment(rec: Recording, window: FlightWindow | None, server: LiveServer) -> list[tuple]:
+    """(log time ns, live channel, recorded bytes) of every JSON topic in the window, in log-time order;
+    each topic advertised on ``server`` with its recorded schema."""
+    topics = sorted({c.topic for c in rec.log.channels.values() if c.message_encoding == "json"})
+    messages = [(m.log_time_ns, m.topic, m.data) for m in rec.messages(topics, window)]
+    channels = {}
+    for c in rec.log.channels.values():        # complete now, also for a truncated file read linearly
+        if c.topic in topics and c.topic not in channels:
+            schema = rec.log.schemas.get(c.schema_id)
+            channels[c.topic] = server.channel(c.topic, schema.name if schema else "", schema.encoding if schema else "",
+                                               schema.data if schema else b"", c.message_encoding, dict(c.metadata))
+    return [(t, channels[topic], data) for t, topic, data in messages]
+
+
+def serve_foxglove(segment: list[tuple], server: LiveServer, speed: float, loop: bool, log=None) -> None:
+    """Publish ``segment`` at its recorded pace / ``speed``, once a client has subscribed."""
+    if not segment:
+        return
+    while not server.watched:
+        time.sleep(0.05)
+    time.sleep(0.5)                            # the app subscribes panel by panel
+    t_first = segment[0][0]
+    while True:
+        wall0 = time.monotonic()
+        for t, channel, data in segment:
+            delay = wall0 + (t - t_first) / 1e9 / speed - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            server.publish(channel, t, data)
+        if log:
+            log(f"replayed {len(segment)} messages in {time.monotonic() - wall0:.2f} s")
+        if not loop:
+            return
+        server.restart()
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="log-replay", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -279,7 +329,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="send to a ground station listening there (repeatable)")
     ap.add_argument("--serve", type=int, metavar="PORT",
                     help="bind 127.0.0.1:PORT (see --bind) and send to every peer that writes to it")
-    ap.add_argument("--bind", default="127.0.0.1", help="address for --serve (default 127.0.0.1)")
+    ap.add_argument("--bind", default="127.0.0.1", help="address for --serve and --foxglove (default 127.0.0.1)")
+    ap.add_argument("--foxglove", nargs="?", type=int, const=DEFAULT_PORT, metavar="PORT",
+                    help=f"serve the recording to the Foxglove app on ws://BIND:PORT (default {DEFAULT_PORT})")
     ap.add_argument("--loop", action="store_true", help="start over at the end, until Ctrl-C")
     ap.add_argument("--tlog", metavar="PATH", help="write the window as a MAVProxy .tlog")
     ap.add_argument("--peer", metavar="HOST:PORT",
@@ -290,9 +342,11 @@ def main(argv: list[str] | None = None) -> int:
         if not args.speed > 0:
             raise ValueError(f"--speed must be > 0, got {args.speed}")
         outs = [parse_out(o) for o in args.out]
+        if args.foxglove is not None and (outs or args.serve is not None):
+            raise ValueError("--foxglove replays to Foxglove; give --out/--serve to another log-replay")
         rec = Recording(args.recording)
         window = rec.flight(args.flight) if args.flight is not None else None
-        peer = choose_peer(rec, window, args.peer)
+        peer = choose_peer(rec, window, args.peer) if args.foxglove is None or args.tlog else None
     except (OSError, LogFileError, ValueError) as e:
         say(str(e))
         return 2
@@ -304,6 +358,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.tlog:
         n = write_tlog(rec, args.tlog, window, peer)
         say(f"wrote {args.tlog}: {n} frames (peer {peer or '(unnamed)'})")
+    if args.foxglove is not None:
+        return _replay_to_foxglove(rec, window, args, say)
     if not outs and args.serve is None:
         if not args.tlog:
             say("nothing to do: give --out udp:HOST:PORT, --serve PORT or --tlog PATH")
@@ -329,6 +385,31 @@ def main(argv: list[str] | None = None) -> int:
         pass
     finally:
         sender.close()
+    return 0
+
+
+def _replay_to_foxglove(rec: Recording, window: FlightWindow | None, args, say) -> int:
+    try:
+        server = LiveServer(args.foxglove, args.bind)
+    except LiveViewError as e:
+        say(str(e))
+        return 2
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        segment = foxglove_segment(rec, window, server)
+        if not segment:
+            say(f"{rec.path.name}: no JSON topics in the chosen window")
+            return 2
+        span = (segment[-1][0] - segment[0][0]) / 1e9
+        say(f"{len(segment)} messages over {span:.2f} s of log time at {args.speed:g}x on {server.url}; "
+            f"starts when a client subscribes")
+        serve_foxglove(segment, server, args.speed, args.loop, say)
+        time.sleep(DRAIN_S)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.close()
     return 0
 
 

@@ -28,6 +28,7 @@ import time
 from typing import Iterable, Iterator
 from urllib.parse import urlsplit
 
+from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 SUBPROTOCOL = "foxglove.sdk.v1"
@@ -65,6 +66,7 @@ class FoxgloveClient:
         self._subscriptions: dict[int, str] = {}     # subscription id -> topic
         self._next_sub = 1
         self._pending: list[tuple[str, int, bytes]] = []
+        self.closed = False                          # the server closed the connection
 
     def close(self) -> None:
         self.ws.close()
@@ -95,9 +97,14 @@ class FoxgloveClient:
         return None
 
     def _recv(self, timeout: float):
+        if self.closed:
+            return None
         try:
             return self.ws.recv(timeout=max(timeout, 0.0))
         except TimeoutError:
+            return None
+        except ConnectionClosed:
+            self.closed = True
             return None
 
     def wait_for_topics(self, topics: Iterable[str], timeout: float = 10.0) -> dict[str, dict]:
@@ -125,11 +132,12 @@ class FoxgloveClient:
         self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
 
     def messages(self, timeout: float) -> Iterator[tuple[str, int, bytes]]:
-        """(topic, log time ns, payload) of subscribed messages as they come, for ``timeout`` seconds."""
+        """(topic, log time ns, payload) of subscribed messages as they come, for ``timeout`` seconds
+        (or until the server closes the connection)."""
         while self._pending:
             yield self._pending.pop(0)
         end = time.monotonic() + timeout
-        while (left := end - time.monotonic()) > 0:
+        while (left := end - time.monotonic()) > 0 and not self.closed:
             frame = self._recv(min(left, 0.5))
             if frame is not None:
                 got = self._handle(frame)

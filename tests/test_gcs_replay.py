@@ -1,5 +1,6 @@
 """log-replay of a real sitl-run recording: to a pymavlink listener (order, pacing, content), --serve
-and --loop, and the tlog export read back by pymavlink's own tlog reader and mavlogdump.py.
+and --loop, the tlog export read back by pymavlink's own tlog reader and mavlogdump.py, and
+--foxglove to a WebSocket client speaking the Foxglove protocol.
 
 Expected values are read from the file with the plain `mcap` reader and split into frames with
 pymavlink, independently of the tool.
@@ -7,6 +8,7 @@ pymavlink, independently of the tool.
 from __future__ import annotations
 
 import json
+import re
 import signal
 import socket
 import subprocess
@@ -20,6 +22,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
 from conftest import free_udp_port
+from foxglove_client import FoxgloveClient
 from sitl import wire
 
 BIN = Path(sys.executable).parent
@@ -179,3 +182,58 @@ def test_serve_and_loop_like_a_vehicle(recording):
     stamps = [m.time_boot_ms for m in got if m.get_type() == "LOCAL_POSITION_NED"]
     assert any(b < a for a, b in zip(stamps, stamps[1:]))     # it started over
     assert gaps(got) <= gaps(one_pass)              # numbered on across the restart, no new gap
+
+
+def test_foxglove_replay_streams_the_recorded_flight_at_its_pace(recording, tmp_path):
+    path, _ = recording
+    topics = ["/tf", "/vehicle/pose", "/vehicle/path", "/scene", "/vehicle/state", "/vehicle/gps", "/flight", "/log"]
+    err = tmp_path / "replay.err"
+    with open(err, "w") as e:
+        proc = subprocess.Popen([str(BIN / "log-replay"), str(path), "--flight", "1", "--speed", "2",
+                                 "--foxglove", "0"], stderr=e)
+    try:
+        end = time.monotonic() + 20
+        while not (m := re.search(r"on (ws://[\d.]+:\d+)", err.read_text())) and time.monotonic() < end:
+            assert proc.poll() is None, err.read_text()
+            time.sleep(0.05)
+        assert m, err.read_text()
+        with FoxgloveClient(m.group(1)) as c:
+            advertised = c.wait_for_topics(topics)
+            c.subscribe(topics)
+            got = [(msg, time.monotonic()) for msg in c.messages(timeout=20)]     # until the replay ends
+        assert proc.wait(10) == 0, err.read_text()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        events = [(m.log_time, json.loads(m.data)) for _, _, m in reader.iter_messages(topics=["/flight"])]
+        t0 = next(t for t, e in events if e["event"] == "start" and e["flight"] == 1)
+        t1 = next(t for t, e in events if e["event"] == "end" and e["flight"] == 1)
+        expected = [(ch.topic, m.log_time, m.data) for _, ch, m in reader.iter_messages(topics=topics)
+                    if t0 <= m.log_time <= t1]
+    schemas = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+    for topic in topics:                    # the recorded schema, every recorded message, as recorded
+        assert (advertised[topic]["schemaName"], advertised[topic]["schema"].encode()) == \
+               (schemas[topic].name, schemas[topic].data)
+        assert [g for g, _ in got if g[0] == topic] == [x for x in expected if x[0] == topic], topic
+    # the recorded pace, x2: 2 s of sim time in about 1 s
+    states = [(g[1], t) for g, t in got if g[0] == "/vehicle/state"]
+    span = (states[-1][0] - states[0][0]) / 1e9 / 2
+    assert span == pytest.approx(1.0, rel=0.05)
+    assert states[-1][1] - states[0][1] == pytest.approx(span, rel=0.2)
+
+
+def test_foxglove_replay_on_a_busy_port_is_a_one_line_error(recording):
+    path, _ = recording
+    with socket.socket() as blocker:
+        blocker.bind(("127.0.0.1", 0))
+        blocker.listen()
+        port = blocker.getsockname()[1]
+        r = subprocess.run([str(BIN / "log-replay"), str(path), "--foxglove", str(port)],
+                           capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and f"cannot serve Foxglove on ws://127.0.0.1:{port}" in r.stderr, r.stderr
