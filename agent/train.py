@@ -48,6 +48,7 @@ from agent.curves import CurveWriter
 from agent.ddpg import DDPG, CheckpointError, load_preset
 from agent.env import SitlEnv
 from agent.link import Link, LinkError, LinkLost, VehicleDisarmed, VehicleRestarted
+from agent.live import LiveViewError, TrainingLiveView
 from agent.task import TaskConfig, load_task_config
 from agent.trainlog import TrainLog
 from sitl import config
@@ -88,6 +89,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how long to wait for a vehicle that stopped answering (default 120 s)")
     p.add_argument("--progress-every", type=float, default=30.0, metavar="S",
                    help="seconds between progress lines when stderr is not a terminal (default 30)")
+    p.add_argument("--foxglove", nargs="?", type=int, const=8765, metavar="PORT",
+                   help="serve training progress live to Foxglove on ws://127.0.0.1:PORT (default 8765)")
     return p
 
 
@@ -207,13 +210,15 @@ def main(argv: list[str] | None = None) -> int:
     max_steps = args.steps if args.steps is not None or args.episodes is not None else 300_000
 
     try:
+        live = TrainingLiveView(args.foxglove) if args.foxglove is not None else None
         link = Link(args.udp)
         link.connect()
         repeat = extra.get("env", {}).get("action_repeat", 1) if args.resume else args.action_repeat
         env = SitlEnv(link, task, compute_t_min=False, action_repeat=repeat)   # T_min for evaluations only
-    except (LinkError, ValueError) as e:
+    except (LinkError, ValueError, LiveViewError) as e:
         print(f"agent-train: {e}", file=sys.stderr)
         return 1
+    env.record_path = live is not None           # the live view draws each episode's path
 
     progress_state = {"episodes": 0, "wall_s": 0.0, "best": None, "evals": 0, "demo_episodes": 0}
     if agent is None:
@@ -329,6 +334,9 @@ def main(argv: list[str] | None = None) -> int:
                    "T_min_s": info["T_min"], "steps_per_s": sps}
             curves.episode(rec)
             log.episode(**rec)
+            if live is not None:
+                live.episode(rec)
+                live.trajectory(env.path, env.target)
             if loss_acc:
                 log.loss(step=agent.env_steps, updates=agent.updates,
                          **{k: float(np.mean(v)) for k, v in loss_acc.items()})
@@ -353,6 +361,8 @@ def main(argv: list[str] | None = None) -> int:
                         "mean_return": s["mean_return"], "mean_final_distance_m": s["final_distance_m"]["mean"],
                         "mean_completion_time_s": t_mean, "mean_time_over_tmin": s["time_over_tmin"]["mean"]}
                 curves.evaluation(erec)
+                if live is not None:
+                    live.evaluation(erec)
                 log.evaluation(episode=ep, step=agent.env_steps, episodes=s["episodes"], success_rate=s["success_rate"],
                                mean_return=s["mean_return"], final_distance_m=s["final_distance_m"],
                                completion_time_s=s["completion_time_s"],
@@ -386,6 +396,8 @@ def main(argv: list[str] | None = None) -> int:
         checkpoint(last_path, include_replay=not args.no_save_replay)
         log.close()
         curves.close()
+        if live is not None:
+            live.close()
         return 1
     checkpoint(last_path, include_replay=not args.no_save_replay)
     if not best_path.exists():
@@ -393,6 +405,8 @@ def main(argv: list[str] | None = None) -> int:
     png = curves.plot() if progress_state["episodes"] else None
     curves.close()
     log.close()
+    if live is not None:
+        live.close()
     wall = wall_before + time.monotonic() - t_start
     bar.line(f"agent-train: {progress_state['episodes']} episodes, {agent.env_steps} steps, {agent.updates} updates "
              f"in {wall:.0f} s of wall clock ({(agent.env_steps - steps_at_start) / max(time.monotonic() - t_start_rate, 1e-9):.0f} steps/s); "
