@@ -52,7 +52,7 @@ class FoxgloveClient:
                 sock.connect((host, port))
                 # __enter__: the connection itself (websockets >= 17.1 wants connect() entered)
                 self.ws = connect(url, sock=sock, subprotocols=[SUBPROTOCOL], open_timeout=timeout,
-                                  max_queue=max_queue, max_size=None).__enter__()
+                                  max_queue=max_queue, max_size=None, ping_interval=None).__enter__()
                 break
             except OSError:
                 sock.close()
