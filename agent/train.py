@@ -35,6 +35,7 @@ from agent.ddpg import DDPG, CheckpointError, load_preset, read_preset
 from agent.demos import learner_class
 from agent.env import SitlEnv
 from agent.link import Link, LinkError
+from agent.live import LiveViewError, TrainingLiveView
 from agent.task import TaskConfig, load_task_config
 from agent.trainer import POLICY_KIND, Progress, RunSettings, Trainer
 from sitl import config
@@ -75,6 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how long to wait for a vehicle that stopped answering (default 120 s)")
     p.add_argument("--progress-every", type=float, default=30.0, metavar="S",
                    help="seconds between progress lines when stderr is not a terminal (default 30)")
+    p.add_argument("--foxglove", nargs="?", type=int, const=8765, metavar="PORT",
+                   help="serve training progress live to Foxglove on ws://127.0.0.1:PORT (default 8765)")
     return p
 
 
@@ -139,13 +142,17 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     steps = args.steps if args.steps is not None or args.episodes is not None else DEFAULT_STEPS
 
+    live = None
     try:
+        live = TrainingLiveView(args.foxglove) if args.foxglove is not None else None
         link = Link(args.udp)
         link.connect()
         repeat = extra.get("env", {}).get("action_repeat") if args.resume else task.action_repeat
         env = SitlEnv(link, task, compute_t_min=False, action_repeat=repeat, training=True)  # T_min for evaluations only
-    except (LinkError, ValueError) as e:
+    except (LinkError, ValueError, LiveViewError) as e:
         print(f"agent-train: {e}", file=sys.stderr)
+        if live is not None:
+            live.close()
         return 1
 
     if agent is None:
@@ -167,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
                            checkpoint_every_s=args.checkpoint_every, save_replay=not args.no_save_replay,
                            link_wait_s=args.link_wait, demo_episodes=0 if args.resume else args.demo_episodes)
     bar = Progress(args.progress_every)
-    trainer = Trainer(env, agent, task, out, settings, meta, progress=bar, resumed=resumed)
+    trainer = Trainer(env, agent, task, out, settings, meta, progress=bar, resumed=resumed, live=live)
     if args.resume:
         bar.line(f"agent-train: resumed from {last_path} at step {agent.env_steps}, episode {trainer.state['episodes']}")
         trainer.log.event(agent.env_steps, f"resumed from {last_path}")

@@ -108,8 +108,11 @@ class Trainer:
     """One training run of ``agent`` on ``env`` (see the module docstring)."""
 
     def __init__(self, env: SitlEnv, agent: DDPG, task: TaskConfig, out: str | Path, settings: RunSettings,
-                 meta: dict, progress=None, resumed: dict | None = None):
+                 meta: dict, progress=None, resumed: dict | None = None, live=None):
         self.env, self.agent, self.task, self.settings = env, agent, task, settings
+        self.live = live                         # agent.live.TrainingLiveView (agent-train --foxglove) or None
+        if live is not None:
+            env.record_path = True               # the live view draws each episode's path
         self.out = Path(out)
         self.meta = meta                         # seed, preset, udp, init: what started this run
         self.progress = progress or Quiet()
@@ -256,6 +259,9 @@ class Trainer:
                "T_min_s": info["T_min"], "steps_per_s": sps}
         self.curves.episode(rec)
         self.log.episode(**rec)
+        if self.live is not None:
+            self.live.episode(rec)
+            self.live.trajectory(self.env.path, self.env.target)
         if self._losses:
             self.log.loss(step=agent.env_steps, updates=agent.updates,
                           **{k: float(np.mean(v)) for k, v in self._losses.items()})
@@ -284,10 +290,12 @@ class Trainer:
         self.state["evals"] += 1
         ep, step = self.state["episodes"], self.agent.env_steps
         t_mean, ratio = summary["completion_time_s"]["mean"], summary["time_over_tmin"]["mean"]
-        self.curves.evaluation({"episode": ep, "step": step, "wall_s": self.wall_s,
-                                "success_rate": summary["success_rate"], "mean_return": summary["mean_return"],
-                                "mean_final_distance_m": summary["final_distance_m"]["mean"],
-                                "mean_completion_time_s": t_mean, "mean_time_over_tmin": ratio})
+        erec = {"episode": ep, "step": step, "wall_s": self.wall_s, "success_rate": summary["success_rate"],
+                "mean_return": summary["mean_return"], "mean_final_distance_m": summary["final_distance_m"]["mean"],
+                "mean_completion_time_s": t_mean, "mean_time_over_tmin": ratio}
+        self.curves.evaluation(erec)
+        if self.live is not None:
+            self.live.evaluation(erec)
         self.log.evaluation(episode=ep, step=step, episodes=summary["episodes"], success_rate=summary["success_rate"],
                             mean_return=summary["mean_return"], final_distance_m=summary["final_distance_m"],
                             completion_time_s=summary["completion_time_s"], time_over_tmin_mean=ratio)
@@ -379,6 +387,8 @@ class Trainer:
         png = self.curves.plot() if self.state["episodes"] else None
         self.curves.close()
         self.log.close()
+        if self.live is not None:
+            self.live.close()
         self.progress.line(f"agent-train: {self.state['episodes']} episodes, {self.agent.env_steps} steps, "
                            f"{self.agent.updates} updates in {self.wall_s:.0f} s of wall clock "
                            f"({self.steps_per_s():.0f} steps/s); checkpoints {self.out / 'last.pt'}, "
