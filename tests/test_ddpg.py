@@ -373,3 +373,27 @@ def test_td3_checkpoint_round_trips_both_critics(tmp_path):
     ddpg = DDPG(4, 2, dataclasses.replace(TD3_SMALL, algorithm="ddpg"), seed=0)
     with pytest.raises(CheckpointError, match="algorithm"):
         ddpg.load(tmp_path / "td3.pt")
+
+
+def test_a_checkpoint_of_the_ddpg_only_format_still_loads(tmp_path):
+    """quadsitl-ddpg/1 files (before TD3 and n-step returns): no second critic, no discount column,
+    no keys for the new settings; they come back as the one-critic, one-step learner that wrote them."""
+    agent = DDPG(4, 2, SMALL, seed=4)
+    fill(agent, 60)
+    agent.update()
+    agent.save(tmp_path / "new.pt", include_replay=True)
+    old = torch.load(tmp_path / "new.pt", weights_only=True)
+    old["format"] = "quadsitl-ddpg/1"
+    for k in ("algorithm", "critic_action_layer", "n_step", "warmup", "policy_delay", "target_noise",
+              "target_noise_clip"):
+        del old["config"][k]
+    for k in ("actor_updates", "torch_gen"):
+        del old[k]
+    del old["replay"]["discount"]
+    torch.save(old, tmp_path / "old.pt")
+    restored, _ = DDPG.from_checkpoint(tmp_path / "old.pt")
+    assert restored.cfg == SMALL and len(restored.critics) == 1 and restored.cfg.n_step == 1
+    assert np.all(restored.replay.discount[:60] == np.float32(SMALL.gamma))       # one-step rows
+    for a, b in zip(agent.actor.parameters(), restored.actor.parameters()):
+        assert torch.equal(a, b)
+    assert set(restored.update()) == {"critic_loss", "actor_loss", "q_mean"}
