@@ -11,14 +11,19 @@ Prints one table (steps/s; one step = one control period of 20 ms of sim time):
 * lockstep over UDP against a real ``sitl-run --lockstep``, driven by a pymavlink client
   (plain socket, ``MAVLink.parse_buffer``, ``sitl.wire`` encoders: as agent/link.py does):
   replies batched into one datagram (the default) or as three datagrams, recording off, and
-  batched with recording on (the overhead ratio of the MCAP recorder).
+  batched with recording on (the overhead ratio of the MCAP recorder), and the physics of
+  10 sub-steps of 2 ms (the default before issue 10) for comparison.
 
-Each figure is the best of ``--repeats`` runs of ``--seconds`` each (the machine is shared, so
-the best run is the least disturbed one). The client and the vehicle are two processes.
+All servers run at once; each of ``--repeats`` rounds times every one of them for ``--seconds``
+in turn, so a change of host load hits all alike. Each figure is the best run (the least
+disturbed); each ratio is best over best, with the median of the same-round ratios beside it.
+The client and the vehicle are two processes. Last line: the default physics' position error at
+2 s against RK4 at 20x finer steps.
 """
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import socket
@@ -102,6 +107,17 @@ class Client:
                 if m.get_msgId() == LPN:
                     return m.time_boot_ms
 
+    def drain(self) -> None:
+        """Drop what queued up while this client was not looking (streams)."""
+        self.sock.setblocking(False)
+        try:
+            while True:
+                self.sock.recvfrom(65535)
+        except (BlockingIOError, InterruptedError):
+            pass
+        finally:
+            self.sock.setblocking(True)
+
     def _recv(self) -> list:
         data, _ = self.sock.recvfrom(65535)
         return self.mav.parse_buffer(data) or []
@@ -141,76 +157,107 @@ class Client:
 RETRIES = [0]                                     # commands resent after a lost datagram, all runs
 
 
-def bench_link(args: list[str], seconds: float, repeats: int) -> float:
-    """Lockstep steps/s against a real ``sitl-run --lockstep ARGS`` in its own process."""
-    port = free_udp_port()
-    proc = subprocess.Popen([sys.executable, "-m", "sitl.cli", "--lockstep", "--port", str(port), *args], cwd=REPO,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        c = Client(port)
-        c.wait_vehicle()
-        t = c.reset()
-        _, t = c.steps_per_s(t, 0.5)              # warm-up
-        best = 0.0
-        for _ in range(repeats):
-            rate, t = c.steps_per_s(t, seconds)
-            best = max(best, rate)
-        RETRIES[0] += c.retries
-        return best
-    finally:
-        proc.terminate()
-        proc.wait(10)
+class Server:
+    """A process answering lockstep commands on a free port (a real sitl-run, or the echo server)."""
+
+    def __init__(self, name: str, argv: list[str], stamp_from_reset: bool):
+        self.name = name
+        port = free_udp_port()
+        self.proc = subprocess.Popen([sys.executable, *argv, str(port)], cwd=REPO,
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self.client = Client(port)
+        self.client.wait_vehicle()
+        self.stamp_from_reset = stamp_from_reset
+        self.t = 0
+        self.rates: list[float] = []
+
+    def run(self, seconds: float) -> float:
+        self.client.drain()
+        if self.stamp_from_reset:                 # a fresh flight each run: open loop, it drifts in the end
+            self.t = self.client.reset()
+        rate, self.t = self.client.steps_per_s(self.t, seconds)
+        self.rates.append(rate)
+        return rate
+
+    def stop(self) -> None:
+        RETRIES[0] += self.client.retries
+        self.proc.terminate()
+        self.proc.wait(10)
+
+
+def accuracy() -> float:
+    """Position error (m) at 2 s of the default physics against RK4 at 20x finer steps (bench_physics)."""
+    from bench_physics import ACCURACY_S, fly
+    from sitl.vehicle import PhysicsSettings
+    params, base = load_vehicle_params(), load_sim_settings().physics
+    ref, _, _ = fly(params, PhysicsSettings(control_period_ms=base.control_period_ms,
+                                            physics_substeps=20 * base.physics_substeps), ACCURACY_S)
+    pos, _, _ = fly(params, base, ACCURACY_S)
+    return math.dist(pos, ref)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seconds", type=float, default=3.0, help="length of one timed run (s)")
-    ap.add_argument("--repeats", type=int, default=2, help="runs per figure; the best is shown")
+    ap.add_argument("--seconds", type=float, default=1.0, help="length of one timed run (s)")
+    ap.add_argument("--repeats", type=int, default=5, help="rounds; each round times every server once")
     ap.add_argument("--echo-server", type=int, metavar="PORT", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.echo_server is not None:
         echo_server(a.echo_server)
         return
 
+    physics = max(bench_physics(a.seconds) for _ in range(a.repeats))
+    base = load_sim_settings().physics
     with tempfile.TemporaryDirectory() as tmp:
         unbatched = Path(tmp) / "unbatched.yaml"
         unbatched.write_text("sim:\n  batch_datagrams: false\n")
-        physics = max(bench_physics(a.seconds) for _ in range(a.repeats))
-        floor = bench_echo(a.seconds, a.repeats)
-        batched = bench_link(["--no-record"], a.seconds, a.repeats)
-        three = bench_link(["--no-record", "--config", str(unbatched)], a.seconds, a.repeats)
-        recorded = bench_link(["--log-dir", tmp], a.seconds, a.repeats)
+        ten = Path(tmp) / "ten.yaml"
+        ten.write_text("sim:\n  physics:\n    physics_substeps: 10\n")
+        sitl = ["-m", "sitl.cli", "--lockstep"]
+        servers = []
+        try:
+            servers.append(Server("echo", [str(Path(__file__).resolve()), "--echo-server"], False))
+            servers.append(Server("off", [*sitl, "--no-record", "--port"], True))
+            servers.append(Server("on", [*sitl, "--log-dir", tmp, "--port"], True))
+            servers.append(Server("three", [*sitl, "--no-record", "--config", str(unbatched), "--port"], True))
+            servers.append(Server("ten", [*sitl, "--no-record", "--config", str(ten), "--port"], True))
+            for srv in servers:
+                srv.run(0.3)                      # warm-up
+                srv.rates.clear()
+            for _ in range(a.repeats):            # interleaved: a change of host load hits every server alike
+                for srv in servers:
+                    srv.run(a.seconds)
+        finally:
+            for srv in servers:
+                srv.stop()
+    by = {srv.name: srv.rates for srv in servers}
+    best = {name: max(rates) for name, rates in by.items()}
+
+    def paired(num: str, den: str) -> str:
+        """Best-vs-best ratio, and the median of the ratios of the same round."""
+        per_round = sorted(x / y for x, y in zip(by[num], by[den]))
+        return f"{best[num] / best[den]:.2f} (rounds: median {per_round[len(per_round) // 2]:.2f})"
 
     rows = [
-        ("in-process physics (set_command + step_control + snapshot)", physics, "1.00 (reference)"),
-        ("link floor: pymavlink echo server, 3 frames in 1 datagram", floor, f"{floor / physics:.2f} of physics"),
-        ("lockstep over UDP, replies in 1 datagram, recording off", batched, f"{batched / physics:.2f} of physics"),
-        ("lockstep over UDP, replies in 3 datagrams, recording off", three, f"{three / batched:.2f} of 1 datagram"),
-        ("lockstep over UDP, replies in 1 datagram, recording on", recorded, f"{recorded / batched:.2f} of recording off"),
+        ("in-process physics (set_command + step_control + snapshot)", physics, "reference for the link rows"),
+        ("link floor: pymavlink echo server, 3 frames in 1 datagram", best["echo"], "1.00 (the floor)"),
+        ("lockstep over UDP, replies in 1 datagram, recording off", best["off"], paired("off", "echo") + " of the floor"),
+        ("lockstep over UDP, replies in 1 datagram, recording on", best["on"], paired("on", "off") + " of recording off"),
+        ("lockstep over UDP, replies in 3 datagrams, recording off", best["three"], paired("three", "off") + " of 1 datagram"),
+        (f"lockstep, {10} sub-steps (2 ms, the default before issue 10), recording off", best["ten"],
+         paired("ten", "echo") + " of the floor"),
     ]
     print(f"sitl bench: {platform.python_implementation()} {platform.python_version()}, {os.cpu_count()} CPUs, "
-          f"load {os.getloadavg()[0]:.1f}; best of {a.repeats} x {a.seconds:g} s; 1 step = 20 ms of sim time; "
+          f"load {os.getloadavg()[0]:.1f}; {a.repeats} interleaved rounds x {a.seconds:g} s, best shown; "
+          f"1 step = {base.control_period_ms} ms of sim time, {base.physics_substeps} {base.integrator} sub-steps; "
           f"{RETRIES[0]} commands resent after a lost datagram")
     print()
     print("| measurement | steps/s | ratio |")
     print("|---|---:|---|")
     for name, rate, ratio in rows:
         print(f"| {name} | {rate:,.0f} | {ratio} |")
-
-
-def bench_echo(seconds: float, repeats: int) -> float:
-    """The link floor: the same client against :func:`echo_server` in its own process."""
-    port = free_udp_port()
-    proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--echo-server", str(port)], cwd=REPO,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        c = Client(port)
-        c.wait_vehicle()
-        _, t = c.steps_per_s(0, 0.5)
-        return max(c.steps_per_s(t, seconds)[0] for _ in range(repeats))
-    finally:
-        proc.terminate()
-        proc.wait(10)
+    print()
+    print(f"accuracy: position error at 2 s vs RK4 at 20x finer steps: {accuracy():.1e} m (bound 1e-6 m)")
 
 
 if __name__ == "__main__":

@@ -76,12 +76,18 @@ def ned_velocity(s: State) -> tuple[float, float, float]:
             -st * u + sp * ct * v + cp * ct * w)
 
 
-def limit_speed(s: State, v_max_x: float, v_max_y: float, v_max_z: float) -> State:
-    """Speed limits standing in for drag (§3.3.1.2), as a projection after each physics step.
+def limit_speed(s: State, v_max_x: float, v_max_y: float, v_max_z: float, h: float) -> State:
+    """Speed limits standing in for drag (§3.3.1.2), as a projection after each physics step of ``h`` s.
 
     Each NED velocity component (x_dot, y_dot, z_dot, eq 3.25) is clamped to ±v_max of its
-    axis (m/s) and the body velocity (u, v, w) recomputed from it with eq 3.26. ``s`` is
-    returned unchanged (the same object) when no component exceeds its limit.
+    axis (m/s) and the body velocity (u, v, w) recomputed from it with eq 3.26. The position
+    gives back what the excess speed added during the step: that excess grew from zero over the
+    step (the velocity started at or inside the limit), so it moved the vehicle ½·excess·h too
+    far. Without this a vehicle pushing against a limit creeps ½·a·h per second beyond it, and
+    the flight depends on the step size at first order (at full climb thrust, 45 mm/s with
+    10 ms steps); with it, a 10 ms step agrees with a 0.05 ms one to 1e-4 m in 2 s of
+    speed-limited flight (bench/bench_physics.py). ``s`` is returned unchanged (the same object)
+    when no component exceeds its limit.
     """
     theta, phi, psi = s[THETA], s[PHI], s[PSI]
     st, ct = math.sin(theta), math.cos(theta)
@@ -96,11 +102,15 @@ def limit_speed(s: State, v_max_x: float, v_max_y: float, v_max_z: float) -> Sta
     z_dot = r31 * u + r32 * v + r33 * w
     if -v_max_x <= x_dot <= v_max_x and -v_max_y <= y_dot <= v_max_y and -v_max_z <= z_dot <= v_max_z:
         return s
-    x_dot = min(max(x_dot, -v_max_x), v_max_x)
-    y_dot = min(max(y_dot, -v_max_y), v_max_y)
-    z_dot = min(max(z_dot, -v_max_z), v_max_z)
+    xl = min(max(x_dot, -v_max_x), v_max_x)
+    yl = min(max(y_dot, -v_max_y), v_max_y)
+    zl = min(max(z_dot, -v_max_z), v_max_z)
     s = list(s)
-    s[U] = r11 * x_dot + r21 * y_dot + r31 * z_dot          # 3.26: (u, v, w) = R^T (x_dot, y_dot, z_dot)
-    s[V] = r12 * x_dot + r22 * y_dot + r32 * z_dot
-    s[W] = r13 * x_dot + r23 * y_dot + r33 * z_dot
+    half_h = 0.5 * h
+    s[X] -= (x_dot - xl) * half_h                           # the excess speed's share of the step
+    s[Y] -= (y_dot - yl) * half_h
+    s[Z] -= (z_dot - zl) * half_h
+    s[U] = r11 * xl + r21 * yl + r31 * zl                    # 3.26: (u, v, w) = R^T (x_dot, y_dot, z_dot)
+    s[V] = r12 * xl + r22 * yl + r32 * zl
+    s[W] = r13 * xl + r23 * yl + r33 * zl
     return s

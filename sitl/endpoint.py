@@ -12,7 +12,8 @@ A single-threaded poll loop owns everything:
   SYS_STATUS, the recorder's periodic flush.
 
 The hot path of a lockstep step is recvfrom → Receiver.receive → Vehicle.step_control →
-three pre-structured frames → one sendto; nothing else runs per step.
+three pre-structured frames → one sendto; the step's bookkeeping and recording run after the
+sendto, while the pilot reads the reply and computes its next command.
 """
 from __future__ import annotations
 
@@ -549,8 +550,9 @@ class Endpoint:
             v.step_control()
             self._snap = None
             self.counters.steps += 1
-            self._control_period_done()
+            # The reply first: the bookkeeping and recording below overlap with the pilot's turn.
             self._send(peer, self._state_frames(peer.enc))
+            self._control_period_done()
             if v.crashed:
                 self._check_crash()
             return

@@ -113,7 +113,7 @@ class PhysicsSettings:
     integrator: Literal["rk4", "bdf5"] = "rk4"   # RK4, or the thesis BDF5 (eq 3.33)
     bdf5_startup: Literal["rk4", "bdf"] = "rk4"  # first four BDF5 steps: RK4, or BDF1..BDF4 (§3.3.1.7)
     control_period_ms: int = 20                 # ms, one agent action (DESIGN §5 default)
-    physics_substeps: int = 10                  # physics steps per control period (2 ms steps)
+    physics_substeps: int = 2                   # physics steps per control period (10 ms steps)
     crash_speed_mps: float = 2.0                # m/s, ground contact faster than this is a crash
 
     @property
@@ -341,7 +341,7 @@ class Vehicle:
             self._on_ground = False                     # lift-off
         p = self.params
         s = self._integrator.step(self._f, s, self._h)
-        s = limit_speed(s, p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps)
+        s = limit_speed(s, p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps, self._h)
         if s[Z] >= 0.0:
             s = self._touchdown(s)
         self._s = s

@@ -689,17 +689,49 @@ _DECODERS = {
 }
 
 
+class _Fields:
+    """The decoded fields of a control message, by the names pymavlink gives them."""
+
+    def __init__(self, **fields):
+        self.__dict__.update(fields)
+
+
+def _unpack_attitude_target(v: tuple) -> _Fields:
+    # wire order: time_boot_ms, q[4], body_roll_rate, body_pitch_rate, body_yaw_rate, thrust,
+    # target_system, target_component, type_mask
+    return _Fields(time_boot_ms=v[0], q=list(v[1:5]), body_roll_rate=v[5], body_pitch_rate=v[6], body_yaw_rate=v[7],
+                   thrust=v[8], target_system=v[9], target_component=v[10], type_mask=v[11])
+
+
+def _unpack_actuator_target(v: tuple) -> _Fields:
+    # wire order: time_usec, controls[8], group_mlx, target_system, target_component
+    return _Fields(time_usec=v[0], controls=list(v[1:9]), group_mlx=v[9], target_system=v[10], target_component=v[11])
+
+
+# The lockstep hot path: control messages are unpacked with one struct call instead of
+# pymavlink's decode (a message object, its own CRC pass): tests/test_wire.py checks both agree
+# field for field; bench/bench_sitl.py shows the step rate it buys.
+_FAST_UNPACK = {
+    _M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: (_M.MAVLink_set_attitude_target_message, _unpack_attitude_target),
+    _M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET: (_M.MAVLink_set_actuator_control_target_message,
+                                                    _unpack_actuator_target),
+}
+
+
 class Receiver:
     """Splits datagrams into checked MAVLink 2 frames and decodes them into :class:`Inbound` requests.
 
     Drops (and counts in :attr:`counters`) garbage, truncated or corrupted frames, MAVLink 1
     frames, unknown message ids and, with a key, frames whose signature is bad or replayed.
+    ``fast`` (default) unpacks control messages directly (``_FAST_UNPACK``); False decodes every
+    message with pymavlink (the reference the fast path is tested against).
     """
 
-    def __init__(self, signing: Signing | None = None):
+    def __init__(self, signing: Signing | None = None, fast: bool = True):
         self.signing = signing
         self.counters = LinkCounters()
         self._mav = mavlink2.MAVLink(None)      # decoder only: no key, signatures checked here
+        self._fast = _FAST_UNPACK if fast else {}
 
     def receive(self, data: bytes) -> list[Inbound]:
         c = self.counters
@@ -737,6 +769,19 @@ class Receiver:
                     c.bad_signature += 1
                     continue
             entry = _DECODERS.get(msgid)
+            fast = self._fast.get(msgid)
+            if fast is not None:
+                crc_end = 10 + plen
+                if _CRC.unpack_from(frame, crc_end)[0] != _crc16(bytes((cls.crc_extra,)), _crc16(frame[1:crc_end])):
+                    c.malformed += 1
+                    continue
+                size = cls.unpacker.size            # MAVLink 2 trims trailing zero bytes: put them back
+                m = fast[1](cls.unpacker.unpack(frame[10:crc_end].ljust(size, b"\0")[:size]))
+                c.frames += 1
+                request = entry[0](m)
+                out.append(Inbound(request, frame[5], frame[6], (m.target_system, m.target_component), good_sig,
+                                   not isinstance(request, _READ_ONLY_REQUESTS)))
+                continue
             if entry is None:
                 crc_end = 10 + plen
                 if _CRC.unpack_from(frame, crc_end)[0] != _crc16(bytes((cls.crc_extra,)), _crc16(frame[1:crc_end])):

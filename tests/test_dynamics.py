@@ -77,16 +77,33 @@ def test_tilted_thrust_accelerates_the_right_way():
 
 def test_limit_speed_leaves_a_slow_state_untouched():
     s = [0, 0, -5, 1.0, -2.0, 0.5, 0.1, 0.2, 0.3, 0, 0, 0]
-    assert limit_speed(s, 12, 12, 3) is s
+    assert limit_speed(s, 12, 12, 3, 0.01) is s
 
 
 @pytest.mark.parametrize("s", STATES[:10])
 def test_limit_speed_clamps_each_ned_component(s):
     s = list(s)
     s[3:6] = [20.0, -15.0, 9.0]
-    out = limit_speed(s, 12.0, 12.0, 3.0)
+    h = 0.01
+    out = limit_speed(s, 12.0, 12.0, 3.0, h)
     before, after = ned_velocity(s), ned_velocity(out)
-    for b, a, lim in zip(before, after, (12.0, 12.0, 3.0)):
+    for i, (b, a, lim) in enumerate(zip(before, after, (12.0, 12.0, 3.0))):
         assert abs(a) <= lim + 1e-12
         assert a == pytest.approx(max(-lim, min(lim, b)), abs=1e-12)
-    assert out[:3] == s[:3] and out[6:] == s[6:]
+        assert out[i] == pytest.approx(s[i] - 0.5 * (b - a) * h, abs=1e-12)   # the excess speed's ½·h taken back
+    assert out[6:] == s[6:]
+
+
+def test_speed_limited_climb_barely_depends_on_the_step():
+    """Full thrust for 2 s against the 3 m/s climb limit: 10 ms steps land where 0.1 ms steps do."""
+    from sitl.vehicle import PhysicsSettings, Vehicle, load_vehicle_params
+    z = []
+    for substeps in (2, 200):
+        veh = Vehicle(load_vehicle_params(), PhysicsSettings(physics_substeps=substeps))
+        veh.reset((0.0, 0.0, -100.0))
+        veh.set_command(1.0, 0.0, 0.0)
+        for _ in range(100):
+            veh.step_control()
+        assert veh.snapshot().z_dot == pytest.approx(-3.0, abs=1e-12)
+        z.append(veh.snapshot().z)
+    assert z[0] == pytest.approx(z[1], abs=1e-4)        # without giving the excess back: 7.5e-2 m apart

@@ -11,8 +11,9 @@ from sitl.config import ConfigError
 from sitl.vehicle import PhysicsSettings, Vehicle, VehicleParams, load_vehicle_params
 
 P = load_vehicle_params()
-INTEGRATORS = [PhysicsSettings(integrator="rk4"), PhysicsSettings(integrator="bdf5"),
-               PhysicsSettings(integrator="bdf5", bdf5_startup="bdf")]
+# BDF5 is fifth order from its fifth step on: it runs with 10 sub-steps per control period (2 ms).
+INTEGRATORS = [PhysicsSettings(integrator="rk4"), PhysicsSettings(integrator="bdf5", physics_substeps=10),
+               PhysicsSettings(integrator="bdf5", bdf5_startup="bdf", physics_substeps=10)]
 IDS = ["rk4", "bdf5-rk4", "bdf5-bdf"]
 
 
@@ -215,7 +216,7 @@ def test_pure_thrust_never_yaws(physics):
 
 def test_rk4_and_bdf5_agree_on_a_manoeuvre():
     finals = []
-    for physics in INTEGRATORS[:2]:
+    for physics in (PhysicsSettings(integrator="rk4", physics_substeps=10), INTEGRATORS[1]):   # the same 2 ms steps
         veh = Vehicle(P, physics)
         veh.reset((0.0, 0.0, -50.0), 0.3)
         rng = random.Random(11)

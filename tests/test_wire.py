@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import random
 import struct
 import types
 
@@ -288,3 +289,32 @@ def test_param_value_is_real32():
     assert pv.param_type == mavlink2.MAV_PARAM_TYPE_REAL32 and pv.param_id == "VEH_T_MAX"
     assert pv.param_value == struct.unpack("<f", struct.pack("<f", 28.2656))[0]
     assert wire.decode_param_value(pv) == ("VEH_T_MAX", pv.param_value, 10, 26)
+
+
+def _control_frames():
+    mav = mavlink2.MAVLink(None, 255, 190)
+    rng = random.Random(5)
+    frames = [mav.set_attitude_target_encode(0, 0, 0, 0, [0, 0, 0, 0], 0, 0, 0, 0).pack(mav),   # all zero: trimmed
+              mav.set_actuator_control_target_encode(0, 0, 0, 0, [0.0] * 8).pack(mav)]
+    for _ in range(40):
+        frames.append(mav.set_attitude_target_encode(
+            rng.randrange(2 ** 32), rng.randrange(256), rng.randrange(256), rng.choice((132, 7, 0, 255)),
+            [rng.uniform(-1, 1) for _ in range(4)], rng.choice((rng.uniform(-2, 2), math.nan, math.inf)),
+            rng.uniform(-2, 2), rng.uniform(-2, 2), rng.choice((rng.uniform(-0.5, 1.5), 0.0))).pack(mav))
+        frames.append(mav.set_actuator_control_target_encode(
+            rng.choice((rng.randrange(2 ** 40) * 1000, rng.randrange(2 ** 50))), rng.choice((0, 0, 1)),
+            rng.randrange(256), rng.randrange(256),
+            [rng.choice((rng.uniform(-1.5, 1.5), 0.0, math.nan)) for _ in range(8)]).pack(mav))
+    return frames
+
+
+def test_fast_control_unpacking_equals_pymavlink_decode():
+    """The hot-path unpacking of control messages gives what pymavlink's decode gives, request for request."""
+    fast, slow = wire.Receiver(), wire.Receiver(fast=False)
+    for frame in _control_frames():
+        a, b = fast.receive(frame), slow.receive(frame)
+        assert len(a) == len(b) == 1
+        assert repr(a[0]) == repr(b[0])                    # repr: NaN fields compare equal too
+    corrupt = bytearray(_control_frames()[3])
+    corrupt[12] ^= 0xFF
+    assert fast.receive(bytes(corrupt)) == [] and fast.counters.malformed == 1
