@@ -19,7 +19,9 @@ from mcap.writer import CompressionType, Writer
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl import wire
-from sitl.recorder import Recorder, _dumps, _McapWriter
+from sitl.recorder.mcap_writer import McapWriter as _McapWriter
+from sitl.recorder.recorder import Recorder
+from sitl.recorder.schemas import dumps as _dumps
 from sitl.vehicle import PhysicsSettings, Vehicle, load_vehicle_params
 
 BUDGET_STEPS_PER_S = 4000
@@ -162,7 +164,9 @@ def main() -> None:
     veh = Vehicle(load_vehicle_params(), PhysicsSettings())
     veh.reset((0.0, 0.0, -100.0), 0.0)
     t_phys = best(lambda: [veh.step_control() for _ in range(2000)], 1)
-    print(f"reference: Vehicle.step_control {t_phys / 2000 * 1e6:.1f} µs per control step (10 RK4 sub-steps)")
+    ph = veh.physics
+    print(f"reference: Vehicle.step_control {t_phys / 2000 * 1e6:.1f} µs per control step "
+          f"({ph.physics_substeps} {ph.integrator} sub-steps)")
     tmp.cleanup()
 
 

@@ -21,7 +21,8 @@ Every ``--sample-every`` seconds it prints one row: RSS of the vehicle, watcher 
 watcher's received MAVLink frames/s, the recording's size, the load average. At the end the flood stops, the pilot takes one more step (so the vehicle has read every flood
 datagram), the vehicle gets SIGINT and the recording is read back with ``sitl.logfile``.
 
-Checks (exit status 1 if any fails): the recording is finished (not truncated) and holds one
+Checks (exit status 1 if any fails): the recording is finished (every rotated part finished and
+indexed on its own, each flight split by a rotation named in both files) and, read as one set, holds one
 /vehicle/state per step and per reset, one /mavlink/in message per datagram the vehicle received and
 one /mavlink/out per datagram it sent, every flight, and ends at the pilot's last sim time; the
 vehicle counted every flood datagram by its cause; the watcher saw every flight start; RSS growth
@@ -55,7 +56,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from agent.link import Link, VehicleDisarmed
 from sitl.cli import free_udp_port
-from sitl.logfile import LogFile
+from sitl.logfile import LogSet, run_files, run_name_of
 
 REPO = Path(__file__).resolve().parents[1]
 START_TIMEOUT_S = 30.0            # imports on a busy 2-core machine take seconds
@@ -423,12 +424,12 @@ def soak(a: argparse.Namespace, work: Path, out=sys.stdout) -> dict:
             now = time.monotonic()
             watch.poll()
             blocks, steps, cpu = watch.blocks - last_blocks, pilot.steps - last_steps, cpu_s(vehicle.pid)
-            parts = sorted(log_dir.glob("*.mcap.part"))
+            recorded = sum(_size(f) for f in log_dir.glob("*.mcap*"))
             s = Sample(t_s=now - t0, vehicle_rss_mb=rss_mb(vehicle.pid), watcher_rss_mb=rss_mb(watcher.pid),
                        pilot_rss_mb=rss_mb("self"), steps_per_s=steps / (now - last_t),
                        vehicle_cpu_us_per_step=1e6 * (cpu - last_cpu) / steps if steps else math.inf,
                        watcher_msgs_per_s=(watch.frames - last_frames) / (blocks * interval) if blocks else 0.0,
-                       recording_mb=parts[-1].stat().st_size / 1e6 if parts else 0.0, load=os.getloadavg()[0])
+                       recording_mb=recorded / 1e6, load=os.getloadavg()[0])
             samples.append(s)
             print(f"| {s.t_s:.0f} | {s.vehicle_rss_mb:.1f} | {s.watcher_rss_mb:.1f} | {s.pilot_rss_mb:.1f} | "
                   f"{s.steps_per_s:,.0f} | {s.vehicle_cpu_us_per_step:.0f} | {s.watcher_msgs_per_s:,.0f} | "
@@ -475,26 +476,44 @@ def soak(a: argparse.Namespace, work: Path, out=sys.stdout) -> dict:
     return result
 
 
+def _size(path: Path) -> int:
+    """Size of a file that may just have been renamed (.part -> .mcap at a rotation): 0 then."""
+    try:
+        return path.stat().st_size
+    except FileNotFoundError:
+        return 0
+
+
 def read_back(log_dir: Path, r: dict) -> list[Check]:
     """The recording against what the pilot sent and the vehicle counted."""
     p, v = r["pilot"], r["vehicle"]
     checks = [Check("vehicle stopped on SIGINT", r["vehicle_rc"] == 0 and bool(v),
                     f"exit status {r['vehicle_rc']}, {'summary line found' if v else 'no summary line'}")]
     files, parts = sorted(log_dir.glob("*.mcap")), sorted(log_dir.glob("*.mcap.part"))
-    if len(files) != 1 or parts:
-        checks.append(Check("recording finished", False, f"{len(files)} .mcap and {len(parts)} .mcap.part files"))
+    runs = {run_name_of(f)[0] for f in files}
+    if not files or len(runs) != 1 or parts or run_files(files[0]) != files:
+        checks.append(Check("recording finished", False, f"{len(files)} .mcap files of {len(runs)} runs and "
+                                                         f"{len(parts)} .mcap.part files"))
         return checks
     t = time.monotonic()
-    log = LogFile(files[0])
+    log = LogSet(files)                          # the rotated parts, in order
     flights = log.flights()
     n = log.message_counts
-    r["recording"] = {"path": str(files[0]), "bytes": files[0].stat().st_size, "message_counts": n,
+    size = sum(f.stat().st_size for f in files)
+    r["recording"] = {"files": [str(f) for f in files], "bytes": size, "message_counts": n,
                       "read_s": time.monotonic() - t}
     end_ms = (log.end_ns - (log.wall_start_ns or 0)) / 1e6
     outcomes = [f.outcome for f in flights]
+    split = sum(1 for f in log.files for fl in f.flights() if fl.outcome == "split")
+    continued = sum(1 for f in log.files for fl in f.flights() if fl.continued)
     checks += [
-        Check("recording finished", log.indexed and not log.truncated,
-              f"{files[0].name}, {files[0].stat().st_size / 1e6:.1f} MB, indexed {log.indexed}, truncated {log.truncated}"),
+        Check("recording finished", all(f.indexed and not f.truncated for f in log.files),
+              f"{len(files)} files (rotated), {size / 1e6:.1f} MB, each indexed and finished: "
+              f"{all(f.indexed and not f.truncated for f in log.files)}"),
+        Check("split flights say so in both files", split == continued and all(
+              [fl.flight for fl in a.flights() if fl.outcome == "split"] ==
+              [fl.flight for fl in b.flights() if fl.continued] for a, b in zip(log.files, log.files[1:])),
+              f"{split} split events, {continued} continued starts across {len(files) - 1} rotations"),
         Check("every step recorded", n.get("/vehicle/state") == p["steps"] + p["resets"] and v.get("steps") == p["steps"],
               f"{n.get('/vehicle/state'):,} states = {p['steps']:,} steps + {p['resets']} resets; vehicle counted "
               f"{v.get('steps', 0):,} steps"),

@@ -21,7 +21,7 @@ import os
 import sys
 from pathlib import Path
 
-from gcs_tools.recording import Recording, recordings_in
+from gcs_tools.recording import Recording, runs_in
 from sitl.logfile import LogFileError
 
 MOVING_AVERAGE = 100       # episodes in the training-log averages (thesis §4)
@@ -50,7 +50,10 @@ def describe(rec: Recording, verbose: bool = True) -> list[str]:
         state = f"TRUNCATED: no index, read up to the cut ({log.stop_reason}); what survived:"
     else:
         state = "finished"
-    add(f"{rec.path}  [{rec.kind} recording, {rec.path.stat().st_size / 1024:.1f} KiB, {state}]")
+    size = sum(p.stat().st_size for p in rec.paths)
+    add(f"{rec.path}  [{rec.kind} recording, {size / 1024:.1f} KiB, {state}]")
+    if len(rec.paths) > 1:
+        add(f"  rotated: {len(rec.paths)} files, read in order: " + ", ".join(p.name for p in rec.paths))
     run = log.metadata.get("run", {})
     if run:
         keys = ("start_utc", "instance", "version", "command_line", "argv")
@@ -141,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     path = Path(args.path)
     if path.is_dir():
-        files = recordings_in(path)
+        files = runs_in(path)
         if not files:
             print(f"log-info: {path}: no .mcap files", file=sys.stderr)
             return 1
@@ -157,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             opened.append(Recording(f))
         except (OSError, LogFileError) as e:        # not MCAP at all, unreadable: say so, go on
-            print(f"{f}  [unreadable: {e}]\n")
+            print(f"{f if not isinstance(f, list) else f[0]}  [unreadable: {e}]\n")
             status = 1
     # by first message time (names sort by time within one kind; a directory may mix kinds)
     opened.sort(key=lambda r: (not r.log.message_counts, r.log.start_ns, r.path.name))

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator
 
-from sitl.logfile import Flight, LogFile, LogMessage
+from sitl.logfile import Flight, LogMessage, LogSet, open_recording, run_name_of
 
 FLIGHT_TOPICS = ("/vehicle/state", "/flight", "/mavlink/out")
 TRAINING_TOPICS = ("/train/episode",)
@@ -52,9 +52,12 @@ class FlightWindow:
 class Recording:
     """A `sitl.logfile.LogFile` with the tools' view of it (see the module docstring)."""
 
-    def __init__(self, path: str | Path):
-        self.log = LogFile(path)
+    def __init__(self, path: str | Path | list):
+        """``path``: a file (read with the other parts of its rotated run, if any), or a list of the
+        files of one run in order."""
+        self.log = LogSet(path) if isinstance(path, list) else open_recording(path)
         self.path = self.log.path
+        self.paths = getattr(self.log, "paths", [self.path])
         self.flights = [self._window(f) for f in self.log.flights()] if "/flight" in self.log.message_counts else []
 
     @property
@@ -113,3 +116,13 @@ def recordings_in(directory: str | Path) -> list[Path]:
     """The MCAP files of a directory (finished and .part)."""
     d = Path(directory)
     return sorted(p for p in d.iterdir() if p.is_file() and p.name.endswith((".mcap", ".mcap.part")))
+
+
+def runs_in(directory: str | Path) -> list[list[Path]]:
+    """The recordings of a directory grouped by run: each rotated run's parts together, in order."""
+    runs: dict[str, list[tuple[int, Path]]] = {}
+    for p in recordings_in(directory):
+        named = run_name_of(p)
+        run, part = named if named is not None else (p.name, 1)
+        runs.setdefault(run, []).append((part, p))
+    return [[p for _, p in sorted(parts)] for _, parts in sorted(runs.items())]

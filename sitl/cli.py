@@ -20,7 +20,7 @@ import time
 from sitl import config, wire
 from sitl.config import ConfigError
 from sitl.endpoint import Endpoint
-from sitl.recorder import Recorder, RecorderError
+from sitl.recorder import Recorder, RecorderError, make_run_name
 from sitl.settings import load_sim_settings
 from sitl.vehicle import load_vehicle_params
 
@@ -81,10 +81,12 @@ def _open_recorder(args, instance: int, sim, config_dict: dict) -> Recorder | No
     """The MCAP recorder of this run (logs/sitl-YYYYMMDD-HHMMSS-i<I>.mcap), or None with --no-record."""
     if args.no_record:
         return None
-    run_name = time.strftime("sitl-%Y%m%d-%H%M%S", time.localtime()) + f"-i{instance}"
-    return Recorder(args.log_dir, run_name, config=config_dict, wall_start_ns=time.time_ns(),
+    wall_start_ns = time.time_ns()
+    run_name = make_run_name(instance, wall_start_ns, args.log_dir)
+    return Recorder(args.log_dir, run_name, config=config_dict, wall_start_ns=wall_start_ns,
                     origin=sim.origin, instance=instance, run_info=config_dict["run"],
-                    target_radius_m=sim.target_radius_m)
+                    target_radius_m=sim.target_radius_m, rotate_mb=sim.log_rotate_mb,
+                    rotate_minutes=sim.log_rotate_minutes, writer=sim.log_writer)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,7 +20,10 @@ are returned as wire bytes; splitting them into packets is :mod:`sitl.wire`'s jo
 """
 from __future__ import annotations
 
+import dataclasses
+import glob
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Iterator
@@ -71,6 +74,9 @@ class Flight:
     roll_rad: float = 0.0                                       # φ
     pitch_rad: float = 0.0                                      # θ
     rates_frd: tuple[float, float, float] = (0.0, 0.0, 0.0)     # P, Q, R rad/s, body FRD
+    # rotation (sitl.recorder): the flight goes on in the next file (outcome "split", ends at the
+    # split) / began in the previous file (``continued``); LogSet.flights() joins the two halves
+    continued: bool = False
 
 
 class _Salvage:
@@ -220,6 +226,8 @@ class LogFile:
                 open_flights[ev["flight"]]["targets"].append((ev["t_s"], tuple(ev["target_ned"])))
             elif ev["event"] == "end" and ev["flight"] in open_flights:
                 done.append(_flight(open_flights.pop(ev["flight"]), ev, ev["reason"]))
+            elif ev["event"] == "split" and ev["flight"] in open_flights:   # goes on in the next file
+                done.append(_flight(open_flights.pop(ev["flight"]), ev, "split"))
         left = "truncated" if self.truncated else "unfinished"
         done.extend(_flight(start, None, left) for start in open_flights.values())
         return sorted(done, key=lambda fl: fl.start_t_s)
@@ -234,7 +242,102 @@ def _flight(start: dict, end: dict | None, outcome: str) -> Flight:
                   reached=bool(end.get("reached", False)), targets=start["targets"],
                   velocity_ned=tuple(start.get("velocity_ned", (0.0, 0.0, 0.0))),
                   roll_rad=start.get("roll_rad", 0.0), pitch_rad=start.get("pitch_rad", 0.0),
-                  rates_frd=tuple(start.get("rates_frd", (0.0, 0.0, 0.0))))
+                  rates_frd=tuple(start.get("rates_frd", (0.0, 0.0, 0.0))),
+                  continued=bool(start.get("continued", False)))
+
+
+_PART = re.compile(r"^(?P<run>.+?)(?:\.p(?P<part>\d{4,}))?\.mcap(?:\.part)?$")
+
+
+def run_name_of(path: str | Path) -> tuple[str, int] | None:
+    """(run name, part number) of a recording file name (NAME.mcap = part 1, NAME.p0002.mcap, …)."""
+    mt = _PART.match(Path(path).name)
+    if mt is None:
+        return None
+    return mt.group("run"), int(mt.group("part") or 1)
+
+
+def run_files(path: str | Path) -> list[Path]:
+    """Every file of the run ``path`` belongs to (its rotated parts, sitl.recorder), in order."""
+    path = Path(path)
+    named = run_name_of(path)
+    if named is None:
+        return [path]
+    run = named[0]
+    parts = {}
+    for candidate in path.parent.glob(glob.escape(run) + "*.mcap*"):
+        other = run_name_of(candidate)
+        if other is not None and other[0] == run and candidate.is_file():
+            parts.setdefault(other[1], candidate)
+    return [parts[n] for n in sorted(parts)] or [path]
+
+
+class LogSet:
+    """The files of one rotated run read as one recording, in order (the :class:`LogFile` API).
+
+    Messages are those of each file in turn; ``flights()`` joins a flight split across two files
+    (``split`` event in one, ``continued`` start in the next) into one.
+    """
+
+    def __init__(self, paths: Iterable[str | Path]):
+        self.files = [LogFile(p) for p in paths]
+        if not self.files:
+            raise LogFileError("no recording files")
+        first = self.files[0]
+        self.path = first.path
+        self.paths = [f.path for f in self.files]
+        self.header, self.metadata, self.schemas = first.header, first.metadata, first.schemas
+        self.indexed = all(f.indexed for f in self.files)
+        self.truncated = any(f.truncated for f in self.files)
+        self.stop_reason = next((f.stop_reason for f in self.files if f.stop_reason), None)
+        self.message_counts: dict[str, int] = {}
+        for f in self.files:
+            for topic, n in f.message_counts.items():
+                self.message_counts[topic] = self.message_counts.get(topic, 0) + n
+        # one channel per (topic, metadata): the parts re-register the same channels
+        seen: dict[tuple, Channel] = {}
+        for f in self.files:
+            for c in f.channels.values():
+                seen.setdefault((c.topic, tuple(sorted(c.metadata.items()))), c)
+        self.channels = dict(enumerate(seen.values(), 1))
+        nonempty = [f for f in self.files if f.message_counts]
+        self.start_ns = min((f.start_ns for f in nonempty), default=0)
+        self.end_ns = max((f.end_ns for f in nonempty), default=0)
+
+    wall_start_ns = LogFile.wall_start_ns
+    sim_time_s = LogFile.sim_time_s
+    topics = LogFile.topics
+
+    def messages(self, topics: Iterable[str] | str | None = None) -> Iterator[LogMessage]:
+        for f in self.files:
+            yield from f.messages(topics)
+
+    def flights(self) -> list[Flight]:
+        out: list[Flight] = []
+        split: dict[int, int] = {}                   # flight number -> its first half's index in out
+        for f in self.files:
+            for fl in f.flights():
+                i = split.pop(fl.flight, None) if fl.continued else None
+                if i is not None:
+                    first = out[i]
+                    out[i] = dataclasses.replace(
+                        fl, start_t_s=first.start_t_s, start_ned=first.start_ned, yaw_rad=first.yaw_rad,
+                        target_ned=first.target_ned, velocity_ned=first.velocity_ned, roll_rad=first.roll_rad,
+                        pitch_rad=first.pitch_rad, rates_frd=first.rates_frd, continued=first.continued,
+                        targets=first.targets + fl.targets)
+                    fl = out[i]
+                else:
+                    out.append(fl)
+                    i = len(out) - 1
+                if fl.outcome == "split":
+                    split[fl.flight] = i
+        return out
+
+
+def open_recording(path: str | Path) -> LogFile | LogSet:
+    """A file alone, or with the other parts of its rotated run when there are any."""
+    files = run_files(path)
+    return LogFile(path) if len(files) <= 1 else LogSet(files)
 
 
 @dataclass(frozen=True)

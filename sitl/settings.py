@@ -43,6 +43,9 @@ class SimSettings:
     peer_timeout_s: float
     max_peers: int
     batch_datagrams: bool
+    log_rotate_mb: float | None
+    log_rotate_minutes: float | None
+    log_writer: Literal["lean", "mcap"]
 
     @property
     def origin(self) -> tuple[float, float, float]:
@@ -67,6 +70,12 @@ class SimSettings:
             require(0 < rate <= MAX_STREAM_RATE_HZ, f"{where}.{name}",
                     f"must be in (0, {MAX_STREAM_RATE_HZ:g}] Hz, got {rate}")
         require(self.peer_timeout_s > 0, f"{where}.peer_timeout_s", f"must be > 0, got {self.peer_timeout_s}")
+        for name in ("log_rotate_mb", "log_rotate_minutes"):
+            value = getattr(self, name)
+            require(value is None or (math.isfinite(value) and value > 0), f"{where}.{name}",
+                    f"must be > 0 (or null: never rotate), got {value}")
+        require(self.log_writer in ("lean", "mcap"), f"{where}.log_writer",
+                f"must be 'lean' or 'mcap', got {self.log_writer!r}")
         require(self.max_peers >= 1, f"{where}.max_peers", f"must be >= 1, got {self.max_peers}")
         require(self.physics.control_period_ms >= 1, f"{where}.physics.control_period_ms",
                 "must be a whole number of milliseconds >= 1 (lockstep stamps are ms)")

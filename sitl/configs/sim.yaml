@@ -33,3 +33,9 @@ sim:
   peer_timeout_s: 10.0          # a peer silent this long is dropped (DESIGN §3)
   max_peers: 32                 # further senders are ignored (and counted) while this many are served
   batch_datagrams: true         # several frames per UDP datagram (lockstep replies, stream ticks)
+
+  # Recording (sitl-run without --no-record): a new file every log_rotate_mb MB or log_rotate_minutes
+  # minutes of wall clock, whichever comes first (null: never), each finished and indexed on its own.
+  log_rotate_mb: 256.0          # ~2 min of full-speed lockstep, ~1 day of real-time flight
+  log_rotate_minutes: 60.0
+  log_writer: lean              # lean: our MCAP packer (hot path); mcap: the mcap package's Writer

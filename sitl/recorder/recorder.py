@@ -38,20 +38,6 @@ orjson encodes a message in about 1 µs, zstd shrinks the text ~10×, and the fi
 with nothing but ``mcap`` + ``json``. The jsonschemas here are written for the fields we emit.
 Non-finite floats are written as ``null`` (orjson), never as invalid JSON.
 
-Why a lean writer on the hot path
----------------------------------
-The vehicle runs lockstep at thousands of control steps per second and recording must stay
-under 10 % of a step (~25 µs for the state, the command datagram, the reply datagrams and the
-viz topics). ``mcap.Writer.add_message`` costs 3.7–5.6 µs per message here (profiled: a
-``Message`` dataclass, four ``struct.pack`` calls and two seeks per record in ``RecordBuilder``,
-the per-message statistics and index bookkeeping; ``enable_crcs``, ``index_types`` and
-compression change it by < 10 %), i.e. 25–35 µs for the five or six messages of one step.
-:class:`_McapWriter` packs a Message record with one precompiled ``struct`` into the open chunk
-(0.7–1.2 µs, bench/bench_recorder.py) and does the index bookkeeping once per chunk; the other
-records (header, schema, channel, chunk, metadata, summary, footer) are serialized by
-``mcap.records``. The output is standard indexed MCAP (zstd chunks, message indexes, chunk
-indexes, statistics, summary offsets), checked by the tests with ``mcap``'s readers.
-
 Crash safety
 ------------
 Written as ``NAME.mcap.part``, renamed to ``NAME.mcap`` by :meth:`Recorder.close`. Schemas,
@@ -72,22 +58,17 @@ import logging
 import math
 import os
 import shlex
-import struct
 import sys
 import time
-import zlib
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, Iterable
 
 import orjson
-import zstandard
-from mcap.data_stream import RecordBuilder
-from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Header, Metadata,
-                          MetadataIndex, Schema, Statistics, SummaryOffset)
 
 from sitl import __version__, frames, wire
+from sitl.recorder.mcap_writer import WRITERS
+from sitl.recorder.schemas import FLIGHT_SCHEMA, FOXGLOVE_SCHEMAS, LOG_LEVELS, STATE_SCHEMA, dumps as _dumps
 
 log = logging.getLogger(__name__)
 
@@ -113,303 +94,6 @@ def make_run_name(instance: int, wall_start_ns: int, log_dir: str | Path | None 
             n += 1
             name = f"{base}_{n}"
     return name
-
-
-# ---------------------------------------------------------------------------------------------
-# Schemas (jsonschema; Foxglove recognises its types by the schema name)
-
-def _num(description: str) -> dict:
-    return {"type": "number", "description": description}
-
-
-_TIME = {"type": "object", "title": "time", "description": "sim time anchored at the run's wall-clock start",
-         "properties": {"sec": {"type": "integer", "minimum": 0},
-                        "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}}
-
-
-def _obj(title: str, description: str, **props: dict) -> dict:
-    return {"title": title, "description": description, "type": "object", "properties": props,
-            "required": list(props)}
-
-
-_VEC3 = _obj("foxglove.Vector3", "vector [m]", x=_num("x"), y=_num("y"), z=_num("z"))
-_QUAT = _obj("foxglove.Quaternion", "unit quaternion", x=_num("x"), y=_num("y"), z=_num("z"), w=_num("w"))
-_POSE = _obj("foxglove.Pose", "position [m] and orientation", position=_VEC3, orientation=_QUAT)
-_COLOR = _obj("foxglove.Color", "RGBA in [0, 1]", r=_num("red"), g=_num("green"), b=_num("blue"),
-              a=_num("alpha"))
-_STR = {"type": "string"}
-
-
-def _array(item: dict, description: str) -> dict:
-    return {"type": "array", "items": item, "description": description}
-
-
-def _entity_schema() -> dict:
-    sized = dict(pose=_POSE, size=_VEC3, color=_COLOR)
-    return _obj(
-        "foxglove.SceneEntity", "a visual element of the 3D scene",
-        timestamp=_TIME, frame_id=_STR, id=_STR,
-        lifetime={"type": "object", "title": "duration", "description": "0 = until replaced",
-                  "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}},
-        frame_locked={"type": "boolean", "description": "follow frame_id as it moves"},
-        metadata=_array(_obj("foxglove.KeyValuePair", "key/value", key=_STR, value=_STR), "metadata"),
-        arrows=_array(_obj("foxglove.ArrowPrimitive", "arrow", pose=_POSE, shaft_length=_num("m"),
-                           shaft_diameter=_num("m"), head_length=_num("m"), head_diameter=_num("m"),
-                           color=_COLOR), "arrows"),
-        cubes=_array(_obj("foxglove.CubePrimitive", "box", **sized), "boxes"),
-        spheres=_array(_obj("foxglove.SpherePrimitive", "sphere, size = diameters", **sized), "spheres"),
-        cylinders=_array(_obj("foxglove.CylinderPrimitive", "cylinder along z", **sized,
-                              bottom_scale=_num("0-1"), top_scale=_num("0-1")), "cylinders"),
-        lines=_array({"type": "object"}, "unused"),
-        triangles=_array({"type": "object"}, "unused"),
-        texts=_array(_obj("foxglove.TextPrimitive", "label", pose=_POSE, billboard={"type": "boolean"},
-                          font_size=_num("px when scale_invariant"), scale_invariant={"type": "boolean"},
-                          color=_COLOR, text=_STR), "labels"),
-        models=_array({"type": "object"}, "unused"))
-
-
-FOXGLOVE_SCHEMAS: dict[str, dict] = {
-    "foxglove.FrameTransform": _obj(
-        "foxglove.FrameTransform", "pose of base_link (FLU) in map (ENU)", timestamp=_TIME,
-        parent_frame_id=_STR, child_frame_id=_STR, translation=_VEC3, rotation=_QUAT),
-    "foxglove.PoseInFrame": _obj(
-        "foxglove.PoseInFrame", "vehicle pose in map (ENU)", timestamp=_TIME, frame_id=_STR, pose=_POSE),
-    "foxglove.PosesInFrame": _obj(
-        "foxglove.PosesInFrame", "trail of the current flight in map (ENU)", timestamp=_TIME,
-        frame_id=_STR, poses=_array(_POSE, "trail points, oldest first, mm resolution, identity orientation")),
-    "foxglove.SceneUpdate": _obj(
-        "foxglove.SceneUpdate", "target and drone markers",
-        deletions=_array({"type": "object"}, "unused"), entities=_array(_entity_schema(), "entities")),
-    "foxglove.LocationFix": _obj(
-        "foxglove.LocationFix", "vehicle position (WGS-84) from the geodetic origin", timestamp=_TIME,
-        frame_id=_STR, latitude=_num("[deg]"), longitude=_num("[deg]"), altitude=_num("[m] AMSL"),
-        position_covariance=_array({"type": "number"}, "[m^2] ENU, row-major, 9 values"),
-        position_covariance_type={"type": "integer", "description": "0 UNKNOWN (exact sim truth)"}),
-    "foxglove.Log": _obj(
-        "foxglove.Log", "events: STATUSTEXT, arming, failsafe, errors", timestamp=_TIME,
-        level={"type": "integer", "description": "1 DEBUG, 2 INFO, 3 WARNING, 4 ERROR, 5 FATAL"},
-        message=_STR, name=_STR, file=_STR, line={"type": "integer", "minimum": 0}),
-}
-
-# The flat state fields of VehicleState.to_dict() (sitl.vehicle), with units for the Plot panel.
-STATE_FIELDS: dict[str, str] = {
-    "t_s": "sim time [s]",
-    "x": "position north, NED [m]", "y": "position east, NED [m]",
-    "z": "position down, NED [m] (z < 0 above the ground)",
-    "u": "velocity along body x (forward), FRD [m/s]", "v": "velocity along body y (right), FRD [m/s]",
-    "w": "velocity along body z (down), FRD [m/s]",
-    "x_dot": "velocity north [m/s] (eq 3.25)", "y_dot": "velocity east [m/s]", "z_dot": "velocity down [m/s]",
-    "theta": "pitch θ [rad]", "phi": "roll φ [rad]", "psi": "yaw ψ [rad]",
-    "P": "roll rate, body x [rad/s]", "Q": "pitch rate, body y [rad/s]", "R": "yaw rate, body z [rad/s]",
-    "omega1": "rotor R1 (front) speed [rad/s]", "omega2": "rotor R2 (right) speed [rad/s]",
-    "omega3": "rotor R3 (rear) speed [rad/s]", "omega4": "rotor R4 (left) speed [rad/s]",
-    "c_T": "applied thrust coefficient [-1, 1] (eq 3.34)", "c_My": "applied pitching-moment coefficient [-1, 1]",
-    "c_Mx": "applied rolling-moment coefficient [-1, 1]",
-    "T_N": "total thrust T [N] (eq 3.37)", "M_x_Nm": "rolling moment M_x [N·m]",
-    "M_y_Nm": "pitching moment M_y [N·m]", "M_z_Nm": "yawing moment M_z [N·m]",
-    # added by the recorder
-    "distance_to_target_m": "distance to the current target [m] (null without a target)",
-}
-STATE_FLAGS: dict[str, str] = {"armed": "motors armed", "on_ground": "resting on the ground",
-                               "crashed": "touched the ground too fast", "saturated": "a rotor at its limit"}
-
-STATE_SCHEMA = {
-    "title": "quadsitl.VehicleState",
-    "description": "full vehicle state every control step; SI units, NED/FRD frames; null = not finite",
-    "type": "object",
-    "properties": {**{k: {"type": ["number", "null"], "description": d} for k, d in STATE_FIELDS.items()},
-                   **{k: {"type": ["integer", "boolean"], "description": d + " (1/0)"} for k, d in STATE_FLAGS.items()},
-                   "flight": {"type": "integer", "description": "current flight number (0 before the first)"}},
-}
-
-FLIGHT_SCHEMA = {
-    "title": "quadsitl.FlightEvent",
-    "description": "flight boundaries and outcome; positions NED [m], angles [rad], times sim [s]",
-    "type": "object",
-    "properties": {
-        "event": {"type": "string", "enum": ["start", "target", "end"]},
-        "flight": {"type": "integer"}, "t_s": _num("sim time [s]"),
-        "start_ned": _array({"type": "number"}, "start position N, E, D [m]"),
-        "yaw_rad": _num("start yaw ψ [rad]"),
-        "velocity_ned": _array({"type": "number"}, "start velocity N, E, D [m/s] (reset in motion)"),
-        "roll_rad": _num("start roll φ [rad]"), "pitch_rad": _num("start pitch θ [rad]"),
-        "rates_frd": _array({"type": "number"}, "start body rates P, Q, R [rad/s], FRD"),
-        "target_ned": _array({"type": "number"}, "target position N, E, D [m]"),
-        "reason": {"type": "string", "description": "why the flight ended"},
-        "duration_s": _num("sim time since the start [s]"),
-        "final_distance_m": _num("distance to the target at the end [m]"),
-        "min_distance_m": _num("closest approach to the target [m]"),
-        "reached": {"type": "boolean", "description": "target reached"},
-    },
-    "required": ["event", "flight", "t_s"],
-}
-
-LOG_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
-
-
-def _dumps(obj: Any) -> bytes:
-    return orjson.dumps(obj, default=_json_default, option=orjson.OPT_SERIALIZE_NUMPY)
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, (tuple, set, frozenset)):
-        return list(obj)
-    try:
-        return float(obj)
-    except (TypeError, ValueError):
-        return str(obj)
-
-
-# ---------------------------------------------------------------------------------------------
-# Lean chunked MCAP writer
-
-_MESSAGE = struct.Struct("<BQHIQQ")    # Message record (op 0x05): opcode, length, channel_id, sequence, log_time, publish_time
-_MESSAGE_INDEX = struct.Struct("<BQHI")  # MessageIndex record (op 0x07): opcode, length, channel_id, records bytes
-_MAGIC = b"\x89MCAP0\r\n"
-
-
-class _McapWriter:
-    """Indexed, zstd-chunked MCAP to a binary stream; Message and MessageIndex records packed here, all others
-    by mcap.records.
-
-    Schema and Channel records go to the data section outside chunks, before any message of
-    theirs, so a linear reader of a truncated file meets them first. Any OSError propagates.
-    """
-
-    def __init__(self, stream, chunk_size: int, library: str):
-        self._f = stream
-        self._offset = 0                                  # bytes handed to the stream so far
-        self._chunk_size = chunk_size
-        self._chunk = bytearray()
-        self._index: list[list[int]] = [[]]               # per channel id: [log_time, offset in chunk, ...]
-        self._zstd = zstandard.ZstdCompressor(level=1)   # on recorded chunks: 1.6x faster than level 3, same ratio
-        self._schemas: list[Schema] = []
-        self._channels: list[Channel] = []
-        self._chunk_indexes: list[ChunkIndex] = []
-        self._metadata_indexes: list[MetadataIndex] = []
-        self._counts: dict[int, int] = {}
-        self._start_time: int | None = None
-        self._end_time = 0
-        self._write(_MAGIC)
-        self._write_record(Header(profile="", library=library))
-
-    def _write(self, data: bytes) -> None:
-        self._f.write(data)
-        self._offset += len(data)
-
-    def _write_record(self, record) -> int:
-        """Write one record to the data section; returns its offset."""
-        rb = RecordBuilder()
-        record.write(rb)
-        offset = self._offset
-        self._write(rb.end())
-        return offset
-
-    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
-        schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
-        self._write_record(schema)
-        self._schemas.append(schema)
-        return schema.id
-
-    def register_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str]) -> int:
-        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
-                          schema_id=schema_id, metadata=metadata)
-        self._write_record(channel)
-        self._channels.append(channel)
-        self._index.append([])
-        return channel.id
-
-    def add_metadata(self, name: str, data: dict[str, str]) -> None:
-        rb = RecordBuilder()
-        Metadata(name=name, metadata=data).write(rb)
-        record = rb.end()
-        self._metadata_indexes.append(MetadataIndex(offset=self._offset, length=len(record), name=name))
-        self._write(record)
-
-    def add(self, channel_id: int, log_time: int, data: bytes) -> None:
-        """Append one message (log_time = publish_time) to the open chunk; the hot path."""
-        chunk = self._chunk
-        index = self._index[channel_id]
-        index.append(log_time)
-        index.append(len(chunk))
-        chunk += _MESSAGE.pack(0x05, 22 + len(data), channel_id, 0, log_time, log_time)
-        chunk += data
-        if len(chunk) >= self._chunk_size:
-            self.close_chunk()
-
-    def close_chunk(self) -> None:
-        """Compress the open chunk and write it with its message indexes (nothing if empty)."""
-        if not self._chunk:
-            return
-        data, indexes = bytes(self._chunk), self._index
-        self._chunk, self._index = bytearray(), [[] for _ in indexes]   # reset first: never writes a chunk twice
-        used = [(cid, index) for cid, index in enumerate(indexes) if index]
-        start = min(min(index[0::2]) for _, index in used)
-        end = max(max(index[0::2]) for _, index in used)
-        compressed = self._zstd.compress(data)
-        rb = RecordBuilder()
-        Chunk(compression="zstd", data=compressed, message_start_time=start, message_end_time=end,
-              uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data)).write(rb)
-        chunk_record = rb.end()
-        chunk_offset = self._offset
-        index_offsets = {}
-        index_records = []
-        position = chunk_offset + len(chunk_record)
-        for cid, index in used:
-            n = len(index)                                # 2 u64 (log_time, offset) per message
-            record = _MESSAGE_INDEX.pack(0x07, 6 + 8 * n, cid, 8 * n) + struct.pack(f"<{n}Q", *index)
-            index_offsets[cid] = position
-            position += len(record)
-            index_records.append(record)
-            self._counts[cid] = self._counts.get(cid, 0) + n // 2
-        index_data = b"".join(index_records)
-        self._write(chunk_record)
-        self._write(index_data)
-        self._chunk_indexes.append(ChunkIndex(
-            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
-            chunk_length=len(chunk_record), message_index_offsets=index_offsets,
-            message_index_length=len(index_data), compression="zstd",
-            compressed_size=len(compressed), uncompressed_size=len(data)))
-        self._start_time = start if self._start_time is None else min(self._start_time, start)
-        self._end_time = max(self._end_time, end)
-
-    def flush(self) -> None:
-        self.close_chunk()
-        self._f.flush()
-
-    def finish(self) -> None:
-        """Last chunk, DataEnd, summary (schemas, channels, statistics, indexes), summary offsets, footer."""
-        self.close_chunk()
-        self._write_record(DataEnd(data_section_crc=0))
-        summary_start = self._offset
-        rb = RecordBuilder()
-        offsets = []
-        groups = [(Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels),
-                  (Opcode.STATISTICS, [self._statistics()]), (Opcode.CHUNK_INDEX, self._chunk_indexes),
-                  (Opcode.METADATA_INDEX, self._metadata_indexes)]
-        for opcode, records in groups:
-            group_start = rb.count
-            for record in records:
-                record.write(rb)
-            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + group_start,
-                                         group_length=rb.count - group_start))
-        summary_offset_start = summary_start + rb.count
-        for offset in offsets:
-            offset.write(rb)
-        summary = rb.end()
-        footer_head = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start)
-        crc = zlib.crc32(footer_head, zlib.crc32(summary))   # summary + footer up to its crc field
-        self._write(summary)
-        self._write(footer_head + struct.pack("<I", crc))
-        self._write(_MAGIC)
-        self._f.flush()
-
-    def _statistics(self) -> Statistics:
-        return Statistics(
-            message_count=sum(self._counts.values()), schema_count=len(self._schemas),
-            channel_count=len(self._channels), attachment_count=0, metadata_count=len(self._metadata_indexes),
-            chunk_count=len(self._chunk_indexes), message_start_time=self._start_time or 0,
-            message_end_time=self._end_time, channel_message_counts=dict(sorted(self._counts.items())))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -450,7 +134,10 @@ class Recorder:
                  instance: int = 0, run_info: dict | None = None, target_radius_m: float = 0.5,
                  mavlink_dialect: str = "common", chunk_size: int = 512 * 1024,
                  pose_rate_hz: float = 50.0, path_rate_hz: float = 2.0, path_sample_hz: float = 5.0,
-                 path_max_poses: int = 600, gps_rate_hz: float = 5.0, scene_period_s: float = 1.0):
+                 path_max_poses: int = 600, gps_rate_hz: float = 5.0, scene_period_s: float = 1.0,
+                 rotate_mb: float | None = None, rotate_minutes: float | None = None, writer: str = "lean"):
+        if writer not in WRITERS:
+            raise ValueError(f"writer: must be one of {sorted(WRITERS)}, got {writer!r}")
         self._t0 = int(wall_start_ns)
         self._flush_period_s = float(flush_period_s)
         self._dialect = mavlink_dialect
@@ -467,32 +154,66 @@ class Recorder:
         self._flight = 0
         self._flight_open = False
         self._flight_t_us = 0
+        self._flight_start: dict | None = None    # the open flight's start event (repeated in the next file)
         self._t_us = 0                           # latest sim time seen [µs]
         self._target: tuple[float, float, float] | None = None
         self._distance = math.nan
         self._min_distance = math.inf
         self._arm_length_m = float(_section(config, "vehicle").get("arm_length_m", 0.25))
+        self._config = _flatten_config(config)
+        self._run_meta = self._run_metadata(instance, run_info)
+        self._chunk_size = chunk_size
+        self._writer = WRITERS[writer]
+        # rotation: a new file every rotate_mb MB or rotate_minutes of wall clock (None: never)
+        self._rotate_bytes = None if rotate_mb is None else int(rotate_mb * 1e6)
+        self._rotate_s = None if rotate_minutes is None else rotate_minutes * 60.0
+        for name, value in (("rotate_mb", rotate_mb), ("rotate_minutes", rotate_minutes)):
+            if value is not None and not value > 0:
+                raise ValueError(f"{name}: must be > 0 (or None: never rotate), got {value}")
 
         self.failed = False
         self.failure: str | None = None          # why recording stopped (None while fine)
         self._live = False                       # False once closed or failed: every method returns at once
         self._closed = False
 
+        self.run_name = run_name
         self.log_dir = Path(log_dir)
-        self.path = self.log_dir / f"{run_name}.mcap.part"    # where the file is: NAME.mcap after close()
-        self.final_path = self.log_dir / f"{run_name}.mcap"
+        self.part = 1
+        self.files: list[Path] = []              # finished files of this run, in order
         try:
             self.log_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise RecorderError(f"cannot record to {self.log_dir}: {e.strerror or e}") from None
+        self._open_file(previous=None)
+        self._live = True
+
+    @staticmethod
+    def part_name(run_name: str, part: int) -> str:
+        """File name (without ``.mcap``) of part ``part`` of a run: NAME, NAME.p0002, NAME.p0003, …
+
+        Sorts in order after NAME and before the next run's NAME_2 (``.`` < ``_``).
+        """
+        return run_name if part == 1 else f"{run_name}.p{part:04d}"
+
+    def _open_file(self, previous: str | None) -> None:
+        """Open part ``self.part`` as NAME.mcap.part: schemas, channels, config and run metadata, flushed."""
+        name = self.part_name(self.run_name, self.part)
+        self.path = self.log_dir / f"{name}.mcap.part"    # where the file is: NAME.mcap after close()
+        self.final_path = self.log_dir / f"{name}.mcap"
+        try:
             if self.final_path.exists():
                 raise FileExistsError(f"{self.final_path} already exists")
             self._file = open(self.path, "xb")
         except OSError as e:
             raise RecorderError(f"cannot record to {self.path}: {e.strerror or e}") from None
         try:
-            self._w = _McapWriter(self._file, chunk_size, LIBRARY)
+            self._w = self._writer(self._file, self._chunk_size, LIBRARY)
             self._register_channels()
-            self._w.add_metadata("config", _flatten_config(config))
-            self._w.add_metadata("run", self._run_metadata(instance, run_info))
+            self._w.add_metadata("config", self._config)
+            run = {**self._run_meta, "run_name": self.run_name, "part": str(self.part)}
+            if previous is not None:
+                run["previous_file"] = previous
+            self._w.add_metadata("run", run)
             self._w.flush()
         except OSError as e:
             try:
@@ -501,8 +222,52 @@ class Recorder:
                 pass
             self.path.unlink(missing_ok=True)             # nothing in it worth recovering
             raise RecorderError(f"cannot record to {self.path}: {e.strerror or e}") from None
-        self._last_flush = time.monotonic()
-        self._live = True
+        self._last_flush = self._opened = time.monotonic()
+
+    def _finish_file(self, next_file: str | None) -> None:
+        """Finish the open file (summary, footer), fsync it and rename NAME.mcap.part to NAME.mcap."""
+        if next_file is not None:
+            self._w.add_metadata("continuation", {"next_file": next_file})
+        self._w.finish()
+        os.fsync(self._file.fileno())
+        self._file.close()
+        os.replace(self.path, self.final_path)
+        self.path = self.final_path
+        self.files.append(self.final_path)
+
+    def rotate(self) -> None:
+        """Finish this file and go on in the next part (also called by :meth:`poll` when due).
+
+        An open flight is split: this file gets a /flight ``split`` event naming the next file, the
+        next one a ``start`` event of the same flight with ``continued`` true, naming this one.
+        """
+        if not self._live:
+            return
+        t = self._t0 + self._t_us * 1000
+        this_file = self.final_path.name
+        next_file = f"{self.part_name(self.run_name, self.part + 1)}.mcap"
+        try:
+            if self._flight_open:
+                self._w.add(self._ch_flight, t, _dumps({"event": "split", "flight": self._flight,
+                                                        "t_s": self._t_us / 1e6, "next_file": next_file}))
+            self._finish_file(next_file)
+        except OSError as e:
+            self._fail(e)
+            return
+        self.part += 1
+        try:
+            self._open_file(previous=this_file)
+        except RecorderError as e:
+            self._fail(e)
+            return
+        if self._flight_open:
+            try:
+                self._w.add(self._ch_flight, t, _dumps({**self._flight_start, "target_ned": self._target,
+                                                        "continued": True, "continued_at_s": self._t_us / 1e6,
+                                                        "previous_file": this_file}))
+                self._scene(self._t_us, t)
+            except OSError as e:
+                self._fail(e)
 
     # -- set-up ----------------------------------------------------------------------------
 
@@ -675,10 +440,11 @@ class Recorder:
         self._next_pose_us = self._next_path_us = self._next_sample_us = self._next_gps_us = t_us
         t = self._t0 + t_us * 1000
         try:
-            self._w.add(self._ch_flight, t, _dumps({
+            self._flight_start = {
                 "event": "start", "flight": self._flight, "t_s": t_us / 1e6, "start_ned": start_ned,
                 "yaw_rad": yaw, "target_ned": target_ned, "velocity_ned": _vec3(velocity_ned),
-                "roll_rad": float(phi), "pitch_rad": float(theta), "rates_frd": _vec3(rates_frd)}))
+                "roll_rad": float(phi), "pitch_rad": float(theta), "rates_frd": _vec3(rates_frd)}
+            self._w.add(self._ch_flight, t, _dumps(self._flight_start))
             self._viz(t_us, t, *start_ned, theta, phi, yaw)
             self._scene(t_us, t)
         except OSError as e:
@@ -770,6 +536,10 @@ class Recorder:
         if not self._live:
             return
         now = time.monotonic()
+        if ((self._rotate_bytes is not None and self._w.offset >= self._rotate_bytes)
+                or (self._rotate_s is not None and now - self._opened >= self._rotate_s)):
+            self.rotate()
+            return
         if now - self._last_flush >= self._flush_period_s:
             self._last_flush = now
             try:
@@ -794,14 +564,10 @@ class Recorder:
             return self.path
         self._live = False
         try:
-            self._w.finish()
-            os.fsync(self._file.fileno())
-            self._file.close()
-            os.replace(self.path, self.final_path)
+            self._finish_file(None)
         except OSError as e:
             self._fail(e)
             return self.path
-        self.path = self.final_path
         return self.path
 
     def __enter__(self) -> "Recorder":
