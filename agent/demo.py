@@ -18,12 +18,7 @@ import time
 from pathlib import Path
 
 from agent import fly
-from sitl.cli import free_udp_port
-
-
-def sitl_command() -> list[str]:
-    script = Path(sys.executable).with_name("sitl-run")
-    return [str(script)] if script.exists() else [sys.executable, "-m", "sitl.cli"]
+from sitl.launch import free_udp_port, sitl_command
 
 
 def main(argv: list[str] | None = None) -> int:

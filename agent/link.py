@@ -23,6 +23,7 @@ Robustness (why each rule is safe):
 """
 from __future__ import annotations
 
+import math
 import socket
 import sys
 import time
@@ -30,6 +31,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from sitl import wire
+from sitl.launch import parse_address
 
 GCS_SYSID = 255                 # our own MAVLink identity (the usual ground-station system id)
 GCS_COMPID = 191                # MAV_COMP_ID_ONBOARD_COMPUTER: a companion pilot, not a person
@@ -69,31 +71,57 @@ class CommandDenied(LinkError):
 
 @dataclass(frozen=True)
 class VehicleInfo:
-    """What the pilot knows of the vehicle, read over the link (SI units).
+    """What the pilot knows of the vehicle, read over the link as MAVLink parameters (SI units).
 
+    The one description of the vehicle on the pilot's side (the env, the PD pilot, T_min).
     ``k`` is the thrust-to-weight ratio T_max/(m g) the time-optimal bound uses (agent/tmin.py).
     """
-    sysid: int
-    compid: int
-    mass_kg: float
-    g_mps2: float
-    arm_length_m: float
-    Ixx_kgm2: float
-    Iyy_kgm2: float
-    Izz_kgm2: float
-    T_min_N: float
-    T_max_N: float
-    Mx_max_Nm: float
-    My_max_Nm: float
-    v_max_x_mps: float
-    v_max_y_mps: float
-    v_max_z_mps: float
-    control_period_s: float
-    lockstep: bool
+    mass_kg: float                 # VEH_MASS
+    g_mps2: float                  # VEH_G
+    T_min_N: float                 # VEH_T_MIN, thrust at c_T = −1 (eq 3.34)
+    T_max_N: float                 # VEH_T_MAX, thrust at c_T = +1
+    Mx_max_Nm: float               # VEH_MX_MAX, rolling moment at c_Mx = ±1 (eq 3.35)
+    My_max_Nm: float               # VEH_MY_MAX, pitching moment at c_My = ±1 (eq 3.36)
+    Ixx_kgm2: float                # VEH_IXX
+    Iyy_kgm2: float                # VEH_IYY
+    Izz_kgm2: float = math.nan     # VEH_IZZ
+    arm_length_m: float = math.nan  # VEH_ARM_L
+    v_max_x_mps: float = math.inf  # VEH_VX_MAX, speed limits (none if not read)
+    v_max_y_mps: float = math.inf  # VEH_VY_MAX
+    v_max_z_mps: float = math.inf  # VEH_VZ_MAX
+    control_period_s: float = math.nan   # SIM_CTRL_MS / 1000
+    lockstep: bool = False         # SIM_LOCKSTEP
+    sysid: int = 1                 # the vehicle's MAVLink identity
+    compid: int = wire.MAV_COMP_ID_AUTOPILOT1
+
+    REQUIRED = {"mass_kg": "VEH_MASS", "g_mps2": "VEH_G", "T_min_N": "VEH_T_MIN", "T_max_N": "VEH_T_MAX",
+                "Mx_max_Nm": "VEH_MX_MAX", "My_max_Nm": "VEH_MY_MAX", "Ixx_kgm2": "VEH_IXX", "Iyy_kgm2": "VEH_IYY"}
+    OPTIONAL = {"Izz_kgm2": "VEH_IZZ", "arm_length_m": "VEH_ARM_L", "v_max_x_mps": "VEH_VX_MAX",
+                "v_max_y_mps": "VEH_VY_MAX", "v_max_z_mps": "VEH_VZ_MAX"}
+
+    @classmethod
+    def from_params(cls, params: dict, sysid: int = 1, compid: int = wire.MAV_COMP_ID_AUTOPILOT1) -> "VehicleInfo":
+        """From MAVLink parameter values by name (``{"VEH_MASS": 1.5, ...}``); KeyError names a missing one."""
+        values = {}
+        for field_name, name in cls.REQUIRED.items():
+            if name not in params:
+                raise KeyError(f"vehicle parameter {name} not received")
+            values[field_name] = float(params[name])
+        values.update({f: float(params[n]) for f, n in cls.OPTIONAL.items() if n in params})
+        if "SIM_CTRL_MS" in params:
+            values["control_period_s"] = params["SIM_CTRL_MS"] / 1000.0
+        return cls(**values, lockstep=params.get("SIM_LOCKSTEP") == 1.0, sysid=sysid, compid=compid)
 
     @property
     def k(self) -> float:
         return self.T_max_N / (self.mass_kg * self.g_mps2)
+
+    thrust_to_weight = k
+
+    @property
+    def v_max_mps(self) -> tuple[float, float, float]:
+        """(VEH_VX_MAX, VEH_VY_MAX, VEH_VZ_MAX), m/s."""
+        return (self.v_max_x_mps, self.v_max_y_mps, self.v_max_z_mps)
 
 
 class State(NamedTuple):
@@ -125,20 +153,6 @@ class State(NamedTuple):
     @property
     def velocity(self) -> tuple[float, float, float]:
         return (self.x_dot, self.y_dot, self.z_dot)
-
-
-def parse_address(address: str | int) -> tuple[str, int]:
-    """``PORT`` or ``HOST:PORT`` (as given to --udp) -> (host, port); ValueError if malformed."""
-    text = str(address).strip()
-    host, _, port = text.rpartition(":")
-    host = host or "127.0.0.1"
-    try:
-        port_n = int(port)
-    except ValueError:
-        raise ValueError(f"--udp: expected PORT or HOST:PORT, got {text!r}") from None
-    if not 0 < port_n < 65536:
-        raise ValueError(f"--udp: port must be in 1..65535, got {port_n}")
-    return host, port_n
 
 
 class Link:
@@ -196,14 +210,7 @@ class Link:
         if values["SIM_COEF_MODE"] != 1.0:
             raise LinkError(f"vehicle at {self.address} does not interpret commands as coefficients "
                             f"(SIM_COEF_MODE = {values['SIM_COEF_MODE']:g}); set it to 1")
-        self.info = VehicleInfo(
-            sysid=self.target[0], compid=self.target[1],
-            mass_kg=values["VEH_MASS"], g_mps2=values["VEH_G"], arm_length_m=values["VEH_ARM_L"],
-            Ixx_kgm2=values["VEH_IXX"], Iyy_kgm2=values["VEH_IYY"], Izz_kgm2=values["VEH_IZZ"],
-            T_min_N=values["VEH_T_MIN"], T_max_N=values["VEH_T_MAX"],
-            Mx_max_Nm=values["VEH_MX_MAX"], My_max_Nm=values["VEH_MY_MAX"],
-            v_max_x_mps=values["VEH_VX_MAX"], v_max_y_mps=values["VEH_VY_MAX"], v_max_z_mps=values["VEH_VZ_MAX"],
-            control_period_s=values["SIM_CTRL_MS"] / 1000.0, lockstep=values["SIM_LOCKSTEP"] == 1.0)
+        self.info = VehicleInfo.from_params(values, sysid=self.target[0], compid=self.target[1])
         return self.info
 
     def reconnect(self, wait_s: float = 60.0) -> VehicleInfo:

@@ -31,37 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
-@dataclass(frozen=True)
-class VehicleInfo:
-    """Vehicle constants the pilot needs (the env reads them as ``VEH_*`` MAVLink parameters)."""
-    mass_kg: float                 # VEH_MASS
-    g_mps2: float                  # VEH_G
-    T_min_N: float                 # VEH_T_MIN, thrust at c_T = −1 (eq 3.34)
-    T_max_N: float                 # VEH_T_MAX, thrust at c_T = +1
-    Mx_max_Nm: float               # VEH_MX_MAX, rolling moment at c_Mx = ±1 (eq 3.35)
-    My_max_Nm: float               # VEH_MY_MAX, pitching moment at c_My = ±1 (eq 3.36)
-    Ixx_kgm2: float                # VEH_IXX
-    Iyy_kgm2: float                # VEH_IYY
-    v_max_mps: tuple[float, float, float] = (math.inf, math.inf, math.inf)   # VEH_VX_MAX, VEH_VY_MAX, VEH_VZ_MAX
-
-    PARAMS = {"mass_kg": "VEH_MASS", "g_mps2": "VEH_G", "T_min_N": "VEH_T_MIN", "T_max_N": "VEH_T_MAX",
-              "Mx_max_Nm": "VEH_MX_MAX", "My_max_Nm": "VEH_MY_MAX", "Ixx_kgm2": "VEH_IXX", "Iyy_kgm2": "VEH_IYY"}
-
-    @classmethod
-    def from_params(cls, params: dict) -> "VehicleInfo":
-        """From MAVLink parameter values by name (``{"VEH_MASS": 1.5, ...}``); KeyError names a missing one."""
-        values = {}
-        for field, name in cls.PARAMS.items():
-            if name not in params:
-                raise KeyError(f"vehicle parameter {name} not received")
-            values[field] = float(params[name])
-        v_max = tuple(float(params.get(n, math.inf)) for n in ("VEH_VX_MAX", "VEH_VY_MAX", "VEH_VZ_MAX"))
-        return cls(**values, v_max_mps=v_max)
-
-    @property
-    def thrust_to_weight(self) -> float:
-        return self.T_max_N / (self.mass_kg * self.g_mps2)
+from agent.link import VehicleInfo  # noqa: F401  (the vehicle's constants; agent.train imports it from here)
 
 
 @dataclass(frozen=True)

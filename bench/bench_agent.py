@@ -36,7 +36,7 @@ from agent.task import load_task_config
 from sitl.settings import load_sim_settings
 from sitl.vehicle import Vehicle, load_vehicle_params
 from sitl import wire
-from sitl.cli import free_udp_port
+from sitl.launch import free_udp_port
 from sitl.wire import FlightEvent
 
 

@@ -34,7 +34,7 @@ import time
 from pathlib import Path
 
 from sitl import wire
-from sitl.cli import free_udp_port
+from sitl.launch import free_udp_port
 from sitl.settings import load_sim_settings
 from sitl.vehicle import Vehicle, load_vehicle_params
 

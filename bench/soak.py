@@ -55,7 +55,7 @@ from pymavlink.dialects.v10 import common as mavlink1
 from pymavlink.dialects.v20 import common as mavlink2
 
 from agent.link import Link, VehicleDisarmed
-from sitl.cli import free_udp_port
+from sitl.launch import free_udp_port
 from sitl.logfile import LogSet, run_files, run_name_of
 
 REPO = Path(__file__).resolve().parents[1]

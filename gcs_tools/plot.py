@@ -29,7 +29,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from agent.curves import draw_learning_curves  # noqa: E402
+from gcs_tools.curves import draw_learning_curves  # noqa: E402
 from gcs_tools.recording import FlightWindow, Recording, file_stem  # noqa: E402
 from sitl.logfile import LogFileError  # noqa: E402
 

@@ -27,6 +27,7 @@ import sys
 import time
 
 from sitl import wire
+from sitl.launch import parse_address
 
 from gcs_tools.telemetry import Telemetry
 
@@ -39,18 +40,6 @@ REFRESH_S = 0.25
 _SEVERITY = ("EMERG", "ALERT", "CRIT", "ERROR", "WARN", "NOTICE", "INFO", "DEBUG")
 _STATE = {0: "UNINIT", 1: "BOOT", 2: "CALIBRATING", 3: "STANDBY", 4: "ACTIVE", 5: "CRITICAL",
           6: "EMERGENCY", 7: "POWEROFF", 8: "TERMINATION"}
-
-
-def parse_address(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
-    """'14550' or 'HOST:14550' -> (host, port); ValueError with a readable message otherwise."""
-    host, _, port = text.rpartition(":")
-    try:
-        p = int(port)
-    except ValueError:
-        raise ValueError(f"not a UDP port: {text!r} (expected PORT or HOST:PORT)") from None
-    if not 0 < p < 65536:
-        raise ValueError(f"UDP port out of range: {p}")
-    return host or default_host, p
 
 
 # ---------------------------------------------------------------------------------------------

@@ -22,27 +22,22 @@ from sitl.config import ConfigError
 from sitl.endpoint import Endpoint
 from sitl.recorder import Recorder, RecorderError, make_run_name
 from sitl.settings import load_sim_settings
+from sitl.launch import parse_address
 from sitl.vehicle import load_vehicle_params
 
 BASE_PORT = 14550
 SECTIONS = ("vehicle", "sim")
 
 
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that is free now (for starting a vehicle on a port nobody uses)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _host_port(text: str) -> tuple[str, int]:
-    host, sep, port = text.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    """--out HOST:PORT, resolved to an IPv4 address."""
     try:
-        info = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)
+        host, port = parse_address(text, default_host=None)
+        info = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
     except socket.gaierror as e:
-        raise argparse.ArgumentTypeError(f"cannot resolve {host!r}: {e.strerror}") from None
+        raise argparse.ArgumentTypeError(f"cannot resolve {text.rpartition(':')[0]!r}: {e.strerror}") from None
     return info[0][4]
 
 

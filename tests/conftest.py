@@ -11,11 +11,9 @@ Every wait is bounded; every process a test starts is stopped (SIGINT, then SIGK
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -23,7 +21,7 @@ import pytest
 
 from sitl import wire  # noqa: F401  (sets MAVLINK20 before pymavlink is imported anywhere)
 from pymavlink.dialects.v20 import common as mavlink2
-from sitl.cli import free_udp_port  # noqa: F401  (re-exported for the tests)
+from sitl.launch import free_udp_port, sitl_command  # noqa: F401  (free_udp_port re-exported for the tests)
 
 START_TIMEOUT_S = 20.0          # imports on a busy 2-core machine take a few seconds
 
@@ -147,15 +145,6 @@ class SitlProcess:
                 self.proc.kill()
                 self.proc.wait(5)
         return self.proc.returncode
-
-
-def sitl_command() -> list[str]:
-    """The ``sitl-run`` console script of this venv, else ``python -m sitl.cli``."""
-    script = Path(sys.executable).with_name("sitl-run")
-    if script.exists():
-        return [str(script)]
-    found = shutil.which("sitl-run")
-    return [found] if found else [sys.executable, "-m", "sitl.cli"]
 
 
 class SitlLauncher:

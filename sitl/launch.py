@@ -1,0 +1,46 @@
+"""How other processes reach a vehicle: its UDP address, a free port for a new one, the command
+that starts one. Shared by the vehicle's CLI, the pilot, the ground tools, the benches and the
+tests; it imports nothing of the vehicle itself (DESIGN §1)."""
+from __future__ import annotations
+
+import shutil
+import socket
+import sys
+from pathlib import Path
+
+
+def parse_address(address: str | int, default_host: str | None = "127.0.0.1") -> tuple[str, int]:
+    """``PORT`` or ``HOST:PORT`` (as given to --udp, --listen, --out) -> (host, port).
+
+    ``default_host`` None: the host is required. ValueError with a readable message otherwise.
+    """
+    text = str(address).strip()
+    host, _, port = text.rpartition(":")
+    expected = "PORT or HOST:PORT" if default_host is not None else "HOST:PORT"
+    try:
+        port_n = int(port)
+    except ValueError:
+        raise ValueError(f"expected {expected}, got {text!r}") from None
+    if not 0 < port_n < 65536:
+        raise ValueError(f"port must be in 1..65535, got {port_n}")
+    if not host:
+        if default_host is None:
+            raise ValueError(f"expected {expected}, got {text!r}")
+        host = default_host
+    return host, port_n
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that is free now (for starting a vehicle on a port nobody uses)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def sitl_command() -> list[str]:
+    """The command that starts a vehicle: this venv's ``sitl-run``, else one on PATH, else ``python -m sitl.cli``."""
+    script = Path(sys.executable).with_name("sitl-run")
+    if script.exists():
+        return [str(script)]
+    found = shutil.which("sitl-run")
+    return [found] if found else [sys.executable, "-m", "sitl.cli"]
