@@ -185,6 +185,26 @@ class Server:
         self.proc.wait(10)
 
 
+def reply_encoding_us(n: int = 20000) -> tuple[float, float]:
+    """µs to build one lockstep reply (3 frames): wire.Encoder (Framer) vs pymavlink's encode + pack."""
+    state = Vehicle(load_vehicle_params(), load_sim_settings().physics).snapshot()
+    enc, mav = wire.Encoder(1), wire.mavlink2.MAVLink(None, 1, 1)
+    from sitl.frames import quaternion_from_euler as quat
+    t0 = time.perf_counter()
+    for i in range(n):
+        t = i * 20_000
+        enc.local_position(t, state) + enc.attitude(t, state) + enc.attitude_quaternion(t, state)
+    ours = (time.perf_counter() - t0) / n * 1e6
+    s = state
+    t0 = time.perf_counter()
+    for i in range(n):
+        ms = i * 20
+        (mav.local_position_ned_encode(ms, s.x, s.y, s.z, s.x_dot, s.y_dot, s.z_dot).pack(mav)
+         + mav.attitude_encode(ms, s.phi, s.theta, s.psi, s.P, s.Q, s.R).pack(mav)
+         + mav.attitude_quaternion_encode(ms, *quat(s.theta, s.phi, s.psi), s.P, s.Q, s.R).pack(mav))
+    return ours, (time.perf_counter() - t0) / n * 1e6
+
+
 def accuracy() -> float:
     """Position error (m) at 2 s of the default physics against RK4 at 20x finer steps (bench_physics)."""
     from bench_physics import ACCURACY_S, fly
@@ -258,6 +278,9 @@ def main() -> None:
         print(f"| {name} | {rate:,.0f} | {ratio} |")
     print()
     print(f"accuracy: position error at 2 s vs RK4 at 20x finer steps: {accuracy():.1e} m (bound 1e-6 m)")
+    ours, theirs = reply_encoding_us()
+    print(f"reply encoding (3 frames): wire.Encoder {ours:.1f} µs, pymavlink encode + pack {theirs:.1f} µs "
+          f"({theirs / ours:.1f}x)")
 
 
 if __name__ == "__main__":

@@ -37,9 +37,6 @@ HEARTBEAT_PERIOD_S = 1.0
 LINK_TIMEOUT_S = 3.0               # no HEARTBEAT for this long: "NO LINK" (MAVSDK's timeout too)
 REFRESH_S = 0.25
 
-_SEVERITY = ("EMERG", "ALERT", "CRIT", "ERROR", "WARN", "NOTICE", "INFO", "DEBUG")
-_STATE = {0: "UNINIT", 1: "BOOT", 2: "CALIBRATING", 3: "STANDBY", 4: "ACTIVE", 5: "CRITICAL",
-          6: "EMERGENCY", 7: "POWEROFF", 8: "TERMINATION"}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -78,7 +75,7 @@ def render(t: Telemetry, now: float, source: str, width: int = 80) -> list[str]:
         f"{'-' if hb_age is None else f'{hb_age:.1f} s ago'}")
     st = t.status
     armed = "-" if st is None else ("ARMED" if st.armed else "disarmed")
-    state = "-" if st is None else _STATE.get(st.system_status, str(st.system_status))
+    state = "-" if st is None else wire.enum_name("MAV_STATE", st.system_status)
     speed = t.sim_speed()
     sim = "-" if t.sim_time_ms is None else f"{t.sim_time_ms / 1000:.2f} s"
     add(f"armed: {armed:<8}  state: {state:<9}  sim time: {sim:<11}  sim speed: "
@@ -135,7 +132,7 @@ def render(t: Telemetry, now: float, source: str, width: int = 80) -> list[str]:
     add("")
     add("messages:")
     for sev, text in t.status_lines:
-        add(f"  [{_SEVERITY[sev] if 0 <= sev < len(_SEVERITY) else sev}] {text}")
+        add(f"  [{wire.enum_name('MAV_SEVERITY', sev)}] {text}")
     return [ln[:width] for ln in lines]
 
 

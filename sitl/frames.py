@@ -134,3 +134,18 @@ _Q_FRD_FROM_FLU: Quaternion = (0.0, 1.0, 0.0, 0.0)  # 180° about x: flips y and
 def quaternion_ned_frd_to_enu_flu(q: Quaternion) -> Quaternion:
     """Attitude FRD → NED re-expressed as FLU → ENU (what Foxglove's 3D panel expects)."""
     return quaternion_multiply(quaternion_multiply(_Q_ENU_FROM_NED, q), _Q_FRD_FROM_FLU)
+
+
+# ---------------------------------------------------------------------------------------------
+# Geodesy: NED offsets from the home point -> WGS-84 coordinates (flat-earth, valid for the
+# few kilometres a flight covers; the error at 1 km is below 0.1 m).
+
+R_EARTH_M = 6378137.0
+
+
+def ned_to_geodetic(origin: tuple[float, float, float], x: float, y: float, z: float) -> tuple[float, float, float]:
+    """(lat deg, lon deg, alt m AMSL) of NED point (x, y, z) m relative to origin (lat, lon, alt)."""
+    lat0, lon0, alt0 = origin
+    lat = lat0 + math.degrees(x / R_EARTH_M)
+    lon = lon0 + math.degrees(y / (R_EARTH_M * math.cos(math.radians(lat0))))
+    return lat, lon, alt0 - z

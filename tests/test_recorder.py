@@ -240,7 +240,7 @@ def test_gps_from_the_geodetic_origin(rec):
     rec.state(10**6, state(10**6, x=0.0, y=1000.0, z=0.0))
     _, msgs, _ = read_all(rec.close())
     north, east = decoded(msgs, "/vehicle/gps")
-    deg_per_m = 360.0 / (2 * math.pi * 6378137.0)                 # the sphere of wire.ned_to_geodetic
+    deg_per_m = 360.0 / (2 * math.pi * 6378137.0)                 # the sphere of frames.ned_to_geodetic
     assert north["latitude"] - ORIGIN[0] == pytest.approx(1000 * deg_per_m, rel=1e-9)
     assert north["longitude"] == pytest.approx(ORIGIN[1], abs=1e-12)
     assert north["altitude"] == pytest.approx(ORIGIN[2] + 3.0)

@@ -9,7 +9,7 @@ import types
 
 import pytest
 
-from sitl import wire
+from sitl import frames, wire
 from pymavlink.dialects.v20 import common as mavlink2
 from pymavlink.dialects.v10 import common as mavlink1
 
@@ -59,7 +59,7 @@ def test_telemetry_fields_in_mavlink_units():
 
 def test_geodetic_offsets_match_the_spherical_earth():
     R = 6378137.0
-    lat, lon, alt = wire.ned_to_geodetic((60.0, 10.0, 100.0), R * math.radians(0.01),
+    lat, lon, alt = frames.ned_to_geodetic((60.0, 10.0, 100.0), R * math.radians(0.01),
                                          R * math.cos(math.radians(60.0)) * math.radians(0.02), -5.0)
     assert lat == pytest.approx(60.01, abs=1e-12) and lon == pytest.approx(10.02, abs=1e-12) and alt == 105.0
 

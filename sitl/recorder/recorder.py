@@ -375,7 +375,7 @@ class Recorder:
                   % (ts["sec"], ts["nsec"], b",".join(self._trail)))
         if self._ch_gps and t_us >= self._next_gps_us:
             self._next_gps_us = t_us + self._gps_period_us
-            lat, lon, alt = wire.ned_to_geodetic(self._origin, x, y, z)     # as GLOBAL_POSITION_INT
+            lat, lon, alt = frames.ned_to_geodetic(self._origin, x, y, z)   # as GLOBAL_POSITION_INT
             w.add(self._ch_gps, t, _dumps({
                 "timestamp": ts, "frame_id": BODY_FRAME, "latitude": lat, "longitude": lon, "altitude": alt,
                 "position_covariance": [0.0] * 9, "position_covariance_type": 0}))

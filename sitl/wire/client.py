@@ -1,0 +1,183 @@
+"""The client side of the link (the pilot, ground tools, tests): commands to the vehicle built with a
+pymavlink ``MAVLink`` object (:func:`encode_coefficients`, :func:`encode_reset`,
+:func:`encode_reset_motion`, ...), and received pymavlink messages turned into SI named tuples
+(:func:`decode_local_position`, :func:`decode_attitude`, ...). Frames: NED inertial, FRD body."""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from sitl.wire.protocol import (CMD_ARM_DISARM, CMD_SET_MESSAGE_INTERVAL, COEFFICIENT_TYPE_MASK,
+                                MAV_CMD_RESET, MAV_CMD_RESET_MOTION, MAV_COMP_ID_AUTOPILOT1, Result, mavlink2,
+                                message_id, text_field)
+
+_M = mavlink2
+
+def _pack(mav, msg) -> bytes:
+    buf = msg.pack(mav)
+    mav.seq = (mav.seq + 1) % 256
+    return buf
+
+
+def encode_coefficients(mav, stamp_ms: int, c_T: float, c_My: float, c_Mx: float,
+                        target: tuple[int, int] = (1, MAV_COMP_ID_AUTOPILOT1)) -> bytes:
+    """SET_ATTITUDE_TARGET (type_mask 132) carrying the coefficients, each in [-1, 1].
+
+    ``stamp_ms`` is the time_boot_ms of the state this command answers (lockstep: equal to the
+    last reply's stamp advances one control period).
+    """
+    return _pack(mav, mav.set_attitude_target_encode(
+        stamp_ms & 0xFFFFFFFF, target[0], target[1], COEFFICIENT_TYPE_MASK, [1.0, 0.0, 0.0, 0.0],
+        c_Mx, c_My, 0.0, (c_T + 1.0) / 2.0))
+
+
+def encode_actuator_coefficients(mav, stamp_ms: int, c_T: float, c_My: float, c_Mx: float,
+                                 target: tuple[int, int] = (1, MAV_COMP_ID_AUTOPILOT1)) -> bytes:
+    """SET_ACTUATOR_CONTROL_TARGET group 0 carrying the coefficients (the equivalent carrier)."""
+    return _pack(mav, mav.set_actuator_control_target_encode(
+        stamp_ms * 1000, 0, target[0], target[1],
+        [c_Mx, c_My, 0.0, (c_T + 1.0) / 2.0, 0.0, 0.0, 0.0, 0.0]))
+
+
+def encode_reset(mav, start_ned: tuple[float, float, float], yaw: float,
+                 target_ned: tuple[float, float, float] | None = None,
+                 target: tuple[int, int] = (1, MAV_COMP_ID_AUTOPILOT1)) -> bytes:
+    """COMMAND_LONG MAV_CMD_USER_1 (31010): teleport to start_ned (m) with yaw (rad), armed.
+
+    ``target_ned`` None keeps the vehicle's current target.
+    """
+    t = target_ned if target_ned is not None else (math.nan, math.nan, math.nan)
+    return _pack(mav, mav.command_long_encode(target[0], target[1], MAV_CMD_RESET, 0,
+                                              start_ned[0], start_ned[1], start_ned[2], yaw, t[0], t[1], t[2]))
+
+
+def encode_reset_motion(mav, vel_ned: tuple[float, float, float], phi: float, theta: float, P: float, Q: float,
+                        target: tuple[int, int] = (1, MAV_COMP_ID_AUTOPILOT1)) -> bytes:
+    """COMMAND_LONG MAV_CMD_USER_2 (31011): the motion of the flight just reset, before its first step.
+
+    ``vel_ned`` (N, E, D) m/s NED; roll ``phi``, pitch ``theta`` rad; body FRD roll and pitch rates
+    ``P``, ``Q`` rad/s. Yaw and yaw rate R stay as the reset set them.
+    """
+    return _pack(mav, mav.command_long_encode(target[0], target[1], MAV_CMD_RESET_MOTION, 0,
+                                              vel_ned[0], vel_ned[1], vel_ned[2], phi, theta, P, Q))
+
+
+def encode_heartbeat(mav, kind: str = "gcs") -> bytes:
+    """A client's own HEARTBEAT (``kind`` "gcs" or "companion"): MAV_AUTOPILOT_INVALID, as ground
+    stations and companion computers send; any datagram makes the sender a peer of the vehicle."""
+    mav_type = mavlink2.MAV_TYPE_GCS if kind == "gcs" else mavlink2.MAV_TYPE_ONBOARD_CONTROLLER
+    return _pack(mav, mav.heartbeat_encode(mav_type, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE))
+
+
+def encode_arm(mav, arm: bool, target: tuple[int, int] = (1, MAV_COMP_ID_AUTOPILOT1)) -> bytes:
+    """COMMAND_LONG COMPONENT_ARM_DISARM."""
+    return _pack(mav, mav.command_long_encode(target[0], target[1], CMD_ARM_DISARM, 0,
+                                              1.0 if arm else 0.0, 0, 0, 0, 0, 0, 0))
+
+
+def encode_param_read(mav, name: str, target: tuple[int, int] = (1, MAV_COMP_ID_AUTOPILOT1)) -> bytes:
+    """PARAM_REQUEST_READ by name (e.g. 'VEH_T_MAX'); the answer is a PARAM_VALUE."""
+    return _pack(mav, mav.param_request_read_encode(target[0], target[1], name.encode(), -1))
+
+
+def encode_message_interval(mav, name: str, rate_hz: float,
+                            target: tuple[int, int] = (1, MAV_COMP_ID_AUTOPILOT1)) -> bytes:
+    """SET_MESSAGE_INTERVAL for message ``name``: rate_hz > 0, 0 = default rate, < 0 = off."""
+    interval = -1 if rate_hz < 0 else (0 if rate_hz == 0 else int(round(1e6 / rate_hz)))
+    return _pack(mav, mav.command_long_encode(target[0], target[1], CMD_SET_MESSAGE_INTERVAL, 0,
+                                              message_id(name), interval, 0, 0, 0, 0, 0))
+
+
+class LocalPosition(NamedTuple):
+    """LOCAL_POSITION_NED: position (m) and velocity (m/s), NED; t_ms = sim time (lockstep stamp)."""
+    t_ms: int
+    x: float
+    y: float
+    z: float
+    x_dot: float
+    y_dot: float
+    z_dot: float
+
+
+class Attitude(NamedTuple):
+    """ATTITUDE: Euler angles θ pitch, φ roll, ψ yaw (rad) and body rates P, Q, R (rad/s)."""
+    t_ms: int
+    theta: float
+    phi: float
+    psi: float
+    P: float
+    Q: float
+    R: float
+
+
+class AttitudeQuaternion(NamedTuple):
+    """ATTITUDE_QUATERNION: attitude (w, x, y, z) of body FRD relative to NED, body rates (rad/s)."""
+    t_ms: int
+    q_w: float
+    q_x: float
+    q_y: float
+    q_z: float
+    P: float
+    Q: float
+    R: float
+
+
+class VehicleStatus(NamedTuple):
+    """HEARTBEAT: armed flag and MAV_STATE (CRITICAL/EMERGENCY after a crash, until reset)."""
+    armed: bool
+    system_status: int
+    custom_mode: int
+
+
+class ParamValue(NamedTuple):
+    name: str
+    value: float
+    index: int
+    count: int
+
+
+class CommandAck(NamedTuple):
+    command: int
+    result: Result
+
+
+def decode_local_position(m) -> LocalPosition:
+    return LocalPosition(m.time_boot_ms, m.x, m.y, m.z, m.vx, m.vy, m.vz)
+
+
+def decode_attitude(m) -> Attitude:
+    return Attitude(m.time_boot_ms, m.pitch, m.roll, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed)
+
+
+def decode_attitude_quaternion(m) -> AttitudeQuaternion:
+    return AttitudeQuaternion(m.time_boot_ms, m.q1, m.q2, m.q3, m.q4, m.rollspeed, m.pitchspeed, m.yawspeed)
+
+
+def decode_position_target(m) -> tuple[float, float, float]:
+    """POSITION_TARGET_LOCAL_NED: the vehicle's current target (m, NED)."""
+    return (m.x, m.y, m.z)
+
+
+def decode_applied_coefficients(m) -> tuple[float, float, float]:
+    """ACTUATOR_CONTROL_TARGET group 0: the applied (c_T, c_My, c_Mx)."""
+    return (2.0 * m.controls[3] - 1.0, m.controls[1], m.controls[0])
+
+
+def decode_heartbeat(m) -> VehicleStatus:
+    return VehicleStatus(bool(m.base_mode & _M.MAV_MODE_FLAG_SAFETY_ARMED), m.system_status, m.custom_mode)
+
+
+def decode_param_value(m) -> ParamValue:
+    return ParamValue(text_field(m.param_id), m.param_value, m.param_index, m.param_count)
+
+
+def decode_command_ack(m) -> CommandAck:
+    try:
+        result = Result(m.result)
+    except ValueError:
+        result = m.result
+    return CommandAck(m.command, result)
+
+
+def decode_statustext(m) -> str:
+    return text_field(m.text)

@@ -1,0 +1,225 @@
+"""The vehicle's outbound messages: frames built from SI values (:class:`Encoder`), and recorded
+datagrams made safe to keep (:func:`strip_signatures`).
+
+``state`` arguments are `sitl.vehicle.VehicleState` snapshots (SI: x, y, z m NED; x_dot, y_dot,
+z_dot m/s NED; theta, phi, psi rad; P, Q, R rad/s body FRD; c_T, c_My, c_Mx). MAVLink units
+(ms, cm, mm, 1e-7 deg, cdeg) appear only here and in the client codec.
+"""
+from __future__ import annotations
+
+import math
+import struct
+from typing import TYPE_CHECKING
+
+from sitl.frames import ned_to_geodetic, quaternion_from_euler
+from sitl.wire.protocol import (CAPABILITIES, CRC, MAV_COMP_ID_AUTOPILOT1, SIGNATURE_LEN, STATUSTEXT_LEN,
+                                V2_HEADER, Result, Severity, SystemStatus, crc16, mavlink2, time_boot_ms)
+from sitl.wire.signing import Signing
+
+if TYPE_CHECKING:
+    from sitl.wire.receiver import FtpRequest
+
+class Framer:
+    """Builds MAVLink 2 frames from a pymavlink message class and its fields in wire order.
+
+    Faster than pymavlink's ``msg.pack`` (no message object, one struct call) and owns the
+    sequence number and the optional signature.
+    """
+
+    def __init__(self, sysid: int, compid: int, signing: Signing | None = None):
+        self.sysid = sysid
+        self.compid = compid
+        self.signing = signing
+        self.seq = 0
+
+    def frame(self, cls, *fields) -> bytes:
+        """One frame of message class ``cls`` (e.g. MAVLink_attitude_message) from wire-order fields."""
+        payload = cls.unpacker.pack(*fields).rstrip(b"\0") or b"\0"   # MAVLink 2 trims trailing zeros
+        msgid = cls.id
+        flags = 1 if self.signing is not None else 0
+        buf = bytearray(V2_HEADER.pack(0xFD, len(payload), flags, 0, self.seq, self.sysid, self.compid,
+                                        msgid & 0xFFFF, msgid >> 16))
+        self.seq = (self.seq + 1) & 0xFF
+        buf += payload
+        buf += CRC.pack(crc16(bytes((cls.crc_extra,)), crc16(bytes(buf[1:]))))
+        if flags:
+            self.signing.sign(buf)
+        return bytes(buf)
+
+
+def _clamp_i16(v: float) -> int:
+    return max(-32768, min(32767, int(round(v))))
+
+
+_M = mavlink2
+
+
+class Encoder:
+    """The vehicle's outbound messages, from SI values, as MAVLink 2 frames (bytes).
+
+    ``state`` arguments are `sitl.vehicle.VehicleState` snapshots (SI: x, y, z m NED; x_dot,
+    y_dot, z_dot m/s NED; theta, phi, psi rad; P, Q, R rad/s body FRD; c_T, c_My, c_Mx).
+    """
+
+    def __init__(self, sysid: int, compid: int = MAV_COMP_ID_AUTOPILOT1, signing: Signing | None = None):
+        self.framer = Framer(sysid, compid, signing)
+        self._frame = self.framer.frame
+        self._statustext_id = 0
+
+    # -- streamed state ------------------------------------------------------------------------
+    def heartbeat(self, armed: bool, custom_mode: int, status: SystemStatus) -> bytes:
+        base_mode = _M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (_M.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+        return self._frame(_M.MAVLink_heartbeat_message, custom_mode, _M.MAV_TYPE_QUADROTOR,
+                           _M.MAV_AUTOPILOT_GENERIC, base_mode, int(status), 3)
+
+    def local_position(self, t_us: int, s) -> bytes:
+        return self._frame(_M.MAVLink_local_position_ned_message, time_boot_ms(t_us),
+                           s.x, s.y, s.z, s.x_dot, s.y_dot, s.z_dot)
+
+    def attitude(self, t_us: int, s) -> bytes:
+        # ATTITUDE.rollspeed/pitchspeed/yawspeed carry the body rates P, Q, R (as PX4 does).
+        return self._frame(_M.MAVLink_attitude_message, time_boot_ms(t_us),
+                           s.phi, s.theta, s.psi, s.P, s.Q, s.R)
+
+    def attitude_quaternion(self, t_us: int, s) -> bytes:
+        w, x, y, z = quaternion_from_euler(s.theta, s.phi, s.psi)   # FRD -> NED attitude
+        return self._frame(_M.MAVLink_attitude_quaternion_message, time_boot_ms(t_us),
+                           w, x, y, z, s.P, s.Q, s.R, 0.0, 0.0, 0.0, 0.0)
+
+    def global_position(self, t_us: int, s, origin: tuple[float, float, float]) -> bytes:
+        lat, lon, alt = ned_to_geodetic(origin, s.x, s.y, s.z)
+        hdg = int(round(math.degrees(s.psi) * 100)) % 36000            # cdeg, 0..35999
+        return self._frame(_M.MAVLink_global_position_int_message, time_boot_ms(t_us),
+                           int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+                           int(round(-s.z * 1000)),
+                           _clamp_i16(s.x_dot * 100), _clamp_i16(s.y_dot * 100), _clamp_i16(s.z_dot * 100), hdg)
+
+    def position_target(self, t_us: int, target_ned: tuple[float, float, float]) -> bytes:
+        mask = 0b110111111000           # use position only: ignore velocity, acceleration, yaw, yaw rate
+        return self._frame(_M.MAVLink_position_target_local_ned_message, time_boot_ms(t_us),
+                           target_ned[0], target_ned[1], target_ned[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                           0.0, 0.0, mask, _M.MAV_FRAME_LOCAL_NED)
+
+    def actuator_target(self, t_us: int, c_T: float, c_My: float, c_Mx: float) -> bytes:
+        """ACTUATOR_CONTROL_TARGET group 0: the applied coefficients (controls[3] = (c_T+1)/2)."""
+        return self._frame(_M.MAVLink_actuator_control_target_message, t_us,
+                           c_Mx, c_My, 0.0, (c_T + 1.0) / 2.0, 0.0, 0.0, 0.0, 0.0, 0)
+
+    def sys_status(self, armed: bool, crashed: bool, stabilizing: bool, load_permille: int,
+                   drop_rate_cpercent: int, errors_comm: int, errors: tuple[int, int, int, int]) -> bytes:
+        """SYS_STATUS with truthful sensor bits and the receiver's drop/error counters.
+
+        Present, enabled and healthy: gyro, accel, mag and GPS (ideal sensors: the sim's ground
+        truth, also flagged EXTERNAL_GROUND_TRUTH) and the pre-arm check (unhealthy after a
+        crash: reset first). Motor outputs: enabled while armed, unhealthy after a crash.
+        Attitude stabilization and altitude control: enabled only while the failsafe hover
+        flies. No battery, barometer, RC or geofence is simulated, so none is present; the
+        geofence health bit is set all the same (no fence, so no breach: MAVProxy reads a clear
+        GEOFENCE health bit as "fence breach" even when no fence is present).
+        """
+        sensors = (_M.MAV_SYS_STATUS_SENSOR_3D_GYRO | _M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                   | _M.MAV_SYS_STATUS_SENSOR_3D_MAG | _M.MAV_SYS_STATUS_SENSOR_GPS
+                   | _M.MAV_SYS_STATUS_SENSOR_EXTERNAL_GROUND_TRUTH)
+        prearm, motors = _M.MAV_SYS_STATUS_PREARM_CHECK, _M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        control = _M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | _M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+        present = sensors | prearm | motors | control
+        enabled = sensors | prearm | (motors if armed else 0) | (control if stabilizing else 0)
+        health = sensors | control | _M.MAV_SYS_STATUS_GEOFENCE | (0 if crashed else prearm | motors)
+        sat = [min(int(e), 0xFFFF) for e in errors]
+        # voltage UINT16_MAX, current -1, remaining -1: there is no battery model.
+        return self._frame(_M.MAVLink_sys_status_message, present, enabled, health, min(load_permille, 1000),
+                           0xFFFF, -1, min(drop_rate_cpercent, 10000), min(errors_comm, 0xFFFF),
+                           sat[0], sat[1], sat[2], sat[3], -1, 0, 0, 0)
+
+    def home_position(self, t_us: int, origin: tuple[float, float, float]) -> bytes:
+        lat, lon, alt = origin
+        return self._frame(_M.MAVLink_home_position_message, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                           int(round(alt * 1000)), 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, t_us)
+
+    def extended_sys_state(self, on_ground: bool) -> bytes:
+        landed = _M.MAV_LANDED_STATE_ON_GROUND if on_ground else _M.MAV_LANDED_STATE_IN_AIR
+        return self._frame(_M.MAVLink_extended_sys_state_message, _M.MAV_VTOL_STATE_UNDEFINED, landed)
+
+    def system_time(self, unix_us: int, t_us: int) -> bytes:
+        return self._frame(_M.MAVLink_system_time_message, unix_us, time_boot_ms(t_us))
+
+    # -- answers -------------------------------------------------------------------------------
+    def command_ack(self, command: int, result: Result, target: tuple[int, int]) -> bytes:
+        return self._frame(_M.MAVLink_command_ack_message, command, int(result), 0, 0, target[0], target[1])
+
+    def autopilot_version(self, sw_version: int, uid: int) -> bytes:
+        zeros8 = (0,) * 8
+        return self._frame(_M.MAVLink_autopilot_version_message, CAPABILITIES, uid, sw_version, 0, 0, 0, 0, 0,
+                           *zeros8, *zeros8, *zeros8, *((0,) * 18))
+
+    def param_value(self, name: str, value: float, index: int, count: int) -> bytes:
+        return self._frame(_M.MAVLink_param_value_message, value, count, index, name.encode(),
+                           _M.MAV_PARAM_TYPE_REAL32)
+
+    def timesync(self, tc1_ns: int, ts1_ns: int) -> bytes:
+        """TIMESYNC v2 answer: tc1 = our clock (ns), ts1 echoed from the request."""
+        return self._frame(_M.MAVLink_timesync_message, tc1_ns, ts1_ns)
+
+    def ftp_nak(self, request: "FtpRequest", target: tuple[int, int]) -> bytes:
+        """MAVFTP NAK: FileNotFound (10) for OpenFileRO, UnknownCommand (7) for anything else.
+
+        MAVProxy then falls back to PARAM_REQUEST_LIST at once instead of after an ~11 s timeout.
+        """
+        error = 10 if request.opcode == 4 else 7          # 4 = OpenFileRO
+        payload = bytearray(251)
+        struct.pack_into("<HBBBBBBIB", payload, 0, (request.seq + 1) & 0xFFFF, request.session, 129, 1,
+                         request.opcode, 0, 0, 0, error)    # opcode 129 = NAK, size 1, data[0] = error
+        return self._frame(_M.MAVLink_file_transfer_protocol_message, 0, target[0], target[1], *payload)
+
+    def mission_count(self, mission_type: int, target: tuple[int, int]) -> bytes:
+        return self._frame(_M.MAVLink_mission_count_message, 0, target[0], target[1], mission_type)
+
+    def message_interval(self, msgid: int, interval_us: int) -> bytes:
+        return self._frame(_M.MAVLink_message_interval_message, interval_us, msgid)
+
+    def statustext(self, severity: Severity, text: str) -> list[bytes]:
+        """STATUSTEXT frames for ``text``: one frame, or MAVLink 2 chunks (id, chunk_seq) if longer than 50."""
+        raw = text.encode("ascii", "replace")
+        if len(raw) <= STATUSTEXT_LEN:
+            return [self._frame(_M.MAVLink_statustext_message, int(severity), raw, 0, 0)]
+        self._statustext_id = self._statustext_id % 0xFFFF + 1
+        chunks = [raw[i:i + STATUSTEXT_LEN] for i in range(0, len(raw), STATUSTEXT_LEN)]
+        if len(chunks[-1]) == STATUSTEXT_LEN:
+            chunks.append(b"")          # a NUL in the text marks the last chunk
+        return [self._frame(_M.MAVLink_statustext_message, int(severity), c, self._statustext_id, i)
+                for i, c in enumerate(chunks)]
+
+
+def strip_signatures(datagram: bytes) -> bytes:
+    """A copy of ``datagram`` safe to record: signatures removed, SETUP_SIGNING keys blanked.
+
+    Each well-formed MAVLink 2 frame loses its 13-byte signature block and its signed flag
+    (its CRC recomputed); SETUP_SIGNING's secret_key is replaced by 0xFF bytes (mavlink devguide:
+    never log keys). Bytes that are not a recognisable frame are kept as they are.
+    """
+    out = bytearray()
+    i, n = 0, len(datagram)
+    while i < n:
+        if datagram[i] != 0xFD or i + 12 > n:
+            out.append(datagram[i])
+            i += 1
+            continue
+        plen, flags = datagram[i + 1], datagram[i + 2]
+        end = i + 12 + plen + (SIGNATURE_LEN if flags & 1 else 0)
+        msgid = datagram[i + 7] | datagram[i + 8] << 8 | datagram[i + 9] << 16
+        cls = mavlink2.mavlink_map.get(msgid)
+        if end > n or cls is None:
+            out += datagram[i:min(end, n)]
+            i = end
+            continue
+        header = bytearray(datagram[i:i + 10])
+        header[2] = flags & ~1
+        payload = bytearray(datagram[i + 10:i + 10 + plen])
+        if msgid == _M.MAVLINK_MSG_ID_SETUP_SIGNING:
+            payload = bytearray(payload.ljust(cls.unpacker.size, b"\0"))
+            payload[10:42] = b"\xff" * 32                # secret_key[32] after timestamp(8), target(2)
+            header[1] = len(payload)
+        body = bytes(header + payload)
+        out += body + CRC.pack(crc16(bytes((cls.crc_extra,)), crc16(body[1:])))
+        i = end
+    return bytes(out)

@@ -1,0 +1,119 @@
+"""MAVLink 2 protocol facts shared by every part of the wire format: identity and command ids,
+pymavlink's enums, message ids and names, the lockstep stamp, framing (CRC, header, batching).
+
+``MAVLINK20=1`` is set before pymavlink is imported so that ``mavutil`` connections opened by a
+client that imports the wire format speak MAVLink 2 as well.
+"""
+from __future__ import annotations
+
+import enum
+import os
+import struct
+from typing import Sequence
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+try:  # pymavlink's own choice: the C CRC when fastcrc is installed
+    from fastcrc.crc16 import mcrf4xx as crc16
+except ImportError:  # pragma: no cover - fastcrc ships with this project's venv
+    def crc16(data: bytes, crc: int = 0xFFFF) -> int:
+        for b in data:
+            tmp = b ^ (crc & 0xFF)
+            tmp = (tmp ^ (tmp << 4)) & 0xFF
+            crc = (crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)
+        return crc
+
+MAV_COMP_ID_AUTOPILOT1 = mavlink2.MAV_COMP_ID_AUTOPILOT1   # 1
+MAV_CMD_RESET = mavlink2.MAV_CMD_USER_1          # 31010: reset / teleport (DESIGN "Reset / teleport")
+MAV_CMD_RESET_MOTION = mavlink2.MAV_CMD_USER_2   # 31011: reset in motion (DESIGN "Reset in motion")
+COEFFICIENT_TYPE_MASK = 132        # ATTITUDE_IGNORE 128 + BODY_YAW_RATE_IGNORE 4
+STATUSTEXT_LEN = 50                # characters per STATUSTEXT chunk
+MAX_DATAGRAM = 1400                # batch frames into datagrams no larger than this (MTU-safe)
+
+CMD_ARM_DISARM = mavlink2.MAV_CMD_COMPONENT_ARM_DISARM           # 400
+CMD_DO_SET_MODE = mavlink2.MAV_CMD_DO_SET_MODE                   # 176
+CMD_SET_MESSAGE_INTERVAL = mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL  # 511
+CMD_GET_MESSAGE_INTERVAL = mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL  # 510
+CMD_REQUEST_MESSAGE = mavlink2.MAV_CMD_REQUEST_MESSAGE           # 512
+CMD_REQUEST_AUTOPILOT_CAPABILITIES = mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES  # 520
+CMD_GET_HOME_POSITION = mavlink2.MAV_CMD_GET_HOME_POSITION       # 410
+FORCE_ARM_MAGIC = 21196            # COMPONENT_ARM_DISARM param2: force (MAVSDK kill())
+
+# Capabilities announced in AUTOPILOT_VERSION: only what is true of this vehicle.
+CAPABILITIES = (mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)
+
+SIGNING_EPOCH_S = 1420070400      # 2015-01-01T00:00:00Z; signing timestamps count 10 µs from it
+SIGNATURE_LEN = 13                # link_id(1) + timestamp(6) + signature(6)
+V2_HEADER = struct.Struct("<BBBBBBBHB")
+CRC = struct.Struct("<H")
+
+
+def _enum(name: str, prefix: str, members: tuple[str, ...]) -> type[enum.IntEnum]:
+    """An IntEnum of the pymavlink constants ``prefix + member`` (values taken from pymavlink, not re-typed)."""
+    return enum.IntEnum(name, {m: getattr(mavlink2, prefix + m) for m in members})
+
+
+# MAV_RESULT values used in COMMAND_ACK
+Result = _enum("Result", "MAV_RESULT_", ("ACCEPTED", "TEMPORARILY_REJECTED", "DENIED", "UNSUPPORTED", "FAILED"))
+# MAV_SEVERITY values used in STATUSTEXT
+Severity = _enum("Severity", "MAV_SEVERITY_", ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE",
+                                               "INFO", "DEBUG"))
+# MAV_STATE values used in HEARTBEAT.system_status
+SystemStatus = _enum("SystemStatus", "MAV_STATE_", ("STANDBY", "ACTIVE", "CRITICAL", "EMERGENCY"))
+
+
+def enum_name(enum_type: str, value: int) -> str:
+    """pymavlink's name of ``value`` in MAVLink enum ``enum_type`` without its prefix
+    (``enum_name("MAV_STATE", 4)`` -> "ACTIVE"), or the number as text if unknown."""
+    entry = mavlink2.enums.get(enum_type, {}).get(value)
+    if entry is None:
+        return str(value)
+    return entry.name[len(enum_type) + 1:] if entry.name.startswith(enum_type + "_") else entry.name
+
+
+def message_id(name: str) -> int:
+    """MAVLink message id of ``name`` (e.g. 'ATTITUDE' -> 30); KeyError if unknown."""
+    return getattr(mavlink2, f"MAVLINK_MSG_ID_{name}")
+
+
+def message_name(msgid: int) -> str | None:
+    """MAVLink message name of ``msgid`` in the common dialect, or None."""
+    cls = mavlink2.mavlink_map.get(msgid)
+    return cls.msgname if cls is not None else None
+
+
+def batch(frames: Sequence[bytes], limit: int = MAX_DATAGRAM) -> list[bytes]:
+    """Concatenate frames into as few datagrams of at most ``limit`` bytes as possible.
+
+    Several MAVLink frames in one UDP datagram are legal; pymavlink, MAVProxy and MAVSDK parse
+    every frame of a datagram.
+    """
+    out: list[bytes] = []
+    cur = b""
+    for f in frames:
+        if cur and len(cur) + len(f) > limit:
+            out.append(cur)
+            cur = b""
+        cur += f
+    if cur:
+        out.append(cur)
+    return out
+
+
+def time_boot_ms(t_us: int) -> int:
+    """time_boot_ms (uint32: wraps after 49.7 days of sim time) of sim time ``t_us`` (µs).
+
+    The lockstep stamp: a command answers the state whose time_boot_ms it carries.
+    """
+    return (t_us // 1000) & 0xFFFFFFFF
+
+
+def text_field(raw) -> str:
+    """A MAVLink char[] field (param_id, STATUSTEXT text) as text, without its NUL padding."""
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.rstrip("\0")
