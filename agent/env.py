@@ -150,7 +150,7 @@ class SitlEnv(gym.Env):
 
     def _observe(self) -> np.ndarray:
         s = self.state
-        return self.obs_builder.build(s.position, s.velocity, (s.phi, s.theta, s.psi), (s.P, s.Q, s.R),
+        return self.obs_builder.build(s.position, s.velocity, s.euler, (s.P, s.Q, s.R),
                                       self.target, self._prev_action)
 
     def _info(self, reason: str | None) -> dict:

@@ -109,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def policy(obs, e):
             s = e.state
-            return pd.act(s.position, s.velocity, (s.phi, s.theta, s.psi), (s.P, s.Q, s.R), e.target)
+            return pd.act(s.position, s.velocity, s.euler, (s.P, s.Q, s.R), e.target)
     else:
         if extra.get("observation") is not None:
             env.obs_builder.load_state_dict(extra["observation"])

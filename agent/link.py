@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from sitl import wire
+from sitl.frames import Euler
 from sitl.launch import parse_address
 
 GCS_SYSID = 255                 # our own MAVLink identity (the usual ground-station system id)
@@ -153,6 +154,11 @@ class State(NamedTuple):
     @property
     def velocity(self) -> tuple[float, float, float]:
         return (self.x_dot, self.y_dot, self.z_dot)
+
+    @property
+    def euler(self) -> Euler:
+        """The attitude as the one Euler named tuple of every package (roll φ, pitch θ, yaw ψ)."""
+        return Euler(phi=self.phi, theta=self.theta, psi=self.psi)
 
 
 class Link:

@@ -86,9 +86,11 @@ class ObservationBuilder:
         self.running = RunningNorm(self.obs_dim, cfg.obs_running_clip) if cfg.obs_normalization == "running" else None
         self.update_stats = True    # running mode only: False freezes the statistics (evaluation)
 
-    def raw(self, pos_ned, vel_ned, euler_phi_theta_psi, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
-        """The unscaled features in SI units (float64), in the layout of the module docstring."""
-        phi, theta, psi = (float(a) for a in euler_phi_theta_psi)
+    def raw(self, pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
+        """The unscaled features in SI units (float64), in the layout of the module docstring.
+
+        ``euler``: attitude as a sitl.frames.Euler (roll φ, pitch θ, yaw ψ), e.g. ``State.euler``."""
+        phi, theta, psi = (float(a) for a in euler)              # Euler's field order
         if self.cfg.obs_attitude == "sincos":
             att = [math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), math.sin(psi), math.cos(psi)]
         else:
@@ -99,9 +101,9 @@ class ObservationBuilder:
             parts.append(np.zeros(3) if prev_action is None else np.asarray(prev_action, dtype=np.float64))
         return np.concatenate(parts)
 
-    def build(self, pos_ned, vel_ned, euler_phi_theta_psi, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
+    def build(self, pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
         """Observation for the networks: ``raw(...)`` scaled per ``obs_normalization``, float32."""
-        x = self.raw(pos_ned, vel_ned, euler_phi_theta_psi, rates_PQR, target_ned, prev_action)
+        x = self.raw(pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action)
         mode = self.cfg.obs_normalization
         if mode == "scale01":
             y = (x - self.lo) / (self.hi - self.lo)

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sitl.frames import Euler
 from agent.link import VehicleInfo  # noqa: F401  (the vehicle's constants; agent.train imports it from here)
 
 
@@ -52,11 +53,12 @@ class PDPilot:
     def __init__(self, info: VehicleInfo, gains: PDGains | None = None):
         self.info, self.gains = info, gains or PDGains()
 
-    def act(self, pos_ned, vel_ned, euler_phi_theta_psi, rates_PQR, target_ned) -> np.ndarray:
+    def act(self, pos_ned, vel_ned, euler: Euler, rates_PQR, target_ned) -> np.ndarray:
+        """``euler``: attitude as a sitl.frames.Euler (roll φ, pitch θ, yaw ψ), e.g. ``State.euler``."""
         info, k = self.info, self.gains
         m, g = info.mass_kg, info.g_mps2
         pos, vel = np.asarray(pos_ned, dtype=float), np.asarray(vel_ned, dtype=float)
-        phi, theta, psi = (float(a) for a in euler_phi_theta_psi)
+        phi, theta, psi = (float(a) for a in euler)              # Euler's field order
         P, Q, R = (float(w) for w in rates_PQR)
 
         # 1. position -> velocity command (√ braking law, capped per axis)

@@ -189,7 +189,7 @@ def reply_encoding_us(n: int = 20000) -> tuple[float, float]:
     """µs to build one lockstep reply (3 frames): wire.Encoder (Framer) vs pymavlink's encode + pack."""
     state = Vehicle(load_vehicle_params(), load_sim_settings().physics).snapshot()
     enc, mav = wire.Encoder(1), wire.mavlink2.MAVLink(None, 1, 1)
-    from sitl.frames import quaternion_from_euler as quat
+    from sitl.frames import Euler, quaternion_from_euler as quat
     t0 = time.perf_counter()
     for i in range(n):
         t = i * 20_000
@@ -201,7 +201,8 @@ def reply_encoding_us(n: int = 20000) -> tuple[float, float]:
         ms = i * 20
         (mav.local_position_ned_encode(ms, s.x, s.y, s.z, s.x_dot, s.y_dot, s.z_dot).pack(mav)
          + mav.attitude_encode(ms, s.phi, s.theta, s.psi, s.P, s.Q, s.R).pack(mav)
-         + mav.attitude_quaternion_encode(ms, *quat(s.theta, s.phi, s.psi), s.P, s.Q, s.R).pack(mav))
+         + mav.attitude_quaternion_encode(ms, *quat(Euler(phi=s.phi, theta=s.theta, psi=s.psi)), s.P, s.Q,
+                                          s.R, [0.0] * 4).pack(mav))
     return ours, (time.perf_counter() - t0) / n * 1e6
 
 

@@ -3,7 +3,9 @@
 Inertial frame XYZ = NED (X north, Y east, Z down; origin at home on the ground).
 Body frame xyz = FRD (x toward rotor R1, y toward R2, z down through the belly).
 Attitude: Z-Y-X Euler angles, yaw psi about Z, then pitch theta about y', then roll phi
-about x (thesis order of arguments: theta, phi, psi). Angles in rad, rates in rad/s.
+about x, passed everywhere (vehicle, pilot, tools) as one :class:`Euler` named tuple, built and
+read by name. Angles in rad, rates in rad/s. (The 12-state vector of sitl/dynamics.py keeps the
+thesis's layout theta, phi, psi at indices 6-8.)
 
 Quaternions are Hamilton (w, x, y, z) and rotate body vectors into the world frame, the
 convention of MAVLink ATTITUDE_QUATERNION (FRD → NED) and of Foxglove/ROS (FLU → ENU).
@@ -13,13 +15,23 @@ Plain floats and tuples only: these functions sit on the physics hot path.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 Matrix3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
 Quaternion = tuple[float, float, float, float]
 
 
-def body_to_ned(theta: float, phi: float, psi: float) -> Matrix3:
+class Euler(NamedTuple):
+    """Z-Y-X Euler angles (rad): roll φ, pitch θ, yaw ψ (eqs 3.25–3.28). Build it by name,
+    ``Euler(phi=..., theta=..., psi=...)``, and read it by name; also used for Euler angle rates."""
+    phi: float
+    theta: float
+    psi: float
+
+
+def body_to_ned(e: Euler) -> Matrix3:
     """Rotation matrix R = Rz(psi) Ry(theta) Rx(phi), body FRD → NED (eq 3.25)."""
+    theta, phi, psi = e.theta, e.phi, e.psi
     st, ct = math.sin(theta), math.cos(theta)
     sp, cp = math.sin(phi), math.cos(phi)
     ss, cs = math.sin(psi), math.cos(psi)
@@ -28,9 +40,9 @@ def body_to_ned(theta: float, phi: float, psi: float) -> Matrix3:
             (-st, sp * ct, cp * ct))
 
 
-def ned_to_body(theta: float, phi: float, psi: float) -> Matrix3:
+def ned_to_body(e: Euler) -> Matrix3:
     """Rotation matrix R^T = Rx(-phi) Ry(-theta) Rz(-psi), NED → body FRD (eq 3.26)."""
-    r = body_to_ned(theta, phi, psi)
+    r = body_to_ned(e)
     return ((r[0][0], r[1][0], r[2][0]),
             (r[0][1], r[1][1], r[2][1]),
             (r[0][2], r[1][2], r[2][2]))
@@ -43,9 +55,10 @@ def rotate(m: Matrix3, a: float, b: float, c: float) -> tuple[float, float, floa
             m[2][0] * a + m[2][1] * b + m[2][2] * c)
 
 
-def body_rates_from_euler_rates(theta: float, phi: float, theta_dot: float, phi_dot: float,
-                                psi_dot: float) -> tuple[float, float, float]:
-    """(P, Q, R) in rad/s from the Euler angle rates (eq 3.27)."""
+def body_rates_from_euler_rates(e: Euler, rates: Euler) -> tuple[float, float, float]:
+    """(P, Q, R) in rad/s at attitude ``e`` from the Euler angle rates ``rates`` (rad/s, eq 3.27)."""
+    theta, phi = e.theta, e.phi
+    theta_dot, phi_dot, psi_dot = rates.theta, rates.phi, rates.psi
     st, ct = math.sin(theta), math.cos(theta)
     sp, cp = math.sin(phi), math.cos(phi)
     P = phi_dot - psi_dot * st                       # 3.27a
@@ -54,16 +67,16 @@ def body_rates_from_euler_rates(theta: float, phi: float, theta_dot: float, phi_
     return P, Q, R
 
 
-def euler_rates_from_body_rates(theta: float, phi: float, P: float, Q: float,
-                                R: float) -> tuple[float, float, float]:
-    """(theta_dot, phi_dot, psi_dot) in rad/s from the body rates (eq 3.28; singular at theta = ±90°)."""
+def euler_rates_from_body_rates(e: Euler, P: float, Q: float, R: float) -> Euler:
+    """Euler angle rates (rad/s) at attitude ``e`` from the body rates (eq 3.28; singular at theta = ±90°)."""
+    theta, phi = e.theta, e.phi
     sp, cp = math.sin(phi), math.cos(phi)
     ct = math.cos(theta)
     q_r = Q * sp + R * cp
     theta_dot = Q * cp - R * sp                      # 3.28a
     phi_dot = P + q_r * math.sin(theta) / ct         # 3.28b
     psi_dot = q_r / ct                               # 3.28c
-    return theta_dot, phi_dot, psi_dot
+    return Euler(phi=phi_dot, theta=theta_dot, psi=psi_dot)
 
 
 def wrap_pi(a: float) -> float:
@@ -73,22 +86,24 @@ def wrap_pi(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def canonical_euler(theta: float, phi: float, psi: float) -> tuple[float, float, float]:
+def canonical_euler(e: Euler) -> Euler:
     """The same attitude with theta in [-pi/2, pi/2] and phi, psi in [-pi, pi).
 
     The integrated state keeps continuous (unwrapped) angles so that the multistep history
     stays smooth; reports (MAVLink ATTITUDE, recordings) use this canonical form.
     """
+    theta, phi, psi = e.theta, e.phi, e.psi
     theta = wrap_pi(theta)
     if theta > 0.5 * math.pi:          # (theta, phi, psi) ≡ (pi - theta, phi + pi, psi + pi)
         theta, phi, psi = math.pi - theta, phi + math.pi, psi + math.pi
     elif theta < -0.5 * math.pi:
         theta, phi, psi = -math.pi - theta, phi + math.pi, psi + math.pi
-    return theta, wrap_pi(phi), wrap_pi(psi)
+    return Euler(phi=wrap_pi(phi), theta=theta, psi=wrap_pi(psi))
 
 
-def quaternion_from_euler(theta: float, phi: float, psi: float) -> Quaternion:
+def quaternion_from_euler(e: Euler) -> Quaternion:
     """Hamilton quaternion (w, x, y, z) of the body FRD → NED rotation of eq 3.25."""
+    theta, phi, psi = e.theta, e.phi, e.psi
     ct, st = math.cos(0.5 * theta), math.sin(0.5 * theta)
     cp, sp = math.cos(0.5 * phi), math.sin(0.5 * phi)
     cs, ss = math.cos(0.5 * psi), math.sin(0.5 * psi)

@@ -42,7 +42,7 @@ from typing import Literal
 from sitl import config
 from sitl.config import require
 from sitl.dynamics import PHI, PSI, R_, THETA, X, Y, Z, limit_speed, make_state_derivative, ned_velocity
-from sitl.frames import canonical_euler, ned_to_body, rotate
+from sitl.frames import Euler, canonical_euler, ned_to_body, rotate
 from sitl.integrators import make_integrator
 from sitl.mixer import Mix, mix, rotor_wrench
 
@@ -275,7 +275,7 @@ class Vehicle:
             if abs(value) >= 0.5 * math.pi:
                 raise ValueError(f"{name}: |{value:g}| rad must be below pi/2")
         x, y, z, psi, R = self._s[X], self._s[Y], self._s[Z], self._s[PSI], self._s[R_]
-        u, v, w = rotate(ned_to_body(theta, phi, psi), x_dot, y_dot, z_dot)   # 3.26
+        u, v, w = rotate(ned_to_body(Euler(phi=phi, theta=theta, psi=psi)), x_dot, y_dot, z_dot)   # 3.26
         self._s = (x, y, z, u, v, w, theta, phi, psi, P, Q, R)
         # Resting on the ground only if nothing moves; else the first step integrates (and may touch down).
         self._on_ground = z == 0.0 and not any((x_dot, y_dot, z_dot, phi, theta, P, Q))
@@ -354,7 +354,8 @@ class Vehicle:
     def _touchdown(self, s) -> tuple:
         """Ground contact at the end of a step: land or crash (module docstring)."""
         z_dot = ned_velocity(s)[2]                      # m/s, downward speed at contact
-        theta, phi, psi = canonical_euler(s[THETA], s[PHI], s[PSI])
+        e = canonical_euler(Euler(phi=s[PHI], theta=s[THETA], psi=s[PSI]))
+        theta, phi, psi = e.theta, e.phi, e.psi
         if z_dot > self.physics.crash_speed_mps:
             self._crashed = True
             self.disarm()
@@ -386,7 +387,8 @@ class Vehicle:
     def snapshot(self) -> VehicleState:
         x, y, z, u, v, w, theta, phi, psi, P, Q, R = self._s
         x_dot, y_dot, z_dot = ned_velocity(self._s)
-        theta, phi, psi = canonical_euler(theta, phi, psi)
+        e = canonical_euler(Euler(phi=phi, theta=theta, psi=psi))
+        theta, phi, psi = e.theta, e.phi, e.psi
         T, M_x, M_y, M_z = self._wrench
         c_T, c_My, c_Mx = self._c
         return VehicleState(

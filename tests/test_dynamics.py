@@ -39,7 +39,7 @@ def test_translational_dynamics_obey_newton_in_the_rotating_body_frame(s):
     d = make_state_derivative(p, T, 0.3, -0.2, 0.05)(s)
     v_b, omega = s[3:6], s[9:12]
     lhs = [a + b for a, b in zip(d[3:6], cross(omega, v_b))]
-    g_body = frames.rotate(frames.ned_to_body(*s[6:9]), 0.0, 0.0, p.g_mps2)
+    g_body = frames.rotate(frames.ned_to_body(frames.Euler(theta=s[6], phi=s[7], psi=s[8])), 0.0, 0.0, p.g_mps2)
     rhs = [g_body[0], g_body[1], g_body[2] - T / p.mass_kg]
     assert lhs == pytest.approx(rhs, abs=1e-12)
 
@@ -59,8 +59,10 @@ def test_rotational_dynamics_obey_euler_equations(s):
 @pytest.mark.parametrize("s", STATES)
 def test_kinematics_use_3_25_and_3_28(s):
     d = make_state_derivative(p, 10.0, 0.0, 0.0, 0.0)(s)
-    assert d[0:3] == pytest.approx(frames.rotate(frames.body_to_ned(*s[6:9]), *s[3:6]), abs=1e-12)
-    assert d[6:9] == pytest.approx(frames.euler_rates_from_body_rates(s[6], s[7], *s[9:12]), abs=1e-12)
+    e = frames.Euler(theta=s[6], phi=s[7], psi=s[8])
+    assert d[0:3] == pytest.approx(frames.rotate(frames.body_to_ned(e), *s[3:6]), abs=1e-12)
+    rates = frames.euler_rates_from_body_rates(e, *s[9:12])
+    assert d[6:9] == pytest.approx((rates.theta, rates.phi, rates.psi), abs=1e-12)      # state order
     assert ned_velocity(s) == pytest.approx(d[0:3], abs=1e-12)
 
 
@@ -70,7 +72,7 @@ def test_tilted_thrust_accelerates_the_right_way():
                                            (0.2, 0, math.pi / 2, 0, -1)):
         s = [0, 0, -10, 0, 0, 0, theta, phi, psi, 0, 0, 0]
         d = make_state_derivative(p, 20.0, 0, 0, 0)(s)
-        a_ned = frames.rotate(frames.body_to_ned(theta, phi, psi), *d[3:6])
+        a_ned = frames.rotate(frames.body_to_ned(frames.Euler(phi=phi, theta=theta, psi=psi)), *d[3:6])
         for a, sign in ((a_ned[0], sign_x), (a_ned[1], sign_y)):
             assert (a > 1e-3) if sign > 0 else (a < -1e-3) if sign < 0 else abs(a) < 1e-12
 

@@ -49,7 +49,7 @@ CASES = {
                                              rollspeed=S.P, pitchspeed=S.Q, yawspeed=S.R)),
     "attitude_quaternion": (lambda e: e.attitude_quaternion(T_US, S),
                             lambda m: m.attitude_quaternion_encode(
-                                123456, *frames.quaternion_from_euler(S.theta, S.phi, S.psi), rollspeed=S.P,
+                                123456, *frames.quaternion_from_euler(frames.Euler(phi=S.phi, theta=S.theta, psi=S.psi)), rollspeed=S.P,
                                 pitchspeed=S.Q, yawspeed=S.R, repr_offset_q=[0.0] * 4)),
     "global_position": (lambda e: e.global_position(T_US, S, ORIGIN),
                         lambda m: m.global_position_int_encode(

@@ -7,6 +7,7 @@ import pytest
 from agent.pd_pilot import PDPilot, VehicleInfo
 from agent.task import sample_start
 from agent.tmin import t_min
+from sitl.frames import Euler
 from sitl.vehicle import PhysicsSettings, Vehicle, load_vehicle_params
 
 PARAMS = load_vehicle_params()
@@ -26,7 +27,7 @@ def fly(start, yaw, seconds):
     pilot, dist = PDPilot(INFO), []
     for _ in range(round(seconds / DT)):
         s = veh.snapshot()
-        veh.set_command(*pilot.act((s.x, s.y, s.z), (s.x_dot, s.y_dot, s.z_dot), (s.phi, s.theta, s.psi),
+        veh.set_command(*pilot.act((s.x, s.y, s.z), (s.x_dot, s.y_dot, s.z_dot), Euler(phi=s.phi, theta=s.theta, psi=s.psi),
                                    (s.P, s.Q, s.R), TARGET))
         veh.step_control()
         s = veh.snapshot()

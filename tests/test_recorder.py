@@ -208,7 +208,7 @@ def test_tf_and_pose_are_enu_flu(rec):
         assert tf["translation"] == pose["pose"]["position"] == {"x": 2.0, "y": 1.0, "z": 3.0}   # E, N, U
         assert tf["rotation"] == pose["pose"]["orientation"]
         # independent: the FRD body axes in NED (eq 3.25) mapped axis by axis to FLU in ENU
-        R = frames.body_to_ned(theta, phi, psi)
+        R = frames.body_to_ned(frames.Euler(phi=phi, theta=theta, psi=psi))
         frd = [tuple(R[r][c] for r in range(3)) for c in range(3)]
         enu = lambda v: (v[1], v[0], -v[2])                          # noqa: E731
         expected = [enu(frd[0]), tuple(-c for c in enu(frd[1])), tuple(-c for c in enu(frd[2]))]

@@ -11,7 +11,7 @@ from agent.link import CommandDenied, Link
 from sitl import wire
 from sitl.logfile import LogFile
 from sitl.params import float32
-from sitl.frames import quaternion_from_euler
+from sitl.frames import Euler, quaternion_from_euler
 from sitl.vehicle import PhysicsSettings, Vehicle, load_vehicle_params
 
 STATE = ("LOCAL_POSITION_NED", "ATTITUDE", "ATTITUDE_QUATERNION")
@@ -152,7 +152,7 @@ def test_ack_then_the_state_in_motion_at_the_same_sim_time(running):
     assert (lp.vx, lp.vy, lp.vz) == pytest.approx(MOTION[0], abs=1e-6)           # float32 on the wire
     assert (att.roll, att.pitch, att.yaw) == pytest.approx((0.2, -0.15, 0.4), abs=1e-7)
     assert (att.rollspeed, att.pitchspeed, att.yawspeed) == pytest.approx((0.3, -0.4, 0.0), abs=1e-7)
-    qw, qx, qy, qz = quaternion_from_euler(-0.15, 0.2, 0.4)
+    qw, qx, qy, qz = quaternion_from_euler(Euler(phi=0.2, theta=-0.15, psi=0.4))
     assert (q.q1, q.q2, q.q3, q.q4) == pytest.approx((qw, qx, qy, qz), abs=1e-7)
     assert current_state(link, t0)[0] == t0
 

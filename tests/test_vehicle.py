@@ -241,7 +241,7 @@ def test_flip_through_vertical_pitch_stays_finite_and_correct():
     assert a > math.pi / 2 + 0.3 and abs(s.theta) <= math.pi / 2
     c, si = math.cos(a), math.sin(a)
     Ry = ((c, 0, si), (0, 1, 0), (-si, 0, c))
-    R = frames.body_to_ned(s.theta, s.phi, s.psi)
+    R = frames.body_to_ned(frames.Euler(phi=s.phi, theta=s.theta, psi=s.psi))
     assert all(abs(R[i][j] - Ry[i][j]) < 1e-9 for i in range(3) for j in range(3))
 
 

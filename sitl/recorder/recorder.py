@@ -355,9 +355,10 @@ class Recorder:
         w = self._w
         ts = _stamp(t)
         e, n, u = y, x, -z                                       # frames.ned_to_enu
-        # FLU -> ENU attitude = Z-Y-X Euler (roll phi, pitch -theta, yaw pi/2 - psi) (notes/mcap-recording.md
-        # §3.3); the same rotation as frames.quaternion_ned_frd_to_enu_flu, in one call (tested)
-        qw, qx, qy, qz = frames.quaternion_from_euler(-theta, phi, _HALF_PI - psi)
+        # FLU -> ENU attitude = Z-Y-X Euler angles (roll phi, pitch -theta, yaw pi/2 - psi)
+        # (docs/recording.md "Foxglove frames"); the same rotation as frames.quaternion_ned_frd_to_enu_flu,
+        # in one call (tested)
+        qw, qx, qy, qz = frames.quaternion_from_euler(frames.Euler(phi=phi, theta=-theta, psi=_HALF_PI - psi))
         position = {"x": e, "y": n, "z": u}
         orientation = {"x": qx, "y": qy, "z": qz, "w": qw}
         w.add(self._ch_tf, t, _dumps({"timestamp": ts, "parent_frame_id": MAP_FRAME, "child_frame_id": BODY_FRAME,

@@ -11,7 +11,7 @@ import math
 import struct
 from typing import TYPE_CHECKING
 
-from sitl.frames import ned_to_geodetic, quaternion_from_euler
+from sitl.frames import Euler, ned_to_geodetic, quaternion_from_euler
 from sitl.wire.protocol import (CAPABILITIES, CRC, MAV_COMP_ID_AUTOPILOT1, SIGNATURE_LEN, STATUSTEXT_LEN,
                                 V2_HEADER, Result, Severity, SystemStatus, crc16, mavlink2, time_boot_ms)
 from sitl.wire.signing import Signing
@@ -82,7 +82,7 @@ class Encoder:
                            s.phi, s.theta, s.psi, s.P, s.Q, s.R)
 
     def attitude_quaternion(self, t_us: int, s) -> bytes:
-        w, x, y, z = quaternion_from_euler(s.theta, s.phi, s.psi)   # FRD -> NED attitude
+        w, x, y, z = quaternion_from_euler(Euler(phi=s.phi, theta=s.theta, psi=s.psi))   # FRD -> NED attitude
         return self._frame(_M.MAVLink_attitude_quaternion_message, time_boot_ms(t_us),
                            w, x, y, z, s.P, s.Q, s.R, 0.0, 0.0, 0.0, 0.0)
 
