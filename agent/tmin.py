@@ -1,4 +1,4 @@
-"""T_min: the time-optimal bound to reach the target, for a point mass (notes/learning-to-fly.md §5.1).
+"""T_min: the time-optimal bound to reach the target, for a point mass (docs/time-optimal-bound.md).
 
 Model (NED, SI): a point mass starting at rest at ``start_ned``, thrust acceleration ``u`` of any
 direction with ‖u‖ ≤ k·g (k = thrust-to-weight), gravity +g along z (down), per-axis speed

@@ -3,7 +3,7 @@
 A finished recording (``.mcap``, or a ``.part`` whose writer got as far as the footer) is read
 through its summary and indexes. A truncated one (killed writer, full disk: no footer) is read
 linearly, record by record, up to the first record that cannot be read: every message of every
-chunk written before the cut is returned, the open chunk is lost (notes/mcap-recording.md §2).
+chunk written before the cut is returned, the open chunk is lost (docs/recording.md "Truncated files").
 The mcap readers raise many different exceptions at a cut (EndOfFile, struct.error,
 RecordLengthLimitExceeded, zstd errors), so salvage stops on any ``Exception``.
 

@@ -24,7 +24,7 @@ def one_axis_time(dist, accel, vmax):
 @pytest.mark.parametrize("k, r, elev_deg", [(2.0, 5.0, 26.565), (2.0, 10.0, 0.0), (2.0, 10.0, 90.0),
                                             (2.0, 10.0, -90.0), (1.5, 1.0, 0.0), (3.0, 20.0, 90.0)])
 def test_closed_form_matches_notes(k, r, elev_deg):
-    # notes/learning-to-fly.md §5.1: A = g(sqrt(k^2 - cos^2 phi) - sin phi), T = sqrt(2r/A).
+    # docs/time-optimal-bound.md: A = g(sqrt(k^2 - cos^2 phi) - sin phi), T = sqrt(2r/A).
     phi = math.radians(elev_deg)
     start = TARGET - r * np.array([math.cos(phi), 0.0, -math.sin(phi)])    # target seen at elevation phi
     A = G * (math.sqrt(k ** 2 - math.cos(phi) ** 2) - math.sin(phi))
