@@ -90,13 +90,16 @@ class Endpoint:
 
     ``recorder`` (a `sitl.recorder.Recorder`, or None) may also be attached as ``.rec`` before
     ``run()``: sitl-run binds the socket first, so a busy port leaves no recording behind.
+    ``clock`` is the wall clock (s, monotonic) of the real-time mode, the streams and the peer
+    timeouts; tests inject a fake one and drive the loop with :meth:`serve_once`.
     """
 
     def __init__(self, params: VehicleParams, sim: SimSettings, *, bind=("127.0.0.1", 14550), outs=(),
                  sysid: int = 1, recorder=None, signing: wire.Signing | None = None,
-                 log: Callable[[str], None] = print):
+                 log: Callable[[str], None] = print, clock: Callable[[], float] = time.monotonic):
         self.params = params
         self.sim = sim
+        self._clock = clock                     # wall clock, s (monotonic): real time, streams, peers
         self.live = LiveSettings.from_settings(sim)
         self.sysid = sysid
         self.compid = wire.MAV_COMP_ID_AUTOPILOT1
@@ -133,7 +136,7 @@ class Endpoint:
         self._poll = select.poll()
         self._poll.register(self.sock, select.POLLIN)
 
-        now = time.monotonic()
+        now = self._clock()
         self.started_wall = now
         self.peers: dict[tuple, Peer] = {}
         for addr in outs:
@@ -177,27 +180,31 @@ class Endpoint:
 
     def run(self) -> None:
         """Serve until :meth:`stop` is called (e.g. from a signal handler)."""
-        sock, poll, handle = self.sock, self._poll, self._on_datagram
         while not self._stopping:
-            now = time.monotonic()
-            wait_ms = max(0.0, min(self._next_timers - now, 0.05)) * 1000.0
-            ready = poll.poll(wait_ms)
-            t0 = time.monotonic()
-            if not self.lockstep:
-                self._advance_real_time(t0)      # the time that passed ran under the command held until now
-            if ready:
-                for _ in range(RECV_BURST):
-                    try:
-                        data, addr = sock.recvfrom(65535)
-                    except (BlockingIOError, InterruptedError):
-                        break
-                    except OSError:                 # e.g. ICMP errors surfacing on Linux
-                        continue
-                    handle(data, addr)
-            now = time.monotonic()
-            if now >= self._next_timers:
-                self._timers(now)
-            self._busy_s += time.monotonic() - t0
+            self.serve_once()
+
+    def serve_once(self, max_wait_s: float = 0.05) -> None:
+        """One turn of the loop: wait for datagrams (at most until the next timer or ``max_wait_s``
+        of real time), advance the real-time clock, handle what came, run the due timers."""
+        clock, sock, handle = self._clock, self.sock, self._on_datagram
+        now = clock()
+        ready = self._poll.poll(max(0.0, min(self._next_timers - now, max_wait_s)) * 1000.0)
+        t0 = clock()
+        if not self.lockstep:
+            self._advance_real_time(t0)          # the time that passed ran under the command held until now
+        if ready:
+            for _ in range(RECV_BURST):
+                try:
+                    data, addr = sock.recvfrom(65535)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:                     # e.g. ICMP errors surfacing on Linux
+                    continue
+                handle(data, addr)
+        now = clock()
+        if now >= self._next_timers:
+            self._timers(now)
+        self._busy_s += clock() - t0
 
     def stop(self) -> None:
         self._stopping = True
@@ -223,7 +230,7 @@ class Endpoint:
 
     def summary(self) -> str:
         c, rc, v = self.counters, self.receiver.counters, self.vehicle
-        wall = time.monotonic() - self.started_wall
+        wall = self._clock() - self.started_wall
         return (f"ran {wall:.1f} s wall, {v.sim_time_us / 1e6:.2f} s sim, {c.steps} lockstep steps, "
                 f"{self.flights.number} flights; rx {rc.datagrams} datagrams {rc.frames} frames, dropped "
                 f"{rc.dropped} (malformed {rc.malformed}, mavlink1 {rc.mavlink1}, unknown id {rc.unknown_id}, "
@@ -261,7 +268,7 @@ class Endpoint:
 
     def _say(self, severity: wire.Severity, text: str, key: str | None = None) -> None:
         """STATUSTEXT to every peer, and into the log; a keyed warning at most once a second."""
-        now = time.monotonic()
+        now = self._clock()
         if key is not None:
             entry = self._said.get(key)
             if entry is not None and now - entry[0] < STATUSTEXT_HOLDOFF_S:
@@ -395,7 +402,7 @@ class Endpoint:
             if v.crashed:
                 self._check_crash()
             n += 1
-            if n % 64 == 0 and time.monotonic() > deadline:
+            if n % 64 == 0 and self._clock() > deadline:
                 break
         cap = MAX_LAG_S * speed * 1e6
         if self._budget_us > cap:
@@ -487,7 +494,7 @@ class Endpoint:
                                                                          else None))
         if not inbound:
             return
-        now = time.monotonic()
+        now = self._clock()
         if peer is None:
             if len(self.peers) >= self.sim.max_peers:
                 self.counters.peers_refused += 1
@@ -664,8 +671,8 @@ class Endpoint:
     def _on_message_interval(self, ib: wire.Inbound, peer: Peer) -> None:
         req = ib.request
         name = wire.message_name(req.message_id) if req.message_id >= 0 else None
-        ok = name is not None and peer.streams.set_interval(name, req.interval_us, time.monotonic())
-        self._next_timers = time.monotonic()
+        ok = name is not None and peer.streams.set_interval(name, req.interval_us, self._clock())
+        self._next_timers = self._clock()
         self._ack(ib, peer, wire.Result.ACCEPTED if ok else wire.Result.DENIED)
 
     def _on_get_interval(self, ib: wire.Inbound, peer: Peer) -> None:
@@ -695,7 +702,7 @@ class Endpoint:
 
     def _on_param_list(self, ib: wire.Inbound, peer: Peer) -> None:
         peer.param_queue = collections.deque(range(len(self.parameters)))
-        peer.next_param = time.monotonic()
+        peer.next_param = self._clock()
         self._next_timers = peer.next_param
 
     def _on_param_read(self, ib: wire.Inbound, peer: Peer) -> None:

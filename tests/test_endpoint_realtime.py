@@ -1,4 +1,6 @@
-"""Real-time clock: speed-up, held commands, the failsafe after 1 s without commands (DESIGN §3 "Clock")."""
+"""Real-time clock against the real wall clock, through a real sitl-run: held commands and the failsafe
+(DESIGN §3 "Clock"). Speed-up, the failsafe's timing and t_min action are tested on a fake clock
+(tests/test_endpoint_clock.py), where host load cannot move them."""
 from __future__ import annotations
 
 import time
@@ -11,16 +13,6 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 def texts(msgs) -> list[str]:
     return [wire.decode_statustext(m) for m in msgs if m.get_type() == "STATUSTEXT"]
-
-
-def test_speedup_scales_sim_time_but_not_the_stream_rate(sitl):
-    link = sitl("--speedup", "4", "--no-record").link()
-    link.drain()
-    msgs = [m for m in link.collect(1.5) if m.get_type() == "LOCAL_POSITION_NED"]
-    t = [m.time_boot_ms for m in msgs]
-    rate = (t[-1] - t[0]) / 1000 / (1.5 * (len(t) - 1) / len(t))      # sim s per wall s
-    assert 3.2 <= rate <= 4.4
-    assert 22 <= len(msgs) <= 34                                      # still ~20 Hz of wall clock
 
 
 def test_held_command_and_failsafe_hover(sitl):
@@ -54,20 +46,6 @@ def test_held_command_and_failsafe_hover(sitl):
     assert "control resumed" in [wire.decode_statustext(link.wait("STATUSTEXT", 1.0))]
     hb = link.wait("HEARTBEAT", 1.5)
     assert hb.system_status == mavlink2.MAV_STATE_ACTIVE
-
-
-def test_failsafe_t_min_descends(sitl, tmp_path):
-    cfg = tmp_path / "tmin.yaml"
-    cfg.write_text("sim:\n  failsafe_action: t_min\n  failsafe_timeout_s: 0.5\n")
-    link = sitl("--config", str(cfg), "--speedup", "2", "--no-record").link()
-    link.send(wire.encode_reset(link.mav, (0.0, 0.0, -30.0), 0.0))
-    link.wait("COMMAND_ACK", 1.0)
-    link.wait("STATUSTEXT", 2.0, lambda m: wire.decode_statustext(m).startswith("FAILSAFE"))
-    time.sleep(0.3)                                                   # 0.6 s of sim: ~9 m/s^2 down, 3 m/s limit
-    link.drain()
-    lp = link.wait("LOCAL_POSITION_NED", 1.0)
-    act = link.wait("ACTUATOR_CONTROL_TARGET", 1.0)
-    assert lp.vz > 2.0 and wire.decode_applied_coefficients(act) == (-1.0, 0.0, 0.0)
 
 
 def test_commands_while_disarmed_are_refused(sitl):
