@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup fly test bench clean
+.PHONY: setup fly test test-fast bench clean
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -18,6 +18,9 @@ fly: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest
+
+test-fast: $(STAMP)    # the edit-test loop: no processes started (pytest -m "not integration"); CI runs all
+	$(PY) -m pytest -m "not integration" -q
 
 bench: $(STAMP)
 	$(PY) bench/bench_sitl.py

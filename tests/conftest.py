@@ -200,3 +200,20 @@ def sitl_module(tmp_path_factory):
     launcher = SitlLauncher(tmp_path_factory.mktemp("sitl"))
     yield launcher
     launcher.stop_all()
+
+
+# -- test tiers ----------------------------------------------------------------------------------
+# `pytest -m "not integration"` (make test-fast) is the edit-test loop: pure functions, in-process
+# vehicles and endpoints. Tests that start processes (sitl-run, MAVProxy, MAVSDK, the CLIs, a soak,
+# a training run) are marked `integration`; CI runs everything.
+_PROCESS_FIXTURES = {"sitl", "sitl_module", "vehicle", "link"}
+_INTEGRATION_MODULES = {"test_clients", "test_fly", "test_gcs_logs", "test_gcs_replay", "test_gcs_watch",
+                        "test_import_directions", "test_robust_pilot", "test_soak", "test_train", "test_env",
+                        "test_ddpg_demos"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        module = item.module.__name__.rpartition(".")[2]
+        if module in _INTEGRATION_MODULES or _PROCESS_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.integration)
