@@ -277,31 +277,17 @@ class Link:
         Waits for COMMAND_ACK ACCEPTED, then the new state; CommandDenied if refused.
         """
         previous = self.state
-        for _ in range(self.retries + 1):
-            self._send(wire.encode_reset(self._mav, tuple(start_ned), yaw,
-                                         None if target_ned is None else tuple(target_ned), self.target))
-            ack = self._wait_for(lambda m: m.get_msgId() == _ID_COMMAND_ACK and m.command == wire.MAV_CMD_RESET,
-                                 self.reply_timeout_s)
-            if ack is None:
-                continue
-            result = wire.decode_command_ack(ack).result
-            if result != wire.Result.ACCEPTED:
-                name = result.name if isinstance(result, wire.Result) else str(result)
-                raise CommandDenied(f"vehicle refused the reset to {tuple(start_ned)}: {name}"
-                                    + (f" ({self.statustexts[-1]})" if self.statustexts else ""))
-            # The state after the ACK already is the reset one (streams included): any stamp will do.
-            state = self._await_state(-1, self.reply_timeout_s)
-            if state is None:
-                continue
-            if previous is not None and state.t_ms < previous.t_ms:
-                self.state = None                # the next reset starts afresh on the new vehicle
-                raise VehicleRestarted(f"vehicle at {self.address} restarted: its sim time went back "
-                                       f"from {previous.t_ms} ms to {state.t_ms} ms")
-            self.flight_end = None
-            self.state = state
-            return state
-        raise LinkLost(f"vehicle at {self.address} did not answer the reset "
-                       f"({self.retries + 1} tries, {self.reply_timeout_s:g} s each)")
+        start = tuple(start_ned)
+        target = None if target_ned is None else tuple(target_ned)
+        state = self._command_then_state(lambda: wire.encode_reset(self._mav, start, yaw, target, self.target),
+                                         wire.MAV_CMD_RESET, f"the reset to {start}")
+        if previous is not None and state.t_ms < previous.t_ms:
+            self.state = None                    # the next reset starts afresh on the new vehicle
+            raise VehicleRestarted(f"vehicle at {self.address} restarted: its sim time went back "
+                                   f"from {previous.t_ms} ms to {state.t_ms} ms")
+        self.flight_end = None
+        self.state = state
+        return state
 
     def reset_motion(self, vel_ned, phi: float, theta: float, P: float, Q: float) -> State:
         """MAV_CMD_USER_2, after :meth:`reset` and before the first :meth:`step`: start the flight in
@@ -313,25 +299,30 @@ class Link:
         after a lost answer is safe: the same motion is set again.
         """
         vel = tuple(vel_ned)
+        self.state = self._command_then_state(
+            lambda: wire.encode_reset_motion(self._mav, vel, phi, theta, P, Q, self.target), wire.MAV_CMD_RESET_MOTION,
+            f"the reset motion (velocity {vel}, roll {phi:g}, pitch {theta:g}, rates {P:g}, {Q:g})")
+        return self.state
+
+    def _command_then_state(self, encode, command: int, what: str) -> State:
+        """Send a state-setting COMMAND_LONG until its ACK comes (bounded by the retries); then the
+        state that follows it (same datagram: the new state at once, any stamp). CommandDenied if it
+        is refused, LinkLost if the vehicle does not answer."""
         for _ in range(self.retries + 1):
-            self._send(wire.encode_reset_motion(self._mav, vel, phi, theta, P, Q, self.target))
-            ack = self._wait_for(lambda m: m.get_msgId() == _ID_COMMAND_ACK and
-                                 m.command == wire.MAV_CMD_RESET_MOTION, self.reply_timeout_s)
+            self._send(encode())
+            ack = self._wait_for(lambda m: m.get_msgId() == _ID_COMMAND_ACK and m.command == command,
+                                 self.reply_timeout_s)
             if ack is None:
                 continue
             result = wire.decode_command_ack(ack).result
             if result != wire.Result.ACCEPTED:
                 name = result.name if isinstance(result, wire.Result) else str(result)
-                raise CommandDenied(f"vehicle refused the reset motion (velocity {vel}, roll {phi:g}, pitch "
-                                    f"{theta:g}, rates {P:g}, {Q:g}): {name}"
+                raise CommandDenied(f"vehicle refused {what}: {name}"
                                     + (f" ({self.statustexts[-1]})" if self.statustexts else ""))
-            # The state right after the ACK (same datagram) is the one in motion, at the reset's stamp.
             state = self._await_state(-1, self.reply_timeout_s)
-            if state is None:
-                continue
-            self.state = state
-            return state
-        raise LinkLost(f"vehicle at {self.address} did not answer the reset motion "
+            if state is not None:
+                return state
+        raise LinkLost(f"vehicle at {self.address} did not answer {what} "
                        f"({self.retries + 1} tries, {self.reply_timeout_s:g} s each)")
 
     def step(self, c_T: float, c_My: float, c_Mx: float) -> State:

@@ -66,7 +66,7 @@ from typing import Any, Iterable
 
 import orjson
 
-from sitl import __version__, frames, wire
+from sitl import __version__, frames
 from sitl.recorder.mcap_writer import WRITERS
 from sitl.recorder.schemas import FLIGHT_SCHEMA, FOXGLOVE_SCHEMAS, LOG_LEVELS, STATE_SCHEMA, dumps as _dumps
 
@@ -385,20 +385,17 @@ class Recorder:
 
     def mavlink_in(self, t_us: int, datagram: bytes, peer: Any = None) -> None:
         """One received datagram, as wire bytes; ``peer`` (optional) is the sender."""
-        if not self._live:
-            return
-        try:
-            channel = self._mav_in.get(peer) or self._mav_channel("in", peer)
-            self._w.add(channel, self._t0 + t_us * 1000, datagram)
-        except OSError as e:
-            self._fail(e)
+        self._mavlink(self._mav_in, "in", t_us, datagram, peer)
 
     def mavlink_out(self, t_us: int, datagram: bytes, peer: Any) -> None:
         """One sent datagram, as wire bytes; ``peer`` is "host:port" or a (host, port) tuple."""
+        self._mavlink(self._mav_out, "out", t_us, datagram, peer)
+
+    def _mavlink(self, channels: dict, direction: str, t_us: int, datagram: bytes, peer: Any) -> None:
         if not self._live:
             return
         try:
-            channel = self._mav_out.get(peer) or self._mav_channel("out", peer)
+            channel = channels.get(peer) or self._mav_channel(direction, peer)
             self._w.add(channel, self._t0 + t_us * 1000, datagram)
         except OSError as e:
             self._fail(e)
