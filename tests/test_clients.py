@@ -56,6 +56,14 @@ def climb_and_drift(n=150):
 
 # -- MAVProxy ---------------------------------------------------------------------------------
 
+def n_params() -> int:
+    from sitl.params import Parameters
+    from sitl.settings import LiveSettings, load_sim_settings
+    from sitl.vehicle import load_vehicle_params
+    sim = load_sim_settings()
+    return len(Parameters(load_vehicle_params(), sim, LiveSettings.from_settings(sim)))
+
+
 def test_mavproxy_sees_vehicle_armed_state_and_position(sitl, tmp_path):
     mavproxy = shutil.which("mavproxy.py") or str(Path(sys.executable).with_name("mavproxy.py"))
     v = sitl("--lockstep", "--no-record")
@@ -65,9 +73,10 @@ def test_mavproxy_sees_vehicle_armed_state_and_position(sitl, tmp_path):
     try:
         text = lambda: (tmp_path / "mavproxy.out").read_text()
         end = time.monotonic() + 30
-        while "Received 26 parameters" not in text() and time.monotonic() < end:
+        received = f"Received {n_params()} parameters"            # the whole table, every one of them
+        while received not in text() and time.monotonic() < end:
             time.sleep(0.2)
-        assert "online system 1" in text() and "Received 26 parameters" in text(), text()
+        assert "online system 1" in text() and received in text(), text()
         pilot = LockstepPilot(v.link(), (2.0, -1.0, -10.0), 0.3, climb_and_drift())
         pilot.start()
         pilot.join(30)

@@ -23,4 +23,4 @@ from sitl.wire.encoder import *  # noqa: F401,F403
 from sitl.wire.receiver import *  # noqa: F401,F403
 from sitl.wire.flight_events import *  # noqa: F401,F403
 from sitl.wire.client import *  # noqa: F401,F403
-from sitl.wire.protocol import mavlink2  # noqa: F401  (the dialect, for clients: wire.mavlink2.MAVLink)
+

@@ -11,6 +11,14 @@ from sitl.wire.protocol import (CMD_ARM_DISARM, CMD_SET_MESSAGE_INTERVAL, COEFFI
                                 MAV_CMD_RESET, MAV_CMD_RESET_MOTION, MAV_COMP_ID_AUTOPILOT1, Result, mavlink2,
                                 message_id, text_field)
 
+__all__ = ["encode_coefficients", "encode_actuator_coefficients", "encode_reset", "encode_reset_motion",
+           "encode_heartbeat", "encode_arm", "encode_param_read", "encode_message_interval", "LocalPosition",
+           "Attitude", "AttitudeQuaternion", "VehicleStatus", "ParamValue", "CommandAck",
+           "decode_local_position", "decode_attitude", "decode_attitude_quaternion", "decode_position_target",
+           "decode_applied_coefficients", "decode_heartbeat", "decode_param_value", "decode_command_ack",
+           "decode_statustext"]
+
+
 _M = mavlink2
 
 def _pack(mav, msg) -> bytes:

@@ -16,6 +16,9 @@ from sitl.wire.protocol import (CAPABILITIES, CRC, MAV_COMP_ID_AUTOPILOT1, SIGNA
                                 V2_HEADER, Result, Severity, SystemStatus, crc16, mavlink2, time_boot_ms)
 from sitl.wire.signing import Signing
 
+__all__ = ["Framer", "Encoder", "strip_signatures"]
+
+
 if TYPE_CHECKING:
     from sitl.wire.receiver import FtpRequest
 

@@ -6,6 +6,9 @@ import math
 import re
 from typing import NamedTuple
 
+__all__ = ["FlightEvent", "format_flight_event", "parse_flight_event"]
+
+
 class FlightEvent(NamedTuple):
     """A flight boundary: kind 'start' or 'end'; the end carries the outcome."""
     kind: str

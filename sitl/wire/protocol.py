@@ -15,6 +15,14 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
+__all__ = ["MAV_COMP_ID_AUTOPILOT1", "MAV_CMD_RESET", "MAV_CMD_RESET_MOTION", "COEFFICIENT_TYPE_MASK",
+           "STATUSTEXT_LEN", "MAX_DATAGRAM", "CMD_ARM_DISARM", "CMD_DO_SET_MODE", "CMD_SET_MESSAGE_INTERVAL",
+           "CMD_GET_MESSAGE_INTERVAL", "CMD_REQUEST_MESSAGE", "CMD_REQUEST_AUTOPILOT_CAPABILITIES",
+           "CMD_GET_HOME_POSITION", "FORCE_ARM_MAGIC", "CAPABILITIES", "SIGNING_EPOCH_S", "SIGNATURE_LEN",
+           "V2_HEADER", "CRC", "Result", "Severity", "SystemStatus", "enum_name", "message_id",
+           "message_name", "batch", "time_boot_ms", "text_field", "mavlink2"]
+
+
 try:  # pymavlink's own choice: the C CRC when fastcrc is installed
     from fastcrc.crc16 import mcrf4xx as crc16
 except ImportError:  # pragma: no cover - fastcrc ships with this project's venv

@@ -20,6 +20,12 @@ from sitl.wire.protocol import (CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_GET_HOME_PO
                                 SIGNATURE_LEN, crc16, mavlink2, text_field, time_boot_ms)
 from sitl.wire.signing import Signing
 
+__all__ = ["CARRIER_ATTITUDE_TARGET", "CARRIER_ACTUATOR_CONTROL", "Control", "Rejected", "Reset",
+           "ResetMotion", "Arm", "SetMode", "MessageInterval", "GetMessageInterval", "RequestMessage",
+           "OtherCommand", "ParamList", "ParamRead", "ParamSet", "Timesync", "FtpRequest", "MissionList",
+           "SetupSigning", "Ignored", "Inbound", "LinkCounters", "Receiver"]
+
+
 _M = mavlink2
 
 CARRIER_ATTITUDE_TARGET = "SET_ATTITUDE_TARGET"

@@ -9,6 +9,9 @@ import time
 
 from sitl.wire.protocol import SIGNING_EPOCH_S
 
+__all__ = ["load_signing_key", "signing_timestamp_now", "Signing"]
+
+
 def load_signing_key(path: str) -> bytes:
     """Read a 32-byte signing key from ``path``.
 
