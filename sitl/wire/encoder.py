@@ -22,6 +22,13 @@ __all__ = ["Framer", "Encoder", "strip_signatures"]
 if TYPE_CHECKING:
     from sitl.wire.receiver import FtpRequest
 
+# POSITION_TARGET_LOCAL_NED.type_mask: position only (velocity, acceleration, yaw, yaw rate ignored)
+_POSITION_ONLY = (mavlink2.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink2.POSITION_TARGET_TYPEMASK_VY_IGNORE
+                  | mavlink2.POSITION_TARGET_TYPEMASK_VZ_IGNORE | mavlink2.POSITION_TARGET_TYPEMASK_AX_IGNORE
+                  | mavlink2.POSITION_TARGET_TYPEMASK_AY_IGNORE | mavlink2.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                  | mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE | mavlink2.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+
+
 class Framer:
     """Builds MAVLink 2 frames from a pymavlink message class and its fields in wire order.
 
@@ -98,7 +105,7 @@ class Encoder:
                            _clamp_i16(s.x_dot * 100), _clamp_i16(s.y_dot * 100), _clamp_i16(s.z_dot * 100), hdg)
 
     def position_target(self, t_us: int, target_ned: tuple[float, float, float]) -> bytes:
-        mask = 0b110111111000           # use position only: ignore velocity, acceleration, yaw, yaw rate
+        mask = _POSITION_ONLY
         return self._frame(_M.MAVLink_position_target_local_ned_message, time_boot_ms(t_us),
                            target_ned[0], target_ned[1], target_ned[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                            0.0, 0.0, mask, _M.MAV_FRAME_LOCAL_NED)

@@ -36,7 +36,8 @@ except ImportError:  # pragma: no cover - fastcrc ships with this project's venv
 MAV_COMP_ID_AUTOPILOT1 = mavlink2.MAV_COMP_ID_AUTOPILOT1   # 1
 MAV_CMD_RESET = mavlink2.MAV_CMD_USER_1          # 31010: reset / teleport (DESIGN "Reset / teleport")
 MAV_CMD_RESET_MOTION = mavlink2.MAV_CMD_USER_2   # 31011: reset in motion (DESIGN "Reset in motion")
-COEFFICIENT_TYPE_MASK = 132        # ATTITUDE_IGNORE 128 + BODY_YAW_RATE_IGNORE 4
+COEFFICIENT_TYPE_MASK = (mavlink2.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE          # 128 + 4 = 132
+                         | mavlink2.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
 STATUSTEXT_LEN = 50                # characters per STATUSTEXT chunk
 MAX_DATAGRAM = 1400                # batch frames into datagrams no larger than this (MTU-safe)
 
