@@ -131,12 +131,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"agent-fly: {e}", file=sys.stderr)
         return 1
     if args.pilot == "pd":
-        from agent.pd_pilot import PDPilot, VehicleInfo as PDVehicleInfo
-        pd = PDPilot(PDVehicleInfo.from_params(link.params))
+        from agent.pd_pilot import PDPilot
+        pd = PDPilot(link.info)
 
         def policy(obs, e):
             s = e.state
-            return pd.act(s.position, s.velocity, (s.phi, s.theta, s.psi), (s.P, s.Q, s.R), e.target)
+            return pd.act(s.position, s.velocity, s.euler, (s.P, s.Q, s.R), e.target)
     else:
         if extra.get("observation") is not None:
             env.obs_builder.load_state_dict(extra["observation"])

@@ -162,13 +162,13 @@ class Trainer:
         the executed action trains the critic, the noise-free PD action is the behaviour-cloning
         target. PD computes coefficients; the env scales the moments, so PD's are divided back."""
         if self._pd is None:
-            from agent.pd_pilot import PDPilot, VehicleInfo as PDVehicleInfo
-            self._pd = PDPilot(PDVehicleInfo.from_params(self.env.link.params))
+            from agent.pd_pilot import PDPilot
+            self._pd = PDPilot(self.env.info_vehicle)
         env, agent, scale = self.env, self.agent, self.env.moment_scale
 
         def act(obs):
             s = env.state
-            c = self._pd.act(s.position, s.velocity, (s.phi, s.theta, s.psi), (s.P, s.Q, s.R), env.target)
+            c = self._pd.act(s.position, s.velocity, s.euler, (s.P, s.Q, s.R), env.target)
             a = np.clip(np.array([c[0], c[1] / scale, c[2] / scale]), -1.0, 1.0)
             agent.noise.sigma = agent.current_sigma
             return np.clip(a + agent.noise(), -1.0, 1.0), a

@@ -158,7 +158,7 @@ class LiveView:
         # pose_rate_hz: every wall-clock tick draws the pose (the recorder's 50 Hz of sim time would
         # drop ticks when the sim runs slower than real time)
         self._rec = Recorder(None, None, config, wall_start_ns, origin=origin, target_radius_m=target_radius_m,
-                             pose_rate_hz=1000.0, writer=_RecorderWriter(server))
+                             pose_rate_hz=1000.0, sink=_RecorderWriter(server))
         self._period_s = 1.0 / rate_hz
         self._next_s = 0.0
 

@@ -42,7 +42,7 @@ from typing import Literal
 from sitl import config
 from sitl.config import require
 from sitl.dynamics import PHI, PSI, R_, THETA, X, Y, Z, limit_speed, make_state_derivative, ned_velocity
-from sitl.frames import canonical_euler, ned_to_body, rotate
+from sitl.frames import Euler, canonical_euler, ned_to_body, rotate
 from sitl.integrators import make_integrator
 from sitl.mixer import Mix, mix, rotor_wrench
 
@@ -113,7 +113,7 @@ class PhysicsSettings:
     integrator: Literal["rk4", "bdf5"] = "rk4"   # RK4, or the thesis BDF5 (eq 3.33)
     bdf5_startup: Literal["rk4", "bdf"] = "rk4"  # first four BDF5 steps: RK4, or BDF1..BDF4 (§3.3.1.7)
     control_period_ms: int = 20                 # ms, one agent action (DESIGN §5 default)
-    physics_substeps: int = 10                  # physics steps per control period (2 ms steps)
+    physics_substeps: int = 2                   # physics steps per control period (10 ms steps)
     crash_speed_mps: float = 2.0                # m/s, ground contact faster than this is a crash
 
     @property
@@ -275,7 +275,7 @@ class Vehicle:
             if abs(value) >= 0.5 * math.pi:
                 raise ValueError(f"{name}: |{value:g}| rad must be below pi/2")
         x, y, z, psi, R = self._s[X], self._s[Y], self._s[Z], self._s[PSI], self._s[R_]
-        u, v, w = rotate(ned_to_body(theta, phi, psi), x_dot, y_dot, z_dot)   # 3.26
+        u, v, w = rotate(ned_to_body(Euler(phi=phi, theta=theta, psi=psi)), x_dot, y_dot, z_dot)   # 3.26
         self._s = (x, y, z, u, v, w, theta, phi, psi, P, Q, R)
         # Resting on the ground only if nothing moves; else the first step integrates (and may touch down).
         self._on_ground = z == 0.0 and not any((x_dot, y_dot, z_dot, phi, theta, P, Q))
@@ -341,7 +341,7 @@ class Vehicle:
             self._on_ground = False                     # lift-off
         p = self.params
         s = self._integrator.step(self._f, s, self._h)
-        s = limit_speed(s, p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps)
+        s = limit_speed(s, p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps, self._h)
         if s[Z] >= 0.0:
             s = self._touchdown(s)
         self._s = s
@@ -354,7 +354,8 @@ class Vehicle:
     def _touchdown(self, s) -> tuple:
         """Ground contact at the end of a step: land or crash (module docstring)."""
         z_dot = ned_velocity(s)[2]                      # m/s, downward speed at contact
-        theta, phi, psi = canonical_euler(s[THETA], s[PHI], s[PSI])
+        e = canonical_euler(Euler(phi=s[PHI], theta=s[THETA], psi=s[PSI]))
+        theta, phi, psi = e.theta, e.phi, e.psi
         if z_dot > self.physics.crash_speed_mps:
             self._crashed = True
             self.disarm()
@@ -386,7 +387,8 @@ class Vehicle:
     def snapshot(self) -> VehicleState:
         x, y, z, u, v, w, theta, phi, psi, P, Q, R = self._s
         x_dot, y_dot, z_dot = ned_velocity(self._s)
-        theta, phi, psi = canonical_euler(theta, phi, psi)
+        e = canonical_euler(Euler(phi=phi, theta=theta, psi=psi))
+        theta, phi, psi = e.theta, e.phi, e.psi
         T, M_x, M_y, M_z = self._wrench
         c_T, c_My, c_Mx = self._c
         return VehicleState(

@@ -11,11 +11,9 @@ Every wait is bounded; every process a test starts is stopped (SIGINT, then SIGK
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -23,7 +21,7 @@ import pytest
 
 from sitl import wire  # noqa: F401  (sets MAVLINK20 before pymavlink is imported anywhere)
 from pymavlink.dialects.v20 import common as mavlink2
-from sitl.cli import free_udp_port  # noqa: F401  (re-exported for the tests)
+from sitl.launch import free_udp_port, sitl_command  # noqa: F401  (free_udp_port re-exported for the tests)
 
 START_TIMEOUT_S = 20.0          # imports on a busy 2-core machine take a few seconds
 
@@ -149,15 +147,6 @@ class SitlProcess:
         return self.proc.returncode
 
 
-def sitl_command() -> list[str]:
-    """The ``sitl-run`` console script of this venv, else ``python -m sitl.cli``."""
-    script = Path(sys.executable).with_name("sitl-run")
-    if script.exists():
-        return [str(script)]
-    found = shutil.which("sitl-run")
-    return [found] if found else [sys.executable, "-m", "sitl.cli"]
-
-
 class SitlLauncher:
     """Starts ``sitl-run`` processes under ``base_dir`` and stops them all in :meth:`stop_all`."""
 
@@ -211,3 +200,20 @@ def sitl_module(tmp_path_factory):
     launcher = SitlLauncher(tmp_path_factory.mktemp("sitl"))
     yield launcher
     launcher.stop_all()
+
+
+# -- test tiers ----------------------------------------------------------------------------------
+# `pytest -m "not integration"` (make test-fast) is the edit-test loop: pure functions, in-process
+# vehicles and endpoints. Tests that start processes (sitl-run, MAVProxy, MAVSDK, the CLIs, a soak,
+# a training run) are marked `integration`; CI runs everything.
+_PROCESS_FIXTURES = {"sitl", "sitl_module", "vehicle", "link"}
+_INTEGRATION_MODULES = {"test_clients", "test_fly", "test_gcs_logs", "test_gcs_replay", "test_gcs_watch",
+                        "test_import_directions", "test_robust_pilot", "test_soak", "test_train", "test_env",
+                        "test_ddpg_demos"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        module = item.module.__name__.rpartition(".")[2]
+        if module in _INTEGRATION_MODULES or _PROCESS_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.integration)

@@ -208,7 +208,7 @@ def test_tf_and_pose_are_enu_flu(rec):
         assert tf["translation"] == pose["pose"]["position"] == {"x": 2.0, "y": 1.0, "z": 3.0}   # E, N, U
         assert tf["rotation"] == pose["pose"]["orientation"]
         # independent: the FRD body axes in NED (eq 3.25) mapped axis by axis to FLU in ENU
-        R = frames.body_to_ned(theta, phi, psi)
+        R = frames.body_to_ned(frames.Euler(phi=phi, theta=theta, psi=psi))
         frd = [tuple(R[r][c] for r in range(3)) for c in range(3)]
         enu = lambda v: (v[1], v[0], -v[2])                          # noqa: E731
         expected = [enu(frd[0]), tuple(-c for c in enu(frd[1])), tuple(-c for c in enu(frd[2]))]
@@ -240,7 +240,7 @@ def test_gps_from_the_geodetic_origin(rec):
     rec.state(10**6, state(10**6, x=0.0, y=1000.0, z=0.0))
     _, msgs, _ = read_all(rec.close())
     north, east = decoded(msgs, "/vehicle/gps")
-    deg_per_m = 360.0 / (2 * math.pi * 6378137.0)                 # the sphere of wire.ned_to_geodetic
+    deg_per_m = 360.0 / (2 * math.pi * 6378137.0)                 # the sphere of frames.ned_to_geodetic
     assert north["latitude"] - ORIGIN[0] == pytest.approx(1000 * deg_per_m, rel=1e-9)
     assert north["longitude"] == pytest.approx(ORIGIN[1], abs=1e-12)
     assert north["altitude"] == pytest.approx(ORIGIN[2] + 3.0)

@@ -11,8 +11,9 @@ from sitl.config import ConfigError
 from sitl.vehicle import PhysicsSettings, Vehicle, VehicleParams, load_vehicle_params
 
 P = load_vehicle_params()
-INTEGRATORS = [PhysicsSettings(integrator="rk4"), PhysicsSettings(integrator="bdf5"),
-               PhysicsSettings(integrator="bdf5", bdf5_startup="bdf")]
+# BDF5 is fifth order from its fifth step on: it runs with 10 sub-steps per control period (2 ms).
+INTEGRATORS = [PhysicsSettings(integrator="rk4"), PhysicsSettings(integrator="bdf5", physics_substeps=10),
+               PhysicsSettings(integrator="bdf5", bdf5_startup="bdf", physics_substeps=10)]
 IDS = ["rk4", "bdf5-rk4", "bdf5-bdf"]
 
 
@@ -215,7 +216,7 @@ def test_pure_thrust_never_yaws(physics):
 
 def test_rk4_and_bdf5_agree_on_a_manoeuvre():
     finals = []
-    for physics in INTEGRATORS[:2]:
+    for physics in (PhysicsSettings(integrator="rk4", physics_substeps=10), INTEGRATORS[1]):   # the same 2 ms steps
         veh = Vehicle(P, physics)
         veh.reset((0.0, 0.0, -50.0), 0.3)
         rng = random.Random(11)
@@ -240,7 +241,7 @@ def test_flip_through_vertical_pitch_stays_finite_and_correct():
     assert a > math.pi / 2 + 0.3 and abs(s.theta) <= math.pi / 2
     c, si = math.cos(a), math.sin(a)
     Ry = ((c, 0, si), (0, 1, 0), (-si, 0, c))
-    R = frames.body_to_ned(s.theta, s.phi, s.psi)
+    R = frames.body_to_ned(frames.Euler(phi=s.phi, theta=s.theta, psi=s.psi))
     assert all(abs(R[i][j] - Ry[i][j]) < 1e-9 for i in range(3) for j in range(3))
 
 

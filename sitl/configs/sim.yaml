@@ -5,7 +5,7 @@ sim:
     integrator: rk4             # rk4, or bdf5 (thesis eq 3.33)
     bdf5_startup: rk4           # first BDF5 steps: rk4, or bdf (BDF1..BDF4)
     control_period_ms: 20       # one command = one lockstep step (DESIGN §5)
-    physics_substeps: 10        # physics steps per control period (2 ms)
+    physics_substeps: 2         # physics steps per control period (10 ms; RK4 error at 2 s ~2e-8 m, bench/bench_physics.py)
     crash_speed_mps: 2.0        # ground contact faster than this is a crash
 
   lockstep: false               # true: sim time advances only on control messages (also --lockstep)
@@ -33,3 +33,9 @@ sim:
   peer_timeout_s: 10.0          # a peer silent this long is dropped (DESIGN §3)
   max_peers: 32                 # further senders are ignored (and counted) while this many are served
   batch_datagrams: true         # several frames per UDP datagram (lockstep replies, stream ticks)
+
+  # Recording (sitl-run without --no-record): a new file every log_rotate_mb MB or log_rotate_minutes
+  # minutes of wall clock, whichever comes first (null: never), each finished and indexed on its own.
+  log_rotate_mb: 256.0          # ~2 min of full-speed lockstep, ~1 day of real-time flight
+  log_rotate_minutes: 60.0
+  log_writer: lean              # lean: our MCAP packer (hot path); mcap: the mcap package's Writer
