@@ -173,8 +173,9 @@ class LiveView:
         self._next_s = now + self._period_s if now - self._next_s > self._period_s else self._next_s + self._period_s
         self._rec.state(t_us, state)
 
-    def flight_start(self, t_us: int, flight: int, start_ned, yaw: float, target_ned) -> None:
-        self._rec.flight_start(t_us, flight, start_ned, yaw, target_ned)
+    def flight_start(self, t_us: int, flight: int, start_ned, yaw: float, target_ned, **motion) -> None:
+        """As the recorder's: ``motion`` = the start's velocity_ned, phi, theta, rates_frd (reset in motion)."""
+        self._rec.flight_start(t_us, flight, start_ned, yaw, target_ned, **motion)
 
     def target(self, t_us: int, target_ned) -> None:
         self._rec.target(t_us, target_ned)
@@ -212,21 +213,21 @@ class _Tee:
         self.recorder.state(t_us, state)
         self.live.state(t_us, state)
 
-    def flight_start(self, *args) -> None:
-        self.recorder.flight_start(*args)
-        self.live.flight_start(*args)
+    def flight_start(self, *args, **kwargs) -> None:
+        self.recorder.flight_start(*args, **kwargs)
+        self.live.flight_start(*args, **kwargs)
 
-    def target(self, *args) -> None:
-        self.recorder.target(*args)
-        self.live.target(*args)
+    def target(self, *args, **kwargs) -> None:
+        self.recorder.target(*args, **kwargs)
+        self.live.target(*args, **kwargs)
 
-    def flight_end(self, *args) -> None:
-        self.recorder.flight_end(*args)
-        self.live.flight_end(*args)
+    def flight_end(self, *args, **kwargs) -> None:
+        self.recorder.flight_end(*args, **kwargs)
+        self.live.flight_end(*args, **kwargs)
 
-    def log(self, *args) -> None:
-        self.recorder.log(*args)
-        self.live.log(*args)
+    def log(self, *args, **kwargs) -> None:
+        self.recorder.log(*args, **kwargs)
+        self.live.log(*args, **kwargs)
 
     def close(self):
         try:
