@@ -56,7 +56,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from agent.link import Link, VehicleDisarmed
 from sitl.launch import free_udp_port
-from sitl.logfile import LogSet, run_files, run_name_of
+from sitl.logfile import LogSet, join_split_flights, run_files, run_name_of
 
 REPO = Path(__file__).resolve().parents[1]
 START_TIMEOUT_S = 30.0            # imports on a busy 2-core machine take seconds
@@ -468,8 +468,9 @@ def soak(a: argparse.Namespace, work: Path, out=sys.stdout) -> dict:
         checks.append(Check("flood counted by cause", got == expect,
                             f"{sum(sent.values()):,} sent; vehicle counted {got}, expected {expect}"))
     seen = watch.flights_started()
-    checks.append(Check("watcher saw every flight start", seen == pilot.resets,
-                        f"{seen} of {pilot.resets}; {watch.lines.get('vehicle sequence gaps:', 'no sequence gaps')}"))
+    started = counts.get("flights", pilot.resets)
+    checks.append(Check("watcher saw every flight start", seen == started,
+                        f"{seen} of {started}; {watch.lines.get('vehicle sequence gaps:', 'no sequence gaps')}"))
     checks += flatness_checks(samples, a.max_rss_growth_mb, a.max_rate_drift)
     result["checks"] = [c._asdict() for c in checks]
     result["passed"] = all(c.ok for c in checks)
@@ -497,30 +498,37 @@ def read_back(log_dir: Path, r: dict) -> list[Check]:
         return checks
     t = time.monotonic()
     log = LogSet(files)                          # the rotated parts, in order
-    flights = log.flights()
+    per_file = [f.flights() for f in log.files]  # each part's own view (read once: the parts are large)
+    flights = join_split_flights(per_file)
     n = log.message_counts
     size = sum(f.stat().st_size for f in files)
     r["recording"] = {"files": [str(f) for f in files], "bytes": size, "message_counts": n,
                       "read_s": time.monotonic() - t}
     end_ms = (log.end_ns - (log.wall_start_ns or 0)) / 1e6
     outcomes = [f.outcome for f in flights]
-    split = sum(1 for f in log.files for fl in f.flights() if fl.outcome == "split")
-    continued = sum(1 for f in log.files for fl in f.flights() if fl.continued)
+    extra = len(flights) - p["resets"]
+    resent = sum(1 for f in flights if f.outcome == "reset" and f.end_t_s == f.start_t_s)
+    split = sum(1 for fls in per_file for fl in fls if fl.outcome == "split")
+    continued = sum(1 for fls in per_file for fl in fls if fl.continued)
     checks += [
         Check("recording finished", all(f.indexed and not f.truncated for f in log.files),
               f"{len(files)} files (rotated), {size / 1e6:.1f} MB, each indexed and finished: "
               f"{all(f.indexed and not f.truncated for f in log.files)}"),
         Check("split flights say so in both files", split == continued and all(
-              [fl.flight for fl in a.flights() if fl.outcome == "split"] ==
-              [fl.flight for fl in b.flights() if fl.continued] for a, b in zip(log.files, log.files[1:])),
+              [fl.flight for fl in a if fl.outcome == "split"] ==
+              [fl.flight for fl in b if fl.continued] for a, b in zip(per_file, per_file[1:])),
               f"{split} split events, {continued} continued starts across {len(files) - 1} rotations"),
-        Check("every step recorded", n.get("/vehicle/state") == p["steps"] + p["resets"] and v.get("steps") == p["steps"],
-              f"{n.get('/vehicle/state'):,} states = {p['steps']:,} steps + {p['resets']} resets; vehicle counted "
-              f"{v.get('steps', 0):,} steps"),
-        Check("every flight recorded", len(flights) == p["resets"] == v.get("flights")
-              and outcomes.count("reset") == p["resets"] - 1 - p["crashes"] and outcomes[-1:] == ["shutdown"],
+        Check("every step recorded", n.get("/vehicle/state") == p["steps"] + v.get("flights", -1)
+              and v.get("steps") == p["steps"],
+              f"{n.get('/vehicle/state'):,} states = {p['steps']:,} steps + {v.get('flights')} flight starts; "
+              f"vehicle counted {v.get('steps', 0):,} steps"),
+        # A reset whose answer came after the pilot's reply timeout is sent again and starts one more
+        # flight (DESIGN: every accepted reset begins a flight); such a flight ends at once, 0 s long.
+        Check("every flight recorded", len(flights) == v.get("flights") and 0 <= extra <= resent
+              and outcomes.count("reset") == len(flights) - 1 - p["crashes"] and outcomes[-1:] == ["shutdown"],
               f"{len(flights)} flights ({outcomes.count('reset')} reset, {outcomes.count('crash')} crash, "
-              f"last {outcomes[-1] if outcomes else '-'}), pilot reset {p['resets']}"),
+              f"last {outcomes[-1] if outcomes else '-'}) = vehicle's {v.get('flights')}; pilot reset "
+              f"{p['resets']}, {extra} more by resets sent again after a timeout ({resent} flights of 0 s)"),
         Check("every datagram recorded", n.get("/mavlink/in") == v.get("rx") and n.get("/mavlink/out") == v.get("tx"),
               f"/mavlink/in {n.get('/mavlink/in'):,} of {v.get('rx', 0):,} received, /mavlink/out "
               f"{n.get('/mavlink/out'):,} of {v.get('tx', 0):,} sent ({v.get('tx_errors', 0)} send errors)"),

@@ -313,25 +313,31 @@ class LogSet:
             yield from f.messages(topics)
 
     def flights(self) -> list[Flight]:
-        out: list[Flight] = []
-        split: dict[int, int] = {}                   # flight number -> its first half's index in out
-        for f in self.files:
-            for fl in f.flights():
-                i = split.pop(fl.flight, None) if fl.continued else None
-                if i is not None:
-                    first = out[i]
-                    out[i] = dataclasses.replace(
-                        fl, start_t_s=first.start_t_s, start_ned=first.start_ned, yaw_rad=first.yaw_rad,
-                        target_ned=first.target_ned, velocity_ned=first.velocity_ned, roll_rad=first.roll_rad,
-                        pitch_rad=first.pitch_rad, rates_frd=first.rates_frd, continued=first.continued,
-                        targets=first.targets + fl.targets)
-                    fl = out[i]
-                else:
-                    out.append(fl)
-                    i = len(out) - 1
-                if fl.outcome == "split":
-                    split[fl.flight] = i
-        return out
+        return join_split_flights([f.flights() for f in self.files])
+
+
+def join_split_flights(per_file: list[list[Flight]]) -> list[Flight]:
+    """The flights of a rotated run's parts (each part's ``flights()``, in order), a flight split by a
+    rotation (outcome "split", then ``continued`` in the next part) joined into one."""
+    out: list[Flight] = []
+    split: dict[int, int] = {}                   # flight number -> its first half's index in out
+    for flights in per_file:
+        for fl in flights:
+            i = split.pop(fl.flight, None) if fl.continued else None
+            if i is not None:
+                first = out[i]
+                out[i] = dataclasses.replace(
+                    fl, start_t_s=first.start_t_s, start_ned=first.start_ned, yaw_rad=first.yaw_rad,
+                    target_ned=first.target_ned, velocity_ned=first.velocity_ned, roll_rad=first.roll_rad,
+                    pitch_rad=first.pitch_rad, rates_frd=first.rates_frd, continued=first.continued,
+                    targets=first.targets + fl.targets)
+                fl = out[i]
+            else:
+                out.append(fl)
+                i = len(out) - 1
+            if fl.outcome == "split":
+                split[fl.flight] = i
+    return out
 
 
 def open_recording(path: str | Path) -> LogFile | LogSet:
