@@ -36,8 +36,8 @@ from __future__ import annotations
 
 import math
 import operator
-from dataclasses import dataclass, fields
-from typing import Literal
+from dataclasses import dataclass
+from typing import Literal, NamedTuple
 
 from sitl import config
 from sitl.config import require
@@ -150,9 +150,12 @@ def load_vehicle_params(user: dict | None = None, overrides: dict | None = None)
     return config.load(VehicleParams, "vehicle", "sitl", "vehicle.yaml", user, overrides)
 
 
-@dataclass(frozen=True, slots=True)
-class VehicleState:
-    """Snapshot of the vehicle, SI units; angles canonical (theta in [−π/2, π/2], phi, psi in [−π, π))."""
+class VehicleState(NamedTuple):
+    """Snapshot of the vehicle, SI units; angles canonical (theta in [−π/2, π/2], phi, psi in [−π, π)).
+
+    Immutable; a named tuple rather than a frozen dataclass because one is built every lockstep
+    step (1.6 µs instead of 4.4 µs: a frozen dataclass sets each of its 28 fields through
+    object.__setattr__). Read it by field name."""
     t_s: float                   # s, sim time
     x: float                     # m, NED north
     y: float                     # m, NED east
@@ -195,7 +198,7 @@ class VehicleState:
 
 
 _STATE_FLAGS = ("armed", "on_ground", "crashed", "saturated")
-_STATE_FLOATS = tuple(f.name for f in fields(VehicleState) if f.name != "omega" and f.name not in _STATE_FLAGS)
+_STATE_FLOATS = tuple(f for f in VehicleState._fields if f != "omega" and f not in _STATE_FLAGS)
 _get_state_floats = operator.attrgetter(*_STATE_FLOATS)
 
 _STOPPED = (0.0, 0.0, 0.0, 0.0)

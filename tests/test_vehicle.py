@@ -80,7 +80,7 @@ def test_starts_idle_on_the_ground_at_home_and_stays_exactly_there():
     assert (first.x, first.y, first.z) == (0.0, 0.0, 0.0)
     assert first.on_ground and not first.armed and first.omega == (0.0, 0.0, 0.0, 0.0)
     fly(veh, 2.0)
-    assert dataclasses.replace(veh.snapshot(), t_s=0.0) == first
+    assert veh.snapshot()._replace(t_s=0.0) == first
 
 
 def test_armed_below_weight_stays_on_the_ground_and_full_thrust_takes_off():
@@ -113,7 +113,7 @@ def test_hard_touchdown_is_a_crash(physics):
     assert s.omega == (0.0, 0.0, 0.0, 0.0) and s.T_N == 0.0
     assert (s.z, s.u, s.v, s.w, s.P, s.Q, s.R) == (0.0,) * 7
     assert not veh.arm() and not veh.armed
-    assert dataclasses.replace(fly(veh, 1.0), t_s=0.0) == dataclasses.replace(s, t_s=0.0)
+    assert fly(veh, 1.0)._replace(t_s=0.0) == s._replace(t_s=0.0)
     veh.reset((0.0, 0.0, -5.0), 0.0)
     assert not veh.crashed and veh.armed and not veh.on_ground
 
@@ -288,7 +288,7 @@ def test_same_reset_and_commands_give_bit_identical_states(physics):
         for _ in range(150):
             veh.set_command(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1))
             veh.step_control()
-            out.append(dataclasses.replace(veh.snapshot(), t_s=0.0))
+            out.append(veh.snapshot()._replace(t_s=0.0))
         return out
 
     used = Vehicle(P, physics)
