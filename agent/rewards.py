@@ -25,7 +25,7 @@ Thesis models (Algorithm 4 spells out the structure; models 1 and 2 differ only 
       model 3 ``success_reward_constant``;
     - failure (timeout, divergence, and our crash): ``−failure_reward_constant · distance``.
 
-``progress`` (ours; notes/learning-to-fly.md §6). The thesis rewards pay for *pointing* at the
+``progress`` (ours; docs/learning.md). The thesis rewards pay for *pointing* at the
 target, not for getting there: a slow crawl in the right direction earns the full per-step
 reward, so a longer episode earns more — consistent with the thesis's 13.8 s mean against a
 ~1-2 s physical bound. Instead, per step::
