@@ -30,8 +30,8 @@ import orjson
 
 from agent.trainlog import SCHEMAS as TRAIN_LOG_SCHEMAS
 from sitl import frames
-from sitl.live import DEFAULT_PORT, LiveServer, LiveViewError  # noqa: F401 (agent-train catches it)
-from sitl.recorder import FOXGLOVE_SCHEMAS
+from sitl.foxglove_server import DEFAULT_PORT, LiveServer, LiveViewError  # noqa: F401 (agent-train catches it)
+from sitl.schemas import FOXGLOVE_SCHEMAS
 
 MAX_POSES = 1000          # the drawn path is thinned to at most this many points
 _NUM = {"type": ["number", "null"]}

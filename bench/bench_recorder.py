@@ -21,7 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from sitl import wire
 from sitl.recorder.mcap_writer import McapWriter as _McapWriter
 from sitl.recorder.recorder import Recorder
-from sitl.recorder.schemas import dumps as _dumps
+from sitl.schemas import dumps as _dumps
 from sitl.vehicle import PhysicsSettings, Vehicle, load_vehicle_params
 
 BUDGET_STEPS_PER_S = 4000

@@ -13,7 +13,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # what the pilot may import of sitl: small pure helpers shared over the link (DESIGN §1)
-AGENT_MAY_USE = ("sitl.wire", "sitl.frames", "sitl.config", "sitl.launch")
+AGENT_MAY_USE = ("sitl.wire", "sitl.frames", "sitl.config", "sitl.launch", "sitl.schemas", "sitl.foxglove_server")
 VEHICLE_INTERNALS = ("sitl.vehicle", "sitl.dynamics", "sitl.integrators", "sitl.mixer", "sitl.endpoint",
                      "sitl.cli", "sitl.recorder", "sitl.settings", "sitl.params", "sitl.streams",
                      "sitl.failsafe", "sitl.flights")

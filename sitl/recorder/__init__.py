@@ -1,11 +1,11 @@
 """The flight recorder (DESIGN §4), one module per role.
 
-* :mod:`sitl.recorder.schemas` — jsonschemas of our topics and the Foxglove types, the JSON encoder;
+* :mod:`sitl.schemas` (shared, outside this package) — jsonschemas of our topics and the Foxglove types, the JSON encoder;
 * :mod:`sitl.recorder.mcap_writer` — the lean MCAP writer of the hot path (and the ``mcap`` fallback);
 * :mod:`sitl.recorder.recorder` — :class:`Recorder`: what is recorded when, crash safety, rotation.
 """
 from sitl.recorder.recorder import Recorder, RecorderError, make_run_name
-from sitl.recorder.schemas import FLIGHT_SCHEMA, FOXGLOVE_SCHEMAS, STATE_FIELDS, STATE_FLAGS, STATE_SCHEMA
+from sitl.schemas import FLIGHT_SCHEMA, FOXGLOVE_SCHEMAS, STATE_FIELDS, STATE_FLAGS, STATE_SCHEMA
 
 __all__ = ["Recorder", "RecorderError", "make_run_name", "FLIGHT_SCHEMA", "FOXGLOVE_SCHEMAS", "STATE_FIELDS",
            "STATE_FLAGS", "STATE_SCHEMA"]

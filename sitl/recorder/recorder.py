@@ -68,7 +68,7 @@ import orjson
 
 from sitl import __version__, frames
 from sitl.recorder.mcap_writer import WRITERS
-from sitl.recorder.schemas import FLIGHT_SCHEMA, FOXGLOVE_SCHEMAS, LOG_LEVELS, STATE_SCHEMA, dumps as _dumps
+from sitl.schemas import FLIGHT_SCHEMA, FOXGLOVE_SCHEMAS, LOG_LEVELS, STATE_SCHEMA, dumps as _dumps
 
 log = logging.getLogger(__name__)
 
