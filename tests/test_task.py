@@ -144,3 +144,35 @@ def test_running_norm_standardizes_and_round_trips():
     fresh.load_state_dict(state)
     fresh.freeze()
     np.testing.assert_array_equal(fresh.build([1, 2, -29], [0, 1, 0], [0, 0, 0], [0, 0, 0], CFG.target_ned), x)
+
+
+def test_training_starts_exploring_in_motion_and_toward_the_target():
+    from agent.task import sample_training_start
+    vmax = (12.0, 12.0, 3.0)
+    task = load_task_config({"task": {"train": {"velocity_toward_mps": 10.0, "eval_start_fraction": 0.0,
+                                                "velocity_fraction": 1.0, "velocity_std_mps": 0.0}}})
+    rng = np.random.default_rng(0)
+    target = np.array(task.target_ned)
+    closing = []
+    for _ in range(500):
+        start, m = sample_training_start(rng, task, vmax)
+        d = np.linalg.norm(start - target)
+        assert 0.7 - 1e-9 <= d <= 12.0 + 1e-9 and start[2] < 0
+        assert abs(m.phi) <= 0.3 and abs(m.theta) <= 0.3 and abs(m.P) <= 1.0 and abs(m.Q) <= 1.0
+        assert all(abs(v) < lim for v, lim in zip(m.vel_ned, vmax))            # inside the speed limits
+        closing.append(np.dot(m.vel_ned, (target - start) / d))
+    assert min(closing) >= -1e-9 and np.mean(closing) > 2.0                    # all toward the target
+    # the thesis preset's training start is the evaluation's: the sphere, at rest
+    thesis = load_task_config({"task": {"train": {"start": "task"}}})
+    start, m = sample_training_start(rng, thesis, vmax)
+    assert np.linalg.norm(start - target) == pytest.approx(10.0) and m.at_rest
+
+
+def test_train_rules_are_validated_and_applied_only_to_training():
+    with pytest.raises(ConfigError, match="task.train.rules.obs_attitude"):
+        load_task_config({"task": {"train": {"rules": {"obs_attitude": "euler"}}}})   # not a rule
+    with pytest.raises(ConfigError, match="task.train.rules"):
+        load_task_config({"task": {"train": {"rules": {"time_limit_s": -1.0}}}})
+    task = load_task_config({"task": {"train": {"rules": {"time_limit_s": 5.0}}}})
+    assert task.time_limit_s == 30.0 and task.training().time_limit_s == 5.0      # one key merged into the rules
+    assert task.training().reward_model == "min_time" and task.reward_model == "model1"
