@@ -11,8 +11,11 @@ missing keys take the values that reproduce the old learner (one critic, 1-step 
 """
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import tempfile
+import threading
 from pathlib import Path
 
 import torch
@@ -25,11 +28,36 @@ class CheckpointError(RuntimeError):
     """A checkpoint that cannot be used: missing, corrupt, truncated or incompatible (names the file)."""
 
 
+@contextlib.contextmanager
+def interrupts_deferred():
+    """SIGINT and SIGTERM held back (pending, not lost) while the block runs, on the main thread.
+
+    agent-train turns both into KeyboardInterrupt; raised inside ``torch.save`` it left torch's
+    zip writer broken, so the checkpoint written on the way out failed too (measured: a SIGTERM
+    during the periodic last.pt). Held back, the signal arrives right after the write.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def write_atomic(state: dict, path: str | os.PathLike) -> None:
     """``torch.save(state)`` to a temp file in the same folder, fsync, then rename over ``path``:
-    a kill at any moment leaves either the previous file or the new one, whole."""
+    a kill at any moment leaves either the previous file or the new one, whole; Ctrl-C or SIGTERM
+    during the write take effect after it (:func:`interrupts_deferred`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    with interrupts_deferred():
+        _write(state, path)
+
+
+def _write(state: dict, path: Path) -> None:
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:

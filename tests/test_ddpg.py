@@ -397,3 +397,30 @@ def test_a_checkpoint_of_the_ddpg_only_format_still_loads(tmp_path):
     for a, b in zip(agent.actor.parameters(), restored.actor.parameters()):
         assert torch.equal(a, b)
     assert set(restored.update()) == {"critic_loss", "actor_loss", "q_mean"}
+
+
+def test_a_sigterm_during_a_checkpoint_write_arrives_after_it(tmp_path):
+    """agent-train turns SIGTERM into KeyboardInterrupt; inside torch.save it broke the writer, so
+    the file written on the way out failed too. Held back by the write, it arrives after it."""
+    import os
+    import signal
+    import time
+    from agent import checkpoint
+    agent = DDPG(4, 2, SMALL, seed=0)
+    path = tmp_path / "ck.pt"
+    seen = []
+
+    def handler(signum, frame):
+        seen.append(path.exists())
+        raise KeyboardInterrupt
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with checkpoint.interrupts_deferred():
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.05)                      # unmasked, the handler would run here
+                checkpoint._write(agent.state_dict(), path)
+        assert seen == [True]                         # delivered once, after the file was whole
+        assert checkpoint.read(path)["obs_dim"] == 4
+    finally:
+        signal.signal(signal.SIGTERM, old)
