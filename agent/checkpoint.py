@@ -30,21 +30,31 @@ class CheckpointError(RuntimeError):
 
 @contextlib.contextmanager
 def interrupts_deferred():
-    """SIGINT and SIGTERM held back (pending, not lost) while the block runs, on the main thread.
+    """SIGINT and SIGTERM held back (recorded, not lost) while the block runs, then delivered.
 
     agent-train turns both into KeyboardInterrupt; raised inside ``torch.save`` it left torch's
-    zip writer broken, so the checkpoint written on the way out failed too (measured: a SIGTERM
-    during the periodic last.pt). Held back, the signal arrives right after the write.
+    zip writer broken, so the checkpoint written on the way out failed too (seen: a SIGTERM
+    during the periodic last.pt). Python runs signal handlers on the main thread only, so the
+    handlers are swapped there for the length of the block (a signal mask would not do: the
+    kernel hands a process signal to any thread that does not block it).
     """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    held = {signal.SIGINT, signal.SIGTERM}
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    pending: list[int] = []
+    held = (signal.SIGINT, signal.SIGTERM)
+    old = {s: signal.signal(s, lambda signum, frame: pending.append(signum)) for s in held}
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        if pending:                                    # the first one, as it would have come
+            handler = old[pending[0]]
+            if callable(handler):
+                handler(pending[0], None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(pending[0])
 
 
 def write_atomic(state: dict, path: str | os.PathLike) -> None:
