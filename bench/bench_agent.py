@@ -167,7 +167,7 @@ def main() -> None:
     ap.add_argument("--skill", action="store_true", help="also measure time to held-out success")
     ap.add_argument("--success", type=float, default=0.9)
     ap.add_argument("--skill-max-steps", type=int, default=300_000)
-    ap.add_argument("--skill-config", help="agent-train --config for the time-to-skill run (e.g. agent/policies/default-train.yaml)")
+    ap.add_argument("--skill-config", help="agent-train --config for the time-to-skill run")
     ap.add_argument("--skill-demo-episodes", type=int, default=0, help="agent-train --demo-episodes for it")
     args = ap.parse_args()
 
