@@ -1,5 +1,6 @@
 """Learning from scratch, side by side: our defaults vs Stable-Baselines3 SAC and TD3 on the same env.
 
+    pip install -e '.[bench]'            # Stable-Baselines3, for the sb3-* jobs
     python bench/bench_learning.py [--steps 300000] [--seeds 1 2 3] [--algos ours sb3-sac sb3-td3]
                                    [--eval-every 10000] [--eval-episodes 20] [--jobs 2] [--out runs/bench-learning]
 
@@ -225,6 +226,12 @@ def main(argv=None) -> int:
             run_sb3(algo, seed, args.steps, args.eval_every, args.eval_episodes, job_out)
         return 0
     out.mkdir(parents=True, exist_ok=True)
+    if not args.report_only and any(a.startswith("sb3") for a in args.algos):
+        try:
+            import stable_baselines3  # noqa: F401
+        except ImportError:
+            print("bench_learning: the sb3-* jobs need Stable-Baselines3: pip install -e '.[bench]'", file=sys.stderr)
+            return 2
     if not args.report_only:
         pending = [(a, s) for s in args.seeds for a in args.algos]
         running: list[tuple[subprocess.Popen, str]] = []
