@@ -154,10 +154,19 @@ def first_reaching(rows: list[dict], rate: float) -> tuple[float, float]:
     return float("nan"), float("nan")
 
 
+def at_step(rows: list[dict], step: float) -> float:
+    """Success of the last evaluation at or before ``step`` (NaN if none)."""
+    before = [r["success_rate"] for r in rows if r["step"] <= step + 1e-9]
+    return before[-1] if before else float("nan")
+
+
 def report(out: Path, algos, seeds) -> dict:
     table = {}
+    finals = [read_evals(out / f"{a}-s{s}" / "evals.csv") for a in algos for s in seeds]
+    common = min((rows[-1]["step"] for rows in finals if rows), default=float("nan"))
     print(f"\n{'algorithm':<10}{'seed':>6}{'evals':>7}{'final success':>15}{'best':>7}"
-          f"{'steps to 90%':>14}{'time to 90%':>13}{'steps to 95%':>14}{'time to 95%':>13}{'T/T_min':>9}")
+          f"{'steps to 90%':>14}{'time to 90%':>13}{'steps to 95%':>14}{'time to 95%':>13}{'T/T_min':>9}"
+          f"{f'at {common:.0f}':>12}")
     for algo in algos:
         per_seed = {}
         for seed in seeds:
@@ -168,10 +177,12 @@ def report(out: Path, algos, seeds) -> dict:
             s95, w95 = first_reaching(rows, 0.95)
             best = max(r["success_rate"] for r in rows)
             per_seed[seed] = {"rows": rows, "final": rows[-1]["success_rate"], "best": best,
+                              "at_common_step": at_step(rows, common), "common_step": common,
                               "steps_90": s90, "wall_90": w90, "steps_95": s95, "wall_95": w95,
                               "tmin_final": rows[-1]["mean_time_over_tmin"]}
             print(f"{algo:<10}{seed:>6}{len(rows):>7}{100 * rows[-1]['success_rate']:>14.0f}%{100 * best:>6.0f}%"
-                  f"{s90:>14.0f}{w90:>12.0f}s{s95:>14.0f}{w95:>12.0f}s{rows[-1]['mean_time_over_tmin']:>9.2f}")
+                  f"{s90:>14.0f}{w90:>12.0f}s{s95:>14.0f}{w95:>12.0f}s{rows[-1]['mean_time_over_tmin']:>9.2f}"
+                  f"{100 * at_step(rows, common):>11.0f}%")
         table[algo] = per_seed
     return table
 
