@@ -651,12 +651,21 @@ class DDPG:
         return logs
 
     # --- checkpoints ----------------------------------------------------------------------------
+    def networks(self) -> dict[str, nn.Module]:
+        """The networks by their checkpoint names: actor, actor_target, critic, critic_target and,
+        for TD3, critic2, critic2_target."""
+        nets = {"actor": self.actor, "actor_target": self.actor_target}
+        for i, (net, target) in enumerate(zip(self.critics, self.critic_targets)):
+            name = "critic" if i == 0 else f"critic{i + 1}"
+            nets[name], nets[name + "_target"] = net, target
+        return nets
+
     def state_dict(self, include_replay: bool = False) -> dict:
         """Everything needed to resume: weights, targets, optimizers, noise, RNGs, counters (+ replay)."""
         state = {
             "format": checkpoint.CHECKPOINT_FORMAT, "obs_dim": self.obs_dim, "act_dim": self.act_dim,
             "seed": self.seed, "config": dataclasses.asdict(self.cfg),
-            "actor": self.actor.state_dict(), "actor_target": self.actor_target.state_dict(),
+            **{name: net.state_dict() for name, net in self.networks().items()},
             "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
             "noise": self.noise.state_dict(),
             "rngs": {k: g.bit_generator.state for k, g in self.rngs.items()},
@@ -666,9 +675,6 @@ class DDPG:
             "pretrain_steps": self.pretrain_steps,
             "replay": self.replay.state_dict() if include_replay else None,
         }
-        for i, (net, target) in enumerate(zip(self.critics, self.critic_targets)):
-            suffix = "" if i == 0 else str(i + 1)          # critic, critic2 (TD3)
-            state["critic" + suffix], state["critic" + suffix + "_target"] = net.state_dict(), target.state_dict()
         return state
 
     def load_state_dict(self, state: dict, source: str = "state") -> None:
@@ -689,11 +695,7 @@ class DDPG:
                 raise CheckpointError(f"{source}: incompatible checkpoint: {key} {theirs} in the file, "
                                       f"{mine} expected by this agent")
         try:
-            nets = {"actor": self.actor, "actor_target": self.actor_target, "actor_opt": self.actor_opt,
-                    "critic_opt": self.critic_opt}
-            for i, (net, target) in enumerate(zip(self.critics, self.critic_targets)):
-                suffix = "" if i == 0 else str(i + 1)
-                nets["critic" + suffix], nets["critic" + suffix + "_target"] = net, target
+            nets = {**self.networks(), "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
             for name, obj in nets.items():
                 obj.load_state_dict(state[name])
             self.noise.load_state_dict(state["noise"])

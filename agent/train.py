@@ -94,19 +94,16 @@ def load_configs(args) -> tuple[TaskConfig, object]:
 
 
 def init_weights(agent: DDPG, path: str) -> None:
-    """Copy the networks of checkpoint ``path`` into ``agent`` (shapes must agree)."""
+    """Copy the networks of checkpoint ``path`` into ``agent`` (the same networks, the same shapes)."""
     state = DDPG.read_checkpoint(path)
-    names = ["actor", "actor_target"] + [k for k in state if k.startswith("critic") and not k.endswith("_opt")]
+    nets = agent.networks()
     try:
-        own = agent.state_dict()
-        if sorted(k for k in own if k.startswith("critic") and not k.endswith("_opt")) != sorted(names[2:]):
-            raise KeyError("the critics differ (DDPG has one, TD3 two)")
-        for i, (net, target) in enumerate(zip(agent.critics, agent.critic_targets)):
-            suffix = "" if i == 0 else str(i + 1)
-            net.load_state_dict(state["critic" + suffix])
-            target.load_state_dict(state["critic" + suffix + "_target"])
-        agent.actor.load_state_dict(state["actor"])
-        agent.actor_target.load_state_dict(state["actor_target"])
+        theirs = {k for k, v in state.items() if isinstance(v, dict) and k.startswith(("actor", "critic"))
+                  and not k.endswith("_opt")}
+        if theirs != set(nets):
+            raise KeyError(f"networks {sorted(theirs)} in the file, {sorted(nets)} here (DDPG has one critic, TD3 two)")
+        for name, net in nets.items():
+            net.load_state_dict(state[name])
     except (KeyError, RuntimeError) as e:
         raise CheckpointError(f"{path}: networks do not fit this run's settings: {str(e).splitlines()[0]}") from None
 

@@ -118,3 +118,20 @@ def test_the_thesis_preset_trains_on_thesis_episodes(link):
         assert math.dist(env.start, env.target) == pytest.approx(10.0) and env.motion.at_rest
     assert env.rules.divergence and env.rules.reward_model == "model1" and env.rules.time_limit_s == 30.0
     assert dataclasses.asdict(load_preset("thesis"))["algorithm"] == "ddpg"
+
+
+def test_init_copies_the_networks_of_a_checkpoint_and_refuses_other_ones(tmp_path):
+    """agent-train --init: the same networks are copied; DDPG's one critic cannot take TD3's two."""
+    from agent.checkpoint import CheckpointError
+    from agent.train import init_weights
+    source = tiny_agent(24)
+    source.save(tmp_path / "src.pt")
+    fresh = DDPG(24, 3, source.cfg, seed=SEED + 1)
+    init_weights(fresh, str(tmp_path / "src.pt"))
+    for name, net in source.networks().items():
+        for a, b in zip(net.parameters(), fresh.networks()[name].parameters()):
+            assert torch.equal(a, b), name
+    assert fresh.env_steps == 0 and fresh.updates == 0          # counters start fresh
+    ddpg = DDPG(24, 3, dataclasses.replace(source.cfg, algorithm="ddpg"), seed=0)
+    with pytest.raises(CheckpointError, match="networks do not fit"):
+        init_weights(ddpg, str(tmp_path / "src.pt"))
