@@ -51,7 +51,11 @@ metre closed::
     − rate_cost · (P² + Q²) · dt              optional: damps roll/pitch rates (0 = off)
 
 plus ``success_bonus`` once on success and ``−failure_penalty`` on crash, divergence, ``tilted``
-or ``lost``. Because Φ depends on the distance alone, the optimum of the shaped return is the
+or ``lost``; optionally (``success_speed_bonus`` > 0) plus ``success_speed_bonus · (d_prev − d)/dt``
+on success, the speed at which the last step closed on the target (m/s): it pays at once for what
+the time cost pays only through the return (arriving fast, not braking). It is not shaping: it can
+move the optimum toward a faster crossing (a detour that arrives faster may pay), so it is off
+unless set. Because Φ depends on the distance alone, the optimum of the shaped return is the
 optimum of "bonus − time cost": reach the success sphere as early as possible, at any speed —
 the final velocity is free, so the fastest policy crosses the sphere without braking. The
 penalty exceeds the largest cost-to-go of a slow flight, so ending an episode early never pays.
@@ -118,7 +122,7 @@ def reward(model: str, cfg: TaskConfig, prev_distance: float, distance: float,
         r = cfg.progress_per_m * (prev_distance - distance) - cfg.time_penalty_per_s * dt \
             - cfg.rate_cost * (P * P + Q * Q) * dt
         if terminated_reason == "success":
-            r += cfg.success_bonus
+            r += cfg.success_bonus + cfg.success_speed_bonus * max(0.0, (prev_distance - distance) / dt)
         elif terminated_reason in FAILURES:
             r -= cfg.failure_penalty
         return r

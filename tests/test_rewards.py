@@ -77,6 +77,28 @@ def test_progress_return_telescopes_so_faster_is_better():
     assert fast > slow
 
 
+def test_min_time_model_hand_computed():
+    cfg = TaskConfig(reward_model="min_time", progress_per_m=1.0, time_penalty_per_s=2.0, rate_cost=0.1,
+                     success_bonus=5.0, failure_penalty=10.0)
+    # k (d_prev − d) − c dt − w (P² + Q²) dt: (9.0 − 8.9) − 2 * 0.02 − 0.1 * (1² + 2²) * 0.02 = 0.1 − 0.04 − 0.01
+    assert reward("min_time", cfg, 9.0, 8.9, 170.0, 3, DT, None, rates_PQ=(1.0, 2.0)) == pytest.approx(0.05)
+    assert reward("min_time", cfg, 0.5, 0.4, 0.0, 3, DT, "success") == pytest.approx(0.1 - 0.04 + 5.0)
+    for failure in ("crash", "diverged", "tilted", "lost"):
+        assert reward("min_time", cfg, 3.0, 3.0, 0.0, 3, DT, failure) == pytest.approx(-0.04 - 10.0)
+    assert reward("min_time", cfg, 3.0, 3.1, 0.0, 3, DT, "timeout") == pytest.approx(-0.1 - 0.04)   # truncation
+
+
+def test_min_time_speed_bonus_pays_the_closing_speed_of_the_last_step():
+    cfg = TaskConfig(reward_model="min_time", time_penalty_per_s=2.0, success_bonus=5.0, success_speed_bonus=0.5)
+    # the last step closed 0.1 m in 20 ms: 5 m/s, so + 0.5 * 5 on top of the bonus
+    assert reward("min_time", cfg, 0.5, 0.4, 0.0, 3, DT, "success") == pytest.approx(0.1 - 0.04 + 5.0 + 2.5)
+    assert reward("min_time", cfg, 0.36, 0.35, 0.0, 3, DT, "success") == pytest.approx(0.01 - 0.04 + 5.0 + 0.25)
+    # only on success: a step that closes fast but goes on earns nothing extra
+    assert reward("min_time", cfg, 1.0, 0.9, 0.0, 3, DT, None) == pytest.approx(0.1 - 0.04)
+    with pytest.raises(Exception, match="success_speed_bonus"):
+        TaskConfig(success_speed_bonus=-1.0).validate("task")
+
+
 def test_unknown_model_is_an_error():
     with pytest.raises(ValueError, match="unknown reward model"):
         reward("model4", CFG, 1.0, 1.0, 0.0, 1, DT, None)

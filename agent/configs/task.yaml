@@ -31,6 +31,7 @@ task:
   failure_penalty: 10.0                # progress, min_time: once, on crash, divergence, tilted or lost (a timeout is a truncation)
   smoothness_gain: 0.0                 # progress: weight of |a_t - a_(t-1)|^2 per step (0 = off)
   rate_cost: 0.0                       # min_time: weight of (P^2 + Q^2) dt, rad^2/s (0 = off)
+  success_speed_bonus: 0.0             # min_time: on success, plus this x the closing speed (m/s) of that step (0 = off)
 
   # --- observation (agent/observation.py; thesis §3.3.4 feature scaling) and action ---
   obs_normalization: scale11     # scale01 (thesis: (v-lo)/(hi-lo) in [0,1]) | scale11 (same, mapped to [-1,1]) | running
