@@ -1,6 +1,6 @@
 """Benchmark of the vehicle: physics in process vs lockstep steps over the MAVLink link.
 
-    python bench/bench_sitl.py [--seconds 3]
+    python bench/bench_sitl.py [--seconds 0.5] [--repeats 12]
 
 Prints one table (steps/s; one step = one control period of 20 ms of sim time):
 
@@ -14,11 +14,13 @@ Prints one table (steps/s; one step = one control period of 20 ms of sim time):
   batched with recording on (the overhead ratio of the MCAP recorder), and the physics of
   10 sub-steps of 2 ms (the default before issue 10) for comparison.
 
-All servers run at once; each of ``--repeats`` rounds times every one of them for ``--seconds``
-in turn, so a change of host load hits all alike. Each figure is the best run (the least
-disturbed); each ratio is best over best, with the median of the same-round ratios beside it.
-The client and the vehicle are two processes. Last line: the default physics' position error at
-2 s against RK4 at 20x finer steps.
+All servers run at once and are timed in ``--repeats`` interleaved rounds of ``--seconds`` each,
+the order reversed every other round (echo, off, on, ... then ..., on, off, echo), so a drift of
+the host's load hits every server alike. Each figure is the median over the rounds (best
+beside it); each ratio is the median of the ratios of the same round (their range beside it),
+so a round disturbed for one server does not bias the comparison. The client and the vehicle
+are two processes. Last lines: the default physics' position error at 2 s against RK4 at 20x
+finer steps, and the cost of one reply's frames.
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ import math
 import os
 import platform
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -217,15 +220,27 @@ def accuracy() -> float:
     return math.dist(pos, ref)
 
 
+def cpu_model() -> str:
+    """The CPU's model name (Linux /proc/cpuinfo), else what platform knows."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seconds", type=float, default=1.0, help="length of one timed run (s)")
-    ap.add_argument("--repeats", type=int, default=5, help="rounds; each round times every server once")
+    ap.add_argument("--seconds", type=float, default=0.5, help="length of one timed run (s)")
+    ap.add_argument("--repeats", type=int, default=12, help="rounds; each round times every server once")
     ap.add_argument("--echo-server", type=int, metavar="PORT", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.echo_server is not None:
         echo_server(a.echo_server)
         return
+    load0 = os.getloadavg()[0]
 
     physics = max(bench_physics(a.seconds) for _ in range(a.repeats))
     base = load_sim_settings().physics
@@ -245,39 +260,44 @@ def main() -> None:
             for srv in servers:
                 srv.run(0.3)                      # warm-up
                 srv.rates.clear()
-            for _ in range(a.repeats):            # interleaved: a change of host load hits every server alike
-                for srv in servers:
+            for r in range(a.repeats):            # interleaved, every other round reversed: drift hits all alike
+                for srv in (servers if r % 2 == 0 else servers[::-1]):
                     srv.run(a.seconds)
         finally:
             for srv in servers:
                 srv.stop()
     by = {srv.name: srv.rates for srv in servers}
+    median = {name: statistics.median(rates) for name, rates in by.items()}
     best = {name: max(rates) for name, rates in by.items()}
 
     def paired(num: str, den: str) -> str:
-        """Best-vs-best ratio, and the median of the ratios of the same round."""
-        per_round = sorted(x / y for x, y in zip(by[num], by[den]))
-        return f"{best[num] / best[den]:.2f} (rounds: median {per_round[len(per_round) // 2]:.2f})"
+        """The median of the same-round ratios, and their range."""
+        per_round = [x / y for x, y in zip(by[num], by[den])]
+        return f"**{statistics.median(per_round):.2f}** ({min(per_round):.2f}–{max(per_round):.2f})"
 
     rows = [
-        ("in-process physics (set_command + step_control + snapshot)", physics, "reference for the link rows"),
-        ("link floor: pymavlink echo server, 3 frames in 1 datagram", best["echo"], "1.00 (the floor)"),
-        ("lockstep over UDP, replies in 1 datagram, recording off", best["off"], paired("off", "echo") + " of the floor"),
-        ("lockstep over UDP, replies in 1 datagram, recording on", best["on"], paired("on", "off") + " of recording off"),
-        ("lockstep over UDP, replies in 3 datagrams, recording off", best["three"], paired("three", "off") + " of 1 datagram"),
-        (f"lockstep, {10} sub-steps (2 ms, the default before issue 10), recording off", best["ten"],
+        ("link floor: pymavlink echo server, 3 frames in 1 datagram", "echo", "1.00 (the floor)"),
+        ("lockstep over UDP, replies in 1 datagram, recording off", "off", paired("off", "echo") + " of the floor"),
+        ("lockstep over UDP, replies in 1 datagram, recording on", "on", paired("on", "off") + " of recording off"),
+        ("lockstep over UDP, replies in 3 datagrams, recording off", "three", paired("three", "off") + " of 1 datagram"),
+        ("lockstep, 10 sub-steps (2 ms, the default before issue 10), recording off", "ten",
          paired("ten", "echo") + " of the floor"),
     ]
-    print(f"sitl bench: {platform.python_implementation()} {platform.python_version()}, {os.cpu_count()} CPUs, "
-          f"load {os.getloadavg()[0]:.1f}; {a.repeats} interleaved rounds x {a.seconds:g} s, best shown; "
-          f"1 step = {base.control_period_ms} ms of sim time, {base.physics_substeps} {base.integrator} sub-steps; "
-          f"{RETRIES[0]} commands resent after a lost datagram")
+    print(f"sitl bench: {platform.python_implementation()} {platform.python_version()}, {cpu_model()}, "
+          f"{os.cpu_count()} CPUs, load {load0:.1f} -> {os.getloadavg()[0]:.1f}; {a.repeats} interleaved rounds "
+          f"x {a.seconds:g} s; 1 step = {base.control_period_ms} ms of sim time, {base.physics_substeps} "
+          f"{base.integrator} sub-steps; {RETRIES[0]} commands resent after a lost datagram")
     print()
-    print("| measurement | steps/s | ratio |")
+    print("| measurement | steps/s median (best) | ratio: median of the rounds (range) |")
     print("|---|---:|---|")
-    for name, rate, ratio in rows:
-        print(f"| {name} | {rate:,.0f} | {ratio} |")
+    print(f"| in-process physics (set_command + step_control + snapshot) | {physics:,.0f} | reference for the link rows |")
+    for name, key, ratio in rows:
+        print(f"| {name} | {median[key]:,.0f} ({best[key]:,.0f}) | {ratio} |")
+    off_echo = statistics.median(x / y for x, y in zip(by["off"], by["echo"]))
+    on_off = statistics.median(x / y for x, y in zip(by["on"], by["off"]))
     print()
+    print(f"targets (issue 10): lockstep / floor {off_echo:.2f} (>= 0.8: {'met' if off_echo >= 0.8 else 'MISSED'}), "
+          f"recording on / off {on_off:.2f} (>= 0.9: {'met' if on_off >= 0.9 else 'MISSED'})")
     print(f"accuracy: position error at 2 s vs RK4 at 20x finer steps: {accuracy():.1e} m (bound 1e-6 m)")
     ours, theirs = reply_encoding_us()
     print(f"reply encoding (3 frames): wire.Encoder {ours:.1f} µs, pymavlink encode + pack {theirs:.1f} µs "
