@@ -271,33 +271,51 @@ _DECODERS = {
 }
 
 
-class _Fields:
-    """The decoded fields of a control message, by the names pymavlink gives them."""
-
-    def __init__(self, **fields):
-        self.__dict__.update(fields)
-
-
-def _unpack_attitude_target(v: tuple) -> _Fields:
-    # wire order: time_boot_ms, q[4], body_roll_rate, body_pitch_rate, body_yaw_rate, thrust,
-    # target_system, target_component, type_mask
-    return _Fields(time_boot_ms=v[0], q=list(v[1:5]), body_roll_rate=v[5], body_pitch_rate=v[6], body_yaw_rate=v[7],
-                   thrust=v[8], target_system=v[9], target_component=v[10], type_mask=v[11])
-
-
-def _unpack_actuator_target(v: tuple) -> _Fields:
-    # wire order: time_usec, controls[8], group_mlx, target_system, target_component
-    return _Fields(time_usec=v[0], controls=list(v[1:9]), group_mlx=v[9], target_system=v[10], target_component=v[11])
+class _AttitudeTargetFields(NamedTuple):
+    """SET_ATTITUDE_TARGET's fields in wire order (one struct unpack), by pymavlink's names (q in four)."""
+    time_boot_ms: int
+    q_w: float
+    q_x: float
+    q_y: float
+    q_z: float
+    body_roll_rate: float
+    body_pitch_rate: float
+    body_yaw_rate: float
+    thrust: float
+    target_system: int
+    target_component: int
+    type_mask: int
 
 
-# The lockstep hot path: control messages are unpacked with one struct call instead of
-# pymavlink's decode (a message object, its own CRC pass): tests/test_wire.py checks both agree
-# field for field; bench/bench_sitl.py shows the step rate it buys.
+class _ActuatorTargetFields(NamedTuple):
+    """SET_ACTUATOR_CONTROL_TARGET's fields in wire order, by pymavlink's names (``controls`` as a list)."""
+    time_usec: int
+    control_0: float
+    control_1: float
+    control_2: float
+    control_3: float
+    control_4: float
+    control_5: float
+    control_6: float
+    control_7: float
+    group_mlx: int
+    target_system: int
+    target_component: int
+
+    @property
+    def controls(self) -> list[float]:
+        return list(self[1:9])
+
+
+# The lockstep hot path: control messages are unpacked with one struct call into a named tuple
+# (the decoder reads it by pymavlink's field names) instead of pymavlink's decode (a message
+# object, its own CRC pass): tests/test_wire.py checks both agree request for request;
+# bench/bench_sitl.py shows the step rate it buys.
 _FAST_UNPACK = {
-    _M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: (_M.MAVLink_set_attitude_target_message, _unpack_attitude_target),
-    _M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET: (_M.MAVLink_set_actuator_control_target_message,
-                                                    _unpack_actuator_target),
+    _M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: _AttitudeTargetFields._make,
+    _M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET: _ActuatorTargetFields._make,
 }
+_BYTE = [bytes((i,)) for i in range(256)]   # crc_extra as one byte, without building it per frame
 
 
 class Receiver:
@@ -337,7 +355,7 @@ class Receiver:
             if end > n or flags & ~1:
                 c.malformed += 1
                 return out
-            frame = data[i:end]
+            frame = data if i == 0 and end == n else data[i:end]   # one frame per datagram: no copy
             i = end
             msgid = frame[7] | frame[8] << 8 | frame[9] << 16
             cls = mavlink2.mavlink_map.get(msgid)
@@ -352,17 +370,20 @@ class Receiver:
                     continue
             entry = _DECODERS.get(msgid)
             fast = self._fast.get(msgid)
-            if fast is not None:
+            if fast is not None:                     # control: a request from one struct call
                 crc_end = 10 + plen
-                if CRC.unpack_from(frame, crc_end)[0] != crc16(bytes((cls.crc_extra,)), crc16(frame[1:crc_end])):
+                if CRC.unpack_from(frame, crc_end)[0] != crc16(_BYTE[cls.crc_extra], crc16(frame[1:crc_end])):
                     c.malformed += 1
                     continue
-                size = cls.unpacker.size            # MAVLink 2 trims trailing zero bytes: put them back
-                m = fast[1](cls.unpacker.unpack(frame[10:crc_end].ljust(size, b"\0")[:size]))
+                unpacker = cls.unpacker             # MAVLink 2 trims trailing zero bytes: put them back
+                payload = frame[10:crc_end]
+                if plen != unpacker.size:
+                    payload = payload.ljust(unpacker.size, b"\0")[:unpacker.size]
+                m = fast(unpacker.unpack(payload))
                 c.frames += 1
-                request = entry[0](m)
-                out.append(Inbound(request, frame[5], frame[6], (m.target_system, m.target_component), good_sig,
-                                   not isinstance(request, _READ_ONLY_REQUESTS)))
+                # control requests (Control, Rejected) all change state
+                out.append(Inbound(entry[0](m), frame[5], frame[6], (m.target_system, m.target_component), good_sig,
+                                   True))
                 continue
             if entry is None:
                 crc_end = 10 + plen
