@@ -23,6 +23,7 @@ State = Sequence[float]
 Derivative = Callable[[State], list]
 
 X, Y, Z, U, V, W, THETA, PHI, PSI, P_, Q_, R_ = range(12)   # indices into the state
+_INSIDE = 1.0 - 1e-9       # limit_speed's early exit keeps clear of rounding at the limit itself
 
 
 def make_state_derivative(p, T: float, M_x: float, M_y: float, M_z: float) -> Derivative:
@@ -89,6 +90,10 @@ def limit_speed(s: State, v_max_x: float, v_max_y: float, v_max_z: float, h: flo
     speed-limited flight (bench/bench_physics.py). ``s`` is returned unchanged (the same object)
     when no component exceeds its limit.
     """
+    u, v, w = s[U], s[V], s[W]
+    v_min = min(v_max_x, v_max_y, v_max_z)
+    if u * u + v * v + w * w <= v_min * v_min * _INSIDE:
+        return s                    # slower than every limit: no NED component (|R_i·(u, v, w)| <= |(u, v, w)|) exceeds its own
     theta, phi, psi = s[THETA], s[PHI], s[PSI]
     st, ct = math.sin(theta), math.cos(theta)
     sp, cp = math.sin(phi), math.cos(phi)
@@ -96,7 +101,6 @@ def limit_speed(s: State, v_max_x: float, v_max_y: float, v_max_z: float, h: flo
     r11, r12, r13 = ct * cs, sp * st * cs - cp * ss, cp * st * cs + sp * ss   # 3.25
     r21, r22, r23 = ct * ss, sp * st * ss + cp * cs, cp * st * ss - sp * cs
     r31, r32, r33 = -st, sp * ct, cp * ct
-    u, v, w = s[U], s[V], s[W]
     x_dot = r11 * u + r12 * v + r13 * w
     y_dot = r21 * u + r22 * v + r23 * w
     z_dot = r31 * u + r32 * v + r33 * w

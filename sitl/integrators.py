@@ -48,13 +48,25 @@ EXTRAPOLATE = {1: (1.0,), 2: (2.0, -1.0), 3: (3.0, -3.0, 1.0), 4: (4.0, -6.0, 4.
                5: (5.0, -10.0, 10.0, -5.0, 1.0)}
 
 
+def _axpy(y: State, c: float, k: State) -> list:
+    """y + c·k element-wise: an RK4 stage's state. Written out for the vehicle's 12 states (the hot
+    path: the generic comprehension costs as much as a derivative evaluation there), bit for bit
+    the same sums as the comprehension used for any other length."""
+    if len(y) != 12:
+        return [a + c * b for a, b in zip(y, k)]
+    y0, y1, y2, y3, y4, y5, y6, y7, y8, y9, y10, y11 = y
+    k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11 = k
+    return [y0 + c * k0, y1 + c * k1, y2 + c * k2, y3 + c * k3, y4 + c * k4, y5 + c * k5,
+            y6 + c * k6, y7 + c * k7, y8 + c * k8, y9 + c * k9, y10 + c * k10, y11 + c * k11]
+
+
 def rk4_step(f: Derivative, y: State, h: float) -> list:
     """One classical Runge–Kutta step of size h."""
     h2 = 0.5 * h
     k1 = f(y)
-    k2 = f([a + h2 * b for a, b in zip(y, k1)])
-    k3 = f([a + h2 * b for a, b in zip(y, k2)])
-    k4 = f([a + h * b for a, b in zip(y, k3)])
+    k2 = f(_axpy(y, h2, k1))
+    k3 = f(_axpy(y, h2, k2))
+    k4 = f(_axpy(y, h, k3))
     h6 = h / 6.0
     return [a + h6 * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4)]
 

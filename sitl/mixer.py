@@ -15,7 +15,7 @@ pure thrust never yaws.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 COEFFICIENTS = ("c_T", "c_My", "c_Mx")
 
@@ -31,9 +31,8 @@ def check_coefficient(name: str, value: object) -> float:
     return c
 
 
-@dataclass(frozen=True, slots=True)
-class Mix:
-    """Mixer output for one command."""
+class Mix(NamedTuple):
+    """Mixer output for one command (a named tuple: one is built per lockstep step)."""
     T_target_N: float              # T^target, N (3.34)
     M_x_target_Nm: float           # M_x^target, N·m (3.35), rolling moment
     M_y_target_Nm: float           # M_y^target, N·m (3.36), pitching moment
@@ -71,7 +70,8 @@ def rotor_wrench(p, omega: tuple[float, float, float, float]) -> tuple[float, fl
 
     T is the thrust magnitude; it acts along body −z (3.23).
     """
-    w1, w2, w3, w4 = (o * o for o in omega)
+    o1, o2, o3, o4 = omega
+    w1, w2, w3, w4 = o1 * o1, o2 * o2, o3 * o3, o4 * o4   # ω_i², (rad/s)²
     k_T, L = p.k_T, p.arm_length_m
     T = k_T * (w1 + w2 + w3 + w4)                    # 3.37 (3.4, 3.18c)
     M_x = k_T * (w4 - w2) * L                        # 3.38: R4 (−y) up-thrust rolls right side down

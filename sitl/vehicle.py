@@ -202,6 +202,7 @@ _STATE_FLOATS = tuple(f for f in VehicleState._fields if f != "omega" and f not 
 _get_state_floats = operator.attrgetter(*_STATE_FLOATS)
 
 _STOPPED = (0.0, 0.0, 0.0, 0.0)
+_HALF_PI = 0.5 * math.pi
 
 
 class Vehicle:
@@ -390,13 +391,13 @@ class Vehicle:
     def snapshot(self) -> VehicleState:
         x, y, z, u, v, w, theta, phi, psi, P, Q, R = self._s
         x_dot, y_dot, z_dot = ned_velocity(self._s)
-        e = canonical_euler(Euler(phi=phi, theta=theta, psi=psi))
-        theta, phi, psi = e.theta, e.phi, e.psi
+        if not (-_HALF_PI <= theta <= _HALF_PI and -math.pi <= phi < math.pi and -math.pi <= psi < math.pi):
+            e = canonical_euler(Euler(phi=phi, theta=theta, psi=psi))   # (already canonical: unchanged)
+            theta, phi, psi = e.theta, e.phi, e.psi
         T, M_x, M_y, M_z = self._wrench
         c_T, c_My, c_Mx = self._c
+        # positional, in the field order of VehicleState (4x cheaper than 28 keywords; every lockstep step)
         return VehicleState(
-            t_s=self._sim_time_us / 1e6, x=x, y=y, z=z, u=u, v=v, w=w, theta=theta, phi=phi, psi=psi,
-            P=P, Q=Q, R=R, x_dot=x_dot, y_dot=y_dot, z_dot=z_dot, omega=self._omega,
-            c_T=c_T, c_My=c_My, c_Mx=c_Mx, T_N=T, M_x_Nm=M_x, M_y_Nm=M_y, M_z_Nm=M_z,
-            armed=self._armed, on_ground=self._on_ground, crashed=self._crashed,
-            saturated=self._saturated)
+            self._sim_time_us / 1e6, x, y, z, u, v, w, theta, phi, psi, P, Q, R, x_dot, y_dot, z_dot,
+            self._omega, c_T, c_My, c_Mx, T, M_x, M_y, M_z,
+            self._armed, self._on_ground, self._crashed, self._saturated)

@@ -313,6 +313,32 @@ def test_snapshot_to_dict_is_flat_numeric_json():
                       "on_ground"}
 
 
+@pytest.mark.parametrize("theta", [0.3, 2.0])      # canonical as integrated; beyond 90°: canonicalised
+def test_snapshot_fields_by_name(theta):
+    """The snapshot (built positionally, for speed) puts every value in the field that names it."""
+    from sitl.dynamics import ned_velocity
+    from sitl.mixer import mix, rotor_wrench
+    veh = Vehicle(P, PhysicsSettings())
+    veh.reset((1.0, 2.0, -30.0), 0.5)
+    veh.set_motion((1.5, -0.5, 0.25), 0.1, 0.2, 0.3, -0.4)
+    veh.set_command(0.1, -0.2, 0.3)
+    veh.step_control()
+    st = list(veh._s)
+    st[6] = theta
+    veh._s = tuple(st)
+    x, y, z, u, v, w, th, phi, psi, P_, Q, R = veh._s
+    e = frames.canonical_euler(frames.Euler(phi=phi, theta=th, psi=psi))
+    m = mix(P, 0.1, -0.2, 0.3)
+    T, M_x, M_y, M_z = rotor_wrench(P, m.omega)
+    x_dot, y_dot, z_dot = ned_velocity(veh._s)
+    expected = dict(t_s=0.02, x=x, y=y, z=z, u=u, v=v, w=w, theta=e.theta, phi=e.phi, psi=e.psi, P=P_, Q=Q, R=R,
+                    x_dot=x_dot, y_dot=y_dot, z_dot=z_dot, omega=m.omega, c_T=0.1, c_My=-0.2, c_Mx=0.3, T_N=T,
+                    M_x_Nm=M_x, M_y_Nm=M_y, M_z_Nm=M_z, armed=True, on_ground=False, crashed=False,
+                    saturated=m.saturated)
+    assert veh.snapshot()._asdict() == expected
+    assert (theta > math.pi / 2) == (e.theta != theta)
+
+
 def test_vehicle_accepts_sim_settings_holding_physics():
     @dataclasses.dataclass
     class Sim:
