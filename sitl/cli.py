@@ -85,7 +85,8 @@ def _open_recorder(args, instance: int, sim, config_dict: dict, wall_start_ns: i
     return Recorder(args.log_dir, run_name, config=config_dict, wall_start_ns=wall_start_ns,
                     origin=sim.origin, instance=instance, run_info=config_dict["run"],
                     target_radius_m=sim.target_radius_m, rotate_mb=sim.log_rotate_mb,
-                    rotate_minutes=sim.log_rotate_minutes, writer=sim.log_writer)
+                    rotate_minutes=sim.log_rotate_minutes, writer=sim.log_writer,
+                    viz_wall_hz=sim.log_viz_wall_hz if sim.lockstep else None)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -33,7 +33,6 @@ from sitl.settings import LiveSettings, SimSettings, ned_out_of_range
 from sitl.streams import StreamDefaults, Streams
 from sitl.vehicle import Vehicle, VehicleParams
 
-RECV_BURST = 64              # datagrams handled before timers are looked at again (flood fairness)
 PARAMS_PER_TICK = 5          # PARAM_VALUEs per peer per pacing tick ...
 PARAM_TICK_S = 0.01          # ... every 10 ms of wall clock
 HOUSEKEEPING_S = 0.1
@@ -184,23 +183,26 @@ class Endpoint:
             self.serve_once()
 
     def serve_once(self, max_wait_s: float = 0.05) -> None:
-        """One turn of the loop: wait for datagrams (at most until the next timer or ``max_wait_s``
-        of real time), advance the real-time clock, handle what came, run the due timers."""
-        clock, sock, handle = self._clock, self.sock, self._on_datagram
+        """One turn of the loop: wait for a datagram (at most until the next timer or ``max_wait_s``
+        of real time), advance the real-time clock, handle the datagram, run the due timers.
+
+        One datagram per turn: poll says one is there, so recvfrom never comes back empty (a
+        second recvfrom to find the queue empty cost a system call and an exception per lockstep
+        step), and under a flood the timers are looked at after every datagram.
+        """
+        clock = self._clock
         now = clock()
         ready = self._poll.poll(max(0.0, min(self._next_timers - now, max_wait_s)) * 1000.0)
         t0 = clock()
         if not self.lockstep:
             self._advance_real_time(t0)          # the time that passed ran under the command held until now
         if ready:
-            for _ in range(RECV_BURST):
-                try:
-                    data, addr = sock.recvfrom(65535)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError:                     # e.g. ICMP errors surfacing on Linux
-                    continue
-                handle(data, addr)
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except OSError:                     # gone after all; ICMP errors surfacing on Linux
+                data = None
+            if data is not None:
+                self._on_datagram(data, addr)
         now = clock()
         if now >= self._next_timers:
             self._timers(now)

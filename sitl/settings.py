@@ -46,6 +46,7 @@ class SimSettings:
     log_rotate_mb: float | None
     log_rotate_minutes: float | None
     log_writer: Literal["lean", "mcap"]
+    log_viz_wall_hz: float | None
 
     @property
     def origin(self) -> tuple[float, float, float]:
@@ -74,6 +75,8 @@ class SimSettings:
             value = getattr(self, name)
             require(value is None or (math.isfinite(value) and value > 0), f"{where}.{name}",
                     f"must be > 0 (or null: never rotate), got {value}")
+        require(self.log_viz_wall_hz is None or (math.isfinite(self.log_viz_wall_hz) and self.log_viz_wall_hz > 0),
+                f"{where}.log_viz_wall_hz", f"must be > 0 (or null: sim-time rates only), got {self.log_viz_wall_hz}")
         require(self.log_writer in ("lean", "mcap"), f"{where}.log_writer",
                 f"must be 'lean' or 'mcap', got {self.log_writer!r}")
         require(self.max_peers >= 1, f"{where}.max_peers", f"must be >= 1, got {self.max_peers}")

@@ -332,3 +332,26 @@ def test_recording_keeps_every_step_and_one_message_per_datagram(sitl):
     assert sum(r == list(STATE) for r in replies) >= sent              # each reply datagram: one message
     flights = log.flights()
     assert len(flights) == 1 and flights[0].outcome == "shutdown"
+
+
+def test_recording_in_lockstep_keeps_every_state_with_the_viz_bounded_by_the_wall_clock(sitl):
+    """sim.log_viz_wall_hz (50): at full lockstep speed /tf and /vehicle/pose come at most 50 times per
+    second of wall clock, not once per step; /vehicle/state keeps every step."""
+    from sitl.logfile import LogFile
+    v = sitl("--lockstep")                                             # recording on
+    pilot = Pilot(v.link())
+    pilot.reset((0.0, 0.0, -10.0))
+    t0 = time.monotonic()
+    for _ in range(400):
+        pilot.step(0.0)
+    wall_s = time.monotonic() - t0
+    assert v.stop() == 0
+    (path,) = v.log_dir.glob("*.mcap")
+    log = LogFile(path)
+    states = [m.value for m in log.messages("/vehicle/state")]
+    assert [round(s["t_s"] * 1000) for s in states][-401:] == list(range(pilot.t_ms - 400 * CTRL_MS,
+                                                                          pilot.t_ms + 1, CTRL_MS))
+    for name in ("/tf", "/vehicle/pose"):
+        n = sum(1 for _ in log.messages(name))
+        assert n <= 50 * wall_s + 3, (name, n, wall_s)                # + flight start, rounding of the wall tick
+        assert n < 400 or wall_s > 7.5                                 # decimated (unless this host crawls)

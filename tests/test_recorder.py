@@ -188,6 +188,39 @@ def test_viz_topics_are_decimated_by_sim_time(rec):
     assert topic(msgs, "/tf")[-1][0] == WALL0 + end_us * 1000
 
 
+def test_viz_topics_in_lockstep_are_bounded_by_the_wall_clock_and_every_state_stays(tmp_path):
+    """viz_wall_hz (sitl-run --lockstep): /tf, /vehicle/pose, /vehicle/path, /vehicle/gps at most that
+    often per second of wall clock; every state and datagram still recorded; trail points at 5 Hz of sim time."""
+    wall = [100.0]
+    r = Recorder(tmp_path, "run", {}, WALL0, origin=ORIGIN, viz_wall_hz=50.0, clock=lambda: wall[0])
+    r.flight_start(0, 1, (0, 0, -10), 0.0, (5, 5, -12))
+    for i in range(1, 2001):                         # 40 s of sim time in 2 s of wall clock (20x real time)
+        wall[0] += 0.001
+        t_us = i * STEP_US
+        r.mavlink_in(t_us, b"\xfd\x09in%d" % i, ("127.0.0.1", 14551))
+        r.state(t_us, state(t_us))
+        r.mavlink_out(t_us, b"\xfd\x09out%d" % i, ("127.0.0.1", 14551))
+    _, msgs, _ = read_all(r.close())
+    assert [s["t_s"] for s in decoded(msgs, "/vehicle/state")] == [i * STEP_US / 1e6 for i in range(1, 2001)]
+    assert len(topic(msgs, "/mavlink/in")) == len(topic(msgs, "/mavlink/out")) == 2000
+    for name in ("/tf", "/vehicle/pose"):
+        assert 95 <= len(topic(msgs, name)) <= 102, name     # 2 s x 50 Hz (+ the flight start), not 2000
+    assert len(topic(msgs, "/vehicle/gps")) <= 102           # 5 Hz of sim time alone would be 200
+    assert len(topic(msgs, "/vehicle/path")) <= 81           # 2 Hz of sim time: below the wall bound here
+    lt, _, data = topic(msgs, "/vehicle/path")[-1]
+    poses = json.loads(data)["poses"]
+    sim_s = (lt - WALL0) / 1e9
+    assert len(poses) == pytest.approx(5 * sim_s, abs=2)      # trail points kept at 5 Hz of sim time
+
+
+def test_viz_wall_hz_none_keeps_the_sim_time_rates(tmp_path):
+    r = Recorder(tmp_path, "run", {}, WALL0, viz_wall_hz=None, clock=lambda: 0.0)   # the wall clock stands still
+    r.flight_start(0, 1, (0, 0, -10), 0.0, (5, 5, -12))
+    fly(r, 100)
+    _, msgs, _ = read_all(r.close())
+    assert len(topic(msgs, "/tf")) == 101                    # every 20 ms step (50 Hz of sim time) + the start
+
+
 def test_tf_and_pose_are_enu_flu(rec):
     cases = [(0.0, 0.0, 0.0), (0.0, 0.0, math.pi / 2), (math.radians(30), 0.0, 0.0), (0.0, math.radians(30), 0.0)]
     rng = random.Random(3)

@@ -39,3 +39,8 @@ sim:
   log_rotate_mb: 256.0          # ~2 min of full-speed lockstep, ~1 day of real-time flight
   log_rotate_minutes: 60.0
   log_writer: lean              # lean: our MCAP packer (hot path); mcap: the mcap package's Writer
+  # Lockstep: the recording's display topics (/tf, /vehicle/pose, /vehicle/path, /vehicle/gps,
+  # /scene) at most this often per second of wall clock, on top of their sim-time rates (null: the
+  # sim-time rates alone, every 20 ms step for /tf, as in real time). /vehicle/state and /mavlink/*
+  # stay complete: every step, every datagram (docs/recording.md).
+  log_viz_wall_hz: 50.0

@@ -15,13 +15,20 @@ topic              encoding / schema                      rate
 /mavlink/in        ``mavlink`` raw wire bytes, schema      one message per received datagram
 /mavlink/out         ``mavlink.v2.<dialect>`` (no data)     one message per sent datagram
 /flight            json ``quadsitl.FlightEvent``           start / target / end events
-/tf                json ``foxglove.FrameTransform``        ≤ 50 Hz of sim time, map → base_link
-/vehicle/pose      json ``foxglove.PoseInFrame``           ≤ 50 Hz of sim time, frame map
-/vehicle/path      json ``foxglove.PosesInFrame``          2 Hz: the flight's trail, 5 Hz points, ≤ 600
-/scene             json ``foxglove.SceneUpdate``           on change and every 1 s of sim time
-/vehicle/gps       json ``foxglove.LocationFix``           5 Hz of sim time (needs ``origin``)
+/tf                json ``foxglove.FrameTransform``        ≤ 50 Hz of sim time, map → base_link (*)
+/vehicle/pose      json ``foxglove.PoseInFrame``           ≤ 50 Hz of sim time, frame map (*)
+/vehicle/path      json ``foxglove.PosesInFrame``          2 Hz: the flight's trail, 5 Hz points, ≤ 600 (*)
+/scene             json ``foxglove.SceneUpdate``           on change and every 1 s of sim time (*)
+/vehicle/gps       json ``foxglove.LocationFix``           5 Hz of sim time (needs ``origin``) (*)
 /log               json ``foxglove.Log``                   events
 =================  =====================================  ============================================
+
+(*) With ``viz_wall_hz`` (sitl-run in lockstep: ``sim.log_viz_wall_hz``, 50 Hz), these display
+topics go out at most that often per second of *wall clock* too: a lockstep run steps thousands
+of times a second, and at 50 Hz of sim time they were a third of the recording's cost per step
+while no one watches them at that pace. The trail keeps its points at 5 Hz of sim time, flight
+starts and target moves are drawn at once, and /vehicle/state and /mavlink/* stay complete: every
+step, every datagram. ``None`` (the default; real time) keeps the sim-time rates alone.
 
 Foxglove frames are ENU (``map``) and FLU (``base_link``), converted from NED/FRD by
 :mod:`sitl.frames`. The MAVLink topics have one channel per (direction, peer): the peer
@@ -124,6 +131,8 @@ class Recorder:
     origin (lat [deg], lon [deg], alt [m]) of the NED frame: without it there is no /vehicle/gps.
     ``run_info`` adds entries to the ``run`` metadata record (e.g. lockstep, speed-up, port).
     The drawing of the drone uses ``config["vehicle"]["arm_length_m"]`` when present.
+    ``viz_wall_hz`` bounds the display topics by the wall clock too (module docstring, (*)); ``clock``
+    is that wall clock (s, monotonic; also of the periodic flush and the rotation), for tests.
     ``sink`` (:mod:`sitl.live`) takes the file's place: ``log_dir`` and ``run_name`` are unused,
     every message goes to ``sink.add(channel_id, log_time, data)``; :meth:`close` is the file's.
 
@@ -138,10 +147,11 @@ class Recorder:
                  pose_rate_hz: float = 50.0, path_rate_hz: float = 2.0, path_sample_hz: float = 5.0,
                  path_max_poses: int = 600, gps_rate_hz: float = 5.0, scene_period_s: float = 1.0,
                  rotate_mb: float | None = None, rotate_minutes: float | None = None, writer: str = "lean",
-                 sink=None):
+                 viz_wall_hz: float | None = None, clock=time.monotonic, sink=None):
         if writer not in WRITERS:
             raise ValueError(f"writer: must be one of {sorted(WRITERS)}, got {writer!r}")
         self._t0 = int(wall_start_ns)
+        self._clock = clock                      # wall clock (s, monotonic): flushes, rotation, viz_wall_hz
         self._flush_period_s = float(flush_period_s)
         self._dialect = mavlink_dialect
         self._origin = origin
@@ -153,6 +163,10 @@ class Recorder:
         self._scene_period_us = round(1e6 * scene_period_s)
         self._next_pose_us = self._next_path_us = self._next_sample_us = self._next_gps_us = 0
         self._next_scene_us = 0
+        if viz_wall_hz is not None and not viz_wall_hz > 0:
+            raise ValueError(f"viz_wall_hz: must be > 0 (or None: sim-time rates only), got {viz_wall_hz}")
+        self._viz_wall_period_s = None if viz_wall_hz is None else 1.0 / viz_wall_hz
+        self._next_viz_wall = 0.0                # clock() from which the display topics may go again
         self._trail: collections.deque = collections.deque(maxlen=path_max_poses)
         self._flight = 0
         self._flight_open = False
@@ -230,7 +244,7 @@ class Recorder:
                 pass
             self.path.unlink(missing_ok=True)             # nothing in it worth recovering
             raise RecorderError(f"cannot record to {self.path}: {e.strerror or e}") from None
-        self._last_flush = self._opened = time.monotonic()
+        self._last_flush = self._opened = self._clock()
 
     def _finish_file(self, next_file: str | None) -> None:
         """Finish the open file (summary, footer), fsync it and rename NAME.mcap.part to NAME.mcap."""
@@ -353,10 +367,25 @@ class Recorder:
                                                    "flight": self._flight}))
             if t_us >= self._next_pose_us:
                 theta, phi, psi = state["theta"], state["phi"], state["psi"]
-                if math.isfinite(x + y + z + theta + phi + psi):
-                    self._viz(t_us, t, x, y, z, theta, phi, psi)
+                if not math.isfinite(x + y + z + theta + phi + psi):
+                    return
+                period = self._viz_wall_period_s
+                if period is not None:
+                    now = self._clock()
+                    if now < self._next_viz_wall:            # shown recently enough on the wall clock
+                        if t_us >= self._next_sample_us:     # the trail keeps its sim-time points
+                            self._trail_point(t_us, y, x, -z)
+                        return
+                    self._next_viz_wall = now + period
+                self._viz(t_us, t, x, y, z, theta, phi, psi)
         except OSError as e:
             self._fail(e)
+
+    def _trail_point(self, t_us: int, e: float, n: float, u: float) -> None:
+        """One trail point (ENU, to the mm, identity orientation: a line needs no attitude; that is in /tf)."""
+        self._next_sample_us = t_us + self._path_sample_us
+        self._trail.append(b'{"position":{"x":%.3f,"y":%.3f,"z":%.3f},"orientation":{"x":0,"y":0,"z":0,"w":1}}'
+                           % (e, n, u))
 
     def _viz(self, t_us: int, t: int, x: float, y: float, z: float, theta: float, phi: float, psi: float) -> None:
         self._next_pose_us = t_us + self._pose_period_us
@@ -374,10 +403,7 @@ class Recorder:
         pose = {"position": position, "orientation": orientation}
         w.add(self._ch_pose, t, _dumps({"timestamp": ts, "frame_id": MAP_FRAME, "pose": pose}))
         if t_us >= self._next_sample_us:
-            self._next_sample_us = t_us + self._path_sample_us
-            # trail points to the mm with identity orientation: a line needs no attitude (that is in /tf)
-            self._trail.append(b'{"position":{"x":%.3f,"y":%.3f,"z":%.3f},"orientation":{"x":0,"y":0,"z":0,"w":1}}'
-                               % (e, n, u))
+            self._trail_point(t_us, e, n, u)
         if t_us >= self._next_path_us:
             self._next_path_us = t_us + self._path_period_us
             w.add(self._ch_path, t, b'{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"map","poses":[%s]}'
@@ -541,7 +567,7 @@ class Recorder:
         """Call from the loop: closes the open chunk and flushes it every ``flush_period_s`` of wall clock."""
         if not self._live:
             return
-        now = time.monotonic()
+        now = self._clock()
         if ((self._rotate_bytes is not None and self._w.offset >= self._rotate_bytes)
                 or (self._rotate_s is not None and now - self._opened >= self._rotate_s)):
             self.rotate()

@@ -101,6 +101,8 @@ def batch(frames: Sequence[bytes], limit: int = MAX_DATAGRAM) -> list[bytes]:
     Several MAVLink frames in one UDP datagram are legal; pymavlink, MAVProxy and MAVSDK parse
     every frame of a datagram.
     """
+    if sum(map(len, frames)) <= limit:       # the usual case (a lockstep reply, a stream tick): one datagram
+        return [b"".join(frames)] if frames else []
     out: list[bytes] = []
     cur = b""
     for f in frames:
