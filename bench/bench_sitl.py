@@ -1,6 +1,6 @@
 """Benchmark of the vehicle: physics in process vs lockstep steps over the MAVLink link.
 
-    python bench/bench_sitl.py [--seconds 0.5] [--repeats 12]
+    python bench/bench_sitl.py [--steps 200] [--rounds 120]
 
 Prints one table (steps/s; one step = one control period of 20 ms of sim time):
 
@@ -14,13 +14,14 @@ Prints one table (steps/s; one step = one control period of 20 ms of sim time):
   batched with recording on (the overhead ratio of the MCAP recorder), and the physics of
   10 sub-steps of 2 ms (the default before issue 10) for comparison.
 
-All servers run at once and are timed in ``--repeats`` interleaved rounds of ``--seconds`` each,
-the order reversed every other round (echo, off, on, ... then ..., on, off, echo), so a drift of
-the host's load hits every server alike. Each figure is the median over the rounds (best
-beside it); each ratio is the median of the ratios of the same round (their range beside it),
-so a round disturbed for one server does not bias the comparison. The client and the vehicle
-are two processes. Last lines: the default physics' position error at 2 s against RK4 at 20x
-finer steps, and the cost of one reply's frames.
+All servers run at once and are timed in ``--rounds`` interleaved rounds, a burst of ``--steps``
+lockstep steps each (200 steps: some 40 ms), the order reversed every other round (echo, off, on,
+... then ..., on, off, echo), so a change of the host's load, which on a shared machine moves the
+rate by 2x from one second to the next, hits every server alike. The vehicles fly 30 s flights
+(a reset every 1,500 steps). Each figure is the median over the rounds (best beside it); each
+ratio is the median of the ratios of the same round (10th-90th percentiles beside it). The client
+and the vehicle are two processes. Last lines: the default physics' position error at 2 s against
+RK4 at 20x finer steps, and the cost of one reply's frames.
 """
 from __future__ import annotations
 
@@ -48,6 +49,7 @@ STATUSTEXT = wire.message_id("STATUSTEXT")
 # Moment coefficients step by step: +, -, -, + gives rates +a, 0, -a, 0 (mean zero), so the
 # vehicle rocks a little around level and stays in the air for any number of steps.
 PATTERN = (0.001, -0.001, -0.001, 0.001)
+FLIGHT_STEPS = 1500          # a flight of 30 s of sim time (DESIGN §5's time limit), then a reset
 
 
 def bench_physics(seconds: float) -> float:
@@ -125,13 +127,13 @@ class Client:
         data, _ = self.sock.recvfrom(65535)
         return self.mav.parse_buffer(data) or []
 
-    def steps_per_s(self, t_ms: int, seconds: float) -> tuple[float, int]:
-        """Step for ``seconds``; a lost datagram is covered by resending the same command (a retry
-        with the same stamp never double-steps). Returns (steps/s, last stamp)."""
-        n, t0 = 0, time.perf_counter()
+    def steps_per_s(self, t_ms: int, steps: int) -> tuple[float, int]:
+        """Fly ``steps`` lockstep steps; a lost datagram is covered by resending the same command (a
+        retry with the same stamp never double-steps). Returns (steps/s, last stamp)."""
         sendto, addr, mav = self.sock.sendto, self.addr, self.mav
         self.sock.settimeout(1.0)
-        while time.perf_counter() - t0 < seconds:
+        t0 = time.perf_counter()
+        for n in range(steps):
             c = PATTERN[n & 3]
             cmd = wire.encode_coefficients(mav, t_ms, 0.0, c, -c)
             sendto(cmd, addr)
@@ -153,8 +155,7 @@ class Client:
                     elif mid == STATUSTEXT and m.severity <= wire.Severity.WARNING:
                         raise RuntimeError(f"vehicle says: {wire.decode_statustext(m)}")
             t_ms = want
-            n += 1
-        return n / (time.perf_counter() - t0), t_ms
+        return steps / (time.perf_counter() - t0), t_ms
 
 
 RETRIES = [0]                                     # commands resent after a lost datagram, all runs
@@ -172,13 +173,15 @@ class Server:
         self.client.wait_vehicle()
         self.stamp_from_reset = stamp_from_reset
         self.t = 0
+        self.flown = FLIGHT_STEPS                 # steps of the current flight (a reset is due)
         self.rates: list[float] = []
 
-    def run(self, seconds: float) -> float:
+    def run(self, steps: int) -> float:
         self.client.drain()
-        if self.stamp_from_reset:                 # a fresh flight each run: open loop, it drifts in the end
-            self.t = self.client.reset()
-        rate, self.t = self.client.steps_per_s(self.t, seconds)
+        if self.stamp_from_reset and self.flown >= FLIGHT_STEPS:   # a new flight every 30 s of sim time
+            self.t, self.flown = self.client.reset(), 0
+        rate, self.t = self.client.steps_per_s(self.t, steps)
+        self.flown += steps
         self.rates.append(rate)
         return rate
 
@@ -233,8 +236,8 @@ def cpu_model() -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seconds", type=float, default=0.5, help="length of one timed run (s)")
-    ap.add_argument("--repeats", type=int, default=12, help="rounds; each round times every server once")
+    ap.add_argument("--steps", type=int, default=200, help="lockstep steps of one timed run (a burst)")
+    ap.add_argument("--rounds", type=int, default=120, help="rounds; each round times one burst of every server")
     ap.add_argument("--echo-server", type=int, metavar="PORT", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.echo_server is not None:
@@ -242,7 +245,7 @@ def main() -> None:
         return
     load0 = os.getloadavg()[0]
 
-    physics = max(bench_physics(a.seconds) for _ in range(a.repeats))
+    physics = max(bench_physics(0.5) for _ in range(5))
     base = load_sim_settings().physics
     with tempfile.TemporaryDirectory() as tmp:
         unbatched = Path(tmp) / "unbatched.yaml"
@@ -258,11 +261,11 @@ def main() -> None:
             servers.append(Server("three", [*sitl, "--no-record", "--config", str(unbatched), "--port"], True))
             servers.append(Server("ten", [*sitl, "--no-record", "--config", str(ten), "--port"], True))
             for srv in servers:
-                srv.run(0.3)                      # warm-up
+                srv.run(500)                      # warm-up
                 srv.rates.clear()
-            for r in range(a.repeats):            # interleaved, every other round reversed: drift hits all alike
+            for r in range(a.rounds):             # interleaved, every other round reversed: drift hits all alike
                 for srv in (servers if r % 2 == 0 else servers[::-1]):
-                    srv.run(a.seconds)
+                    srv.run(a.steps)
         finally:
             for srv in servers:
                 srv.stop()
@@ -270,10 +273,13 @@ def main() -> None:
     median = {name: statistics.median(rates) for name, rates in by.items()}
     best = {name: max(rates) for name, rates in by.items()}
 
+    def per_round(num: str, den: str) -> list[float]:
+        return sorted(x / y for x, y in zip(by[num], by[den]))
+
     def paired(num: str, den: str) -> str:
-        """The median of the same-round ratios, and their range."""
-        per_round = [x / y for x, y in zip(by[num], by[den])]
-        return f"**{statistics.median(per_round):.2f}** ({min(per_round):.2f}–{max(per_round):.2f})"
+        """The median of the same-round ratios, and their 10th-90th percentiles."""
+        r = per_round(num, den)
+        return f"**{statistics.median(r):.2f}** ({r[len(r) // 10]:.2f}–{r[len(r) * 9 // 10]:.2f})"
 
     rows = [
         ("link floor: pymavlink echo server, 3 frames in 1 datagram", "echo", "1.00 (the floor)"),
@@ -284,8 +290,8 @@ def main() -> None:
          paired("ten", "echo") + " of the floor"),
     ]
     print(f"sitl bench: {platform.python_implementation()} {platform.python_version()}, {cpu_model()}, "
-          f"{os.cpu_count()} CPUs, load {load0:.1f} -> {os.getloadavg()[0]:.1f}; {a.repeats} interleaved rounds "
-          f"x {a.seconds:g} s; 1 step = {base.control_period_ms} ms of sim time, {base.physics_substeps} "
+          f"{os.cpu_count()} CPUs, load {load0:.1f} -> {os.getloadavg()[0]:.1f}; {a.rounds} interleaved rounds "
+          f"x {a.steps} steps per server; 1 step = {base.control_period_ms} ms of sim time, {base.physics_substeps} "
           f"{base.integrator} sub-steps; {RETRIES[0]} commands resent after a lost datagram")
     print()
     print("| measurement | steps/s median (best) | ratio: median of the rounds (range) |")
@@ -293,8 +299,8 @@ def main() -> None:
     print(f"| in-process physics (set_command + step_control + snapshot) | {physics:,.0f} | reference for the link rows |")
     for name, key, ratio in rows:
         print(f"| {name} | {median[key]:,.0f} ({best[key]:,.0f}) | {ratio} |")
-    off_echo = statistics.median(x / y for x, y in zip(by["off"], by["echo"]))
-    on_off = statistics.median(x / y for x, y in zip(by["on"], by["off"]))
+    off_echo = statistics.median(per_round("off", "echo"))
+    on_off = statistics.median(per_round("on", "off"))
     print()
     print(f"targets (issue 10): lockstep / floor {off_echo:.2f} (>= 0.8: {'met' if off_echo >= 0.8 else 'MISSED'}), "
           f"recording on / off {on_off:.2f} (>= 0.9: {'met' if on_off >= 0.9 else 'MISSED'})")
