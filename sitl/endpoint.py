@@ -337,7 +337,7 @@ class Endpoint:
         self.rec.flight_start(t, self.flights.number, (s.x, s.y, s.z), s.psi, self.flights.target_ned,
                               velocity_ned=(s.x_dot, s.y_dot, s.z_dot), phi=s.phi, theta=s.theta,
                               rates_frd=(s.P, s.Q, s.R))
-        self.rec.state(t, s.to_dict())
+        self.rec.state(t, s)
 
     def _flight_end(self, reason: str, announce: bool = True) -> str:
         """End the flight in the current state; returns its announcement (sent now if ``announce``)."""
@@ -361,7 +361,7 @@ class Endpoint:
         if self.rec is not None:
             if self._pending_start is not None:
                 self._record_start()
-            self.rec.state(self.vehicle.sim_time_us, s.to_dict())
+            self.rec.state(self.vehicle.sim_time_us, s)         # the snapshot itself: no dict built here
 
     def _check_crash(self) -> None:
         if self.vehicle.crashed and self.flights.active:

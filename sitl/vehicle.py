@@ -185,12 +185,14 @@ class VehicleState(NamedTuple):
     crashed: bool
     saturated: bool              # the mixer clamped a rotor: targets not all met
 
-    def to_dict(self) -> dict:
+    def to_dict(self, into: dict | None = None) -> dict:
         """Flat numeric fields for JSON recording: omega1..omega4, booleans as 0/1.
 
         Called every recorded control step, so the field lists are computed once (below the class).
+        ``into``: a dict filled in place and returned (the recorder reuses one: no new dict per step).
         """
-        d = dict(zip(_STATE_FLOATS, _get_state_floats(self)))
+        d = {} if into is None else into
+        d.update(zip(_STATE_FLOATS, _get_state_floats(self)))
         d["omega1"], d["omega2"], d["omega3"], d["omega4"] = self.omega
         d["armed"], d["on_ground"], d["crashed"], d["saturated"] = (
             int(self.armed), int(self.on_ground), int(self.crashed), int(self.saturated))

@@ -14,10 +14,21 @@ compression change it by < 10 %), i.e. 25–35 µs for the five or six messages 
 records (header, schema, channel, chunk, metadata, summary, footer) are serialized by
 ``mcap.records``. The output is standard indexed MCAP (zstd chunks, message indexes, chunk
 indexes, statistics, summary offsets), checked by the tests with ``mcap``'s readers.
+
+Chunks in the background
+------------------------
+Compressing and writing a closed 512 KiB chunk takes 0.8-1.8 ms, about a fifth of the
+recording's cost per lockstep step when it ran on the vehicle's thread. It runs on a thread of
+its own (zstd, zlib's crc32 and the file's write let go of the GIL), one chunk at a time: the
+next chunk, any other record written here, ``flush`` and ``finish`` wait for it first, so the
+file's order is the order of the calls, and its write error (OSError) is raised by the next of
+those calls on the recorder's thread. A killed process loses what it lost before: the open
+chunk and the one in flight, at most ``flush_period_s`` of data (the recorder's flush waits).
 """
 from __future__ import annotations
 
 import struct
+import threading
 import zlib
 
 import zstandard
@@ -54,6 +65,8 @@ class McapWriter:
         self._counts: dict[int, int] = {}
         self._start_time: int | None = None
         self._end_time = 0
+        self._job: threading.Thread | None = None         # the chunk being compressed and written
+        self._job_error: OSError | None = None
         self._write(_MAGIC)
         self._write_record(Header(profile="", library=library))
 
@@ -63,6 +76,11 @@ class McapWriter:
         return self._offset
 
     def _write(self, data: bytes) -> None:
+        """Write a record of this thread's (schema, channel, metadata, summary): after the chunk in flight."""
+        self._wait()
+        self._put(data)
+
+    def _put(self, data: bytes) -> None:
         self._f.write(data)
         self._offset += len(data)
 
@@ -70,8 +88,9 @@ class McapWriter:
         """Write one record to the data section; returns its offset."""
         rb = RecordBuilder()
         record.write(rb)
+        self._wait()                                      # the offset after the chunk in flight
         offset = self._offset
-        self._write(rb.end())
+        self._put(rb.end())
         return offset
 
     def register_schema(self, name: str, encoding: str, data: bytes) -> int:
@@ -92,8 +111,9 @@ class McapWriter:
         rb = RecordBuilder()
         Metadata(name=name, metadata=data).write(rb)
         record = rb.end()
+        self._wait()                                      # the offset after the chunk in flight
         self._metadata_indexes.append(MetadataIndex(offset=self._offset, length=len(record), name=name))
-        self._write(record)
+        self._put(record)
 
     def add(self, channel_id: int, log_time: int, data: bytes) -> None:
         """Append one message (log_time = publish_time) to the open chunk; the hot path."""
@@ -107,48 +127,71 @@ class McapWriter:
             self.close_chunk()
 
     def close_chunk(self) -> None:
-        """Compress the open chunk and write it with its message indexes (nothing if empty)."""
+        """Close the open chunk (nothing if empty): compressed and written with its message indexes
+        on a thread of its own, while the vehicle steps on (module docstring: "Chunks in the background")."""
         if not self._chunk:
             return
         data, indexes = bytes(self._chunk), self._index
         self._chunk, self._index = bytearray(), [[] for _ in indexes]   # reset first: never writes a chunk twice
-        used = [(cid, index) for cid, index in enumerate(indexes) if index]
-        start = min(min(index[0::2]) for _, index in used)
-        end = max(max(index[0::2]) for _, index in used)
-        compressed = self._zstd.compress(data)
-        rb = RecordBuilder()
-        Chunk(compression="zstd", data=compressed, message_start_time=start, message_end_time=end,
-              uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data)).write(rb)
-        chunk_record = rb.end()
-        chunk_offset = self._offset
-        index_offsets = {}
-        index_records = []
-        position = chunk_offset + len(chunk_record)
-        for cid, index in used:
-            n = len(index)                                # 2 u64 (log_time, offset) per message
-            record = _MESSAGE_INDEX.pack(0x07, 6 + 8 * n, cid, 8 * n) + struct.pack(f"<{n}Q", *index)
-            index_offsets[cid] = position
-            position += len(record)
-            index_records.append(record)
-            self._counts[cid] = self._counts.get(cid, 0) + n // 2
-        index_data = b"".join(index_records)
-        self._write(chunk_record)
-        self._write(index_data)
-        self._chunk_indexes.append(ChunkIndex(
-            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
-            chunk_length=len(chunk_record), message_index_offsets=index_offsets,
-            message_index_length=len(index_data), compression="zstd",
-            compressed_size=len(compressed), uncompressed_size=len(data)))
-        self._start_time = start if self._start_time is None else min(self._start_time, start)
-        self._end_time = max(self._end_time, end)
+        self._wait()                                      # one chunk in flight: chunks reach the file in order
+        job = threading.Thread(target=self._write_chunk, args=(data, indexes), name="mcap-chunk", daemon=True)
+        self._job = job
+        job.start()
+
+    def _wait(self) -> None:
+        """Until the chunk in flight is in the file; its write error (OSError), if any, is raised here."""
+        job = self._job
+        if job is not None:
+            job.join()
+            self._job = None
+        error, self._job_error = self._job_error, None
+        if error is not None:
+            raise error
+
+    def _write_chunk(self, data: bytes, indexes: list[list[int]]) -> None:
+        """On the chunk's thread (zstd and zlib let go of the GIL): compress, write, index."""
+        try:
+            used = [(cid, index) for cid, index in enumerate(indexes) if index]
+            start = min(min(index[0::2]) for _, index in used)
+            end = max(max(index[0::2]) for _, index in used)
+            compressed = self._zstd.compress(data)
+            rb = RecordBuilder()
+            Chunk(compression="zstd", data=compressed, message_start_time=start, message_end_time=end,
+                  uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data)).write(rb)
+            chunk_record = rb.end()
+            chunk_offset = self._offset
+            index_offsets = {}
+            index_records = []
+            position = chunk_offset + len(chunk_record)
+            for cid, index in used:
+                n = len(index)                                # 2 u64 (log_time, offset) per message
+                record = _MESSAGE_INDEX.pack(0x07, 6 + 8 * n, cid, 8 * n) + struct.pack(f"<{n}Q", *index)
+                index_offsets[cid] = position
+                position += len(record)
+                index_records.append(record)
+                self._counts[cid] = self._counts.get(cid, 0) + n // 2
+            index_data = b"".join(index_records)
+            self._put(chunk_record)
+            self._put(index_data)
+            self._chunk_indexes.append(ChunkIndex(
+                message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
+                chunk_length=len(chunk_record), message_index_offsets=index_offsets,
+                message_index_length=len(index_data), compression="zstd",
+                compressed_size=len(compressed), uncompressed_size=len(data)))
+            self._start_time = start if self._start_time is None else min(self._start_time, start)
+            self._end_time = max(self._end_time, end)
+        except BaseException as e:                        # handed to the recorder's thread by _wait()
+            self._job_error = e if isinstance(e, OSError) else OSError(f"chunk writer: {e!r}")
 
     def flush(self) -> None:
         self.close_chunk()
+        self._wait()
         self._f.flush()
 
     def finish(self) -> None:
         """Last chunk, DataEnd, summary (schemas, channels, statistics, indexes), summary offsets, footer."""
         self.close_chunk()
+        self._wait()
         self._write_record(DataEnd(data_section_crc=0))
         summary_start = self._offset
         rb = RecordBuilder()

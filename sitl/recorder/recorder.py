@@ -173,6 +173,7 @@ class Recorder:
         self._flight_t_us = 0
         self._flight_start: dict | None = None    # the open flight's start event (repeated in the next file)
         self._t_us = 0                           # latest sim time seen [µs]
+        self._record: dict = {}                  # /vehicle/state's fields, refilled every step (VehicleState)
         self._target: tuple[float, float, float] | None = None
         self._distance = math.nan
         self._min_distance = math.inf
@@ -349,33 +350,44 @@ class Recorder:
 
     # -- per step --------------------------------------------------------------------------
 
-    def state(self, t_us: int, state: dict) -> None:
-        """One control step: /vehicle/state, then the decimated viz topics."""
+    def state(self, t_us: int, state) -> None:
+        """One control step: /vehicle/state, then the decimated viz topics.
+
+        ``state``: the flat dict of ``VehicleState.to_dict()``, or the VehicleState itself (the
+        endpoint's hot path: its fields are filled into one dict the recorder keeps, not a new one).
+        """
         if not self._live:
             return
         self._t_us = t_us
         t = self._t0 + t_us * 1000
-        x, y, z = state["x"], state["y"], state["z"]
+        if type(state) is dict:
+            x, y, z = state["x"], state["y"], state["z"]
+            record = {**state}
+        else:
+            x, y, z = state.x, state.y, state.z
+            record = state.to_dict(self._record)
         if self._target is not None:
             tx, ty, tz = self._target
             d = math.sqrt((x - tx) ** 2 + (y - ty) ** 2 + (z - tz) ** 2)
             self._distance = d
             if d < self._min_distance:
                 self._min_distance = d
+        record["distance_to_target_m"] = self._distance
+        record["flight"] = self._flight
         try:
-            self._w.add(self._ch_state, t, _dumps({**state, "distance_to_target_m": self._distance,
-                                                   "flight": self._flight}))
-            if t_us >= self._next_pose_us:
-                theta, phi, psi = state["theta"], state["phi"], state["psi"]
-                if not math.isfinite(x + y + z + theta + phi + psi):
+            self._w.add(self._ch_state, t, _dumps(record))
+            if t_us < self._next_pose_us:
+                return
+            period = self._viz_wall_period_s
+            if period is not None:
+                now = self._clock()
+                if now < self._next_viz_wall:                # shown recently enough on the wall clock
+                    if t_us >= self._next_sample_us and math.isfinite(x + y + z):
+                        self._trail_point(t_us, y, x, -z)    # the trail keeps its sim-time points
                     return
-                period = self._viz_wall_period_s
+            theta, phi, psi = record["theta"], record["phi"], record["psi"]
+            if math.isfinite(x + y + z + theta + phi + psi):
                 if period is not None:
-                    now = self._clock()
-                    if now < self._next_viz_wall:            # shown recently enough on the wall clock
-                        if t_us >= self._next_sample_us:     # the trail keeps its sim-time points
-                            self._trail_point(t_us, y, x, -z)
-                        return
                     self._next_viz_wall = now + period
                 self._viz(t_us, t, x, y, z, theta, phi, psi)
         except OSError as e:
