@@ -60,6 +60,24 @@ def _axpy(y: State, c: float, k: State) -> list:
             y6 + c * k6, y7 + c * k7, y8 + c * k8, y9 + c * k9, y10 + c * k10, y11 + c * k11]
 
 
+def _rk4_sum(y: State, h6: float, k1: State, k2: State, k3: State, k4: State) -> list:
+    """y + h/6 (k1 + 2 k2 + 2 k3 + k4) element-wise, as ``a + h6 * (b1 + 2.0 * (b2 + b3) + b4)``;
+    written out for the 12 states like :func:`_axpy` (bit for bit the comprehension's sums)."""
+    if len(y) != 12:
+        return [a + h6 * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4)]
+    y0, y1, y2, y3, y4, y5, y6, y7, y8, y9, y10, y11 = y
+    a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11 = k1
+    b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11 = k2
+    c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11 = k3
+    d0, d1, d2, d3, d4, d5, d6, d7, d8, d9, d10, d11 = k4
+    return [y0 + h6 * (a0 + 2.0 * (b0 + c0) + d0), y1 + h6 * (a1 + 2.0 * (b1 + c1) + d1),
+            y2 + h6 * (a2 + 2.0 * (b2 + c2) + d2), y3 + h6 * (a3 + 2.0 * (b3 + c3) + d3),
+            y4 + h6 * (a4 + 2.0 * (b4 + c4) + d4), y5 + h6 * (a5 + 2.0 * (b5 + c5) + d5),
+            y6 + h6 * (a6 + 2.0 * (b6 + c6) + d6), y7 + h6 * (a7 + 2.0 * (b7 + c7) + d7),
+            y8 + h6 * (a8 + 2.0 * (b8 + c8) + d8), y9 + h6 * (a9 + 2.0 * (b9 + c9) + d9),
+            y10 + h6 * (a10 + 2.0 * (b10 + c10) + d10), y11 + h6 * (a11 + 2.0 * (b11 + c11) + d11)]
+
+
 def rk4_step(f: Derivative, y: State, h: float) -> list:
     """One classical Runge–Kutta step of size h."""
     h2 = 0.5 * h
@@ -67,8 +85,7 @@ def rk4_step(f: Derivative, y: State, h: float) -> list:
     k2 = f(_axpy(y, h2, k1))
     k3 = f(_axpy(y, h2, k2))
     k4 = f(_axpy(y, h, k3))
-    h6 = h / 6.0
-    return [a + h6 * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4)]
+    return _rk4_sum(y, h / 6.0, k1, k2, k3, k4)
 
 
 class RK4:
