@@ -54,15 +54,16 @@ FLIGHT_STEPS = 1500          # a flight of 30 s of sim time (DESIGN §5's time l
 
 def bench_physics(seconds: float) -> float:
     v = Vehicle(load_vehicle_params(), load_sim_settings().physics)
-    v.reset((0.0, 0.0, -50.0), 0.0)
     n, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
-        for i in range(200):
+        if n % FLIGHT_STEPS == 0:                 # 30 s flights, as over the link (a long one may land)
+            v.reset((0.0, 0.0, -50.0), 0.0)
+        for i in range(100):
             c = PATTERN[i & 3]
             v.set_command(0.0, c, -c)
             v.step_control()
             v.snapshot()
-        n += 200
+        n += 100
     return n / (time.perf_counter() - t0)
 
 
