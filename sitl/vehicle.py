@@ -185,12 +185,14 @@ class VehicleState(NamedTuple):
     crashed: bool
     saturated: bool              # the mixer clamped a rotor: targets not all met
 
-    def to_dict(self) -> dict:
+    def to_dict(self, into: dict | None = None) -> dict:
         """Flat numeric fields for JSON recording: omega1..omega4, booleans as 0/1.
 
         Called every recorded control step, so the field lists are computed once (below the class).
+        ``into``: a dict filled in place and returned (the recorder reuses one: no new dict per step).
         """
-        d = dict(zip(_STATE_FLOATS, _get_state_floats(self)))
+        d = {} if into is None else into
+        d.update(zip(_STATE_FLOATS, _get_state_floats(self)))
         d["omega1"], d["omega2"], d["omega3"], d["omega4"] = self.omega
         d["armed"], d["on_ground"], d["crashed"], d["saturated"] = (
             int(self.armed), int(self.on_ground), int(self.crashed), int(self.saturated))
@@ -202,6 +204,7 @@ _STATE_FLOATS = tuple(f for f in VehicleState._fields if f != "omega" and f not 
 _get_state_floats = operator.attrgetter(*_STATE_FLOATS)
 
 _STOPPED = (0.0, 0.0, 0.0, 0.0)
+_HALF_PI = 0.5 * math.pi
 
 
 class Vehicle:
@@ -390,13 +393,13 @@ class Vehicle:
     def snapshot(self) -> VehicleState:
         x, y, z, u, v, w, theta, phi, psi, P, Q, R = self._s
         x_dot, y_dot, z_dot = ned_velocity(self._s)
-        e = canonical_euler(Euler(phi=phi, theta=theta, psi=psi))
-        theta, phi, psi = e.theta, e.phi, e.psi
+        if not (-_HALF_PI <= theta <= _HALF_PI and -math.pi <= phi < math.pi and -math.pi <= psi < math.pi):
+            e = canonical_euler(Euler(phi=phi, theta=theta, psi=psi))   # (already canonical: unchanged)
+            theta, phi, psi = e.theta, e.phi, e.psi
         T, M_x, M_y, M_z = self._wrench
         c_T, c_My, c_Mx = self._c
+        # positional, in the field order of VehicleState (4x cheaper than 28 keywords; every lockstep step)
         return VehicleState(
-            t_s=self._sim_time_us / 1e6, x=x, y=y, z=z, u=u, v=v, w=w, theta=theta, phi=phi, psi=psi,
-            P=P, Q=Q, R=R, x_dot=x_dot, y_dot=y_dot, z_dot=z_dot, omega=self._omega,
-            c_T=c_T, c_My=c_My, c_Mx=c_Mx, T_N=T, M_x_Nm=M_x, M_y_Nm=M_y, M_z_Nm=M_z,
-            armed=self._armed, on_ground=self._on_ground, crashed=self._crashed,
-            saturated=self._saturated)
+            self._sim_time_us / 1e6, x, y, z, u, v, w, theta, phi, psi, P, Q, R, x_dot, y_dot, z_dot,
+            self._omega, c_T, c_My, c_Mx, T, M_x, M_y, M_z,
+            self._armed, self._on_ground, self._crashed, self._saturated)
