@@ -146,6 +146,12 @@ class DDPGConfig:
     """with bc_weight > 0: policy term −Q/mean|Q| (TD3+BC), so λ_BC does not depend on the reward scale"""
     actor_delay_updates: int = 0
     """critic-only updates after pretrain() (or from the first update), before the actor learns"""
+    caps_temporal: float = 0.0
+    """λ_T of CAPS (Mysore et al. 2021): actor loss + λ_T mean ‖μ(s) − μ(s')‖₂, s' the row's successor (0 = off)"""
+    caps_spatial: float = 0.0
+    """λ_S of CAPS: actor loss + λ_S mean ‖μ(s) − μ(s̃)‖₂, s̃ ~ N(s, caps_sigma²) (0 = off)"""
+    caps_sigma: float = 0.05
+    """σ of the spatial term's observation noise, in normalized observation units"""
 
     @property
     def twin(self) -> bool:
@@ -188,6 +194,8 @@ class DDPGConfig:
             require(getattr(self, key) >= 0, f"{where}.{key}", f"must be >= 0, got {getattr(self, key)}")
         require(self.pretrain_lr > 0, f"{where}.pretrain_lr", f"must be > 0, got {self.pretrain_lr}")
         require(self.bc_weight >= 0, f"{where}.bc_weight", f"must be >= 0, got {self.bc_weight}")
+        for key in ("caps_temporal", "caps_spatial", "caps_sigma"):
+            require(getattr(self, key) >= 0, f"{where}.{key}", f"must be >= 0, got {getattr(self, key)}")
 
 
 def preset_names() -> list[str]:
@@ -622,6 +630,26 @@ class DDPG:
         """The actor's loss, −mean Q_1(s, μ(s)) (eq 2.33); agent/demos.py adds its BC term here."""
         return -q_pi.mean(), {}
 
+    def caps_terms(self, obs, a_pi, next_obs) -> tuple[torch.Tensor, dict]:
+        """CAPS smoothness (Mysore et al. 2021, "Regularizing action policies for smooth control"):
+        λ_T mean ‖μ(s) − μ(s')‖₂ + λ_S mean ‖μ(s) − μ(s̃)‖₂ with s̃ = s + N(0, caps_sigma²).
+
+        Why: without it the actor learns to chatter — consecutive decisions flip thrust and moment
+        between large opposite values (docs/learning.md) — which averages the thrust down and caps
+        the tilt it can hold. s' is the successor the replay row stores (n decisions on with n-step
+        rows): a flip every decision still differs there. Only the actor's gradient sees these
+        terms; the critic and the reward are unchanged."""
+        c = self.cfg
+        loss, logs = torch.zeros(()), {}
+        if c.caps_temporal:
+            d_t = torch.linalg.vector_norm(a_pi - self.actor(next_obs), dim=1).mean()
+            loss, logs["caps_temporal"] = loss + c.caps_temporal * d_t, d_t.item()
+        if c.caps_spatial:
+            noisy = obs + c.caps_sigma * torch.randn(obs.shape, generator=self.torch_gen)
+            d_s = torch.linalg.vector_norm(a_pi - self.actor(noisy), dim=1).mean()
+            loss, logs["caps_spatial"] = loss + c.caps_spatial * d_s, d_s.item()
+        return loss, logs
+
     def update(self) -> dict:
         """One update: critic(s) (eq 2.30/2.31); every ``policy_delay``-th one also the actor
         (eq 2.33) and the targets (eq 2.34). The logged ``actor_loss`` is −mean Q_1(s, μ(s))."""
@@ -639,6 +667,9 @@ class DDPG:
                 a_pi = self.actor(obs)
                 q_pi = self.critic(obs, a_pi)
                 loss, extra = self.actor_objective(obs, a_pi, q_pi, batch)
+                if c.caps_temporal or c.caps_spatial:
+                    caps, caps_logs = self.caps_terms(obs, a_pi, next_obs)
+                    loss, extra = loss + caps, {**extra, **caps_logs}
                 self.actor_opt.zero_grad(set_to_none=True)
                 loss.backward()
                 self.actor_opt.step()

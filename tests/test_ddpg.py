@@ -424,3 +424,38 @@ def test_a_sigterm_during_a_checkpoint_write_arrives_after_it(tmp_path):
         assert checkpoint.read(path)["obs_dim"] == 4
     finally:
         signal.signal(signal.SIGTERM, old)
+
+
+def test_caps_terms_are_the_mean_action_distances_of_their_definition():
+    cfg = dataclasses.replace(SMALL, caps_temporal=2.0, caps_spatial=0.5, caps_sigma=0.1)
+    agent = DDPG(4, 2, cfg, seed=3)
+    obs, next_obs = torch.randn(8, 4), torch.randn(8, 4)
+    a_pi = agent.actor(obs)
+    gen_state = agent.torch_gen.get_state()
+    loss, logs = agent.caps_terms(obs, a_pi, next_obs)
+    agent.torch_gen.set_state(gen_state)              # the same spatial noise, drawn by hand
+    noisy = obs + 0.1 * torch.randn(obs.shape, generator=agent.torch_gen)
+    d_t = torch.sqrt(((a_pi - agent.actor(next_obs)) ** 2).sum(1)).mean()
+    d_s = torch.sqrt(((a_pi - agent.actor(noisy)) ** 2).sum(1)).mean()
+    assert logs["caps_temporal"] == pytest.approx(d_t.item()) and logs["caps_spatial"] == pytest.approx(d_s.item())
+    assert loss.item() == pytest.approx(2.0 * d_t.item() + 0.5 * d_s.item(), rel=1e-6)
+
+
+def test_caps_smooths_a_policy_that_flips_its_action_between_successive_states():
+    # Rows whose successor wants the opposite action: without CAPS the actor follows the critic
+    # to +1/-1 per state; with a large temporal weight it keeps the two actions close.
+    def train(caps):
+        torch.manual_seed(0)
+        cfg = dataclasses.replace(SMALL, caps_temporal=caps, batch_size=32, actor_lr=1e-2, critic_lr=1e-2)
+        agent = DDPG(1, 1, cfg, seed=0)
+        s_a, s_b = np.array([1.0], np.float32), np.array([-1.0], np.float32)
+        for _ in range(200):
+            for o, o2, sign in ((s_a, s_b, 1.0), (s_b, s_a, -1.0)):
+                a = np.random.uniform(-1, 1, 1)
+                agent.observe(o, a, float(sign * a[0]), o2, True)   # reward +a in s_a, -a in s_b
+        for _ in range(400):
+            agent.update()
+        with torch.no_grad():
+            return abs(float(agent.actor(torch.tensor([[1.0]])) - agent.actor(torch.tensor([[-1.0]]))))
+    assert train(0.0) > 1.0                   # it learned to flip
+    assert train(20.0) < 0.5 * train(0.0)     # CAPS holds the flip down

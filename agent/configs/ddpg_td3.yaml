@@ -47,3 +47,6 @@ agent:
   bc_q_filter: true
   bc_q_normalise: true
   actor_delay_updates: 0
+  caps_temporal: 0.0           # CAPS action smoothness (agent/ddpg.py DDPG.caps_terms): off
+  caps_spatial: 0.0
+  caps_sigma: 0.05
