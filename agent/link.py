@@ -191,6 +191,7 @@ class Link:
         self.flight_end: wire.FlightEvent | None = None   # its end announcement (crash, disarm, ...)
         self.statustexts: list[str] = []         # recent STATUSTEXT texts (bounded)
         self.retried = 0                         # commands sent again after a timeout (counter)
+        self._pending: _PendingStep | None = None   # the step in flight (send_step .. poll_step)
 
     # -- connection ----------------------------------------------------------------------------
     def connect(self) -> VehicleInfo:
@@ -328,20 +329,58 @@ class Link:
     def step(self, c_T: float, c_My: float, c_Mx: float) -> State:
         """Send the coefficients (each in [-1, 1]) stamped with the current sim time; return the
         state one control period later. Retries with the same stamp; never double-steps."""
-        stamp = self.state.t_ms
-        for attempt in range(self.retries + 1):
-            if attempt:
-                self.retried += 1
-            self._send(wire.encode_coefficients(self._mav, stamp, c_T, c_My, c_Mx, self.target))
-            state = self._await_state(stamp, self.reply_timeout_s)
+        self.send_step(c_T, c_My, c_Mx)
+        while True:
+            state = self.poll_step(self.reply_timeout_s)
             if state is not None:
-                self.state = state
                 return state
-            if self.armed is False and self.flight_end is not None:
-                # disarmed (crash or disarm): the vehicle answers with the unchanged state; say so
-                raise VehicleDisarmed(f"vehicle at {self.address} is disarmed ({self.flight_end.reason}); reset it first")
-        raise LinkLost(f"vehicle at {self.address} stopped answering lockstep commands "
-                       f"({self.retries + 1} tries, {self.reply_timeout_s:g} s each)")
+
+    # -- the step in two halves (agent/fleet.py flies N vehicles at once with them) ---------------
+    def send_step(self, c_T: float, c_My: float, c_Mx: float) -> None:
+        """The first half of :meth:`step`: send the command; :meth:`poll_step` then gets the reply."""
+        stamp = self.state.t_ms
+        data = wire.encode_coefficients(self._mav, stamp, c_T, c_My, c_Mx, self.target)
+        self._pending = _PendingStep(stamp, data, time.monotonic() + self.reply_timeout_s)
+        self._send(data)
+
+    def poll_step(self, timeout_s: float = 0.0) -> State | None:
+        """The second half of :meth:`step`: the new state if its reply is complete, else None; waits
+        at most ``timeout_s`` for a datagram (0: does not wait). Once ``reply_timeout_s`` has passed
+        the same command (same stamp) is sent again; after ``retries`` of them :class:`LinkLost`
+        (:class:`VehicleDisarmed` if the vehicle said it disarmed)."""
+        p = self._pending
+        wait = max(0.0, min(timeout_s, p.deadline - time.monotonic()))
+        for _ in range(64):                       # bounded: a burst of datagrams, then the clock
+            msgs = self._recv(wait)
+            if msgs is None:
+                break
+            wait = 0.0
+            state = p.feed(self, msgs)
+            if state is not None:
+                self.state, self._pending = state, None
+                return state
+        if time.monotonic() < p.deadline:
+            return None
+        if self.armed is False and self.flight_end is not None:
+            # disarmed (crash or disarm): the vehicle answers with the unchanged state; say so
+            raise VehicleDisarmed(f"vehicle at {self.address} is disarmed ({self.flight_end.reason}); reset it first")
+        if p.attempts >= self.retries:
+            raise LinkLost(f"vehicle at {self.address} stopped answering lockstep commands "
+                           f"({self.retries + 1} tries, {self.reply_timeout_s:g} s each)")
+        p.attempts += 1
+        self.retried += 1
+        p.deadline = time.monotonic() + self.reply_timeout_s
+        self._send(p.data)
+        return None
+
+    @property
+    def step_deadline(self) -> float:
+        """time.monotonic() at which the pending step's command is due to be sent again."""
+        return self._pending.deadline
+
+    def fileno(self) -> int:
+        """The socket's descriptor (for select)."""
+        return self._sock.fileno()
 
     # -- receive -------------------------------------------------------------------------------
     def _send(self, data: bytes) -> None:
@@ -360,13 +399,14 @@ class Link:
             msgs, self._backlog = self._backlog, []
             return msgs
         sock = self._sock
-        sock.settimeout(max(timeout_s, 1e-4))
+        sock.settimeout(timeout_s if timeout_s > 0 else 0.0)      # 0: non-blocking
         try:
             data = sock.recv(65535)
         except (socket.timeout, BlockingIOError):
             return None
         except ConnectionRefusedError:   # ICMP port unreachable: the vehicle is gone for now
-            time.sleep(min(timeout_s, 0.05))
+            if timeout_s > 0:
+                time.sleep(min(timeout_s, 0.05))
             return []
         mav = self._mav
         mav.buf, mav.buf_index = bytearray(), 0     # each datagram stands alone: no partial frame carries over
@@ -408,10 +448,9 @@ class Link:
                     return m
 
     def _await_state(self, stamp: int, timeout_s: float) -> State | None:
-        """The state stamped later than ``stamp`` (ms), assembled from LOCAL_POSITION_NED and
-        ATTITUDE of the same stamp; None on timeout; VehicleRestarted if time went back."""
+        """The state stamped later than ``stamp`` (ms) (:class:`_PendingStep`); None on timeout."""
         deadline = time.monotonic() + timeout_s
-        pos = att = None
+        reply = _PendingStep(stamp, b"", deadline)
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
@@ -419,23 +458,42 @@ class Link:
             msgs = self._recv(remaining)
             if msgs is None:
                 return None
-            for m in msgs:
-                mid = m.get_msgId()
-                if mid == _ID_LOCAL_POSITION:
-                    p = wire.decode_local_position(m)
-                    if p.t_ms > stamp:
-                        pos = p
-                    elif p.t_ms < stamp:
-                        self.state = None
-                        raise VehicleRestarted(f"vehicle at {self.address} restarted: its sim time went back "
-                                               f"from {stamp} ms to {p.t_ms} ms")
-                elif mid == _ID_ATTITUDE:
-                    a = wire.decode_attitude(m)
-                    if a.t_ms > stamp:
-                        att = a
-                elif mid >= 0:
-                    self._note(m)
-                if pos is not None and att is not None and pos.t_ms == att.t_ms:
-                    return State(pos.t_ms, pos.x, pos.y, pos.z, pos.x_dot, pos.y_dot, pos.z_dot,
-                                 att.theta, att.phi, att.psi, att.P, att.Q, att.R)
+            state = reply.feed(self, msgs)
+            if state is not None:
+                return state
 
+
+class _PendingStep:
+    """A lockstep request in flight: its stamp, its datagram (sent again on timeout), when that is
+    due, and the reply assembled so far: LOCAL_POSITION_NED and ATTITUDE stamped later than it."""
+    __slots__ = ("stamp", "data", "deadline", "attempts", "pos", "att")
+
+    def __init__(self, stamp: int, data: bytes, deadline: float):
+        self.stamp, self.data, self.deadline, self.attempts = stamp, data, deadline, 0
+        self.pos = self.att = None
+
+    def feed(self, link: Link, msgs) -> State | None:
+        """Take one datagram's messages; the state once both halves of the same stamp are in.
+        VehicleRestarted if the vehicle's time went back."""
+        stamp = self.stamp
+        for m in msgs:
+            mid = m.get_msgId()
+            if mid == _ID_LOCAL_POSITION:
+                p = wire.decode_local_position(m)
+                if p.t_ms > stamp:
+                    self.pos = p
+                elif p.t_ms < stamp:
+                    link.state = None
+                    raise VehicleRestarted(f"vehicle at {link.address} restarted: its sim time went back "
+                                           f"from {stamp} ms to {p.t_ms} ms")
+            elif mid == _ID_ATTITUDE:
+                a = wire.decode_attitude(m)
+                if a.t_ms > stamp:
+                    self.att = a
+            elif mid >= 0:
+                link._note(m)
+            pos, att = self.pos, self.att
+            if pos is not None and att is not None and pos.t_ms == att.t_ms:
+                return State(pos.t_ms, pos.x, pos.y, pos.z, pos.x_dot, pos.y_dot, pos.z_dot,
+                             att.theta, att.phi, att.psi, att.P, att.Q, att.R)
+        return None
