@@ -235,6 +235,7 @@ def _fan_in_init(layer: nn.Linear, gen: torch.Generator, bound: float | None = N
 
 
 FINAL_INIT = 3e-3   # final layers U(±3e-3): initial actions and Q-values near zero (§2.5.2.2)
+ROW_BLOCK = 16      # rows of every forward of Actor.act_rows (zero-padded)
 
 
 class Actor(nn.Module):
@@ -251,6 +252,25 @@ class Actor(nn.Module):
         for layer in self.hidden:
             x = torch.relu(layer(x))
         return torch.tanh(self.out(x))
+
+    def act_rows(self, obs: np.ndarray) -> np.ndarray:
+        """μ(s) of each row of ``obs`` (n × obs_dim), float64, in forwards of ROW_BLOCK rows,
+        zero-padded. Every forward has the same shape, so a row's action has the same bits
+        whatever the other rows are and wherever it sits among them; a plain batched matmul
+        differs from the one-row forward in the last bit, and a closed loop carries that on.
+        One pilot flying 1 or N vehicles therefore flies each episode the same (agent/fleet.py;
+        tests/test_fleet.py checks the invariance)."""
+        obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.hidden[0].in_features)
+        n = len(obs)
+        out = np.empty((n, self.out.out_features))
+        block = torch.zeros(ROW_BLOCK, obs.shape[1])
+        with torch.inference_mode():
+            for k in range(0, n, ROW_BLOCK):
+                part = obs[k:k + ROW_BLOCK]
+                block.zero_()
+                block[:len(part)] = torch.from_numpy(part)
+                out[k:k + len(part)] = self(block)[:len(part)].numpy()
+        return out
 
 
 class Critic(nn.Module):
@@ -499,10 +519,7 @@ class DDPG:
         self.rngs = {"noise": np.random.default_rng(noise_seq), "warmup": np.random.default_rng(warmup_seq),
                      "replay": np.random.default_rng(replay_seq)}
         self.torch_gen = torch.Generator().manual_seed(seed + 1)   # target-policy smoothing noise
-        if cfg.noise == "ou":
-            self.noise = OUNoise(act_dim, self.rngs["noise"], cfg.ou_theta, cfg.noise_sigma, cfg.ou_mu, cfg.ou_dt)
-        else:
-            self.noise = GaussianNoise(act_dim, self.rngs["noise"], cfg.noise_sigma)
+        self.noise = self.make_noise(self.rngs["noise"])
         self.env_steps = 0        # transitions observed
         self.updates = 0          # critic updates done (pretrain() steps not included)
         self.actor_updates = 0    # actor updates done
@@ -539,6 +556,28 @@ class DDPG:
         if explore and self.noise_active:
             self.noise.sigma = self.current_sigma
             a = np.clip(a + self.noise(), -1.0, 1.0)     # eq 2.35
+        return a
+
+    def make_noise(self, rng: np.random.Generator):
+        """A new exploration noise process of the config's kind, drawing from ``rng`` (one per vehicle)."""
+        c = self.cfg
+        if c.noise == "ou":
+            return OUNoise(self.act_dim, rng, c.ou_theta, c.noise_sigma, c.ou_mu, c.ou_dt)
+        return GaussianNoise(self.act_dim, rng, c.noise_sigma)
+
+    def act_rows(self, obs: np.ndarray, explore: bool = True, noises=None) -> np.ndarray:
+        """:meth:`act` for a batch of vehicles (n × obs_dim): one batched forward
+        (:meth:`Actor.act_rows`), then each row's own noise process ``noises[k]`` (default: this
+        agent's one, for one row); the uniform warm-up draws all rows at once."""
+        obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim)
+        if explore and self.env_steps < self.cfg.warmup_steps and self.cfg.warmup == "uniform":
+            return self.rngs["warmup"].uniform(-1.0, 1.0, (len(obs), self.act_dim))
+        a = self.actor.act_rows(obs)
+        if explore and self.noise_active:
+            sigma = self.current_sigma
+            for k, noise in enumerate(noises if noises is not None else [self.noise]):
+                noise.sigma = sigma
+                a[k] = np.clip(a[k] + noise(), -1.0, 1.0)     # eq 2.35
         return a
 
     @property

@@ -150,19 +150,28 @@ class SitlEnv(gym.Env):
         return self._observe(), self._info(None)
 
     def step(self, action):
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(3), -1.0, 1.0)
+        a = self.clip_action(action)
         total = 0.0
         for _ in range(self.action_repeat):
-            r, terminated, truncated, reason = self._control_step(a)
+            r, terminated, truncated, reason = self.after_control(self.link.step(*self.coefficients(a)), a)
             total += r
             if terminated or truncated:
                 break
-        return self._observe(), total, terminated, truncated, self._info(reason)
+        return self.finish_step(total, terminated, truncated, reason)
 
-    def _control_step(self, a: np.ndarray):
-        """One control period with action ``a`` (moments scaled): (reward, terminated, truncated, reason)."""
+    # -- step() in pieces: agent/fleet.py sends the commands of N vehicles before it reads any reply
+    @staticmethod
+    def clip_action(action) -> np.ndarray:
+        """The action (a_T, a_My, a_Mx) as 3 floats in [−1, 1]."""
+        return np.clip(np.asarray(action, dtype=np.float64).reshape(3), -1.0, 1.0)
+
+    def coefficients(self, a: np.ndarray) -> tuple[float, float, float]:
+        """The command of action ``a``: (c_T, c_My, c_Mx) = (a_T, s·a_My, s·a_Mx), s the moment scale."""
         k = self.moment_scale
-        s = self.link.step(float(a[0]), k * float(a[1]), k * float(a[2]))
+        return float(a[0]), k * float(a[1]), k * float(a[2])
+
+    def after_control(self, s: State, a: np.ndarray):
+        """The vehicle's reply ``s`` to one control period of action ``a``: (reward, terminated, truncated, reason)."""
         self.state = s
         self._steps += 1
         if self.record_path:
@@ -179,6 +188,10 @@ class SitlEnv(gym.Env):
                    reason, a, self._prev_action, (s.P, s.Q))
         self._prev_action = a
         return float(r), terminated, truncated, reason
+
+    def finish_step(self, total: float, terminated: bool, truncated: bool, reason: str | None):
+        """The gymnasium step result after the action's control periods."""
+        return self._observe(), total, terminated, truncated, self._info(reason)
 
     @property
     def t(self) -> float:

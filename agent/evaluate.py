@@ -62,15 +62,19 @@ def run_episode(env, policy, start=None, motion=None) -> EpisodeResult:
     in ``motion`` (an agent.task.Motion; None: at rest)."""
     options = {"start": start, "motion": motion} if start is not None else None
     obs, info = env.reset(options=options)
-    start = tuple(float(c) for c in env.start)
     ret = 0.0
     while True:
         obs, r, terminated, truncated, info = env.step(policy(obs, env))
         ret += r
         if terminated or truncated:
             break
-    return EpisodeResult(start, float(info["distance"]), float(info["t"]), bool(info["success"]),
-                         str(info["reason"]), float(info["T_min"]), ret, int(info["steps"]),
+    return episode_result(env, info, ret)
+
+
+def episode_result(env, info: dict, ret: float) -> EpisodeResult:
+    """The result of the episode ``env`` just ended with ``info``, its return ``ret``."""
+    return EpisodeResult(tuple(float(c) for c in env.start), float(info["distance"]), float(info["t"]),
+                         bool(info["success"]), str(info["reason"]), float(info["T_min"]), ret, int(info["steps"]),
                          list(env.path) if env.record_path else [])
 
 

@@ -1,6 +1,7 @@
 """`agent-fly`: fly a pilot over the link without exploration noise and print thesis Table 1.
 
-    agent-fly --udp PORT [--policy PATH] [--pilot ddpg|pd] [--episodes N] [--seed S]
+    agent-fly (--udp PORT [--vehicles N] | --spawn N | --ray ADDRESS [--workers N])
+              [--policy PATH] [--pilot ddpg|pd] [--episodes N] [--seed S]
               [--scenario thesis|motion] [--json PATH] [--plot DIR] [--config FILE]
 
 ``--pilot ddpg`` (default) flies a checkpoint written by agent-train (``--policy``; without it the
@@ -23,6 +24,13 @@ completion_time_s {min, max, mean, std} (successful episodes; null if none), tim
 algorithm "pd", demonstrations 0, observation null).
 ``--plot DIR`` writes 3-D trajectory figures like thesis Figs 10–12: ``trajectory-1..3.png``
 (start, target, path of the first three episodes) and ``trajectories.png`` (all of them).
+
+Many vehicles (DESIGN §5): ``--vehicles N`` flies the vehicles at PORT + 10·i (``sitl-run
+--lockstep --instance i``) at once; ``--spawn N`` starts N ``sitl-run --lockstep`` on free
+loopback ports itself (recording into ``--spawn-log-dir``) and stops them at exit; ``--ray
+ADDRESS --workers N`` flies on Ray workers, each with its own vehicle (agent/ray_workers.py).
+Each episode's start is drawn by its index, so the per-episode results and the summary are the
+same whatever flies them (agent/rollouts.py); per-episode lines come as episodes end.
 """
 from __future__ import annotations
 
@@ -34,8 +42,8 @@ from pathlib import Path
 
 from agent import evaluate
 from agent.ddpg import DDPG, CheckpointError
-from agent.env import SitlEnv
-from agent.link import Link, LinkError
+from agent.fleet import add_vehicle_arguments, open_fleet, vehicle_argument_error
+from agent.link import LinkError
 from agent.observation import describe as describe_observation
 from agent.task import TaskConfig, load_task_config
 from agent.trainer import POLICY_KIND
@@ -57,7 +65,7 @@ def default_policy_path() -> Path:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="agent-fly", description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--udp", required=True, help="vehicle address: PORT or HOST:PORT (sitl-run --lockstep)")
+    add_vehicle_arguments(p)
     p.add_argument("--policy", help="checkpoint from agent-train (default: the shipped agent/policies/default.pt)")
     p.add_argument("--pilot", choices=("ddpg", "pd"), default="ddpg", help="ddpg (a policy) or pd (classical baseline)")
     p.add_argument("--episodes", type=int, default=100, help="episodes to fly (default 100, as thesis Table 1)")
@@ -111,6 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1:
         print(f"agent-fly: --episodes: must be >= 1, got {args.episodes}", file=sys.stderr)
         return 2
+    if (why := vehicle_argument_error(args)) is not None:
+        print(f"agent-fly: {why}", file=sys.stderr)
+        return 2
     try:
         user = None
         if args.config:
@@ -123,44 +134,22 @@ def main(argv: list[str] | None = None) -> int:
     except CheckpointError as e:
         print(f"agent-fly: {e}", file=sys.stderr)
         return 1
-    try:
-        link = Link(args.udp, connect_timeout_s=30.0)     # a vehicle started just now may still be importing
-        link.connect()
-        env = SitlEnv(link, task, record_path=bool(args.plot))
-    except (LinkError, ValueError) as e:
-        print(f"agent-fly: {e}", file=sys.stderr)
-        return 1
-    if args.pilot == "pd":
-        from agent.pd_pilot import PDPilot
-        pd = PDPilot(link.info)
-
-        def policy(obs, e):
-            s = e.state
-            return pd.act(s.position, s.velocity, s.euler, (s.P, s.Q, s.R), e.target)
-    else:
-        if extra.get("observation") is not None:
-            env.obs_builder.load_state_dict(extra["observation"])
-        env.obs_builder.freeze()
-        if env.observation_space.shape[0] != agent.obs_dim:
-            print(f"agent-fly: the policy observes {agent.obs_dim} values, this task gives "
-                  f"{env.observation_space.shape[0]}", file=sys.stderr)
-            return 2
-        policy = lambda obs, e: agent.act(obs, explore=False)   # noqa: E731
-
     starts = evaluate.heldout_starts(task, args.episodes, args.seed, stream=FLY_STREAM)
-    motions = evaluate.scenario_motions(args.scenario, args.episodes, args.seed, env.v_max_mps)
-    results = []
+
+    def report(index, r):
+        print(f"episode {index + 1:3d}: {r.reason:<8} distance {r.final_distance_m:6.3f} m  time {r.t_s:6.2f} s  "
+              f"T_min {r.T_min_s:5.2f} s", file=sys.stderr, flush=True)
     try:
-        for i, (start, motion) in enumerate(zip(starts, motions), 1):
-            results.append(evaluate.run_episode(env, policy, start, motion))
-            r = results[-1]
-            print(f"episode {i:3d}: {r.reason:<8} distance {r.final_distance_m:6.3f} m  time {r.t_s:6.2f} s  "
-                  f"T_min {r.T_min_s:5.2f} s", file=sys.stderr, flush=True)
+        if args.ray is not None:
+            results = fly_on_ray(args, task, agent, extra, starts, report)
+        else:
+            results = fly_here(args, task, agent, extra, starts, report)
     except LinkError as e:
         print(f"agent-fly: {e}", file=sys.stderr)
         return 1
-    finally:
-        env.close()
+    except FlyError as e:
+        print(f"agent-fly: {e}", file=sys.stderr)
+        return e.status
     summary = evaluate.summarize(results, task, args.scenario)
     summary["policy"] = policy_facts(agent, task, extra)
     print(evaluate.format_table(summary, results, title=f"Pilot: {title}"))
@@ -171,6 +160,69 @@ def main(argv: list[str] | None = None) -> int:
         for path in plot_trajectories(results, task, Path(args.plot)):
             print(f"wrote {path}")
     return 0
+
+
+class FlyError(RuntimeError):
+    """A problem that ends agent-fly with ``status`` and one line."""
+
+    def __init__(self, text: str, status: int = 1):
+        super().__init__(text)
+        self.status = status
+
+
+def fly_here(args, task, agent, extra, starts, report) -> list:
+    """The episodes on this machine's vehicles (--udp [--vehicles N] or --spawn N)."""
+    from agent.pd_pilot import env_policy
+    from agent.rollouts import actor_policy, batch_policy, fly_episodes
+    try:
+        fleet, spawned = open_fleet(args, task, record_path=bool(args.plot))
+    except ValueError as e:
+        raise FlyError(str(e)) from None
+    try:
+        env = fleet.envs[0]
+        if args.pilot == "pd":
+            policy = batch_policy(env_policy(env.info_vehicle))
+        else:
+            if extra.get("observation") is not None:
+                env.obs_builder.load_state_dict(extra["observation"])
+            env.obs_builder.freeze()
+            if env.observation_space.shape[0] != agent.obs_dim:
+                raise FlyError(f"the policy observes {agent.obs_dim} values, this task gives "
+                               f"{env.observation_space.shape[0]}", 2)
+            policy = actor_policy(agent.actor)
+        motions = evaluate.scenario_motions(args.scenario, args.episodes, args.seed, env.v_max_mps)
+        return fly_episodes(fleet, policy, list(zip(range(args.episodes), starts, motions)), on_result=report)
+    finally:
+        fleet.close()
+        if spawned is not None:
+            spawned.stop()
+            print(f"agent-fly: {spawned.report()}", file=sys.stderr)
+
+
+def fly_on_ray(args, task, agent, extra, starts, report) -> list:
+    """The episodes on Ray workers (--ray ADDRESS --workers N), split over them."""
+    from agent import ray_workers
+    from agent.observation import ObservationBuilder
+    try:
+        ray_workers.import_ray()
+    except ray_workers.RayUnavailable as e:
+        raise FlyError(str(e)) from None
+    observation = extra.get("observation") if agent is not None else None
+    if agent is not None and ObservationBuilder(task).obs_dim != agent.obs_dim:
+        raise FlyError(f"the policy observes {agent.obs_dim} values, this task gives "
+                       f"{ObservationBuilder(task).obs_dim}", 2)
+    spec = ray_workers.WorkerSpec.of(task, agent, args.seed, task.action_repeat, observation,
+                                     record_path=bool(args.plot))
+    rollouts = ray_workers.RayRollouts(args.ray, args.workers, spec, agent)
+    try:
+        v_max = rollouts.info_vehicle.v_max_mps
+        motions = evaluate.scenario_motions(args.scenario, args.episodes, args.seed, v_max)
+        results = rollouts.evaluate(list(zip(range(args.episodes), starts, motions)))
+    finally:
+        rollouts.close()
+    for index, r in enumerate(results):
+        report(index, r)
+    return results
 
 
 def plot_trajectories(results, task: TaskConfig, out_dir: Path) -> list[Path]:

@@ -96,3 +96,14 @@ class PDPilot:
         M_y = info.Iyy_kgm2 * (k.att_kp * (theta_d - theta) - k.att_kd * theta_dot)
         c_T = 2.0 * (T - info.T_min_N) / (info.T_max_N - info.T_min_N) - 1.0      # inverse of eq 3.34
         return np.clip(np.array([c_T, M_y / info.My_max_Nm, M_x / info.Mx_max_Nm]), -1.0, 1.0)
+
+
+def env_policy(info: VehicleInfo):
+    """The PD pilot as an evaluation policy ``policy(obs, env)`` (agent/evaluate.py): it reads the
+    env's state and target, not the observation."""
+    pd = PDPilot(info)
+
+    def policy(obs, env):
+        s = env.state
+        return pd.act(s.position, s.velocity, s.euler, (s.P, s.Q, s.R), env.target)
+    return policy

@@ -1,6 +1,7 @@
 """`agent-train`: the learner (agent/ddpg.py: TD3 by default, DDPG) learning the task over the link to `sitl-run --lockstep`.
 
-    agent-train --udp PORT|HOST:PORT [--config FILE] [--preset NAME] [--steps N | --episodes N]
+    agent-train (--udp PORT|HOST:PORT [--vehicles N] | --spawn N | --ray ADDRESS [--workers N])
+                [--config FILE] [--preset NAME] [--steps N | --episodes N]
                 [--seed S] [--out DIR] [--resume] [--eval-every N] [--eval-episodes N]
 
 With no other option it trains the ``td3`` preset from scratch for 300,000 env steps (agent
@@ -20,6 +21,16 @@ Link trouble is not a task outcome: a lost vehicle is waited for (``--link-wait`
 that restarted under us is used afresh; either way the interrupted episode is discarded (its
 transitions are not stored and it is not counted) and training continues.
 
+Many vehicles (DESIGN §5, agent/rollouts.py): ``--vehicles N`` trains on the vehicles at PORT +
+10·i at once, ``--spawn N`` on N vehicles it starts itself (stopped at exit): one batched actor
+inference per round, each vehicle its own starts and noise, every episode into the one replay
+buffer with the updates its steps owe (the updates-per-step ratio of one vehicle); a run with a
+fixed N and seed is reproducible. A vehicle that stops answering is waited for briefly (a spawned
+one restarted) or dropped; its episode is discarded and the others go on. Evaluations fly the
+held-out starts on all vehicles (the same results as on one); open training episodes are cut
+then and stored as truncated. ``--ray ADDRESS --workers N`` collects on Ray workers instead, the
+learner staying here (agent/ray_workers.py; weights sent every ``--sync-every`` updates).
+
 Config errors print one line naming the key and exit with status 2.
 """
 from __future__ import annotations
@@ -31,11 +42,14 @@ from pathlib import Path
 
 import numpy as np
 
+from agent import ray_workers
 from agent.ddpg import DDPG, CheckpointError, load_preset, read_preset
 from agent.demos import learner_class
-from agent.env import SitlEnv
-from agent.link import Link, LinkError
+from agent.fleet import add_vehicle_arguments, open_fleet, vehicle_argument_error
+from agent.link import LinkError
 from agent.live import LiveViewError, TrainingLiveView
+from agent.observation import ObservationBuilder
+from agent.rollouts import vehicle_seed
 from agent.task import TaskConfig, load_task_config
 from agent.trainer import POLICY_KIND, Progress, RunSettings, Trainer
 from sitl import config
@@ -47,7 +61,9 @@ DEFAULT_STEPS = 300_000
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="agent-train", description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--udp", required=True, help="vehicle address: PORT or HOST:PORT (sitl-run --lockstep)")
+    add_vehicle_arguments(p)
+    p.add_argument("--sync-every", type=int, default=50, metavar="K",
+                   help="with --ray: send the workers the actor's weights every K learner updates (default 50)")
     p.add_argument("--config", help="YAML file with 'task:' and/or 'agent:' sections overriding the defaults")
     p.add_argument("--preset", default="td3", help="learner preset: td3 (default), fast (DDPG), thesis, or a .yaml path")
     stop = p.add_mutually_exclusive_group()
@@ -112,12 +128,18 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     out = Path(args.out)
     last_path = out / "last.pt"
-    for name in ("steps", "episodes", "eval_episodes", "action_repeat", "demo_episodes", "eval_every"):
+    for name in ("steps", "episodes", "eval_episodes", "action_repeat", "demo_episodes", "eval_every", "sync_every"):
         v = getattr(args, name)
         low = 0 if name in ("eval_episodes", "demo_episodes", "eval_every") else 1
         if v is not None and v < low:
             print(f"agent-train: --{name.replace('_', '-')}: must be >= {low}, got {v}", file=sys.stderr)
             return 2
+    if (why := vehicle_argument_error(args)) is not None:
+        print(f"agent-train: {why}", file=sys.stderr)
+        return 2
+    if args.ray is not None and args.demo_episodes:
+        print("agent-train: --demo-episodes flies the PD pilot here: not with --ray", file=sys.stderr)
+        return 2
     resumed = None
     try:
         if args.resume:
@@ -137,42 +159,60 @@ def main(argv: list[str] | None = None) -> int:
     except CheckpointError as e:
         print(f"agent-train: {e}", file=sys.stderr)
         return 1
+    if args.ray is not None and task.obs_normalization == "running":
+        print("agent-train: task.obs_normalization 'running' keeps statistics in one process: not with --ray "
+              "(scale11 or scale01)", file=sys.stderr)
+        return 2
     steps = args.steps if args.steps is not None or args.episodes is not None else DEFAULT_STEPS
-
-    live = None
-    try:
-        live = TrainingLiveView(args.foxglove) if args.foxglove is not None else None
-        link = Link(args.udp)
-        link.connect()
-        repeat = extra.get("env", {}).get("action_repeat") if args.resume else task.action_repeat
-        env = SitlEnv(link, task, compute_t_min=False, action_repeat=repeat, training=True)  # T_min for evaluations only
-    except (LinkError, ValueError, LiveViewError) as e:
-        print(f"agent-train: {e}", file=sys.stderr)
-        if live is not None:
-            live.close()
-        return 1
+    repeat = extra.get("env", {}).get("action_repeat") if args.resume else task.action_repeat
+    obs_dim = ObservationBuilder(task).obs_dim
 
     if agent is None:
-        agent = learner_class(agent_cfg)(env.observation_space.shape[0], 3, agent_cfg, seed=args.seed)
+        agent = learner_class(agent_cfg)(obs_dim, 3, agent_cfg, seed=args.seed)
         if args.init:
             try:
                 init_weights(agent, args.init)
             except CheckpointError as e:
                 print(f"agent-train: {e}", file=sys.stderr)
                 return 1
-        env.reset(seed=int(np.random.SeedSequence([args.seed, 1]).generate_state(1)[0]))
         meta = {"seed": args.seed, "preset": args.preset, "udp": args.udp, "init": args.init}
     else:
-        env.obs_builder.load_state_dict(extra["observation"])
-        env.np_random.bit_generator.state = extra["env_rng"]
         meta = dict(extra["train"], udp=args.udp)
+    meta.update(vehicles=args.vehicles if args.udp else args.spawn, spawn=args.spawn, ray=args.ray,
+                workers=args.workers if args.ray else None)
+
+    live = spawned = fleet = rollouts = None
+    try:
+        live = TrainingLiveView(args.foxglove) if args.foxglove is not None else None
+        if args.ray is not None:
+            spec = ray_workers.WorkerSpec.of(task, agent, args.seed, repeat,
+                                             extra["observation"] if args.resume else None,
+                                             link_wait_s=min(args.link_wait, 60.0))
+            rollouts = ray_workers.RayRollouts(args.ray, args.workers, spec, agent, sync_every=args.sync_every)
+        else:
+            fleet, spawned = open_fleet(args, task, compute_t_min=False, action_repeat=repeat, training=True)
+            fleet.reconnect_s = args.link_wait if len(fleet) == 1 else min(args.link_wait, 10.0)
+    except (LinkError, ValueError, LiveViewError, ray_workers.RayUnavailable) as e:
+        print(f"agent-train: {e}", file=sys.stderr)
+        if live is not None:
+            live.close()
+        return 1
+
+    if fleet is not None:
+        if args.resume:
+            fleet.envs[0].obs_builder.load_state_dict(extra["observation"])
+        else:
+            for i, env in enumerate(fleet.envs):
+                env.reset(seed=vehicle_seed(args.seed, i))
     settings = RunSettings(steps=steps, episodes=args.episodes, eval_every=args.eval_every,
                            eval_episodes=args.eval_episodes, stop_at_success=args.stop_at_success,
                            checkpoint_every_s=args.checkpoint_every, save_replay=not args.no_save_replay,
                            link_wait_s=args.link_wait, demo_episodes=0 if args.resume else args.demo_episodes)
     bar = Progress(args.progress_every)
-    trainer = Trainer(env, agent, task, out, settings, meta, progress=bar, resumed=resumed, live=live)
+    trainer = Trainer(fleet, agent, task, out, settings, meta, progress=bar, resumed=resumed, live=live,
+                      rollouts=rollouts)
     if args.resume:
+        trainer.rollouts.load_rng_state(extra.get("fleet_rng") or {"envs": [extra["env_rng"]]})
         bar.line(f"agent-train: resumed from {last_path} at step {agent.env_steps}, episode {trainer.state['episodes']}")
         trainer.log.event(agent.env_steps, f"resumed from {last_path}")
 
@@ -184,7 +224,13 @@ def main(argv: list[str] | None = None) -> int:
     except LinkError:
         return 1
     finally:
-        env.close()
+        if fleet is not None:
+            fleet.close()
+        if rollouts is not None:
+            rollouts.close()
+        if spawned is not None:
+            spawned.stop()
+            bar.line(f"agent-train: {spawned.report()}")
     return 0
 
 

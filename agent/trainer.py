@@ -39,14 +39,17 @@ from agent import evaluate
 from agent.curves import CurveWriter
 from agent.ddpg import DDPG
 from agent.env import SitlEnv
+from agent.fleet import Fleet
 from agent.link import LinkError, LinkLost, VehicleDisarmed, VehicleRestarted
 from agent.observation import describe as describe_observation
+from agent.rollouts import Episode, TrainingRollouts
 from agent.task import TaskConfig
 from agent.trainlog import TrainLog
 from sitl import config
 
 POLICY_KIND = "quadsitl-policy/1"      # the ``extra`` of a checkpoint agent-fly can fly
 INTERRUPTIONS = (LinkLost, VehicleRestarted, VehicleDisarmed)
+__all__ = ["Trainer", "RunSettings", "Episode", "POLICY_KIND", "INTERRUPTIONS", "Progress", "Quiet", "eval_score"]
 
 
 @dataclass
@@ -72,22 +75,6 @@ class RunSettings:
     """PD-baseline episodes that seed the replay first (agent/demos.py; 0 = none)"""
 
 
-@dataclass
-class Episode:
-    """One flown episode: per decision the observation, action, reward, next observation."""
-    obs: list
-    actions: list
-    rewards: list
-    next_obs: list
-    terminated: bool
-    info: dict
-    demo_actions: list | None = None
-
-    @property
-    def ret(self) -> float:
-        return float(sum(self.rewards))
-
-
 class Quiet:
     """The progress sink of a trainer nobody watches (tests): ``update`` and ``line`` do nothing."""
 
@@ -107,15 +94,24 @@ def eval_score(summary: dict) -> tuple:
 class Trainer:
     """One training run of ``agent`` on ``env`` (see the module docstring)."""
 
-    def __init__(self, env: SitlEnv, agent: DDPG, task: TaskConfig, out: str | Path, settings: RunSettings,
-                 meta: dict, progress=None, resumed: dict | None = None, live=None):
-        self.env, self.agent, self.task, self.settings = env, agent, task, settings
-        self.live = live                         # agent.live.TrainingLiveView (agent-train --foxglove) or None
-        if live is not None:
-            env.record_path = True               # the live view draws each episode's path
-        self.out = Path(out)
+    def __init__(self, env: SitlEnv | Fleet | None, agent: DDPG, task: TaskConfig, out: str | Path,
+                 settings: RunSettings, meta: dict, progress=None, resumed: dict | None = None, live=None,
+                 rollouts=None):
+        self.agent, self.task, self.settings = agent, task, settings
         self.meta = meta                         # seed, preset, udp, init: what started this run
         self.progress = progress or Quiet()
+        # where training episodes come from: the N vehicles of a fleet (agent/rollouts.py; one
+        # env is a fleet of one) or, with ``env`` None, ``rollouts`` (Ray workers, agent/ray_workers.py)
+        if rollouts is None:
+            fleet = env if isinstance(env, Fleet) else Fleet([env])
+            rollouts = TrainingRollouts(fleet, agent, meta["seed"], self._vehicle_interrupted)
+        self.rollouts = rollouts
+        self.env = getattr(rollouts, "envs", [None])[0]        # vehicle 0 (demonstrations); None on Ray
+        self.live = live                         # agent.live.TrainingLiveView (agent-train --foxglove) or None
+        if live is not None:
+            for e in getattr(self.rollouts, "envs", []):
+                e.record_path = True             # the live view draws each episode's path
+        self.out = Path(out)
         self.state = {"episodes": 0, "wall_s": 0.0, "best": None, "evals": 0, "demo_episodes": 0,
                       "next_eval": settings.eval_every}
         if resumed:
@@ -125,7 +121,7 @@ class Trainer:
         self.curves = CurveWriter(self.out, keep_until_episode=self.state["episodes"] if resumed else None)
         planned = dict(self.policy_facts(), demonstrations=max(self.demonstrations, settings.demo_episodes))
         self.log = TrainLog(self.out, {"task": config.to_dict(task), "agent": dataclasses.asdict(agent.cfg),
-                                       "train": meta, "vehicle": dataclasses.asdict(env.info_vehicle),
+                                       "train": meta, "vehicle": dataclasses.asdict(self.rollouts.info_vehicle),
                                        "policy": planned, "resumed": bool(resumed)})
         self.recent = collections.deque(maxlen=100)      # (success, return) of recent training episodes
         self._wall_before = float(self.state["wall_s"])
@@ -204,26 +200,13 @@ class Trainer:
         return logs
 
     def evaluate(self) -> dict:
-        """Noise-free episodes from the fixed held-out starts under the thesis rules; the summary
-        plus the mean return. A link interruption restarts the evaluation."""
-        env, agent = self.env, self.agent
-        builder = env.obs_builder
-        saved = builder.update_stats
-        builder.update_stats = False
-        env.training, env.compute_t_min = False, True
-        try:
-            while True:
-                try:
-                    results = [evaluate.run_episode(env, lambda obs, _env: agent.act(obs, explore=False), s)
-                               for s in self.eval_starts]
-                    break
-                except INTERRUPTIONS as e:
-                    self.progress.line(f"agent-train: {e}; evaluation restarted")
-                    if isinstance(e, (LinkLost, VehicleRestarted)):
-                        env.recover(self.settings.link_wait_s)
-        finally:
-            builder.update_stats = saved
-            env.training, env.compute_t_min = True, False
+        """Noise-free episodes from the fixed held-out starts under the thesis rules, flown on every
+        vehicle at once (agent/rollouts.py: the same results as on one); the summary plus the mean
+        return. Open training episodes are cut first and stored as truncated."""
+        for ep in self.rollouts.cut():
+            self.learn(ep)
+        items = [(k, start, None) for k, start in enumerate(self.eval_starts)]
+        results = self.rollouts.evaluate(items)
         summary = evaluate.summarize(results, self.task)
         summary["mean_return"] = float(np.mean([r.ret for r in results]))
         return summary
@@ -231,11 +214,12 @@ class Trainer:
     def extra(self) -> dict:
         """What agent-fly needs beside the weights (and --resume beside the learner's own state)."""
         self.state["wall_s"] = self.wall_s
-        env = self.env
-        return {"kind": POLICY_KIND, "task": config.to_dict(self.task), "observation": env.obs_builder.state_dict(),
-                "env": {"action_repeat": env.action_repeat}, "vehicle": dataclasses.asdict(env.info_vehicle),
+        ro = self.rollouts
+        rngs = ro.rng_state()
+        return {"kind": POLICY_KIND, "task": config.to_dict(self.task), "observation": ro.obs_builder.state_dict(),
+                "env": {"action_repeat": ro.action_repeat}, "vehicle": dataclasses.asdict(ro.info_vehicle),
                 "progress": dict(self.state), "train": self.meta, "policy": self.policy_facts(),
-                "env_rng": env.np_random.bit_generator.state}
+                "env_rng": rngs["envs"][0] if rngs.get("envs") else None, "fleet_rng": rngs}
 
     def checkpoint(self, path: Path, include_replay: bool) -> None:
         self.agent.save(path, include_replay=include_replay, extra=self.extra())
@@ -261,7 +245,7 @@ class Trainer:
         self.log.episode(**rec)
         if self.live is not None:
             self.live.episode(rec)
-            self.live.trajectory(self.env.path, self.env.target)
+            self.live.trajectory(ep.path, np.asarray(self.task.target_ned, dtype=float))
         if self._losses:
             self.log.loss(step=agent.env_steps, updates=agent.updates,
                           **{k: float(np.mean(v)) for k, v in self._losses.items()})
@@ -321,6 +305,11 @@ class Trainer:
         if isinstance(e, (LinkLost, VehicleRestarted)):
             self.env.recover(self.settings.link_wait_s)      # wait for it; a new vehicle's parameters are read again
 
+    def _vehicle_interrupted(self, i: int, e: Exception) -> None:
+        """A training episode of vehicle ``i`` lost to link trouble: said, logged; the fleet recovers it."""
+        self.progress.line(f"agent-train: vehicle {i}: {e}; episode discarded")
+        self.log.event(self.agent.env_steps, f"vehicle {i}: {type(e).__name__}: {e}")
+
     def _seed_with_demonstrations(self) -> None:
         """``demo_episodes`` PD-baseline episodes into the replay first (not counted as training episodes)."""
         n, ok = self.settings.demo_episodes, []
@@ -358,13 +347,11 @@ class Trainer:
             if self.demonstrations < self.settings.demo_episodes:
                 self._seed_with_demonstrations()
             while not self._done():
-                try:
-                    ep = self.collect_episode(self.explore)
-                except INTERRUPTIONS as e:
-                    self._interrupted(e)
-                    continue
-                self.learn(ep)
-                self.record(ep)
+                for ep in self.rollouts.next_episodes():      # the episodes that ended this round
+                    if self._done():
+                        break
+                    self.learn(ep)
+                    self.record(ep)
                 if self.maybe_evaluate():
                     self.progress.line(f"agent-train: held-out success reached "
                                        f"{100 * self.settings.stop_at_success:.0f} %; stopping")

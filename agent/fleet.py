@@ -1,0 +1,228 @@
+"""One pilot, N vehicles at once: N links, their commands sent before any reply is read (DESIGN §5).
+
+    fleet = Fleet.connect(vehicle_addresses("14550", 2), task)      # sitl-run --lockstep --instance 0, 1
+    results, failed = fleet.step({0: a0, 1: a1})                     # one agent decision of each vehicle
+    # results[i] = (obs, reward, terminated, truncated, info), as SitlEnv.step; failed[i] = the LinkError
+
+Each vehicle keeps its own lockstep (agent/link.py: the command stamped with its own sim time,
+retried with the same stamp, never double-stepped); the fleet only overlaps the waits: every
+command of a control period goes out first, then the replies are read as they arrive from N
+non-blocking sockets (``select``), so N vehicles step in about the wall time of one while the
+machine has a core for each. ``action_repeat`` periods run per vehicle until its episode ends.
+
+A vehicle that fails in a step is reported in ``failed`` (its episode is the caller's to discard)
+and the others' results stand. :meth:`Fleet.recover` then decides: a vehicle that still answers
+(it restarted, or disarmed) is simply reset again; one that stopped answering is waited for
+briefly (``reconnect_s``; a vehicle this pilot started is restarted first, agent/spawn.py) and
+otherwise dropped with a message saying so; the others fly on. Losing the last one is a
+:class:`~agent.link.LinkLost`.
+
+The episode drivers over a fleet (evaluation on indexed starts, training rollouts) are in
+agent/rollouts.py.
+"""
+from __future__ import annotations
+
+import select
+import sys
+import time
+
+import numpy as np
+
+from agent.env import SitlEnv
+from agent.link import Link, LinkError, LinkLost
+from sitl.launch import parse_address
+
+INSTANCE_PORT_STEP = 10       # sitl-run --instance i binds PORT + 10·i (sitl/cli.py)
+STRIKES = 3                   # failures in a row (no step flown between them) after which a vehicle is dropped
+
+
+def vehicle_addresses(udp: str | int, n: int) -> list[str]:
+    """The addresses of ``n`` vehicles from the first one's: PORT + 10·i on the same host, as
+    ``sitl-run --instance i`` places them."""
+    host, port = parse_address(udp)
+    if port + INSTANCE_PORT_STEP * (n - 1) > 65535:
+        raise ValueError(f"{n} vehicles from port {port} run past port 65535")
+    return [f"{host}:{port + INSTANCE_PORT_STEP * i}" for i in range(n)]
+
+
+class Fleet:
+    """N :class:`SitlEnv`, one per vehicle, stepped together (module docstring).
+
+    ``revive(i)``: called for a vehicle that stopped answering before it is waited for (a
+    spawned fleet restarts its process there); ``log``: one-line messages for the user.
+    """
+
+    def __init__(self, envs: list[SitlEnv], reconnect_s: float = 5.0, revive=None, log=None):
+        if not envs:
+            raise ValueError("a fleet needs at least one vehicle")
+        self.envs = list(envs)
+        self.alive = [True] * len(envs)
+        self.reconnect_s = reconnect_s
+        self.revive = revive
+        self._log = log or (lambda text: print(f"agent: {text}", file=sys.stderr, flush=True))
+        self.dropped: dict[int, str] = {}       # vehicle -> why it was dropped
+        self._strikes = [0] * len(envs)           # failures since the vehicle last flew a step
+
+    @classmethod
+    def connect(cls, addresses: list[str], task, connect_timeout_s: float = 30.0, reconnect_s: float = 5.0,
+                revive=None, log=None, **env_kwargs) -> "Fleet":
+        """Connect to each vehicle (bounded) and build its env with ``env_kwargs``; observation
+        statistics are shared (one builder, as one vehicle would have)."""
+        envs = []
+        try:
+            for address in addresses:
+                link = Link(address, connect_timeout_s=connect_timeout_s, log=log)
+                link.connect()
+                envs.append(SitlEnv(link, task, **env_kwargs))
+        except BaseException:
+            for env in envs:
+                env.close()
+            raise
+        for env in envs[1:]:
+            env.obs_builder = envs[0].obs_builder
+        return cls(envs, reconnect_s=reconnect_s, revive=revive, log=log)
+
+    def __len__(self) -> int:
+        return len(self.envs)
+
+    def live(self) -> list[int]:
+        """The vehicles still flying, in order."""
+        return [i for i, ok in enumerate(self.alive) if ok]
+
+    def address(self, i: int) -> str:
+        return self.envs[i].link.address
+
+    # -- stepping ----------------------------------------------------------------------------------
+    def step(self, actions: dict[int, np.ndarray]) -> tuple[dict[int, tuple], dict[int, LinkError]]:
+        """One agent decision of each vehicle in ``actions`` (vehicle -> action): its
+        ``action_repeat`` control periods (fewer if its episode ends), every period's commands sent
+        before any reply is read. Returns (results, failed): ``results[i]`` as :meth:`SitlEnv.step`,
+        ``failed[i]`` the LinkError that interrupted vehicle i (its episode is lost)."""
+        envs = self.envs
+        acts = {i: envs[i].clip_action(a) for i, a in actions.items()}
+        total = dict.fromkeys(acts, 0.0)
+        outcome: dict[int, tuple] = {}
+        failed: dict[int, LinkError] = {}
+        flying = sorted(acts)
+        for _ in range(envs[0].action_repeat):       # one task: the same repeat for every vehicle
+            for i in flying:
+                envs[i].link.send_step(*envs[i].coefficients(acts[i]))
+            replies = self._replies(flying, failed)
+            still = []
+            for i in flying:
+                if i in failed:
+                    continue
+                r, terminated, truncated, reason = envs[i].after_control(replies[i], acts[i])
+                total[i] += r
+                outcome[i] = (terminated, truncated, reason)
+                if not (terminated or truncated):
+                    still.append(i)
+            flying = still
+            if not flying:
+                break
+        results = {i: envs[i].finish_step(total[i], *outcome[i]) for i in acts if i not in failed}
+        for i in results:
+            self._strikes[i] = 0
+        return results, failed
+
+    def _replies(self, vehicles: list[int], failed: dict) -> dict:
+        """Each vehicle's reply to the command just sent, read as they come (bounded by each
+        link's retries); a vehicle whose link raises goes into ``failed``."""
+        waiting = {i: self.envs[i].link for i in vehicles}
+        got = {}
+        while waiting:
+            for i, link in list(waiting.items()):
+                try:
+                    state = link.poll_step(0.0)
+                except LinkError as e:
+                    failed[i] = e
+                    del waiting[i]
+                    continue
+                if state is not None:
+                    got[i] = state
+                    del waiting[i]
+            if waiting:
+                timeout = min(link.step_deadline for link in waiting.values()) - time.monotonic()
+                select.select(list(waiting.values()), [], [], max(0.0, timeout))
+        return got
+
+    # -- failures ----------------------------------------------------------------------------------
+    def recover(self, i: int, error: Exception) -> bool:
+        """After vehicle ``i`` failed with ``error`` (its episode already discarded by the caller):
+        True if it flies on, False if it was dropped. LinkLost when no vehicle is left."""
+        env = self.envs[i]
+        self._strikes[i] += 1
+        if self._strikes[i] > STRIKES:
+            why = f"{STRIKES} failures in a row, the last: {error}"
+        elif not isinstance(error, LinkLost):        # restarted or disarmed: it answers; the next reset serves
+            env.state = None
+            return True
+        else:
+            if self.revive is not None:
+                self.revive(i)
+            try:
+                env.recover(self.reconnect_s)
+                return True
+            except LinkError as e:
+                why = str(e)
+        self.alive[i] = False
+        self.dropped[i] = why
+        env.close()
+        left = len(self.live())
+        self._log(f"vehicle {i} at {env.link.address} dropped ({why}); its episode is discarded, "
+                  f"{left} vehicle{'s' if left != 1 else ''} fly on")
+        if not left:
+            raise LinkLost(f"every vehicle of the fleet stopped answering (last: {why})")
+        return False
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+# -- the command line of agent-fly and agent-train -------------------------------------------------
+def add_vehicle_arguments(p) -> None:
+    """Where the vehicles are: --udp (+ --vehicles), --spawn, or --ray with --workers."""
+    p.add_argument("--udp", help="vehicle address: PORT or HOST:PORT (sitl-run --lockstep)")
+    p.add_argument("--vehicles", type=int, default=1, metavar="N",
+                   help="with --udp: fly N vehicles at once, at PORT + 10 i (sitl-run --lockstep --instance i)")
+    p.add_argument("--spawn", type=int, metavar="N",
+                   help="start N sitl-run --lockstep on free loopback ports, fly them, stop them at exit")
+    p.add_argument("--spawn-log-dir", default="logs", metavar="DIR",
+                   help="with --spawn: where the spawned vehicles record (default logs/)")
+    p.add_argument("--ray", metavar="ADDRESS",
+                   help="fly on Ray workers (pip install '.[ray]'): local (start a local Ray runtime), "
+                        "auto or HOST:PORT (join a running cluster)")
+    p.add_argument("--workers", type=int, default=2, metavar="N",
+                   help="with --ray: Ray workers, each with its own sitl-run on its node (default 2)")
+
+
+def vehicle_argument_error(args) -> str | None:
+    """The one-line complaint about the vehicle options, or None."""
+    given = [name for name in ("udp", "spawn", "ray") if getattr(args, name) is not None]
+    if len(given) != 1:
+        return ("give one of --udp PORT, --spawn N or --ray ADDRESS" if not given else
+                f"--{given[0]} and --{given[1]} do not go together")
+    for name in ("vehicles", "spawn", "workers"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            return f"--{name}: must be >= 1, got {v}"
+    if args.vehicles != 1 and args.udp is None:
+        return "--vehicles goes with --udp (--spawn N and --ray --workers N say how many themselves)"
+    return None
+
+
+def open_fleet(args, task, log=None, **env_kwargs):
+    """The fleet of --udp/--vehicles or --spawn: (fleet, spawned vehicles or None). LinkError if
+    a vehicle does not answer (bounded); spawned ones are stopped again then."""
+    if args.spawn is None:
+        return Fleet.connect(vehicle_addresses(args.udp, args.vehicles), task, log=log, **env_kwargs), None
+    from agent.spawn import SpawnedVehicles
+    spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir).start()
+    try:
+        fleet = Fleet.connect(spawned.addresses, task, revive=spawned.restart, log=log, **env_kwargs)
+    except LinkError as e:
+        tails = "; ".join(f"vehicle {i}: {t}" for i in range(spawned.n) if (t := spawned.stderr_tail(i)))
+        spawned.stop()
+        raise LinkError(f"{e}" + (f" [{tails}]" if tails else "")) from None
+    return fleet, spawned
