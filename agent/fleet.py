@@ -45,6 +45,11 @@ def vehicle_addresses(udp: str | int, n: int) -> list[str]:
     return [f"{host}:{port + INSTANCE_PORT_STEP * i}" for i in range(n)]
 
 
+def say(text: str) -> None:
+    """One line for the user on stderr, as the link says its own ('agent: ...')."""
+    print(f"agent: {text}", file=sys.stderr, flush=True)
+
+
 class Fleet:
     """N :class:`SitlEnv`, one per vehicle, stepped together (module docstring).
 
@@ -59,7 +64,7 @@ class Fleet:
         self.alive = [True] * len(envs)
         self.reconnect_s = reconnect_s
         self.revive = revive
-        self._log = log or (lambda text: print(f"agent: {text}", file=sys.stderr, flush=True))
+        self._log = log or say
         self.dropped: dict[int, str] = {}       # vehicle -> why it was dropped
         self._strikes = [0] * len(envs)           # failures since the vehicle last flew a step
 
@@ -219,6 +224,8 @@ def open_fleet(args, task, log=None, **env_kwargs):
         return Fleet.connect(vehicle_addresses(args.udp, args.vehicles), task, log=log, **env_kwargs), None
     from agent.spawn import SpawnedVehicles
     spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir).start()
+    (log or say)(f"spawned {spawned.n} sitl-run --lockstep at {', '.join(spawned.addresses)} "
+                     f"(watch one: gcs-watch --udp {spawned.ports[0]})")
     try:
         fleet = Fleet.connect(spawned.addresses, task, revive=spawned.restart, log=log, **env_kwargs)
     except LinkError as e:

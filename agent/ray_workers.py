@@ -32,7 +32,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import socket
-import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -40,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from agent.fleet import say
 from agent.link import LinkLost, VehicleInfo
 from agent.observation import ObservationBuilder
 from agent.task import TaskConfig
@@ -68,7 +68,7 @@ def connect(address: str, workers: int, log=None):
     """Join Ray at ``address`` — ``local`` starts a local runtime with ``workers`` CPUs — unless this
     process already joined one (the tests' cluster); (ray, True if this call started it)."""
     ray = import_ray()
-    log = log or _stderr
+    log = log or say
     if ray.is_initialized():
         return ray, False
     t0 = time.monotonic()
@@ -82,10 +82,6 @@ def connect(address: str, workers: int, log=None):
         f"in {time.monotonic() - t0:.1f} s ({len(nodes)} node{'s' if len(nodes) != 1 else ''}, "
         f"{ray.cluster_resources().get('CPU', 0):g} CPUs)")
     return ray, True
-
-
-def _stderr(text: str) -> None:
-    print(f"agent: {text}", file=sys.stderr, flush=True)
 
 
 @dataclass
@@ -128,7 +124,7 @@ class RolloutWorker:
         task = config.from_dict(TaskConfig, spec.task, "task")
         self.spawned = SpawnedVehicles(1, log_dir=tempfile.mkdtemp(prefix=f"quadsitl-worker{index}-"),
                                        record=False).start()
-        log = lambda text: _stderr(f"worker {index}: {text}")      # noqa: E731
+        log = lambda text: say(f"worker {index}: {text}")      # noqa: E731
         try:
             self.fleet = Fleet.connect(self.spawned.addresses, task, revive=self.spawned.restart,
                                        reconnect_s=spec.link_wait_s, log=log, action_repeat=spec.action_repeat,
@@ -164,7 +160,7 @@ class RolloutWorker:
         if self.agent is None:
             return
         if version != self.version and weights is not None:
-            self.agent.actor.load_state_dict({k: torch.from_numpy(v) for k, v in weights.items()})
+            self.agent.actor.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in weights.items()})
             self.version = version
         self.agent.env_steps = env_steps       # warm-up and noise schedule follow the learner's count
 
@@ -206,7 +202,7 @@ class RayRollouts:
     def __init__(self, address: str, workers: int, spec: WorkerSpec, agent=None, sync_every: int = 50,
                  timeout_s: float = 300.0, log=None):
         self.spec, self.agent, self.sync_every, self.timeout_s = spec, agent, sync_every, timeout_s
-        self._log = log or _stderr
+        self._log = log or say
         self.ray, self._owns = connect(address, workers, self._log)
         from ray.exceptions import GetTimeoutError, RayError
         self._errors, self._timeout_error = (RayError,), GetTimeoutError

@@ -1,0 +1,285 @@
+"""One pilot, N vehicles (agent/fleet.py, agent/rollouts.py) over real `sitl-run --lockstep` links.
+
+The vehicles are real processes on free loopback ports; a vehicle "killed mid-run" is SIGKILLed
+by the test (only processes the test started). Every wait is bounded by the links' retries and
+the fleet's reconnect time.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from agent import evaluate, fly
+from agent.ddpg import DDPG, DDPGConfig, load_preset
+from agent.fleet import Fleet, vehicle_addresses
+from agent.rollouts import TrainingRollouts, actor_policy, batch_policy, fly_episodes, vehicle_seed
+from agent.spawn import SpawnedVehicles
+from agent.task import load_task_config
+from sitl.launch import free_udp_port
+
+EPISODES = 8
+
+
+def udp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_port_pair() -> int:
+    """A free port P with P + 10 free too (--vehicles 2 flies PORT and PORT + 10)."""
+    for _ in range(50):
+        p = free_udp_port()
+        if p + 10 < 65536 and udp_free(p + 10):
+            return p
+    raise AssertionError("no free port pair")
+
+
+@pytest.fixture(scope="module")
+def pair(sitl_module):
+    """Two vehicles at P and P + 10, as `sitl-run --instance 0, 1` would place them."""
+    base = free_port_pair()
+    return [sitl_module("--lockstep", "--no-record", port=base), sitl_module("--lockstep", "--no-record",
+                                                                              port=base + 10)]
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    """The shipped policy as agent-fly loads it: (task, agent, extra)."""
+    task, agent, _, extra = fly.load_pilot(fly.build_parser().parse_args(["--udp", "1"]), None)
+    return task, agent, extra
+
+
+def fleet_of(addresses, task, extra=None, **kw) -> Fleet:
+    fleet = Fleet.connect(addresses, task, **kw)
+    if extra is not None:
+        fleet.envs[0].obs_builder.load_state_dict(extra["observation"])
+        fleet.envs[0].obs_builder.freeze()
+    return fleet
+
+
+def items_of(task, n=EPISODES, seed=3):
+    starts = evaluate.heldout_starts(task, n, seed, stream=fly.FLY_STREAM)
+    return [(k, s, None) for k, s in enumerate(starts)]
+
+
+def as_rows(results):
+    return [(r.start, r.final_distance_m, r.t_s, r.success, r.reason, r.T_min_s, r.ret, r.steps) for r in results]
+
+
+# -- pure pieces -------------------------------------------------------------------------------------
+def test_actor_rows_are_the_same_bits_in_any_batch_at_any_place():
+    """What makes 1 and N vehicles fly the same: a row's action does not depend on its batch."""
+    for hidden in ((64, 64), (400, 300)):
+        agent = DDPG(24, 3, dataclasses.replace(DDPGConfig(), actor_hidden=hidden), seed=1)
+        rng = np.random.default_rng(0)
+        obs = rng.normal(size=(40, 24)).astype(np.float32)
+        alone = np.concatenate([agent.actor.act_rows(obs[i:i + 1]) for i in range(40)])
+        for _ in range(30):
+            pick = rng.permutation(40)[:int(rng.integers(1, 41))]
+            assert np.array_equal(agent.actor.act_rows(obs[pick]), alone[pick])
+
+
+def test_vehicle_addresses_follow_the_instance_ports():
+    assert vehicle_addresses("14550", 3) == ["127.0.0.1:14550", "127.0.0.1:14560", "127.0.0.1:14570"]
+    assert vehicle_addresses("10.0.0.2:15000", 2) == ["10.0.0.2:15000", "10.0.0.2:15010"]
+    with pytest.raises(ValueError, match="65535"):
+        vehicle_addresses(65530, 2)
+
+
+def test_vehicle_seeds_keep_vehicle_zero_as_one_vehicle_had_it():
+    assert vehicle_seed(7, 0) == int(np.random.SeedSequence([7, 1]).generate_state(1)[0])
+    assert len({vehicle_seed(7, i) for i in range(8)}) == 8
+
+
+# -- over real links ---------------------------------------------------------------------------------
+def test_batched_stepping_keeps_each_vehicle_in_lockstep(pair):
+    """Both commands go out before either reply is read; each vehicle steps exactly one control
+    period per command, and the same commands from the same start give the same states."""
+    task = load_task_config()
+    fleet = fleet_of([f"127.0.0.1:{v.port}" for v in pair], task, action_repeat=1)
+    try:
+        start = (3.0, -4.0, -25.0)
+        for env in fleet.envs:
+            env.reset(options={"start": start})
+        t0 = [env.state.t_ms for env in fleet.envs]
+        dt_ms = round(fleet.envs[0].dt * 1000)
+        same = np.array([0.3, 0.1, -0.2])
+        for k in range(25):
+            results, failed = fleet.step({0: same, 1: same})
+            assert not failed and set(results) == {0, 1}
+            assert [env.state.t_ms - t for env, t in zip(fleet.envs, t0)] == [dt_ms * (k + 1)] * 2
+        assert fleet.envs[0].state == fleet.envs[1].state._replace(t_ms=fleet.envs[0].state.t_ms)
+        results, _ = fleet.step({0: same, 1: -same})          # different commands, different flights
+        assert not np.array_equal(results[0][0], results[1][0])
+        results, _ = fleet.step({1: same})                   # a vehicle not asked does not step
+        assert fleet.envs[0].state.t_ms - t0[0] == dt_ms * 26
+        assert fleet.envs[1].state.t_ms - t0[1] == dt_ms * 27
+    finally:
+        fleet.close()
+
+
+def test_an_evaluation_gives_the_same_episodes_on_one_or_two_vehicles(pair, shipped):
+    task, agent, extra = shipped
+    addresses = [f"127.0.0.1:{v.port}" for v in pair]
+    one = fleet_of(addresses[:1], task, extra)
+    try:
+        alone = fly_episodes(one, actor_policy(agent.actor), items_of(task))
+    finally:
+        one.close()
+    two = fleet_of(addresses, task, extra)
+    flown_by = {}
+    try:
+        both = fly_episodes(two, actor_policy(agent.actor), items_of(task),
+                            on_result=lambda k, r: flown_by.setdefault(k, r))
+    finally:
+        two.close()
+    assert as_rows(both) == as_rows(alone)
+    assert evaluate.summarize(both, task) == evaluate.summarize(alone, task)
+    assert sorted(flown_by) == list(range(EPISODES))
+
+
+def test_the_pd_pilot_flies_a_fleet_too(pair):
+    from agent.pd_pilot import env_policy
+    task = load_task_config(None, {"action_moment_scale": 1.0, "action_repeat": 1})
+    fleet = fleet_of([f"127.0.0.1:{v.port}" for v in pair], task)
+    try:
+        results = fly_episodes(fleet, batch_policy(env_policy(fleet.envs[0].info_vehicle)), items_of(task, 4))
+    finally:
+        fleet.close()
+    assert [r.reason for r in results] == ["success"] * 4
+
+
+def test_a_vehicle_killed_mid_evaluation_is_dropped_and_its_episode_flown_again(sitl, shipped):
+    """Vehicle 1 dies while flying: the fleet says so and drops it, its episode is flown again on
+    vehicle 0, and every per-episode result is the one vehicle 0 alone gives."""
+    task, agent, extra = shipped
+    vehicles = [sitl("--lockstep", "--no-record"), sitl("--lockstep", "--no-record")]
+    addresses = [f"127.0.0.1:{v.port}" for v in vehicles]
+    messages = []
+    fleet = fleet_of(addresses, task, extra, reconnect_s=1.0, log=messages.append)
+    killed = []
+
+    def kill_vehicle_1(index, result):
+        if not killed:
+            vehicles[1].proc.send_signal(signal.SIGKILL)
+            killed.append(index)
+    try:
+        results = fly_episodes(fleet, actor_policy(agent.actor), items_of(task, 6), on_result=kill_vehicle_1)
+        assert fleet.live() == [0] and 1 in fleet.dropped
+    finally:
+        fleet.close()
+    assert any("vehicle 1" in m and "dropped" in m and "1 vehicle fly on" in m for m in messages), messages
+    ref = fleet_of(addresses[:1], task, extra)
+    try:
+        alone = fly_episodes(ref, actor_policy(agent.actor), items_of(task, 6))
+    finally:
+        ref.close()
+    assert as_rows(results) == as_rows(alone)
+
+
+def tiny_learner(obs_dim: int, seed: int = 2) -> DDPG:
+    cfg = load_preset("td3", {"agent": {"actor_hidden": [16, 16], "critic_hidden": [16, 16], "batch_size": 32,
+                                        "warmup_steps": 100}})
+    return DDPG(obs_dim, 3, cfg, seed=seed)
+
+
+@pytest.mark.integration
+def test_training_rollouts_go_on_when_a_vehicle_dies(tmp_path):
+    """Training on two spawned vehicles: one is killed; its open episode is discarded (never handed
+    over), the spawner restarts it, and episodes keep coming from both."""
+    task = load_task_config()
+    with SpawnedVehicles(2, log_dir=tmp_path, record=False) as spawned:
+        fleet = Fleet.connect(spawned.addresses, task, revive=spawned.restart, reconnect_s=20.0,
+                              compute_t_min=False, training=True, log=lambda text: None)
+        try:
+            for i, env in enumerate(fleet.envs):
+                env.reset(seed=vehicle_seed(5, i))
+            agent = tiny_learner(fleet.envs[0].observation_space.shape[0])
+            interrupted = []
+            rollouts = TrainingRollouts(fleet, agent, 5, lambda i, e: interrupted.append((i, str(e))))
+            got = []
+            while len(got) < 4:
+                got += rollouts.next_episodes()
+            old_pid = spawned.procs[1].pid
+            os.kill(old_pid, signal.SIGKILL)
+            after = []
+            while len({ep.vehicle for ep in after}) < 2:
+                after += rollouts.next_episodes()
+                assert len(after) < 200
+        finally:
+            fleet.close()
+        assert spawned.procs[1].pid != old_pid and fleet.live() == [0, 1]
+    assert [i for i, _ in interrupted] == [1]          # its open episode (or its reset) was lost, no other
+    for ep in got + after:                       # every episode handed over is whole: it ended by a rule
+        assert ep.info["reason"] in ("success", "timeout", "crash", "tilted", "lost")
+        assert len(ep.obs) == len(ep.rewards) == len(ep.next_obs) == ep.info["steps"] // 2 + ep.info["steps"] % 2
+
+
+@pytest.mark.integration
+def test_training_with_two_vehicles_is_reproducible(tmp_path):
+    """A fixed N and seed: the same episodes, returns and learner, run after run."""
+    task = load_task_config()
+
+    def run():
+        with SpawnedVehicles(2, log_dir=tmp_path, record=False) as spawned:
+            fleet = Fleet.connect(spawned.addresses, task, compute_t_min=False, training=True)
+            try:
+                for i, env in enumerate(fleet.envs):
+                    env.reset(seed=vehicle_seed(9, i))
+                agent = tiny_learner(fleet.envs[0].observation_space.shape[0], seed=9)
+                rollouts = TrainingRollouts(fleet, agent, 9)
+                eps = []
+                while agent.env_steps < 400:
+                    for ep in rollouts.next_episodes():
+                        agent.observe_episode(ep.obs, ep.actions, ep.rewards, ep.next_obs, ep.terminated)
+                        eps.append((ep.vehicle, len(ep.rewards), round(ep.ret, 9), ep.info["reason"]))
+                return eps, agent.updates, [p.detach().clone() for p in agent.actor.parameters()]
+            finally:
+                fleet.close()
+    a, b = run(), run()
+    assert a[0] == b[0] and a[1] == b[1] > 0
+    assert {v for v, *_ in a[0]} == {0, 1}
+    assert all(np.array_equal(x.numpy(), y.numpy()) for x, y in zip(a[2], b[2]))
+
+
+# -- the command line --------------------------------------------------------------------------------
+def run_fly(*args, timeout=240):
+    return subprocess.run([sys.executable, "-m", "agent.fly", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+
+
+def test_agent_fly_prints_the_same_summary_on_one_two_or_spawned_vehicles(pair, tmp_path):
+    base = pair[0].port
+    js = {name: tmp_path / f"{name}.json" for name in ("one", "two", "spawn")}
+    r1 = run_fly("--udp", base, "--episodes", 6, "--seed", 4, "--json", js["one"])
+    r2 = run_fly("--udp", base, "--vehicles", 2, "--episodes", 6, "--seed", 4, "--json", js["two"])
+    r3 = run_fly("--spawn", 2, "--spawn-log-dir", tmp_path / "logs", "--episodes", 6, "--seed", 4,
+                 "--json", js["spawn"])
+    for r in (r1, r2, r3):
+        assert r.returncode == 0, r.stderr
+    assert r1.stdout == r2.stdout == r3.stdout
+    assert json.loads(js["one"].read_text()) == json.loads(js["two"].read_text()) == json.loads(js["spawn"].read_text())
+    assert "stopped 2 spawned vehicles; recordings:" in r3.stderr and "-i1.mcap" in r3.stderr
+    assert len(list((tmp_path / "logs").glob("sitl-*.mcap"))) == 2     # each finished its recording
+
+
+@pytest.mark.integration
+def test_vehicle_options_are_checked(tmp_path):
+    r = run_fly("--episodes", 1)
+    assert r.returncode == 2 and "--udp PORT, --spawn N or --ray ADDRESS" in r.stderr
+    r = run_fly("--spawn", 2, "--vehicles", 2)
+    assert r.returncode == 2 and "--vehicles goes with --udp" in r.stderr
+    r = run_fly("--udp", 1, "--spawn", 1)
+    assert r.returncode == 2 and "do not go together" in r.stderr
