@@ -1,0 +1,131 @@
+"""Ray workers (agent/ray_workers.py) on a real two-node Ray cluster on this machine.
+
+``ray.cluster_utils.Cluster`` starts a head node and a second node, one CPU each; two workers
+must then land one on each node (SPREAD), each starting its own `sitl-run --lockstep` there.
+Results must equal a local run's, a killed worker must be replaced, and without Ray installed
+``--ray`` must say in one line how to install it. Ray is shut down at teardown.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from agent import evaluate, fly
+from agent.fleet import Fleet
+from agent.rollouts import actor_policy, fly_episodes
+
+pytestmark = pytest.mark.integration
+
+FLY = "import sys; sys.modules['ray'] = None; from agent.{m} import main; sys.exit(main({argv!r}))"
+
+
+def run_without_ray(module: str, argv: list[str]):
+    """The CLI in a Python where ``import ray`` fails, as without the extra."""
+    return subprocess.run([sys.executable, "-c", FLY.format(m=module, argv=argv)], capture_output=True, text=True,
+                          timeout=120, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+
+
+@pytest.mark.parametrize("module,argv", [
+    ("fly", ["--ray", "local", "--workers", "2", "--episodes", "2"]),
+    ("train", ["--ray", "local", "--workers", "2", "--steps", "10"]),
+])
+def test_ray_without_the_extra_is_one_clear_line(module, argv, tmp_path):
+    r = run_without_ray(module, argv + (["--out", str(tmp_path)] if module == "train" else []))
+    assert r.returncode == 1, r.stderr
+    lines = [line for line in r.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "pip install" in lines[0] and "[ray]" in lines[0], r.stderr
+    assert "Traceback" not in r.stderr
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    ray = pytest.importorskip("ray")
+    from ray.cluster_utils import Cluster
+    c = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False,
+                                                      "object_store_memory": 80 * 2 ** 20})
+    c.add_node(num_cpus=1, object_store_memory=80 * 2 ** 20)
+    c.wait_for_nodes(timeout=120)
+    ray.init(address=c.address, configure_logging=False)
+    try:
+        yield ray, c
+    finally:
+        ray.shutdown()
+        c.shutdown()
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    task, agent, _, extra = fly.load_pilot(fly.build_parser().parse_args(["--udp", "1"]), None)
+    return task, agent, extra
+
+
+def test_workers_land_on_both_nodes_and_evaluate_as_a_local_run(cluster, shipped, sitl):
+    from agent import ray_workers
+    ray, c = cluster
+    task, agent, extra = shipped
+    items = [(k, s, None) for k, s in enumerate(evaluate.heldout_starts(task, 6, 8, stream=fly.FLY_STREAM))]
+
+    vehicle = sitl("--lockstep", "--no-record")
+    fleet = Fleet.connect([f"127.0.0.1:{vehicle.port}"], task)
+    fleet.envs[0].obs_builder.load_state_dict(extra["observation"])
+    fleet.envs[0].obs_builder.freeze()
+    try:
+        local = fly_episodes(fleet, actor_policy(agent.actor), items)
+    finally:
+        fleet.close()
+
+    spec = ray_workers.WorkerSpec.of(task, agent, 8, task.action_repeat, extra["observation"])
+    rollouts = ray_workers.RayRollouts("auto", 2, spec, agent, timeout_s=240)
+    try:
+        nodes = {p["node_id"] for p in rollouts.places}
+        assert len(nodes) == 2 == len({n["NodeID"] for n in ray.nodes() if n["Alive"]})
+        assert all(p["vehicle"].startswith("127.0.0.1:") for p in rollouts.places)    # loopback only
+        remote = rollouts.evaluate(items)
+    finally:
+        rollouts.close()
+    assert [(r.start, r.final_distance_m, r.t_s, r.reason, r.ret, r.steps) for r in remote] == \
+           [(r.start, r.final_distance_m, r.t_s, r.reason, r.ret, r.steps) for r in local]
+    assert evaluate.summarize(remote, task) == evaluate.summarize(local, task)
+
+
+def test_training_batches_come_from_both_workers_and_a_killed_worker_is_replaced(cluster):
+    from agent import ray_workers
+    from agent.ddpg import DDPG, load_preset
+    from agent.observation import ObservationBuilder
+    from agent.task import load_task_config
+    ray, _ = cluster
+    task = load_task_config()
+    cfg = load_preset("td3", {"agent": {"actor_hidden": [16, 16], "critic_hidden": [16, 16], "batch_size": 32,
+                                        "warmup_steps": 50}})
+    agent = DDPG(ObservationBuilder(task).obs_dim, 3, cfg, seed=1)
+    spec = ray_workers.WorkerSpec.of(task, agent, 1, task.action_repeat, batch_steps=40)
+    messages = []
+    rollouts = ray_workers.RayRollouts("auto", 2, spec, agent, sync_every=10, timeout_s=240, log=messages.append)
+    try:
+        seen = set()
+        for _ in range(30):
+            for ep in rollouts.next_episodes():
+                agent.observe_episode(ep.obs, ep.actions, ep.rewards, ep.next_obs, ep.terminated)
+                seen.add(ep.vehicle)
+            if seen == {0, 1} and rollouts._version > 1:
+                break
+        assert seen == {0, 1} and agent.updates > 0
+        assert rollouts._version > 1                 # weights went out again as the learner updated
+        ray.kill(rollouts.workers[0])                # the actor dies (its vehicle with it)
+        steps_before, after = agent.env_steps, set()
+        for _ in range(40):
+            for ep in rollouts.next_episodes():
+                agent.observe_episode(ep.obs, ep.actions, ep.rewards, ep.next_obs, ep.terminated)
+                after.add(ep.vehicle)
+            if rollouts.restarts and after == {0, 1}:
+                break
+        assert rollouts.restarts == 1 and after == {0, 1} and agent.env_steps > steps_before
+        assert any("Ray worker 0 failed" in m and "restarting it" in m for m in messages), messages
+        assert all(b["round_s"] >= b["busy_s"] > 0 for b in rollouts.batches)
+        assert np.isfinite([b["round_s"] - b["busy_s"] for b in rollouts.batches]).all()
+    finally:
+        rollouts.close()
