@@ -40,7 +40,6 @@ import signal
 import sys
 from pathlib import Path
 
-import numpy as np
 
 from agent import ray_workers
 from agent.ddpg import DDPG, CheckpointError, load_preset, read_preset
