@@ -511,9 +511,7 @@ class DDPG:
                         for _ in range(2 if cfg.twin else 1)]
         self.actor_target = copy.deepcopy(self.actor)
         self.critic_targets = [copy.deepcopy(c) for c in self.critics]
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
-        self.critic_opt = torch.optim.Adam([p for c in self.critics for p in c.parameters()], lr=cfg.critic_lr,
-                                           weight_decay=cfg.critic_weight_decay)
+        self._actor_opt = self._critic_opt = None      # made at first use (see actor_opt)
         self.replay = ReplayBuffer(obs_dim, act_dim, cfg.replay_size, cfg.gamma)
         noise_seq, warmup_seq, replay_seq = np.random.SeedSequence(seed).spawn(3)
         self.rngs = {"noise": np.random.default_rng(noise_seq), "warmup": np.random.default_rng(warmup_seq),
@@ -527,6 +525,29 @@ class DDPG:
         self.pretrain_steps = 0   # pretrain() steps done (agent/demos.py)
         self.exploring = True     # set_exploration(False): the thesis's noise-off phase
         self._obs_t = torch.zeros(obs_dim)   # reused input buffer of the single-observation forward
+
+    # The optimizers are made at their first use: building one imports torch._dynamo (~2 s here),
+    # which a pilot that only flies (agent-fly, a Ray worker) never needs.
+    @property
+    def actor_opt(self) -> torch.optim.Adam:
+        if self._actor_opt is None:
+            self._actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.cfg.actor_lr)
+        return self._actor_opt
+
+    @property
+    def critic_opt(self) -> torch.optim.Adam:
+        if self._critic_opt is None:
+            self._critic_opt = torch.optim.Adam([p for c in self.critics for p in c.parameters()],
+                                                lr=self.cfg.critic_lr, weight_decay=self.cfg.critic_weight_decay)
+        return self._critic_opt
+
+    @actor_opt.setter
+    def actor_opt(self, opt: torch.optim.Optimizer) -> None:
+        self._actor_opt = opt
+
+    @critic_opt.setter
+    def critic_opt(self, opt: torch.optim.Optimizer) -> None:
+        self._critic_opt = opt
 
     # the names of Algorithm 1 (one critic), kept for DDPG readers and old callers
     @property
@@ -716,8 +737,9 @@ class DDPG:
         }
         return state
 
-    def load_state_dict(self, state: dict, source: str = "state") -> None:
-        """Restore :meth:`state_dict`; CheckpointError (naming ``source``) if it does not fit this agent."""
+    def load_state_dict(self, state: dict, source: str = "state", acting: bool = False) -> None:
+        """Restore :meth:`state_dict`; CheckpointError (naming ``source``) if it does not fit this agent.
+        ``acting``: only what flying needs (no optimizers, no replay buffer)."""
         if not isinstance(state, dict) or state.get("format") not in checkpoint.READABLE_FORMATS:
             found = state.get("format") if isinstance(state, dict) else type(state).__name__
             raise CheckpointError(f"{source}: not a DDPG checkpoint (format {found!r}, "
@@ -734,7 +756,9 @@ class DDPG:
                 raise CheckpointError(f"{source}: incompatible checkpoint: {key} {theirs} in the file, "
                                       f"{mine} expected by this agent")
         try:
-            nets = {**self.networks(), "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
+            nets = dict(self.networks())
+            if not acting:
+                nets.update(actor_opt=self.actor_opt, critic_opt=self.critic_opt)
             for name, obj in nets.items():
                 obj.load_state_dict(state[name])
             self.noise.load_state_dict(state["noise"])
@@ -742,7 +766,7 @@ class DDPG:
                 g.bit_generator.state = state["rngs"][k]
             if "torch_gen" in state:
                 self.torch_gen.set_state(state["torch_gen"])
-            if state.get("replay") is not None:
+            if state.get("replay") is not None and not acting:
                 self.replay.load_state_dict(state["replay"])
             self.env_steps, self.updates = int(state["env_steps"]), int(state["updates"])
             self.actor_updates = int(state.get("actor_updates", self.updates))   # /1 files: one per update
@@ -781,9 +805,10 @@ class DDPG:
             raise CheckpointError(f"{path}: incompatible checkpoint: {e}") from None
 
     @classmethod
-    def from_checkpoint(cls, path: str | os.PathLike) -> tuple["DDPG", dict]:
+    def from_checkpoint(cls, path: str | os.PathLike, acting: bool = False) -> tuple["DDPG", dict]:
         """A new agent built from the checkpoint's own dims and config, restored; and its ``extra``.
-        A checkpoint that used demonstrations comes back as agent/demos.py's learner."""
+        A checkpoint that used demonstrations comes back as agent/demos.py's learner. ``acting``:
+        restored to fly only (agent-fly): no optimizer states, no replay buffer."""
         state = cls.read_checkpoint(path)
         cfg = cls.config_of(state, path)
         from agent.demos import learner_class
@@ -792,5 +817,5 @@ class DDPG:
             agent = klass(int(state["obs_dim"]), int(state["act_dim"]), cfg, int(state.get("seed", 0)))
         except (KeyError, TypeError, ValueError) as e:
             raise CheckpointError(f"{path}: incompatible checkpoint: {e}") from None
-        agent.load_state_dict(state, source=str(path))
+        agent.load_state_dict(state, source=str(path), acting=acting)
         return agent, state.get("extra", {})

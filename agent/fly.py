@@ -88,7 +88,7 @@ def load_pilot(args, user: dict | None):
     if not path.exists():
         raise CheckpointError(f"{path}: policy not found" + ("" if args.policy else
                               " (no shipped default policy; train one with agent-train, or fly --pilot pd)"))
-    agent, extra = DDPG.from_checkpoint(path)
+    agent, extra = DDPG.from_checkpoint(path, acting=True)
     if extra.get("kind") != POLICY_KIND:
         raise CheckpointError(f"{path}: not a policy written by agent-train (no task/observation settings)")
     trained = {**LEGACY_TASK, "action_repeat": extra.get("env", {}).get("action_repeat", 1), **extra["task"]}

@@ -34,12 +34,15 @@ def _end_with_parent() -> None:
 class SpawnedVehicles:
     """``n`` sitl-run --lockstep processes on free loopback ports (module docstring)."""
 
-    def __init__(self, n: int, log_dir: str | Path = "logs", record: bool = True, stop_timeout_s: float = 10.0):
+    def __init__(self, n: int, log_dir: str | Path = "logs", record: bool = True, stop_timeout_s: float = 10.0,
+                 ports: list[int] | None = None):
         if n < 1:
             raise ValueError(f"--spawn: must be >= 1, got {n}")
+        if ports is not None and len(ports) != n:
+            raise ValueError(f"{n} vehicles, {len(ports)} ports")
         self.n, self.log_dir, self.record = n, Path(log_dir), record
         self.stop_timeout_s = stop_timeout_s
-        self.ports: list[int] = []
+        self.ports: list[int] = list(ports or [])      # none given: free ones, chosen at start()
         self.procs: list[subprocess.Popen | None] = [None] * n
         self._t0 = time.time()
         self._stopped = False
@@ -50,7 +53,7 @@ class SpawnedVehicles:
 
     def start(self) -> "SpawnedVehicles":
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.ports = [free_udp_port() for _ in range(self.n)]
+        self.ports = self.ports or [free_udp_port() for _ in range(self.n)]
         for i in range(self.n):
             self._start(i)
         atexit.register(self.stop)

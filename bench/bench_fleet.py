@@ -1,30 +1,38 @@
 """Many vehicles, many workers: collection, evaluation and training side by side in one run (ratios).
 
+0. **The command line**: the wall time of ``agent-fly --episodes 24`` (the shipped policy) on one
+   vehicle, ``--vehicles 2`` and ``--spawn 2``, the whole command (imports, connecting, flying;
+   the spawned one also starting and stopping its vehicles); every summary must be the same.
 1. **Collection**: env steps/s (agent decisions) of training rollouts — TD3's behaviour policy,
    no learning — with 1, 2, 4 vehicles in one pilot process (agent/fleet.py) and with 1, 2 Ray
    workers (agent/ray_workers.py), against the 1-vehicle figure of the same run.
 2. **Evaluation**: the wall time of an ``--eval-episodes`` evaluation (default 100) of the shipped
    policy, on the same configurations; every summary must equal the 1-vehicle one.
-3. **Training**: ``--train-steps`` steps of agent-train's loop (agent/trainer.py, td3 preset,
-   no evaluations): learner updates/s, env steps/s, and the learner's idle share (wall time not
-   spent in updates) with N = 1, 2, 4 vehicles and on the Ray workers.
+3. **Training**: ``--train-steps`` steps of agent-train's loop (agent/trainer.py, td3 preset, no
+   evaluations): learner updates/s, env steps/s and the learner's idle share (wall time not spent
+   in updates), counted from the first update on, with N = 1, 2, 4 vehicles and Ray workers.
 4. **Sample efficiency** (``--efficiency-steps``, 0 = skip): held-out success and mean final
-   distance vs env steps for N = 1 and N = 4 at the same updates-per-step ratio (one update per
-   stored step, the preset's), evaluated every fifth of the run on 20 held-out starts.
-5. **Ray's own cost**: start-up of a local runtime, the memory of its processes (before and with
-   the workers), and the per-batch overhead (driver round trip − the worker's own flying time).
+   distance vs env steps for N = 1 and N = max(--vehicles) at the same updates-per-step ratio
+   (the preset's one update per stored step), evaluated every fifth of the run on 20 starts.
+5. **Ray's own cost**: start-up of a local runtime, the memory of its processes (alone and with
+   workers), and the per-batch overhead (driver round trip − the worker's own flying time).
 
-Vehicles are spawned here (agent/spawn.py, not recorded). ``--no-ray`` leaves Ray out.
+This machine is shared, so sections 0–3 measure each configuration ``--reps`` times, the
+configurations interleaved (A B C A B C …), and print the median (and the range). Vehicles are
+spawned here (agent/spawn.py, not recorded). ``--no-ray`` leaves Ray out. The default run takes
+about 10 minutes on the 2-core VM.
 
-    python bench/bench_fleet.py [--vehicles 1 2 4] [--workers 1 2] [--collect-steps 3000]
-                                [--eval-episodes 100] [--train-steps 4000] [--efficiency-steps 10000]
+    python bench/bench_fleet.py [--vehicles 1 2 4] [--workers 1 2] [--reps 3] [--collect-steps 2000]
+                                [--eval-episodes 100] [--train-steps 3000] [--efficiency-steps 20000]
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -32,18 +40,17 @@ from pathlib import Path
 
 from agent import evaluate, fly
 from agent.ddpg import DDPG, load_preset
+from agent.env import SitlEnv
 from agent.fleet import Fleet
 from agent.observation import ObservationBuilder
 from agent.rollouts import TrainingRollouts, actor_policy, fly_episodes, vehicle_seed
 from agent.spawn import SpawnedVehicles
 from agent.task import load_task_config
 from agent.trainer import RunSettings, Trainer
+from sitl.launch import free_udp_port
 
-
-def fleet_here(n: int, task, tmp: Path, **env_kwargs):
-    spawned = SpawnedVehicles(n, log_dir=tmp / f"v{n}", record=False).start()
-    fleet = Fleet.connect(spawned.addresses, task, revive=spawned.restart, log=lambda text: None, **env_kwargs)
-    return fleet, spawned
+def quiet(text: str) -> None:
+    """A fleet's messages, unheard (a benchmark's output is its table)."""
 
 
 def learner(task, seed=0) -> DDPG:
@@ -63,7 +70,7 @@ def rss_mb(pids) -> float:
 
 
 def ray_pids(exclude=()) -> set[int]:
-    """Processes of Ray's runtime and workers (by command line), other than ``exclude``."""
+    """Processes of Ray's runtime and its workers (by command line), other than ``exclude``."""
     out = set()
     for d in Path("/proc").iterdir():
         if not d.name.isdigit() or int(d.name) in exclude or int(d.name) == os.getpid():
@@ -72,20 +79,60 @@ def ray_pids(exclude=()) -> set[int]:
             cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
         except OSError:
             continue
-        if "ray" in cmd and ("raylet" in cmd or "gcs_server" in cmd or "ray::" in cmd or "/ray/" in cmd
-                             or "default_worker" in cmd or "dashboard" in cmd or "log_monitor" in cmd):
+        if any(k in cmd for k in ("raylet", "gcs_server", "ray::", "ray/_private", "ray/dashboard",
+                                  "default_worker", "log_monitor")):
             out.add(int(d.name))
     return out
 
 
-# -- 1. collection -----------------------------------------------------------------------------------
-def collect(rollouts, agent, steps: int, warmup: int = 300) -> float:
-    """Env steps/s of training rollouts until ``steps`` are flown (nothing is learned), after
-    ``warmup`` untimed steps (first forwards, caches)."""
-    n = 0
-    while n < warmup:
-        for ep in rollouts.next_episodes():
-            n += len(ep.rewards)
+def median_range(values) -> str:
+    return f"{statistics.median(values):.2f} ({min(values):.2f}-{max(values):.2f})"
+
+
+def interleaved(configs: dict, reps: int, measure) -> dict:
+    """``measure(name, thing)`` for every configuration, ``reps`` rounds, interleaved."""
+    out = {name: [] for name in configs}
+    for _ in range(reps):
+        for name, thing in configs.items():
+            out[name].append(measure(name, thing))
+    return out
+
+
+# -- 0. the command line ---------------------------------------------------------------------------
+def cli_rows(reps: int, episodes: int, tmp: Path) -> tuple[dict, bool]:
+    """Wall time of agent-fly on 1 vehicle, --vehicles 2, --spawn 2 (the vehicles at P, P + 10)."""
+    while True:
+        base = free_udp_port()
+        if base + 10 < 65536:
+            break
+    spawned = SpawnedVehicles(2, log_dir=tmp / "cli", record=False, ports=[base, base + 10]).start()
+    try:
+        Fleet.connect(spawned.addresses, load_task_config(), log=quiet).close()     # both answer
+        common = ["--episodes", str(episodes), "--seed", "7"]
+        commands = {"agent-fly --udp P": ["--udp", str(base)],
+                    "agent-fly --udp P --vehicles 2": ["--udp", str(base), "--vehicles", "2"],
+                    "agent-fly --spawn 2": ["--spawn", "2", "--spawn-log-dir", str(tmp / "cli-spawn")]}
+        summaries = {}
+
+        def measure(name, extra_args):
+            js = tmp / "cli.json"
+            t0 = time.perf_counter()
+            r = subprocess.run([sys.executable, "-m", "agent.fly", *extra_args, *common, "--json", str(js)],
+                               capture_output=True, text=True, timeout=600)
+            dt = time.perf_counter() - t0
+            assert r.returncode == 0, r.stderr
+            summaries.setdefault(name, json.loads(js.read_text()))
+            return dt
+        times = interleaved(commands, reps, measure)
+    finally:
+        spawned.stop()
+    same = len({json.dumps(s, sort_keys=True) for s in summaries.values()}) == 1
+    return times, same
+
+
+# -- 1. collection ---------------------------------------------------------------------------------
+def collect(rollouts, steps: int) -> float:
+    """Env steps/s of training rollouts until ``steps`` are flown (nothing is learned)."""
     t0, n = time.perf_counter(), 0
     while n < steps:
         for ep in rollouts.next_episodes():
@@ -93,13 +140,12 @@ def collect(rollouts, agent, steps: int, warmup: int = 300) -> float:
     return n / (time.perf_counter() - t0)
 
 
-# -- 3. training -------------------------------------------------------------------------------------
+# -- 3. training -----------------------------------------------------------------------------------
 def train(fleet_or_none, agent, task, out: Path, steps: int, rollouts=None, eval_every=0, eval_episodes=20,
           seed=0):
-    """agent-train's loop for ``steps``; (env steps/s, updates/s, idle share, trainer), the rates
-    counted from the first update on (after the preset's warm-up steps)."""
-    busy = [0.0]
-    first = []                          # (time, env steps, updates) at the first update
+    """agent-train's loop for ``steps`` more env steps; (env steps/s, updates/s, idle share, trainer),
+    the rates counted from the first update on (after the preset's warm-up steps)."""
+    busy, first = [0.0], []                  # time in updates; (time, env steps, updates) at the first one
     update = agent.update
 
     def timed_update():
@@ -111,12 +157,13 @@ def train(fleet_or_none, agent, task, out: Path, steps: int, rollouts=None, eval
         finally:
             busy[0] += time.perf_counter() - t
     agent.update = timed_update
-    settings = RunSettings(steps=steps, eval_every=eval_every, eval_episodes=eval_episodes, checkpoint_every_s=1e9,
-                           save_replay=False)
-    trainer = Trainer(fleet_or_none, agent, task, out, settings, {"seed": seed, "preset": "td3", "udp": None,
-                                                                  "init": None}, rollouts=rollouts)
+    settings = RunSettings(steps=agent.env_steps + steps, eval_every=eval_every, eval_episodes=eval_episodes,
+                           checkpoint_every_s=1e9, save_replay=False)
+    trainer = Trainer(fleet_or_none, agent, task, out, settings,
+                      {"seed": seed, "preset": "td3", "udp": None, "init": None}, rollouts=rollouts)
     trainer.run()
     t1 = time.perf_counter()
+    agent.update = update
     if not first:
         return float("nan"), float("nan"), float("nan"), trainer
     t0, s0, u0 = first[0]
@@ -128,168 +175,213 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--vehicles", type=int, nargs="+", default=[1, 2, 4])
     p.add_argument("--workers", type=int, nargs="+", default=[1, 2])
-    p.add_argument("--collect-steps", type=int, default=3000)
+    p.add_argument("--reps", type=int, default=3)
+    p.add_argument("--cli-episodes", type=int, default=24)
+    p.add_argument("--collect-steps", type=int, default=2000)
     p.add_argument("--eval-episodes", type=int, default=100)
-    p.add_argument("--train-steps", type=int, default=4000)
+    p.add_argument("--train-steps", type=int, default=3000)
     p.add_argument("--efficiency-steps", type=int, default=20000)
     p.add_argument("--no-ray", action="store_true")
     args = p.parse_args(argv)
 
-    print(f"host: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
-          f"load {' '.join(f'{x:.2f}' for x in os.getloadavg())} at start")
-    task_train = load_task_config()
+    print(f"host: {platform.machine()}, {os.cpu_count()} CPUs, load "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} at start; medians of {args.reps} interleaved runs "
+          f"(range in brackets)", flush=True)
     tmp = Path(tempfile.mkdtemp(prefix="bench-fleet-"))
-    ray = None
-    rows_collect, rows_eval, rows_train = [], [], []
+    task = load_task_config()
     fly_task, shipped, _, extra = fly.load_pilot(fly.build_parser().parse_args(["--udp", "1"]), None)
-    starts = evaluate.heldout_starts(fly_task, args.eval_episodes, 0, stream=fly.FLY_STREAM)
-    items = [(k, s, None) for k, s in enumerate(starts)]
+    items = [(k, s, None) for k, s in enumerate(evaluate.heldout_starts(fly_task, args.eval_episodes, 0,
+                                                                        stream=fly.FLY_STREAM))]
 
-    for n in args.vehicles:
-        fleet, spawned = fleet_here(n, task_train, tmp, compute_t_min=False, training=True)
-        try:
+    # 0 -------------------------------------------------------------------------------------------
+    cli, cli_same = cli_rows(args.reps, args.cli_episodes, tmp)
+    print(f"\n0. The command line: agent-fly, the shipped policy, {args.cli_episodes} episodes, whole command")
+    t1 = statistics.median(cli["agent-fly --udp P"])
+    for name, ts in cli.items():
+        print(f"{name:<34}{median_range(ts):>24} s{t1 / statistics.median(ts):>8.2f}x")
+    print(f"the same summary (JSON) from all three: {'yes' if cli_same else 'NO'}", flush=True)
+
+    spawned = {n: SpawnedVehicles(n, log_dir=tmp / f"v{n}", record=False).start() for n in args.vehicles}
+    ray = ray_workers = None
+    ray_cost, remote = {}, {}
+    try:
+        fleets = {n: Fleet.connect(spawned[n].addresses, task, log=quiet, compute_t_min=False, training=True)
+                  for n in args.vehicles}
+        for n, fleet in fleets.items():
             for i, env in enumerate(fleet.envs):
                 env.reset(seed=vehicle_seed(0, i))
-            agent = learner(task_train)
-            agent.env_steps = agent.cfg.warmup_steps       # the behaviour policy past warm-up: actor + noise
-            rows_collect.append((f"{n} vehicle{'s' * (n > 1)}", collect(TrainingRollouts(fleet, agent, 0), agent,
-                                                                        args.collect_steps)))
-        finally:
-            fleet.close()
-            spawned.stop()
-        fleet, spawned = fleet_here(n, fly_task, tmp)
-        try:
-            fleet.envs[0].obs_builder.load_state_dict(extra["observation"])
-            fleet.envs[0].obs_builder.freeze()
-            fly_episodes(fleet, actor_policy(shipped.actor), items[:2])       # warm-up, untimed
+        collectors = {}
+        for n, fleet in fleets.items():
+            agent = learner(task)
+            agent.env_steps = agent.cfg.warmup_steps        # the behaviour policy past warm-up: actor + noise
+            collectors[f"{n} vehicle{'s' * (n > 1)}"] = TrainingRollouts(fleet, agent, 0)
+        if not args.no_ray:
+            from agent import ray_workers
+            ray = ray_workers.import_ray()
+            before = ray_pids()
             t0 = time.perf_counter()
-            results = fly_episodes(fleet, actor_policy(shipped.actor), items)
-            rows_eval.append((f"{n} vehicle{'s' * (n > 1)}", time.perf_counter() - t0,
-                              evaluate.summarize(results, fly_task)))
-        finally:
-            fleet.close()
-            spawned.stop()
-        fleet, spawned = fleet_here(n, task_train, tmp, compute_t_min=False, training=True)
-        try:
-            for i, env in enumerate(fleet.envs):
-                env.reset(seed=vehicle_seed(0, i))
-            rows_train.append((f"{n} vehicle{'s' * (n > 1)}",
-                               *train(fleet, learner(task_train), task_train, tmp / f"train{n}", args.train_steps)[:3]))
-        finally:
-            fleet.close()
-            spawned.stop()
-
-    ray_cost = {}
-    if not args.no_ray:
-        from agent import ray_workers
-        ray = ray_workers.import_ray()
-        before = ray_pids()
-        t0 = time.perf_counter()
-        ray.init(num_cpus=max(args.workers), include_dashboard=False,
-                 object_store_memory=ray_workers.LOCAL_OBJECT_STORE_BYTES, configure_logging=False,
-                 log_to_driver=False)
-        ray_cost["startup_s"] = time.perf_counter() - t0
-        time.sleep(1.0)
-        runtime = ray_pids(before)
-        ray_cost["runtime_mb"] = rss_mb(runtime)
-        batches = []
-        for w in args.workers:
-            agent = learner(task_train)
-            agent.env_steps = agent.cfg.warmup_steps
-            t0 = time.perf_counter()
-            ro = ray_workers.RayRollouts("local", w, ray_workers.WorkerSpec.of(task_train, agent, 0,
-                                                                              task_train.action_repeat),
-                                         agent, log=lambda text: None)
-            ray_cost[f"workers_up_s_{w}"] = time.perf_counter() - t0
-            ray_cost[f"with_{w}_workers_mb"] = rss_mb(ray_pids(before))
-            try:
-                rows_collect.append((f"{w} Ray worker{'s' * (w > 1)}", collect(ro, agent, args.collect_steps)))
-                for handle in list(ro._inflight):          # let the batches in flight land
-                    ro._take(handle)
-                batches += ro.batches
-            finally:
-                ro.close()
-            ro = ray_workers.RayRollouts("local", w, ray_workers.WorkerSpec.of(fly_task, shipped, 0, fly_task.action_repeat,
-                                                                              extra["observation"]),
-                                         shipped, log=lambda text: None)
-            try:
-                ro.evaluate(items[:2 * w])                                       # warm-up, untimed
+            ray.init(num_cpus=2 * sum(args.workers), include_dashboard=False, configure_logging=False,
+                     object_store_memory=ray_workers.LOCAL_OBJECT_STORE_BYTES, log_to_driver=False)
+            ray_cost["startup_s"] = time.perf_counter() - t0
+            time.sleep(2.0)
+            ray_cost["runtime_mb"] = rss_mb(ray_pids(before))
+            for w in args.workers:
+                agent = learner(task)
+                agent.env_steps = agent.cfg.warmup_steps
                 t0 = time.perf_counter()
-                results = ro.evaluate(items)
-                rows_eval.append((f"{w} Ray worker{'s' * (w > 1)}", time.perf_counter() - t0,
-                                  evaluate.summarize(results, fly_task)))
-            finally:
-                ro.close()
-            agent = learner(task_train)
-            ro = ray_workers.RayRollouts("local", w, ray_workers.WorkerSpec.of(task_train, agent, 0,
-                                                                              task_train.action_repeat),
-                                         agent, log=lambda text: None)
-            try:
-                rows_train.append((f"{w} Ray worker{'s' * (w > 1)}",
-                                   *train(None, agent, task_train, tmp / f"rtrain{w}", args.train_steps, rollouts=ro)[:3]))
-            finally:
-                ro.close()
+                ro = ray_workers.RayRollouts("local", w, ray_workers.WorkerSpec.of(task, agent, 0, task.action_repeat),
+                                             agent, log=quiet)
+                ray_cost[f"up_{w}"] = time.perf_counter() - t0
+                remote[w] = ro
+                collectors[f"{w} Ray worker{'s' * (w > 1)}"] = ro
+            ray_cost["with_workers_mb"] = rss_mb(ray_pids(before))
+        for c in collectors.values():                        # warm-up, untimed: first forwards, caches
+            collect(c, 200)
+
+        # 1 ---------------------------------------------------------------------------------------
+        sps = interleaved(collectors, args.reps, lambda name, c: collect(c, args.collect_steps))
+        for ro in remote.values():
+            ro.cut()                                     # the batches in flight land
+            ro.close()
+        batches = [b for ro in remote.values() for b in ro.batches]
+        print(f"\n1. Collection ({args.collect_steps} env steps a run; TD3 behaviour policy, no learning)")
+        print(f"{'':<18}{'env steps/s':>22}{'vs 1 vehicle':>15}")
+        base = statistics.median(next(iter(sps.values())))
+        for name, v in sps.items():
+            print(f"{name:<18}{median_range([round(x) for x in v]):>22}{statistics.median(v) / base:>14.2f}x")
+        sys.stdout.flush()
+
+        # 2 ---------------------------------------------------------------------------------------
+        evaluators = {}
+        for n, fleet in fleets.items():
+            envs = [SitlEnv(env.link, fly_task) for env in fleet.envs]
+            for env in envs[1:]:
+                env.obs_builder = envs[0].obs_builder
+            envs[0].obs_builder.load_state_dict(extra["observation"])
+            envs[0].obs_builder.freeze()
+            evaluators[f"{n} vehicle{'s' * (n > 1)}"] = Fleet(envs, log=quiet)
+        eval_remote = {}
+        if ray is not None:
+            for w in args.workers:
+                spec = ray_workers.WorkerSpec.of(fly_task, shipped, 0, fly_task.action_repeat, extra["observation"])
+                eval_remote[w] = ray_workers.RayRollouts("local", w, spec, shipped, log=quiet)
+                evaluators[f"{w} Ray worker{'s' * (w > 1)}"] = eval_remote[w]
+        summaries = {}
+
+        def evaluation(name, thing):
+            t0 = time.perf_counter()
+            if isinstance(thing, Fleet):
+                results = fly_episodes(thing, actor_policy(shipped.actor), items)
+            else:
+                results = thing.evaluate(items)
+            dt = time.perf_counter() - t0
+            summaries.setdefault(name, evaluate.summarize(results, fly_task))
+            return dt
+        for name, thing in evaluators.items():           # warm-up, untimed
+            fly_episodes(thing, actor_policy(shipped.actor), items[:2]) if isinstance(thing, Fleet) \
+                else thing.evaluate(items[:2])
+        walls = interleaved(evaluators, args.reps, evaluation)
+        for ro in eval_remote.values():
+            ro.close()
+        first = next(iter(summaries.values()))
+        print(f"\n2. Evaluation of the shipped policy, {args.eval_episodes} episodes (seed 0)")
+        print(f"{'':<18}{'wall s':>22}{'speed-up':>11}   summary = 1 vehicle's")
+        base = statistics.median(next(iter(walls.values())))
+        for name, v in walls.items():
+            print(f"{name:<18}{median_range(v):>22}{base / statistics.median(v):>10.2f}x   "
+                  f"{'yes' if summaries[name] == first else 'NO'}")
+        sys.stdout.flush()
+
+        # 3 ---------------------------------------------------------------------------------------
+        trainers = {}
+        for n, fleet in fleets.items():
+            trainers[f"{n} vehicle{'s' * (n > 1)}"] = (fleet, None)
+        if ray is not None:
+            for w in args.workers:
+                agent = learner(task)
+                spec = ray_workers.WorkerSpec.of(task, agent, 0, task.action_repeat)
+                trainers[f"{w} Ray worker{'s' * (w > 1)}"] = (None, (spec, agent, w))
+        runs = {}
+
+        def training(name, thing):
+            fleet, on_ray = thing
+            if on_ray is None:
+                agent = runs.setdefault(name, learner(task))
+                out = train(fleet, agent, task, tmp / f"train-{name.replace(' ', '')}", args.train_steps)
+            else:
+                spec, agent, w = on_ray
+                ro = ray_workers.RayRollouts("local", w, spec, agent, log=quiet)
+                try:
+                    out = train(None, agent, task, tmp / f"train-{name.replace(' ', '')}", args.train_steps,
+                                rollouts=ro)
+                finally:
+                    ro.close()
+            return out[:3]
+        rates = interleaved(trainers, args.reps, training)
+        print(f"\n3. Training, {args.train_steps} env steps a run of agent-train's loop (td3 preset: 1 update per "
+              f"stored step after {load_preset('td3').warmup_steps} warm-up steps; the same learner goes on "
+              f"run after run; rates from its first update on; no evaluations)")
+        print(f"{'':<18}{'env steps/s':>22}{'updates/s':>11}{'learner idle':>14}{'steps/s vs 1':>14}")
+        base = statistics.median([r[0] for r in next(iter(rates.values()))])
+        for name, v in rates.items():
+            steps_s = [r[0] for r in v]
+            print(f"{name:<18}{median_range([round(x) for x in steps_s]):>22}"
+                  f"{statistics.median(r[1] for r in v):>11.0f}{100 * statistics.median(r[2] for r in v):>13.0f} %"
+                  f"{statistics.median(steps_s) / base:>13.2f}x")
+        sys.stdout.flush()
         overhead = [b["round_s"] - b["busy_s"] for b in batches]
-        ray_cost["batch_overhead_ms"] = 1000 * statistics.median(overhead) if overhead else float("nan")
-        ray_cost["batch_busy_ms"] = 1000 * statistics.median(b["busy_s"] for b in batches) if batches else float("nan")
-        ray_cost["batch_steps"] = statistics.median(b["steps"] for b in batches) if batches else 0
-        ray.shutdown()
+        if overhead:
+            ray_cost["batch_overhead_ms"] = 1000 * statistics.median(overhead)
+            ray_cost["batch_busy_ms"] = 1000 * statistics.median(b["busy_s"] for b in batches)
+            ray_cost["batch_steps"] = statistics.median(b["steps"] for b in batches)
+    finally:
+        for fleet in locals().get("fleets", {}).values():
+            fleet.close()
+        for s in spawned.values():
+            s.stop()
+        if ray is not None:
+            ray.shutdown()
 
-    base = rows_collect[0][1]
-    print(f"\n1. Collection ({args.collect_steps} env steps each; TD3 behaviour policy, no learning)")
-    print(f"{'':<18}{'env steps/s':>14}{'vs 1 vehicle':>15}")
-    for name, sps in rows_collect:
-        print(f"{name:<18}{sps:>14.0f}{sps / base:>14.2f}x")
-    base_t, base_summary = rows_eval[0][1], rows_eval[0][2]
-    print(f"\n2. Evaluation of the shipped policy, {args.eval_episodes} episodes (seed 0)")
-    print(f"{'':<18}{'wall s':>10}{'speed-up':>11}   summary = 1 vehicle's")
-    for name, t, summary in rows_eval:
-        print(f"{name:<18}{t:>10.2f}{base_t / t:>10.2f}x   {'yes' if summary == base_summary else 'NO'}")
-    print(f"\n3. Training, {args.train_steps} env steps of agent-train's loop (td3 preset: 1 update per step "
-          f"after {load_preset('td3').warmup_steps} warm-up steps; rates from the first update on; no evaluations)")
-    print(f"{'':<18}{'env steps/s':>13}{'updates/s':>11}{'learner idle':>14}{'steps/s vs 1':>14}")
-    for name, sps, ups, idle in rows_train:
-        print(f"{name:<18}{sps:>13.0f}{ups:>11.0f}{100 * idle:>13.0f} %{sps / rows_train[0][1]:>13.2f}x")
-
+    # 4 -------------------------------------------------------------------------------------------
     if args.efficiency_steps:
         print(f"\n4. Sample efficiency: held-out evaluation (20 thesis starts) vs env steps, "
-              f"{args.efficiency_steps} steps, same updates per step")
+              f"{args.efficiency_steps} steps, the same updates per step, seed 1")
         curves = {}
         for n in sorted({1, max(args.vehicles)}):
-            fleet, spawned = fleet_here(n, task_train, tmp, compute_t_min=False, training=True)
-            try:
-                for i, env in enumerate(fleet.envs):
-                    env.reset(seed=vehicle_seed(1, i))
-                *_, trainer = train(fleet, learner(task_train, seed=1), task_train, tmp / f"eff{n}",
-                                    args.efficiency_steps, eval_every=max(args.efficiency_steps // 5, 1), seed=1)
-                rows = trainer.curves.evals_path.read_text().splitlines()[1:]
-                curves[n] = [r.split(",") for r in rows]
-            finally:
-                fleet.close()
-                spawned.stop()
-        header = (Path(tmp / "eff1" / "evals.csv").read_text().splitlines()[0]).split(",")
-        k_step, k_succ, k_dist = header.index("step"), header.index("success_rate"), header.index("mean_final_distance_m")
-        print(f"{'':<12}" + "".join(f"{f'N = {n}: step, success, distance':>40}" for n in curves))
+            with SpawnedVehicles(n, log_dir=tmp / f"eff{n}", record=False) as sp:
+                fleet = Fleet.connect(sp.addresses, task, log=quiet, compute_t_min=False, training=True)
+                try:
+                    for i, env in enumerate(fleet.envs):
+                        env.reset(seed=vehicle_seed(1, i))
+                    *_, trainer = train(fleet, learner(task, seed=1), task, tmp / f"eff{n}" / "run",
+                                        args.efficiency_steps, eval_every=max(args.efficiency_steps // 5, 1), seed=1)
+                    lines = trainer.curves.evals_path.read_text().splitlines()
+                    header = lines[0].split(",")
+                    curves[n] = [dict(zip(header, r.split(","))) for r in lines[1:]]
+                finally:
+                    fleet.close()
+        print(f"{'':<9}" + "".join(f"{f'N = {n}: env steps  success  mean distance':>44}" for n in curves))
         for j in range(max(len(c) for c in curves.values())):
             cells = []
-            for n, c in curves.items():
-                if j < len(c):
-                    r = c[j]
-                    cells.append(f"{int(r[k_step]):>14} {100 * float(r[k_succ]):>8.0f} % {float(r[k_dist]):>10.3f} m")
-                else:
-                    cells.append(" " * 40)
-            print(f"{'eval ' + str(j + 1):<12}" + "".join(f"{x:>40}" for x in cells))
+            for c in curves.values():
+                r = c[j] if j < len(c) else None
+                cells.append(" " * 44 if r is None else
+                             f"{int(r['step']):>23} {100 * float(r['success_rate']):>7.0f} %"
+                             f"{float(r['mean_final_distance_m']):>11.3f} m")
+            print(f"{'eval ' + str(j + 1):<9}" + "".join(cells))
 
+    # 5 -------------------------------------------------------------------------------------------
     if ray_cost:
         print("\n5. Ray's own cost (local runtime on this machine)")
-        print(f"start-up of a local runtime: {ray_cost['startup_s']:.1f} s; its processes: "
-              f"{ray_cost['runtime_mb']:.0f} MB resident")
+        print(f"start-up of a local runtime: {ray_cost['startup_s']:.1f} s; its processes "
+              f"{ray_cost['runtime_mb']:.0f} MB resident; with {sum(args.workers)} workers (each: torch and "
+              f"its own sitl-run) {ray_cost['with_workers_mb']:.0f} MB")
         for w in args.workers:
-            print(f"  with {w} worker{'s' * (w > 1)} (each: torch + its own sitl-run): up in "
-                  f"{ray_cost[f'workers_up_s_{w}']:.1f} s, Ray processes {ray_cost[f'with_{w}_workers_mb']:.0f} MB")
-        print(f"per-batch overhead (driver round trip - worker's flying time), median: "
-              f"{ray_cost['batch_overhead_ms']:.1f} ms per batch of ~{ray_cost['batch_steps']:.0f} steps "
-              f"(flying it: {ray_cost['batch_busy_ms']:.0f} ms)")
+            print(f"  {w} worker{'s' * (w > 1)} up and connected to their vehicles in {ray_cost[f'up_{w}']:.1f} s")
+        if "batch_overhead_ms" in ray_cost:
+            print(f"per-batch overhead (driver round trip - the worker's own flying time), median: "
+                  f"{ray_cost['batch_overhead_ms']:.1f} ms for a batch of ~{ray_cost['batch_steps']:.0f} steps "
+                  f"(flying it: {ray_cost['batch_busy_ms']:.0f} ms)")
     print(f"\nload {' '.join(f'{x:.2f}' for x in os.getloadavg())} at the end")
     return 0
 
