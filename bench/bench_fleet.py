@@ -132,7 +132,11 @@ def cli_rows(reps: int, episodes: int, tmp: Path) -> tuple[dict, bool]:
 
 # -- 1. collection ---------------------------------------------------------------------------------
 def collect(rollouts, steps: int) -> float:
-    """Env steps/s of training rollouts until ``steps`` are flown (nothing is learned)."""
+    """Env steps/s of training rollouts until ``steps`` are flown (nothing is learned). Each window
+    starts afresh: open episodes are cut, and Ray batches still in flight land uncounted."""
+    rollouts.cut()
+    if not isinstance(rollouts, TrainingRollouts):
+        rollouts.next_episodes()                  # what was in flight: flown before this window
     t0, n = time.perf_counter(), 0
     while n < steps:
         for ep in rollouts.next_episodes():
