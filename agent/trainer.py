@@ -3,12 +3,16 @@
 `agent-train` (agent/train.py) is the command line around :class:`Trainer`; tests drive the
 pieces in-process. One training run, CleanRL-style sections::
 
-    trainer = Trainer(env, agent, task, out_dir, RunSettings(steps=300_000), meta)
+    trainer = Trainer(env, agent, task, out_dir, RunSettings(steps=300_000), meta)   # env: one, or a Fleet
     trainer.run()                      # = loop of:
-        ep = trainer.collect_episode(trainer.explore)   # act (actor + noise) → step the vehicle
-        trainer.learn(ep)                                # store (n-step rows) → the updates owed
-        trainer.record(ep)                               # curves, training log, progress line
+        for ep in trainer.rollouts.next_episodes():     # act (actor + noise, batched) → step the vehicles
+            trainer.learn(ep)                            # store (n-step rows) → the updates owed
+            trainer.record(ep)                           # curves, training log, progress line
         trainer.maybe_evaluate()                         # held-out starts, thesis rules → best.pt, last.pt
+
+The episodes come from ``rollouts``: the N vehicles of a fleet (agent/rollouts.py; one env is a
+fleet of one, and ``collect_episode`` still flies one episode on it, as the demonstrations do)
+or Ray workers (agent/ray_workers.py), the learner staying here either way.
 
 Training and evaluation are separate (DESIGN §5): training episodes follow the task's ``train:``
 part (``env.training = True``: exploring starts, some in motion, training's own rules and

@@ -85,8 +85,8 @@ def ray_pids(exclude=()) -> set[int]:
     return out
 
 
-def median_range(values) -> str:
-    return f"{statistics.median(values):.2f} ({min(values):.2f}-{max(values):.2f})"
+def median_range(values, digits: int = 2) -> str:
+    return f"{statistics.median(values):.{digits}f} ({min(values):.{digits}f}-{max(values):.{digits}f})"
 
 
 def interleaved(configs: dict, reps: int, measure) -> dict:
@@ -252,7 +252,7 @@ def main(argv=None) -> int:
         print(f"{'':<18}{'env steps/s':>22}{'vs 1 vehicle':>15}")
         base = statistics.median(next(iter(sps.values())))
         for name, v in sps.items():
-            print(f"{name:<18}{median_range([round(x) for x in v]):>22}{statistics.median(v) / base:>14.2f}x")
+            print(f"{name:<18}{median_range(v, 0):>22}{statistics.median(v) / base:>14.2f}x")
         sys.stdout.flush()
 
         # 2 ---------------------------------------------------------------------------------------
@@ -329,7 +329,7 @@ def main(argv=None) -> int:
         base = statistics.median([r[0] for r in next(iter(rates.values()))])
         for name, v in rates.items():
             steps_s = [r[0] for r in v]
-            print(f"{name:<18}{median_range([round(x) for x in steps_s]):>22}"
+            print(f"{name:<18}{median_range(steps_s, 0):>22}"
                   f"{statistics.median(r[1] for r in v):>11.0f}{100 * statistics.median(r[2] for r in v):>13.0f} %"
                   f"{statistics.median(steps_s) / base:>13.2f}x")
         sys.stdout.flush()

@@ -264,7 +264,17 @@ def test_agent_fly_prints_the_same_summary_on_one_two_or_spawned_vehicles(pair, 
     base = pair[0].port
     js = {name: tmp_path / f"{name}.json" for name in ("one", "two", "spawn")}
     r1 = run_fly("--udp", base, "--episodes", 6, "--seed", 4, "--json", js["one"])
-    r2 = run_fly("--udp", base, "--vehicles", 2, "--episodes", 6, "--seed", 4, "--json", js["two"])
+    # a ground tool watches vehicle 1 while the pilot flies both: it is heard, the pilot is undisturbed
+    watch = subprocess.Popen([sys.executable, "-m", "gcs_tools.watch", "--udp", str(base + 10), "--once",
+                              "--duration", "4"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        r2 = run_fly("--udp", base, "--vehicles", 2, "--episodes", 6, "--seed", 4, "--json", js["two"])
+        watched, _ = watch.communicate(timeout=60)
+    finally:
+        if watch.poll() is None:
+            watch.kill()
+            watch.wait(5)
+    assert watch.returncode == 0 and watched.strip()
     r3 = run_fly("--spawn", 2, "--spawn-log-dir", tmp_path / "logs", "--episodes", 6, "--seed", 4,
                  "--json", js["spawn"])
     for r in (r1, r2, r3):
