@@ -20,7 +20,7 @@
 This machine is shared, so sections 0–3 measure each configuration ``--reps`` times, the
 configurations interleaved (A B C A B C …), and print the median (and the range). Vehicles are
 spawned here (agent/spawn.py, not recorded). ``--no-ray`` leaves Ray out. The default run takes
-about 10 minutes on the 2-core VM.
+about 12 minutes on the 2-core VM (its output: README, Benchmarks).
 
     python bench/bench_fleet.py [--vehicles 1 2 4] [--workers 1 2] [--reps 3] [--collect-steps 2000]
                                 [--eval-episodes 100] [--train-steps 3000] [--efficiency-steps 20000]
