@@ -243,6 +243,7 @@ def _fan_in_init(layer: nn.Linear, gen: torch.Generator, bound: float | None = N
 
 
 FINAL_INIT = 3e-3   # final layers U(±3e-3): initial actions and Q-values near zero (§2.5.2.2)
+ROW_BLOCK = 16      # rows of every forward of Actor.act_rows (zero-padded)
 
 
 class Actor(nn.Module):
@@ -259,6 +260,25 @@ class Actor(nn.Module):
         for layer in self.hidden:
             x = torch.relu(layer(x))
         return torch.tanh(self.out(x))
+
+    def act_rows(self, obs: np.ndarray) -> np.ndarray:
+        """μ(s) of each row of ``obs`` (n × obs_dim), float64, in forwards of ROW_BLOCK rows,
+        zero-padded. Every forward has the same shape, so a row's action has the same bits
+        whatever the other rows are and wherever it sits among them; a plain batched matmul
+        differs from the one-row forward in the last bit, and a closed loop carries that on.
+        One pilot flying 1 or N vehicles therefore flies each episode the same (agent/fleet.py;
+        tests/test_fleet.py checks the invariance)."""
+        obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.hidden[0].in_features)
+        n = len(obs)
+        out = np.empty((n, self.out.out_features))
+        block = torch.zeros(ROW_BLOCK, obs.shape[1])
+        with torch.inference_mode():
+            for k in range(0, n, ROW_BLOCK):
+                part = obs[k:k + ROW_BLOCK]
+                block.zero_()
+                block[:len(part)] = torch.from_numpy(part)
+                out[k:k + len(part)] = self(block)[:len(part)].numpy()
+        return out
 
 
 class Critic(nn.Module):
@@ -499,18 +519,13 @@ class DDPG:
                         for _ in range(2 if cfg.twin else 1)]
         self.actor_target = copy.deepcopy(self.actor)
         self.critic_targets = [copy.deepcopy(c) for c in self.critics]
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
-        self.critic_opt = torch.optim.Adam([p for c in self.critics for p in c.parameters()], lr=cfg.critic_lr,
-                                           weight_decay=cfg.critic_weight_decay)
+        self._actor_opt = self._critic_opt = None      # made at first use (see actor_opt)
         self.replay = ReplayBuffer(obs_dim, act_dim, cfg.replay_size, cfg.gamma)
         noise_seq, warmup_seq, replay_seq = np.random.SeedSequence(seed).spawn(3)
         self.rngs = {"noise": np.random.default_rng(noise_seq), "warmup": np.random.default_rng(warmup_seq),
                      "replay": np.random.default_rng(replay_seq)}
         self.torch_gen = torch.Generator().manual_seed(seed + 1)   # target-policy smoothing noise
-        if cfg.noise == "ou":
-            self.noise = OUNoise(act_dim, self.rngs["noise"], cfg.ou_theta, cfg.noise_sigma, cfg.ou_mu, cfg.ou_dt)
-        else:
-            self.noise = GaussianNoise(act_dim, self.rngs["noise"], cfg.noise_sigma)
+        self.noise = self.make_noise(self.rngs["noise"])
         self.env_steps = 0        # transitions observed
         self.updates = 0          # critic updates done (pretrain() steps not included)
         self.actor_updates = 0    # actor updates done
@@ -518,6 +533,29 @@ class DDPG:
         self.pretrain_steps = 0   # pretrain() steps done (agent/demos.py)
         self.exploring = True     # set_exploration(False): the thesis's noise-off phase
         self._obs_t = torch.zeros(obs_dim)   # reused input buffer of the single-observation forward
+
+    # The optimizers are made at their first use: building one imports torch._dynamo (~2 s here),
+    # which a pilot that only flies (agent-fly, a Ray worker) never needs.
+    @property
+    def actor_opt(self) -> torch.optim.Adam:
+        if self._actor_opt is None:
+            self._actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.cfg.actor_lr)
+        return self._actor_opt
+
+    @property
+    def critic_opt(self) -> torch.optim.Adam:
+        if self._critic_opt is None:
+            self._critic_opt = torch.optim.Adam([p for c in self.critics for p in c.parameters()],
+                                                lr=self.cfg.critic_lr, weight_decay=self.cfg.critic_weight_decay)
+        return self._critic_opt
+
+    @actor_opt.setter
+    def actor_opt(self, opt: torch.optim.Optimizer) -> None:
+        self._actor_opt = opt
+
+    @critic_opt.setter
+    def critic_opt(self, opt: torch.optim.Optimizer) -> None:
+        self._critic_opt = opt
 
     # the names of Algorithm 1 (one critic), kept for DDPG readers and old callers
     @property
@@ -547,6 +585,28 @@ class DDPG:
         if explore and self.noise_active:
             self.noise.sigma = self.current_sigma
             a = np.clip(a + self.noise(), -1.0, 1.0)     # eq 2.35
+        return a
+
+    def make_noise(self, rng: np.random.Generator):
+        """A new exploration noise process of the config's kind, drawing from ``rng`` (one per vehicle)."""
+        c = self.cfg
+        if c.noise == "ou":
+            return OUNoise(self.act_dim, rng, c.ou_theta, c.noise_sigma, c.ou_mu, c.ou_dt)
+        return GaussianNoise(self.act_dim, rng, c.noise_sigma)
+
+    def act_rows(self, obs: np.ndarray, explore: bool = True, noises=None) -> np.ndarray:
+        """:meth:`act` for a batch of vehicles (n × obs_dim): one batched forward
+        (:meth:`Actor.act_rows`), then each row's own noise process ``noises[k]`` (default: this
+        agent's one, for one row); the uniform warm-up draws all rows at once."""
+        obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim)
+        if explore and self.env_steps < self.cfg.warmup_steps and self.cfg.warmup == "uniform":
+            return self.rngs["warmup"].uniform(-1.0, 1.0, (len(obs), self.act_dim))
+        a = self.actor.act_rows(obs)
+        if explore and self.noise_active:
+            sigma = self.current_sigma
+            for k, noise in enumerate(noises if noises is not None else [self.noise]):
+                noise.sigma = sigma
+                a[k] = np.clip(a[k] + noise(), -1.0, 1.0)     # eq 2.35
         return a
 
     @property
@@ -708,8 +768,9 @@ class DDPG:
         }
         return state
 
-    def load_state_dict(self, state: dict, source: str = "state") -> None:
-        """Restore :meth:`state_dict`; CheckpointError (naming ``source``) if it does not fit this agent."""
+    def load_state_dict(self, state: dict, source: str = "state", acting: bool = False) -> None:
+        """Restore :meth:`state_dict`; CheckpointError (naming ``source``) if it does not fit this agent.
+        ``acting``: only what flying needs (no optimizers, no replay buffer)."""
         if not isinstance(state, dict) or state.get("format") not in checkpoint.READABLE_FORMATS:
             found = state.get("format") if isinstance(state, dict) else type(state).__name__
             raise CheckpointError(f"{source}: not a DDPG checkpoint (format {found!r}, "
@@ -726,7 +787,9 @@ class DDPG:
                 raise CheckpointError(f"{source}: incompatible checkpoint: {key} {theirs} in the file, "
                                       f"{mine} expected by this agent")
         try:
-            nets = {**self.networks(), "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
+            nets = dict(self.networks())
+            if not acting:
+                nets.update(actor_opt=self.actor_opt, critic_opt=self.critic_opt)
             for name, obj in nets.items():
                 obj.load_state_dict(state[name])
             self.noise.load_state_dict(state["noise"])
@@ -734,7 +797,7 @@ class DDPG:
                 g.bit_generator.state = state["rngs"][k]
             if "torch_gen" in state:
                 self.torch_gen.set_state(state["torch_gen"])
-            if state.get("replay") is not None:
+            if state.get("replay") is not None and not acting:
                 self.replay.load_state_dict(state["replay"])
             self.env_steps, self.updates = int(state["env_steps"]), int(state["updates"])
             self.actor_updates = int(state.get("actor_updates", self.updates))   # /1 files: one per update
@@ -773,9 +836,10 @@ class DDPG:
             raise CheckpointError(f"{path}: incompatible checkpoint: {e}") from None
 
     @classmethod
-    def from_checkpoint(cls, path: str | os.PathLike) -> tuple["DDPG", dict]:
+    def from_checkpoint(cls, path: str | os.PathLike, acting: bool = False) -> tuple["DDPG", dict]:
         """A new agent built from the checkpoint's own dims and config, restored; and its ``extra``.
-        A checkpoint that used demonstrations comes back as agent/demos.py's learner."""
+        A checkpoint that used demonstrations comes back as agent/demos.py's learner. ``acting``:
+        restored to fly only (agent-fly): no optimizer states, no replay buffer."""
         state = cls.read_checkpoint(path)
         cfg = cls.config_of(state, path)
         from agent.demos import learner_class
@@ -784,5 +848,5 @@ class DDPG:
             agent = klass(int(state["obs_dim"]), int(state["act_dim"]), cfg, int(state.get("seed", 0)))
         except (KeyError, TypeError, ValueError) as e:
             raise CheckpointError(f"{path}: incompatible checkpoint: {e}") from None
-        agent.load_state_dict(state, source=str(path))
+        agent.load_state_dict(state, source=str(path), acting=acting)
         return agent, state.get("extra", {})
