@@ -90,6 +90,7 @@ class SitlEnv(gym.Env):
         self.start = None
         self.motion = AT_REST
         self._t_min_cache: dict[tuple, float] = {}
+        self.t_min_ahead = None
 
     def _check_vehicle(self) -> None:
         v = self.info_vehicle
@@ -111,17 +112,26 @@ class SitlEnv(gym.Env):
         """Control period, s (the vehicle's SIM_CTRL_MS)."""
         return self.info_vehicle.control_period_s
 
+    def t_min_job(self, start) -> tuple:
+        """The arguments of agent.tmin.t_min for T_min from rest at ``start`` (:meth:`t_min_for`)."""
+        key = tuple(float(c) for c in start)
+        v = self.info_vehicle
+        delta = self.target - np.asarray(key)
+        r = float(np.linalg.norm(delta))
+        goal = np.asarray(key) + delta * max(0.0, 1.0 - self.task.terminal_distance_m / r) if r > 0 else self.target
+        return key, tuple(float(c) for c in goal), v.k, v.g_mps2, (v.v_max_x_mps, v.v_max_y_mps, v.v_max_z_mps)
+
     def t_min_for(self, start) -> float:
         """T_min (s) from rest at ``start`` to the nearest point of the success sphere (radius the
         terminal distance around the target): success is declared there, so a bound to the target
-        itself would not bound the completion time. Cached per start (evaluations repeat starts)."""
+        itself would not bound the completion time. Cached per start (evaluations repeat starts);
+        taken from ``t_min_ahead`` (an agent.tmin.Ahead computing an evaluation's starts ahead,
+        agent/rollouts.py) when it has it."""
         key = tuple(float(c) for c in start)
         if key not in self._t_min_cache:
-            v = self.info_vehicle
-            delta = self.target - np.asarray(key)
-            r = float(np.linalg.norm(delta))
-            goal = np.asarray(key) + delta * max(0.0, 1.0 - self.task.terminal_distance_m / r) if r > 0 else self.target
-            self._t_min_cache[key] = t_min(key, goal, v.k, v.g_mps2, (v.v_max_x_mps, v.v_max_y_mps, v.v_max_z_mps))
+            job = self.t_min_job(key)
+            value = self.t_min_ahead.get(job) if self.t_min_ahead is not None else None
+            self._t_min_cache[key] = t_min(*job) if value is None else value
         return self._t_min_cache[key]
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -35,7 +35,9 @@ same whatever flies them (agent/rollouts.py); per-episode lines come as episodes
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
+import os
 import sys
 from importlib import resources
 from pathlib import Path
@@ -191,7 +193,8 @@ def fly_here(args, task, agent, extra, starts, report) -> list:
                                f"{env.observation_space.shape[0]}", 2)
             policy = actor_policy(agent.actor)
         motions = evaluate.scenario_motions(args.scenario, args.episodes, args.seed, env.v_max_mps)
-        return fly_episodes(fleet, policy, list(zip(range(args.episodes), starts, motions)), on_result=report)
+        return fly_episodes(fleet, policy, list(zip(range(args.episodes), starts, motions)), on_result=report,
+                            t_min_ahead=True)
     finally:
         fleet.close()
         if spawned is not None:
@@ -267,5 +270,16 @@ def plot_trajectories(results, task: TaskConfig, out_dir: Path) -> list[Path]:
     return written
 
 
+def cli() -> None:
+    """The console script (and ``python -m agent.fly``): :func:`main`, then out without the
+    interpreter's teardown of its modules (~0.5 s with torch loaded, the same for any number of
+    vehicles): the atexit handlers run and the streams are flushed first, as at a normal exit."""
+    status = main()
+    atexit._run_exitfuncs()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    cli()

@@ -27,6 +27,8 @@ import numpy as np
 from agent.evaluate import EpisodeResult, episode_result
 from agent.fleet import Fleet
 from agent.link import LinkError
+from agent.task import AT_REST, Motion
+from agent.tmin import Ahead
 
 NOISE_STREAM = 0x0415E        # seeds the exploration noise of vehicles 1..N-1 (vehicle 0: the learner's own)
 
@@ -80,11 +82,38 @@ def evaluation_mode(envs):
             e.training, e.compute_t_min, e.obs_builder.update_stats = training, t_min, stats
 
 
-def fly_episodes(fleet: Fleet, policy, items, on_result=None) -> list[EpisodeResult]:
+def fly_episodes(fleet: Fleet, policy, items, on_result=None, t_min_ahead: bool = False) -> list[EpisodeResult]:
     """Fly each of ``items`` — (index, start, motion) — once, on whichever vehicle is free, with
     ``policy(obs_rows, envs) -> action_rows``; the results in index order. ``on_result(index,
-    result)`` is called as each episode ends (progress lines)."""
+    result)`` is called as each episode ends (progress lines). ``t_min_ahead``: the starts' T_min
+    (the envs compute it at each reset) are computed in a helper process while the vehicles fly
+    (agent.tmin.Ahead; the same values), instead of in this one at each reset, where it holds up
+    every vehicle of the fleet."""
     queue = collections.deque(sorted(items, key=lambda item: item[0]))
+    with _t_min_ahead(fleet.envs, queue if t_min_ahead else ()):
+        return _fly_episodes(fleet, policy, queue, on_result)
+
+
+@contextlib.contextmanager
+def _t_min_ahead(envs, items):
+    """The envs with an agent.tmin.Ahead for the T_min of ``items``' starts at rest (those they will compute)."""
+    jobs = [envs[0].t_min_job(start) for _, start, motion in items
+            if envs[0].compute_t_min and Motion(*(motion or AT_REST)).at_rest]
+    if len(jobs) < 2:
+        yield
+        return
+    ahead = Ahead(jobs)
+    for e in envs:
+        e.t_min_ahead = ahead
+    try:
+        yield
+    finally:
+        for e in envs:
+            e.t_min_ahead = None
+        ahead.close()
+
+
+def _fly_episodes(fleet: Fleet, policy, queue, on_result) -> list[EpisodeResult]:
     flying: dict[int, list] = {}         # vehicle -> [item, obs, return so far]
     done: dict[int, EpisodeResult] = {}
     envs = fleet.envs

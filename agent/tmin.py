@@ -47,6 +47,10 @@ simulated vehicle could in principle beat this bound slightly.
 from __future__ import annotations
 
 import math
+import os
+import select
+import signal
+import struct
 
 import numpy as np
 import torch
@@ -190,3 +194,77 @@ def _t_min_numeric(delta, k, g, vmax, n, rtol) -> float:
             break
         t *= 50.0
     return 1.0 / math.sqrt(x[-1])
+
+
+class Ahead:
+    """T_min of known starts computed ahead, in a forked helper process, while the pilot flies.
+
+    ``jobs``: argument tuples of :func:`t_min` (start, goal, k, g, speed limits), in the order
+    they will be asked for. The helper is a fork of this process (the same code and inputs, so
+    the same bits as a call here) that writes each value, in order, down a pipe; :meth:`get`
+    reads up to the one asked for (waiting for it if the helper is behind). Without ``os.fork``,
+    if the helper fails or is silent for ``patience_s``, :meth:`get` answers None and the caller
+    computes the value itself. One evaluation's T_min (~25 ms a start when a limit binds) then
+    no longer holds up every vehicle of a fleet at each reset.
+    """
+
+    RECORD = struct.Struct("<Id")
+
+    def __init__(self, jobs, patience_s: float = 10.0):
+        self.jobs = list(dict.fromkeys(jobs))
+        self._index = {job: i for i, job in enumerate(self.jobs)}
+        self.values: dict[tuple, float] = {}
+        self.patience_s = patience_s
+        self._pid = None
+        self._fd = None
+        self._buf = b""
+        if not self.jobs or not hasattr(os, "fork"):
+            return
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:                                      # the helper: compute, write, leave
+            status = 0
+            try:
+                os.close(r)
+                for i, job in enumerate(self.jobs):
+                    rec = self.RECORD.pack(i, t_min(*job))
+                    while rec:
+                        rec = rec[os.write(w, rec):]
+            except BaseException:
+                status = 1
+            finally:
+                os._exit(status)
+        os.close(w)
+        self._pid, self._fd = pid, r
+
+    def get(self, job) -> float | None:
+        """T_min of ``job`` from the helper, or None (not one of its jobs, or the helper is gone)."""
+        if job in self.values:
+            return self.values[job]
+        if job not in self._index:
+            return None
+        while job not in self.values and self._fd is not None:
+            ready, _, _ = select.select([self._fd], [], [], self.patience_s)
+            chunk = os.read(self._fd, 4096) if ready else b""
+            if not chunk:                                 # finished early, failed or silent: no more
+                self.close()
+                break
+            self._buf += chunk
+            n = len(self._buf) // self.RECORD.size * self.RECORD.size
+            for i, value in self.RECORD.iter_unpack(self._buf[:n]):
+                self.values[self.jobs[i]] = value
+            self._buf = self._buf[n:]
+        return self.values.get(job)
+
+    def close(self) -> None:
+        """Stop the helper (if still computing) and reap it."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+        if self._pid is not None:
+            try:
+                os.kill(self._pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            os.waitpid(self._pid, 0)
+            self._pid = None

@@ -24,6 +24,7 @@ about 12 minutes on the 2-core VM (its output: README, Benchmarks).
 
     python bench/bench_fleet.py [--vehicles 1 2 4] [--workers 1 2] [--reps 3] [--collect-steps 2000]
                                 [--eval-episodes 100] [--train-steps 3000] [--efficiency-steps 20000]
+                                [--cli-only]   (section 0 only)
 """
 from __future__ import annotations
 
@@ -186,6 +187,7 @@ def main(argv=None) -> int:
     p.add_argument("--train-steps", type=int, default=3000)
     p.add_argument("--efficiency-steps", type=int, default=20000)
     p.add_argument("--no-ray", action="store_true")
+    p.add_argument("--cli-only", action="store_true", help="section 0 only")
     args = p.parse_args(argv)
 
     print(f"host: {platform.machine()}, {os.cpu_count()} CPUs, load "
@@ -204,6 +206,8 @@ def main(argv=None) -> int:
     for name, ts in cli.items():
         print(f"{name:<34}{median_range(ts):>24} s{t1 / statistics.median(ts):>8.2f}x")
     print(f"the same summary (JSON) from all three: {'yes' if cli_same else 'NO'}", flush=True)
+    if args.cli_only:
+        return 0 if cli_same else 1
 
     spawned = {n: SpawnedVehicles(n, log_dir=tmp / f"v{n}", record=False).start() for n in args.vehicles}
     ray = ray_workers = None

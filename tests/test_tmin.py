@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from agent.tmin import _t_min_numeric, t_min, t_min_unlimited
+from agent.tmin import Ahead, _t_min_numeric, t_min, t_min_unlimited
 
 G = 9.81
 K_IRIS = 28.2656 / (1.5 * 9.81)          # sitl/configs/vehicle.yaml: T_max / (m g) = 1.921
@@ -114,3 +114,25 @@ def test_far_horizontal_target_beats_any_constant_direction_and_matches_brute_fo
     assert T <= T_bf * (1 + 1e-3)           # 4 divides 48: the brute force's controls are among ours
     assert T_bf <= T * 1.03                 # and a coarse exhaustive search lands close above it,
     assert T_bf < level                     # itself faster than any constant direction
+
+
+def test_ahead_gives_the_same_bits_as_a_call_here_and_none_for_what_it_was_not_given():
+    # agent.tmin.Ahead (agent-fly's evaluations: T_min computed in a forked helper while flying)
+    rng = np.random.default_rng(3)
+    starts = [tuple(TARGET + 10.0 * d / np.linalg.norm(d)) for d in rng.normal(size=(4, 3))]
+    jobs = [(s, tuple(TARGET), K_IRIS, G, VMAX_IRIS) for s in starts]
+    ahead = Ahead(jobs)
+    try:
+        for job in reversed(jobs):                       # any order: it reads on up to the one asked for
+            assert ahead.get(job) == t_min(*job)         # exactly (same code, same inputs)
+        assert ahead.get(((1.0, 2.0, -20.0), tuple(TARGET), K_IRIS, G, VMAX_IRIS)) is None
+    finally:
+        ahead.close()
+    assert ahead.get(jobs[0]) == t_min(*jobs[0])         # kept after the helper is gone
+
+
+def test_ahead_without_its_helper_answers_none():
+    job = ((10.0, 0.0, -30.0), tuple(TARGET), K_IRIS, G, VMAX_IRIS)
+    ahead = Ahead([job])
+    ahead.close()                                        # gone before it said anything
+    assert ahead.get(job) in (None, t_min(*job))
