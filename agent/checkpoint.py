@@ -18,7 +18,6 @@ import tempfile
 import threading
 from pathlib import Path
 
-import torch
 
 CHECKPOINT_FORMAT = "quadsitl-ddpg/2"
 READABLE_FORMATS = ("quadsitl-ddpg/1", CHECKPOINT_FORMAT)
@@ -71,6 +70,7 @@ def _write(state: dict, path: Path) -> None:
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
+            import torch          # here: agent-fly imports this module before torch
             torch.save(state, f)
             f.flush()
             os.fsync(f.fileno())
@@ -84,6 +84,7 @@ def read(path: str | os.PathLike) -> dict:
     """The checkpoint's contents; CheckpointError naming the file if it is missing, corrupt,
     truncated or not one of ours."""
     try:
+        import torch
         state = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError:
         raise CheckpointError(f"{path}: checkpoint file not found") from None

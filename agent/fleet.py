@@ -28,7 +28,6 @@ import time
 
 import numpy as np
 
-from agent.env import SitlEnv
 from agent.link import Link, LinkError, LinkLost
 from sitl.launch import parse_address
 
@@ -57,7 +56,7 @@ class Fleet:
     spawned fleet restarts its process there); ``log``: one-line messages for the user.
     """
 
-    def __init__(self, envs: list[SitlEnv], reconnect_s: float = 5.0, revive=None, log=None):
+    def __init__(self, envs: list, reconnect_s: float = 5.0, revive=None, log=None):
         if not envs:
             raise ValueError("a fleet needs at least one vehicle")
         self.envs = list(envs)
@@ -73,6 +72,7 @@ class Fleet:
                 revive=None, log=None, **env_kwargs) -> "Fleet":
         """Connect to each vehicle (bounded) and build its env with ``env_kwargs``; observation
         statistics are shared (one builder, as one vehicle would have)."""
+        from agent.env import SitlEnv          # here: agent-fly parses its options and spawns first
         envs = []
         try:
             for address in addresses:
@@ -217,13 +217,15 @@ def vehicle_argument_error(args) -> str | None:
     return None
 
 
-def open_fleet(args, task, log=None, **env_kwargs):
+def open_fleet(args, task, log=None, spawned=None, **env_kwargs):
     """The fleet of --udp/--vehicles or --spawn: (fleet, spawned vehicles or None). LinkError if
-    a vehicle does not answer (bounded); spawned ones are stopped again then."""
+    a vehicle does not answer (bounded); spawned ones are stopped again then. ``spawned``: the
+    --spawn vehicles if already started (agent-fly starts them before loading its pilot)."""
     if args.spawn is None:
         return Fleet.connect(vehicle_addresses(args.udp, args.vehicles), task, log=log, **env_kwargs), None
-    from agent.spawn import SpawnedVehicles
-    spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir).start()
+    if spawned is None:
+        from agent.spawn import SpawnedVehicles
+        spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir).start()
     (log or say)(f"spawned {spawned.n} sitl-run --lockstep at {', '.join(spawned.addresses)} "
                      f"(watch one: gcs-watch --udp {spawned.ports[0]})")
     try:

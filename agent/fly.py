@@ -43,12 +43,11 @@ from importlib import resources
 from pathlib import Path
 
 from agent import evaluate
-from agent.ddpg import DDPG, CheckpointError
+from agent.checkpoint import CheckpointError
 from agent.fleet import add_vehicle_arguments, open_fleet, vehicle_argument_error
 from agent.link import LinkError
 from agent.observation import describe as describe_observation
 from agent.task import TaskConfig, load_task_config
-from agent.trainer import POLICY_KIND
 from sitl import config
 from sitl.config import ConfigError
 
@@ -86,6 +85,8 @@ def load_pilot(args, user: dict | None):
         # PD computes the coefficients itself, every control period: no moment scale, no repeat
         task = load_task_config(user, {"action_moment_scale": 1.0, "action_repeat": 1})
         return task, None, "PD baseline (agent/pd_pilot.py)", None
+    from agent.ddpg import DDPG                 # torch: imported after --spawn's vehicles are started
+    from agent.trainer import POLICY_KIND
     path = Path(args.policy) if args.policy else default_policy_path()
     if not path.exists():
         raise CheckpointError(f"{path}: policy not found" + ("" if args.policy else
@@ -104,7 +105,7 @@ def load_pilot(args, user: dict | None):
     return task, agent, f"{agent.cfg.algorithm.upper()} policy {path}", extra
 
 
-def policy_facts(agent: DDPG | None, task: TaskConfig, extra: dict | None) -> dict:
+def policy_facts(agent, task: TaskConfig, extra: dict | None) -> dict:
     """The ``policy`` block of the JSON: the checkpoint's own (agent-train writes it), or, for
     checkpoints older than that block, the same facts read from the rest of the checkpoint."""
     if agent is None:
@@ -124,6 +125,19 @@ def main(argv: list[str] | None = None) -> int:
     if (why := vehicle_argument_error(args)) is not None:
         print(f"agent-fly: {why}", file=sys.stderr)
         return 2
+    spawned = None
+    if args.spawn is not None:
+        # started before the pilot is loaded (torch's import): their start-up overlaps it
+        from agent.spawn import SpawnedVehicles
+        spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir).start()
+    try:
+        return _main(args, spawned)
+    finally:
+        if spawned is not None and not spawned._stopped:
+            spawned.stop()
+
+
+def _main(args, spawned) -> int:
     try:
         user = None
         if args.config:
@@ -145,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.ray is not None:
             results = fly_on_ray(args, task, agent, extra, starts, report)
         else:
-            results = fly_here(args, task, agent, extra, starts, report)
+            results = fly_here(args, task, agent, extra, starts, report, spawned)
     except LinkError as e:
         print(f"agent-fly: {e}", file=sys.stderr)
         return 1
@@ -172,12 +186,12 @@ class FlyError(RuntimeError):
         self.status = status
 
 
-def fly_here(args, task, agent, extra, starts, report) -> list:
+def fly_here(args, task, agent, extra, starts, report, spawned=None) -> list:
     """The episodes on this machine's vehicles (--udp [--vehicles N] or --spawn N)."""
     from agent.pd_pilot import env_policy
     from agent.rollouts import actor_policy, batch_policy, fly_episodes
     try:
-        fleet, spawned = open_fleet(args, task, record_path=bool(args.plot))
+        fleet, spawned = open_fleet(args, task, spawned=spawned, record_path=bool(args.plot))
     except ValueError as e:
         raise FlyError(str(e)) from None
     try:
