@@ -153,9 +153,6 @@ class RolloutWorker:
                 "pid": os.getpid(), "vehicle": self.fleet.address(0),
                 "vehicle_info": dataclasses.asdict(self.fleet.envs[0].info_vehicle)}
 
-    def vehicle_pid(self) -> int:
-        return self.spawned.procs[0].pid
-
     def _load(self, version: int, weights: dict | None, env_steps: int) -> None:
         if self.agent is None:
             return
