@@ -446,12 +446,13 @@ def test_caps_smooths_a_policy_that_flips_its_action_between_successive_states()
     # to +1/-1 per state; with a large temporal weight it keeps the two actions close.
     def train(caps):
         torch.manual_seed(0)
+        rng = np.random.default_rng(0)           # the replay's actions: not the global RNG other tests leave behind
         cfg = dataclasses.replace(SMALL, caps_temporal=caps, batch_size=32, actor_lr=1e-2, critic_lr=1e-2)
         agent = DDPG(1, 1, cfg, seed=0)
         s_a, s_b = np.array([1.0], np.float32), np.array([-1.0], np.float32)
         for _ in range(200):
             for o, o2, sign in ((s_a, s_b, 1.0), (s_b, s_a, -1.0)):
-                a = np.random.uniform(-1, 1, 1)
+                a = rng.uniform(-1, 1, 1)
                 agent.observe(o, a, float(sign * a[0]), o2, True)   # reward +a in s_a, -a in s_b
         for _ in range(400):
             agent.update()
