@@ -351,7 +351,7 @@ class Link:
         p = self._pending
         wait = max(0.0, min(timeout_s, p.deadline - time.monotonic()))
         for _ in range(64):                       # bounded: a burst of datagrams, then the clock
-            msgs = self._recv(wait)
+            msgs = self._recv(wait, state=True)
             if msgs is None:
                 break
             wait = 0.0
@@ -393,8 +393,9 @@ class Link:
         # A companion computer's heartbeat makes us a peer of the vehicle (DESIGN §3 "serves every peer").
         self._send(wire.encode_heartbeat(self._mav, "companion"))
 
-    def _recv(self, timeout_s: float):
-        """Messages of one datagram (possibly none); None on timeout."""
+    def _recv(self, timeout_s: float, state: bool = False):
+        """Messages of one datagram (possibly none); None on timeout. ``state``: the lockstep reply's
+        LOCAL_POSITION_NED and ATTITUDE come as wire.LocalPosition / wire.Attitude (wire.parse_reply)."""
         if self._backlog:
             msgs, self._backlog = self._backlog, []
             return msgs
@@ -409,6 +410,8 @@ class Link:
                 time.sleep(min(timeout_s, 0.05))
             return []
         mav = self._mav
+        if state:
+            return wire.parse_reply(mav, data)
         mav.buf, mav.buf_index = bytearray(), 0     # each datagram stands alone: no partial frame carries over
         return mav.parse_buffer(data) or []
 
@@ -455,7 +458,7 @@ class Link:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return None
-            msgs = self._recv(remaining)
+            msgs = self._recv(remaining, state=True)
             if msgs is None:
                 return None
             state = reply.feed(self, msgs)
@@ -477,9 +480,13 @@ class _PendingStep:
         VehicleRestarted if the vehicle's time went back."""
         stamp = self.stamp
         for m in msgs:
-            mid = m.get_msgId()
+            kind = type(m)
+            if kind is wire.LocalPosition or kind is wire.Attitude:   # wire.parse_reply's fast path
+                mid = _ID_LOCAL_POSITION if kind is wire.LocalPosition else _ID_ATTITUDE
+            else:
+                mid = m.get_msgId()
             if mid == _ID_LOCAL_POSITION:
-                p = wire.decode_local_position(m)
+                p = m if kind is wire.LocalPosition else wire.decode_local_position(m)
                 if p.t_ms > stamp:
                     self.pos = p
                 elif p.t_ms < stamp:
@@ -487,7 +494,7 @@ class _PendingStep:
                     raise VehicleRestarted(f"vehicle at {link.address} restarted: its sim time went back "
                                            f"from {stamp} ms to {p.t_ms} ms")
             elif mid == _ID_ATTITUDE:
-                a = wire.decode_attitude(m)
+                a = m if kind is wire.Attitude else wire.decode_attitude(m)
                 if a.t_ms > stamp:
                     self.att = a
             elif mid >= 0:

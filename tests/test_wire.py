@@ -318,3 +318,48 @@ def test_fast_control_unpacking_equals_pymavlink_decode():
     corrupt = bytearray(_control_frames()[3])
     corrupt[12] ^= 0xFF
     assert fast.receive(bytes(corrupt)) == [] and fast.counters.malformed == 1
+
+
+def _reply_datagram(enc: wire.Encoder, s, t_us: int) -> bytes:
+    return b"".join([enc.local_position(t_us, s), enc.attitude(t_us, s), enc.attitude_quaternion(t_us, s)])
+
+
+def test_parse_reply_gives_what_pymavlink_decodes():
+    """The pilot's fast path (wire.parse_reply) against pymavlink's parse_buffer, on the vehicle's
+    own replies: random states, all-zero ones (MAVLink 2 trims the zero payload tail), mixed with
+    a heartbeat and a STATUSTEXT in one datagram."""
+    rng = random.Random(5)
+    enc, mav = wire.Encoder(1), client()
+    cases = [state()] + [state(**{k: rng.uniform(-20, 20) for k in ("x", "y", "z", "x_dot", "y_dot", "z_dot",
+                                                                    "theta", "phi", "psi", "P", "Q", "R")})
+                         for _ in range(50)]
+    for n, s in enumerate(cases):
+        t_us = n * 20_000
+        extra = enc.heartbeat(True, 0, wire.SystemStatus.ACTIVE) + b"".join(enc.statustext(wire.Severity.INFO, "hi"))
+        data = (extra + _reply_datagram(enc, s, t_us)) if n % 2 else _reply_datagram(enc, s, t_us)
+        slow = parse(data)
+        fast = wire.parse_reply(mav, data)
+        want = []
+        for m in slow:
+            if m.get_type() == "LOCAL_POSITION_NED":
+                want.append(wire.decode_local_position(m))
+            elif m.get_type() == "ATTITUDE":
+                want.append(wire.decode_attitude(m))
+            elif m.get_type() != "ATTITUDE_QUATERNION":
+                want.append(m.get_type())
+        got = [m if isinstance(m, tuple) else m.get_type() for m in fast]
+        assert got == want
+
+
+def test_parse_reply_drops_corrupt_frames_and_falls_back_for_signed_ones():
+    enc, mav = wire.Encoder(1), client()
+    s = state(x=1.5, theta=0.25)
+    good = _reply_datagram(enc, s, 20_000)
+    corrupt = bytearray(good)
+    corrupt[14] ^= 0xFF                                    # inside LOCAL_POSITION_NED's payload
+    got = wire.parse_reply(mav, bytes(corrupt))
+    assert [type(m) for m in got] == [wire.Attitude]       # the bad frame is gone, the rest kept
+    signed = wire.Encoder(1, signing=wire.Signing(KEY))
+    data = _reply_datagram(signed, s, 20_000)
+    got = wire.parse_reply(mav, data)                      # pymavlink's parser, whole datagram
+    assert [m.get_type() for m in got] == ["LOCAL_POSITION_NED", "ATTITUDE", "ATTITUDE_QUATERNION"]
