@@ -7,7 +7,8 @@
 
 Each vehicle is ``sitl-run --lockstep --instance i --port P --bind 127.0.0.1`` (sitl.launch's
 command: this environment's ``sitl-run``), P a free UDP port chosen here; its stderr goes to
-``LOG_DIR/sitl-spawned-i<i>.log``. :meth:`SpawnedVehicles.stop` (also at exit) sends SIGINT, so
+``LOG_DIR/sitl-spawned-i<i>-p<P>.log`` (P: two pilots may share a log directory), where it
+names its recording; :meth:`SpawnedVehicles.recordings` reads the names there. :meth:`SpawnedVehicles.stop` (also at exit) sends SIGINT, so
 each finishes its MCAP recording, and kills one that does not end within ``stop_timeout_s``.
 Only the processes started here are signalled.
 """
@@ -16,6 +17,7 @@ from __future__ import annotations
 import atexit
 import ctypes
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -44,7 +46,6 @@ class SpawnedVehicles:
         self.stop_timeout_s = stop_timeout_s
         self.ports: list[int] = list(ports or [])      # none given: free ones, chosen at start()
         self.procs: list[subprocess.Popen | None] = [None] * n
-        self._t0 = time.time()
         self._stopped = False
 
     @property
@@ -70,7 +71,7 @@ class SpawnedVehicles:
                                              preexec_fn=_end_with_parent if sys.platform == "linux" else None)
 
     def stderr_path(self, i: int) -> Path:
-        return self.log_dir / f"sitl-spawned-i{i}.log"
+        return self.log_dir / f"sitl-spawned-i{i}-p{self.ports[i]}.log"
 
     def restart(self, i: int) -> bool:
         """Start vehicle ``i`` again on its port if its process has ended (Fleet's ``revive``); True if it did."""
@@ -102,11 +103,19 @@ class SpawnedVehicles:
                 p.wait(5)
 
     def recordings(self) -> list[Path]:
-        """The MCAP recordings these vehicles wrote (sitl-*-i<i>.mcap and their parts, since the start)."""
-        if not self.record or not self.log_dir.exists():
+        """The MCAP recordings these vehicles wrote: each names its file on stderr ("recording into
+        DIR/NAME.mcap", once per start, a restart included); NAME.mcap and its rotated parts NAME.pNNNN.mcap."""
+        if not self.record:
             return []
-        return sorted(p for i in range(self.n) for p in self.log_dir.glob(f"sitl-*-i{i}*.mcap")
-                      if p.stat().st_mtime >= self._t0 - 1)
+        found = []
+        for i in range(self.n):
+            path = self.stderr_path(i)
+            text = path.read_text(errors="replace") if path.exists() else ""
+            for named in re.findall(r"recording into (\S+?\.mcap)(?:,|$)", text, flags=re.M):
+                base = Path(named).with_suffix("")
+                found += [p for p in base.parent.glob(f"{base.name}*.mcap")
+                          if p.name == f"{base.name}.mcap" or re.fullmatch(re.escape(base.name) + r"\.p\d{4}\.mcap", p.name)]
+        return sorted(set(found))
 
     def report(self) -> str:
         """One line: what was stopped and where the recordings went."""

@@ -155,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     _log(f"udp {bind_ip}:{port} sysid {instance + 1} {mode}"
          + (f", telemetry out to {', '.join(f'{h}:{p}' for h, p in args.out)}" if args.out else "")
          + (", signing required" if signing else "")
-         + (f", recording into {args.log_dir}" if recorder is not None else ", not recording")
+         + (f", recording into {recorder.path.with_suffix('')}" if recorder is not None else ", not recording")
          + (f", live view on {live.server.url}" if live is not None else ""))
     try:
         ep.run()

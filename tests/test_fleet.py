@@ -196,6 +196,24 @@ def tiny_learner(obs_dim: int, seed: int = 2) -> DDPG:
 
 
 @pytest.mark.integration
+def test_two_spawners_sharing_a_log_dir_each_report_their_own_recordings(tmp_path):
+    """Each vehicle names its recording on stderr; a spawner reports those, not its neighbour's."""
+    task = load_task_config()
+    a = SpawnedVehicles(1, log_dir=tmp_path).start()
+    b = SpawnedVehicles(1, log_dir=tmp_path).start()
+    try:
+        for spawned in (a, b):                            # both up (their files exist from the start)
+            Fleet.connect(spawned.addresses, task, compute_t_min=False, log=lambda text: None).close()
+    finally:
+        a.stop()
+        b.stop()
+    mine, theirs = a.recordings(), b.recordings()
+    assert len(mine) == len(theirs) == 1 and mine != theirs
+    assert sorted(mine + theirs) == sorted(tmp_path.glob("sitl-*.mcap"))
+    assert str(mine[0]) in a.report() and str(theirs[0]) not in a.report()
+
+
+@pytest.mark.integration
 def test_training_rollouts_go_on_when_a_vehicle_dies(tmp_path):
     """Training on two spawned vehicles: one is killed; its open episode is discarded (never handed
     over), the spawner restarts it, and episodes keep coming from both."""
