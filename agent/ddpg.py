@@ -21,6 +21,9 @@ changes, each a config key: twin critics whose minimum forms the target (clipped
 overestimation is what a single critic suffers next to ±10 terminal steps), target-policy
 smoothing (clipped Gaussian noise on μ'(s'), ``target_noise``/``target_noise_clip``) and a
 delayed actor (the actor and all targets step every ``policy_delay`` critic updates).
+``twin_min_weight`` β < 1 softens the clipped double-Q toward the critics' mean,
+β·min + (1 − β)·mean (Weighted Delayed DDPG, He & Hou 2020): the minimum is pessimistic
+wherever the two critics disagree, i.e. in states the replay buffer rarely holds.
 
 n-step returns (``n_step``): a stored row is (s_t, a_t, Σ_{k<m} γ^k r_{t+k}, s_{t+m}, done, γ^m)
 with m = n or fewer at the episode's end; the TD target bootstraps with the row's own γ^m, and
@@ -107,6 +110,8 @@ class DDPGConfig:
     """critic updates per round"""
     policy_delay: int = 1
     """critic updates per actor (and target) update (TD3: 2; Algorithm 1: 1)"""
+    twin_min_weight: float = 1.0
+    """TD3: β of the target β·min(Q1', Q2') + (1 − β)·mean (1 = Fujimoto's clipped double-Q; WD3 below 1)"""
     target_noise: float = 0.0
     """σ of the Gaussian added to μ'(s') in the target (TD3 smoothing: 0.2; 0 = none)"""
     target_noise_clip: float = 0.5
@@ -194,6 +199,8 @@ class DDPGConfig:
             require(getattr(self, key) >= 0, f"{where}.{key}", f"must be >= 0, got {getattr(self, key)}")
         require(self.pretrain_lr > 0, f"{where}.pretrain_lr", f"must be > 0, got {self.pretrain_lr}")
         require(self.bc_weight >= 0, f"{where}.bc_weight", f"must be >= 0, got {self.bc_weight}")
+        require(0 <= self.twin_min_weight <= 1, f"{where}.twin_min_weight",
+                f"must be in [0, 1], got {self.twin_min_weight}")
         for key in ("caps_temporal", "caps_spatial", "caps_sigma"):
             require(getattr(self, key) >= 0, f"{where}.{key}", f"must be >= 0, got {getattr(self, key)}")
 
@@ -321,9 +328,11 @@ def td_target(r, done, q_next, gamma):
     return r + gamma * (1.0 - done) * q_next
 
 
-def twin_min(q1, q2):
-    """TD3's clipped double-Q: the smaller of the two target critics' values, per row."""
-    return torch.minimum(q1, q2)
+def twin_min(q1, q2, weight: float = 1.0):
+    """TD3's clipped double-Q: the smaller of the two target critics' values, per row; with
+    ``weight`` β < 1, β·min + (1 − β)·mean (WD3, He & Hou 2020; β = 1 is TD3, 0 the plain mean)."""
+    low = torch.minimum(q1, q2)
+    return low if weight == 1.0 else weight * low + (1.0 - weight) * 0.5 * (q1 + q2)
 
 
 def smoothed_target_action(a_next: torch.Tensor, sigma: float, clip: float, gen: torch.Generator | None = None):
@@ -672,7 +681,7 @@ class DDPG:
         a_next = smoothed_target_action(self.actor_target(next_obs), self.cfg.target_noise,
                                         self.cfg.target_noise_clip, self.torch_gen)
         qs = [c(next_obs, a_next) for c in self.critic_targets]
-        return qs[0] if len(qs) == 1 else twin_min(*qs)
+        return qs[0] if len(qs) == 1 else twin_min(*qs, weight=self.cfg.twin_min_weight)
 
     def critic_step(self, obs, act, rew, next_obs, done, discount) -> tuple[torch.Tensor, float]:
         """One Adam step on L(θ^Q) = 1/N Σ_i (Q_i(s,a) − y)² summed over the critic(s) (eq 2.30),

@@ -278,6 +278,20 @@ TD3_SMALL = dataclasses.replace(SMALL, algorithm="td3", policy_delay=2, target_n
                                 critic_action_layer="input")
 
 
+def test_twin_min_weight_mixes_the_minimum_with_the_mean():
+    """WD3's target: β·min + (1 − β)·mean, by hand; β = 1 is TD3's minimum, 0 the mean."""
+    q1, q2 = torch.tensor([1.0, -2.0, 3.0]), torch.tensor([0.5, -1.0, 4.0])
+    assert twin_min(q1, q2, weight=0.0).tolist() == [0.75, -1.5, 3.5]
+    assert twin_min(q1, q2, weight=0.5).tolist() == [0.625, -1.75, 3.25]     # 0.5·0.5 + 0.5·0.75, ...
+    agent = DDPG(4, 2, dataclasses.replace(TD3_SMALL, target_noise=0.0, twin_min_weight=0.25), seed=0)
+    obs = torch.randn(64, 4)
+    a = agent.actor_target(obs)
+    q1, q2 = agent.critic_targets[0](obs, a), agent.critic_targets[1](obs, a)
+    torch.testing.assert_close(agent.target_q(obs), 0.25 * torch.minimum(q1, q2) + 0.75 * (q1 + q2) / 2)
+    with pytest.raises(ConfigError, match="twin_min_weight"):
+        dataclasses.replace(TD3_SMALL, twin_min_weight=1.5).validate()
+
+
 def test_twin_min_is_the_rowwise_minimum_of_the_two_target_critics():
     q1, q2 = torch.tensor([1.0, -2.0, 3.0]), torch.tensor([0.5, -1.0, 4.0])
     assert twin_min(q1, q2).tolist() == [0.5, -2.0, 3.0]

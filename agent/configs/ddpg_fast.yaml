@@ -26,6 +26,7 @@ agent:
   update_every: 2
   gradient_steps: 1
   policy_delay: 1
+  twin_min_weight: 1.0          # unused: one critic
   target_noise: 0.0
   target_noise_clip: 0.5
   noise: gaussian

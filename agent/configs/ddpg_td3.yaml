@@ -28,6 +28,7 @@ agent:
   update_every: 1
   gradient_steps: 1
   policy_delay: 2
+  twin_min_weight: 1.0          # the target is min(Q1', Q2') (Fujimoto); < 1 mixes in their mean (WD3)
   target_noise: 0.2
   target_noise_clip: 0.5
   noise: gaussian

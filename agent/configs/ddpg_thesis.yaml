@@ -35,6 +35,7 @@ agent:
   update_every: 1              # one update per env step (Algorithm 1)
   gradient_steps: 1
   policy_delay: 1              # the actor every update (Algorithm 1)
+  twin_min_weight: 1.0         # unused: one critic
   target_noise: 0.0            # no target smoothing
   target_noise_clip: 0.5
   noise: ou                    # eq 2.37, theta 0.15, sigma 0.2, mu 0
