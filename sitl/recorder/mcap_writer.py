@@ -22,11 +22,14 @@ recording's cost per lockstep step when it ran on the vehicle's thread. It runs 
 its own (zstd, zlib's crc32 and the file's write let go of the GIL), one chunk at a time: the
 next chunk, any other record written here, ``flush`` and ``finish`` wait for it first, so the
 file's order is the order of the calls, and its write error (OSError) is raised by the next of
-those calls on the recorder's thread. A killed process loses what it lost before: the open
+those calls on the recorder's thread. The thread is started once per file and fed by a queue:
+starting one per chunk cost the vehicle's thread ~0.5 ms a chunk (``Thread.start`` waits until
+the new thread runs), ~3 µs per lockstep step, a quarter of the recording's cost. A killed process loses what it lost before: the open
 chunk and the one in flight, at most ``flush_period_s`` of data (the recorder's flush waits).
 """
 from __future__ import annotations
 
+import queue
 import struct
 import threading
 import zlib
@@ -65,7 +68,7 @@ class McapWriter:
         self._counts: dict[int, int] = {}
         self._start_time: int | None = None
         self._end_time = 0
-        self._job: threading.Thread | None = None         # the chunk being compressed and written
+        self._jobs: queue.Queue | None = None             # chunks for the writer thread (made at the first)
         self._job_error: OSError | None = None
         self._write(_MAGIC)
         self._write_record(Header(profile="", library=library))
@@ -134,16 +137,26 @@ class McapWriter:
         data, indexes = bytes(self._chunk), self._index
         self._chunk, self._index = bytearray(), [[] for _ in indexes]   # reset first: never writes a chunk twice
         self._wait()                                      # one chunk in flight: chunks reach the file in order
-        job = threading.Thread(target=self._write_chunk, args=(data, indexes), name="mcap-chunk", daemon=True)
-        self._job = job
-        job.start()
+        if self._jobs is None:
+            self._jobs = queue.Queue()
+            threading.Thread(target=self._work, args=(self._jobs,), name="mcap-chunk", daemon=True).start()
+        self._jobs.put((data, indexes))
+
+    def _work(self, jobs: queue.Queue) -> None:
+        """The writer thread: chunks in order until None (``finish``)."""
+        while True:
+            job = jobs.get()
+            try:
+                if job is None:
+                    return
+                self._write_chunk(*job)
+            finally:
+                jobs.task_done()
 
     def _wait(self) -> None:
         """Until the chunk in flight is in the file; its write error (OSError), if any, is raised here."""
-        job = self._job
-        if job is not None:
-            job.join()
-            self._job = None
+        if self._jobs is not None:
+            self._jobs.join()
         error, self._job_error = self._job_error, None
         if error is not None:
             raise error
@@ -215,6 +228,9 @@ class McapWriter:
         self._write(footer_head + struct.pack("<I", crc))
         self._write(_MAGIC)
         self._f.flush()
+        if self._jobs is not None:
+            self._jobs.put(None)                          # the writer thread ends
+            self._jobs = None
 
     def _statistics(self) -> Statistics:
         return Statistics(
