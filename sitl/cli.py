@@ -13,8 +13,10 @@ the key), 1 if the UDP or the --foxglove port cannot be bound.
 from __future__ import annotations
 
 import argparse
+import atexit
 import ipaddress
 import signal
+import os
 import socket
 import sys
 import time
@@ -165,5 +167,17 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def cli() -> None:
+    """The console script: :func:`main` (the recording finished, the socket and live view closed
+    there), then out without the interpreter's teardown of its modules, which is most of the time
+    a pilot waits for a spawned vehicle to stop (agent/spawn.py); atexit handlers and the streams
+    run and flush first, as at a normal exit."""
+    status = main()
+    atexit._run_exitfuncs()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    cli()
