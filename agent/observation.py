@@ -5,6 +5,8 @@ previous action, has 24 values; the thesis's ``euler`` layout without them 12)::
 
     [0:3]   position relative to the target, e = pos − target (NED, m)
     [..+3]  near-field copy tanh(e / obs_near_field_m), optional (obs_near_field_m > 0)
+    [..+3]  line of sight, optional (obs_line_of_sight): distance d = |e| (m), closing speed
+            −v·e/d (m/s, > 0 toward the target), crossing speed |v − (v·ê)ê| (m/s)
     [..+3]  velocity (NED, m/s)
     attitude, one of
       rotation: the 9 entries of R = body FRD → NED (eq 3.25), row by row
@@ -21,6 +23,12 @@ position scaled by ±10 m, the 0.5 m success sphere is 0.05 input units wide; ta
 ~linear inside a metre and saturates outside, so the last metre — where success is decided —
 gets a feature of its own. Why the previous action: the moment commands act through two
 integrations, so the state alone does not show what the vehicle was last told to do.
+
+Why the line of sight: how good a state is depends above all on the distance and on how fast
+the vehicle closes on the target and how fast it would pass beside it; from e and v alone those
+are products and quotients a small network must learn from data, and where the data are thin
+(fast flight, which the training starts reach mostly in random directions) the critic mixes up
+fast toward the target with fast away from it (docs/learning.md).
 
 Why relative position: the target is static, so the policy needs only where it is from the
 target; this makes it translation-invariant. Why sin/cos of all three angles: the Euler
@@ -62,6 +70,7 @@ def describe(cfg: TaskConfig) -> dict:
     block of agent-fly --json and of checkpoints)."""
     return {"dim": ObservationBuilder(cfg).obs_dim, "attitude": cfg.obs_attitude,
             "normalization": cfg.obs_normalization, "near_field_m": cfg.obs_near_field_m,
+            "line_of_sight": cfg.obs_line_of_sight,
             "prev_action": cfg.obs_prev_action, "action_moment_scale": cfg.action_moment_scale,
             "action_repeat": cfg.action_repeat}
 
@@ -105,7 +114,8 @@ class ObservationBuilder:
         p, v, w = cfg.obs_pos_bound_m, cfg.obs_vel_bound_mps, cfg.obs_rate_bound_rad_s
         att = {"rotation": [1.0] * 9, "sincos": [1.0] * 6, "euler": [math.pi] * 3}[cfg.obs_attitude]
         near = [1.0] * 3 if cfg.obs_near_field_m > 0 else []
-        bound = [p] * 3 + near + [v] * 3 + att + [w] * 3 + ([1.0] * 3 if cfg.obs_prev_action else [])
+        los = [p, v, v] if cfg.obs_line_of_sight else []
+        bound = [p] * 3 + near + los + [v] * 3 + att + [w] * 3 + ([1.0] * 3 if cfg.obs_prev_action else [])
         self.hi = np.array(bound, dtype=np.float64)
         self.lo = -self.hi
         self.obs_dim = len(bound)
@@ -128,7 +138,14 @@ class ObservationBuilder:
         parts = [e]
         if cfg.obs_near_field_m > 0:
             parts.append(np.tanh(e / cfg.obs_near_field_m))
-        parts += [np.asarray(vel_ned, dtype=np.float64), att, np.asarray(rates_PQR, dtype=np.float64)]
+        v = np.asarray(vel_ned, dtype=np.float64)
+        if cfg.obs_line_of_sight:
+            d = math.sqrt(float(e @ e))
+            u = e / d if d > 0 else np.zeros(3)               # from the target to the vehicle
+            along = float(v @ u)
+            cross = v - along * u
+            parts.append(np.array([d, -along, math.sqrt(float(cross @ cross))]))
+        parts += [v, att, np.asarray(rates_PQR, dtype=np.float64)]
         if self.cfg.obs_prev_action:
             parts.append(np.zeros(3) if prev_action is None else np.asarray(prev_action, dtype=np.float64))
         return np.concatenate(parts)

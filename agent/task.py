@@ -107,6 +107,7 @@ class TaskConfig:
     obs_attitude: Literal["sincos", "euler", "rotation"] = "rotation"
     obs_prev_action: bool = True
     obs_near_field_m: float = 1.0
+    obs_line_of_sight: bool = False
     obs_pos_bound_m: float = 10.0
     obs_vel_bound_mps: float = 4.0
     obs_rate_bound_rad_s: float = 4.0

@@ -93,6 +93,25 @@ def test_observation_layout_and_scaling():
     assert with_action.obs_dim == 18 and o_a[-3:].tolist() == [0.5, -0.5, 1.0]
 
 
+def test_line_of_sight_features_by_hand():
+    """obs_line_of_sight: distance, closing speed (> 0 toward the target) and crossing speed, after
+    the near-field copy, scaled by the position and velocity bounds."""
+    cfg = dataclasses.replace(SINCOS, obs_line_of_sight=True)
+    ob = ObservationBuilder(cfg)
+    assert ob.obs_dim == ObservationBuilder(SINCOS).obs_dim + 3
+    target = CFG.target_ned
+    pos = [target[0] - 3.0, target[1] - 4.0, target[2]]         # 5 m away, south-west of the target
+    vel = [3.0, 4.0, 0.0]                                         # 5 m/s straight at it ...
+    o = ob.build(pos, [v + c for v, c in zip(vel, [-4.0 * 0.8, 4.0 * 0.6, 0.0])], [0.0, 0.0, 0.0], [0.0] * 3, target)
+    # ... plus 4 m/s across the line of sight ((−0.8, 0.6) is the unit vector ⟂ (0.6, 0.8))
+    np.testing.assert_allclose(o[3:6], [5.0 / 15, 5.0 / 12, 4.0 / 12], rtol=1e-6)
+    away = ob.build(pos, [-3.0, -4.0, 0.0], [0.0, 0.0, 0.0], [0.0] * 3, target)
+    np.testing.assert_allclose(away[3:6], [5.0 / 15, -5.0 / 12, 0.0], rtol=1e-6, atol=1e-7)
+    at = ob.build(list(target), [1.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0] * 3, target)     # at the target: finite
+    assert np.isfinite(at).all()
+    np.testing.assert_allclose(at[3:6], [0.0, 0.0, 1.0 / 12], rtol=1e-6)    # all of v is crossing there
+
+
 def test_default_observation_rotation_matrix_near_field_and_previous_action():
     """Default layout: e/10, tanh(e/1 m), v/4, R (body FRD -> NED) row by row, rates/4, previous action."""
     ob = ObservationBuilder(CFG)

@@ -9,6 +9,7 @@ task:
   obs_attitude: euler
   obs_prev_action: false
   obs_near_field_m: 0.0
+  obs_line_of_sight: false
   obs_pos_bound_m: 15.0
   obs_vel_bound_mps: 12.0
   obs_rate_bound_rad_s: 10.0

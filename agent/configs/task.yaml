@@ -38,6 +38,7 @@ task:
   obs_attitude: rotation         # rotation (body->NED matrix, 9) | sincos (of roll, pitch, yaw) | euler (the thesis state)
   obs_prev_action: true          # append the previous action (3 values in [-1,1])
   obs_near_field_m: 1.0          # append tanh(relative position / this): a near-field copy (0 = off)
+  obs_line_of_sight: false       # append distance, closing speed and crossing speed (agent/observation.py)
   obs_pos_bound_m: 10.0          # reference bounds +-: position relative to the target, m (r)
   obs_vel_bound_mps: 4.0         # NED velocity, m/s (above the 3 m/s vertical limit; horizontal may exceed it)
   obs_rate_bound_rad_s: 4.0      # body rates P, Q, R, rad/s
