@@ -1,8 +1,9 @@
 """Many vehicles, many workers: collection, evaluation and training side by side in one run (ratios).
 
 0. **The command line**: the wall time of ``agent-fly --episodes 24`` (the shipped policy) on one
-   vehicle, ``--vehicles 2`` and ``--spawn 2``, the whole command (imports, connecting, flying;
-   the spawned one also starting and stopping its vehicles); every summary must be the same.
+   vehicle, ``--vehicles 2``, ``--spawn 1`` and ``--spawn 2``, the whole command (imports,
+   connecting, flying; the spawned ones also starting, recording and stopping their vehicles, so
+   ``--spawn 2`` is compared with ``--spawn 1`` as well); every summary must be the same.
 1. **Collection**: env steps/s (agent decisions) of training rollouts — TD3's behaviour policy,
    no learning — with 1, 2, 4 vehicles in one pilot process (agent/fleet.py) and with 1, 2 Ray
    workers (agent/ray_workers.py), against the 1-vehicle figure of the same run.
@@ -101,7 +102,8 @@ def interleaved(configs: dict, reps: int, measure) -> dict:
 
 # -- 0. the command line ---------------------------------------------------------------------------
 def cli_rows(reps: int, episodes: int, tmp: Path) -> tuple[dict, bool]:
-    """Wall time of agent-fly on 1 vehicle, --vehicles 2, --spawn 2 (the vehicles at P, P + 10)."""
+    """Wall time of agent-fly on 1 vehicle, --vehicles 2 (the vehicles at P, P + 10), --spawn 1 and
+    --spawn 2 (the pilot starts, records and stops its vehicles: compared with --spawn 1 too)."""
     while True:
         base = free_udp_port()
         if base + 10 < 65536:
@@ -112,6 +114,7 @@ def cli_rows(reps: int, episodes: int, tmp: Path) -> tuple[dict, bool]:
         common = ["--episodes", str(episodes), "--seed", "7"]
         commands = {"agent-fly --udp P": ["--udp", str(base)],
                     "agent-fly --udp P --vehicles 2": ["--udp", str(base), "--vehicles", "2"],
+                    "agent-fly --spawn 1": ["--spawn", "1", "--spawn-log-dir", str(tmp / "cli-spawn")],
                     "agent-fly --spawn 2": ["--spawn", "2", "--spawn-log-dir", str(tmp / "cli-spawn")]}
         summaries = {}
 
@@ -202,10 +205,12 @@ def main(argv=None) -> int:
     # 0 -------------------------------------------------------------------------------------------
     cli, cli_same = cli_rows(args.reps, args.cli_episodes, tmp)
     print(f"\n0. The command line: agent-fly, the shipped policy, {args.cli_episodes} episodes, whole command")
-    t1 = statistics.median(cli["agent-fly --udp P"])
+    t1, s1 = statistics.median(cli["agent-fly --udp P"]), statistics.median(cli["agent-fly --spawn 1"])
+    print(f"{'command':<34}{'wall s, median (range)':>24}  {'vs --udp P':>10}  {'vs --spawn 1':>12}")
     for name, ts in cli.items():
-        print(f"{name:<34}{median_range(ts):>24} s{t1 / statistics.median(ts):>8.2f}x")
-    print(f"the same summary (JSON) from all three: {'yes' if cli_same else 'NO'}", flush=True)
+        t = statistics.median(ts)
+        print(f"{name:<34}{median_range(ts):>24}  {t1 / t:>9.2f}x  {s1 / t:>11.2f}x")
+    print(f"the same summary (JSON) from all four: {'yes' if cli_same else 'NO'}", flush=True)
     if args.cli_only:
         return 0 if cli_same else 1
 
