@@ -68,7 +68,7 @@ from agent.checkpoint import CheckpointError
 from sitl import config
 from sitl.config import require
 
-__all__ = ["DDPG", "DDPGConfig", "Actor", "Critic", "ReplayBuffer", "OUNoise", "GaussianNoise", "CheckpointError",
+__all__ = ["DDPG", "DDPGConfig", "Actor", "Critic", "ReplayBuffer", "OUNoise", "GaussianNoise", "PinkNoise", "CheckpointError",
            "td_target", "soft_update", "smoothed_target_action", "twin_min", "n_step_rows", "load_preset"]
 
 
@@ -116,8 +116,10 @@ class DDPGConfig:
     """σ of the Gaussian added to μ'(s') in the target (TD3 smoothing: 0.2; 0 = none)"""
     target_noise_clip: float = 0.5
     """the smoothing noise is clipped to ± this (TD3: 0.5)"""
-    noise: Literal["ou", "gaussian"] = "ou"
-    """exploration noise N: Ornstein-Uhlenbeck (eq 2.37) or uncorrelated Gaussian"""
+    noise: Literal["ou", "gaussian", "pink"] = "ou"
+    """exploration noise N: Ornstein-Uhlenbeck (eq 2.37), uncorrelated Gaussian, or pink (1/f, PinkNoise)"""
+    pink_horizon: int = 200
+    """pink noise: steps of one drawn sequence (its longest correlation), about an episode's decisions"""
     noise_sigma: float = 0.2
     """σ^OUP, or the Gaussian's standard deviation, at the start"""
     noise_sigma_final: float = 0.2
@@ -190,6 +192,7 @@ class DDPGConfig:
         for key in ("noise_sigma", "noise_sigma_final", "target_noise", "target_noise_clip"):
             require(getattr(self, key) >= 0, f"{where}.{key}", f"must be >= 0, got {getattr(self, key)}")
         require(self.ou_theta > 0, f"{where}.ou_theta", f"must be > 0, got {self.ou_theta}")
+        require(self.pink_horizon >= 4, f"{where}.pink_horizon", f"must be >= 4, got {self.pink_horizon}")
         require(0 < self.ou_dt and self.ou_theta * self.ou_dt < 2, f"{where}.ou_dt",
                 f"must be > 0 with ou_theta*ou_dt < 2 (else eq 2.37 is unstable), got {self.ou_dt}")
         require(self.noise_off_after_steps is None or self.noise_off_after_steps >= 0,
@@ -514,6 +517,55 @@ class GaussianNoise:
         self.sigma = float(state["sigma"])
 
 
+class PinkNoise:
+    """Pink (1/f) noise, σ times a unit-variance sequence per episode and action dimension whose
+    power falls as 1/f (Eberhard et al. 2023, "Pink noise is all you need"): between white
+    Gaussian noise (no memory) and a random walk, it holds a push for a while at every time scale
+    up to the episode, so the behaviour tries *sustained* deviations (keep accelerating, keep
+    tilting), which a one-step deviation of white noise cannot show the critic.
+
+    A sequence of ``horizon`` steps is drawn at each ``reset()`` (and when one runs out) by
+    spectral synthesis: complex Gaussian amplitudes scaled by f^(−1/2) (power ∝ 1/f), the lowest
+    frequency 1/horizon, the zero frequency left out, inverse real FFT, then scaled to unit
+    variance per dimension (exactly, over the sequence).
+    """
+
+    def __init__(self, size: int, rng: np.random.Generator, sigma: float = 0.1, horizon: int = 200):
+        if horizon < 4:
+            raise ValueError(f"pink noise horizon: must be >= 4 steps, got {horizon}")
+        self.size, self.sigma, self.rng, self.horizon = size, sigma, rng, horizon
+        self._seq = np.zeros((0, size))
+        self._i = 0
+
+    def _draw(self) -> np.ndarray:
+        n = self.horizon
+        f = np.fft.rfftfreq(n)[1:]                         # 1/n ... 1/2 (cycles per step)
+        amp = f ** -0.5
+        spec = amp[:, None] * (self.rng.standard_normal((len(f), self.size))
+                               + 1j * self.rng.standard_normal((len(f), self.size)))
+        x = np.fft.irfft(np.vstack([np.zeros((1, self.size)), spec]), n=n, axis=0)
+        x -= x.mean(axis=0)
+        return x / x.std(axis=0)
+
+    def reset(self) -> None:
+        self._seq, self._i = self._draw(), 0
+
+    def __call__(self) -> np.ndarray:
+        if self._i >= len(self._seq):
+            self.reset()
+        x = self._seq[self._i]
+        self._i += 1
+        return self.sigma * x
+
+    def state_dict(self) -> dict:
+        return {"sigma": self.sigma, "seq": self._seq.tolist(), "i": self._i}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.sigma = float(state["sigma"])
+        self._seq = np.asarray(state.get("seq", []), dtype=np.float64).reshape(-1, self.size)
+        self._i = int(state.get("i", 0))
+
+
 # ----------------------------------------------------------------------------- the learner
 class DDPG:
     """DDPG (``cfg.algorithm == "ddpg"``) or TD3 (``"td3"``) on obs_dim → act_dim; see the module docstring."""
@@ -601,6 +653,8 @@ class DDPG:
         c = self.cfg
         if c.noise == "ou":
             return OUNoise(self.act_dim, rng, c.ou_theta, c.noise_sigma, c.ou_mu, c.ou_dt)
+        if c.noise == "pink":
+            return PinkNoise(self.act_dim, rng, c.noise_sigma, c.pink_horizon)
         return GaussianNoise(self.act_dim, rng, c.noise_sigma)
 
     def act_rows(self, obs: np.ndarray, explore: bool = True, noises=None) -> np.ndarray:

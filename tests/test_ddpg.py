@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from agent.ddpg import (DDPG, Actor, CheckpointError, Critic, DDPGConfig, GaussianNoise, OUNoise,
+from agent.ddpg import (DDPG, Actor, CheckpointError, Critic, DDPGConfig, GaussianNoise, OUNoise, PinkNoise,
                         ReplayBuffer, load_preset, n_step_rows, smoothed_target_action, soft_update, td_target,
                         twin_min)
 from sitl.config import ConfigError
@@ -133,6 +133,35 @@ def test_ou_noise_stationary_statistics_match_eq_2_37(dt):
     assert lag1 == pytest.approx([a] * 4, abs=0.01)
     ou.reset()
     assert np.all(ou.x == mu)
+
+
+def test_pink_noise_has_a_1_over_f_spectrum_unit_variance_and_resumes():
+    """PinkNoise: each episode's sequence has mean 0 and std σ per dimension; averaged over many
+    sequences its periodogram falls as f^-1 (log-log slope -1; white noise: 0); a state_dict
+    taken mid-episode continues the same sequence."""
+    pn = PinkNoise(2, np.random.default_rng(3), sigma=0.1, horizon=256)
+    power = np.zeros(128)
+    for _ in range(300):
+        pn.reset()
+        xs = np.array([pn() for _ in range(256)])
+        assert np.abs(xs.mean(axis=0)).max() < 1e-9 and xs.std(axis=0) == pytest.approx([0.1, 0.1], rel=1e-9)
+        power += (np.abs(np.fft.rfft(xs[:, 0])) ** 2)[1:129]
+    f = np.fft.rfftfreq(256)[1:129]
+    slope = np.polyfit(np.log(f), np.log(power), 1)[0]
+    assert slope == pytest.approx(-1.0, abs=0.1)
+    assert np.corrcoef(xs[:-1, 0], xs[1:, 0])[0, 1] > 0.5                  # long memory: not white
+    pn.reset()
+    head = [pn() for _ in range(10)]
+    saved = pn.state_dict()
+    tail = [pn() for _ in range(5)]
+    again = PinkNoise(2, np.random.default_rng(99), horizon=256)
+    again.load_state_dict(saved)
+    np.testing.assert_array_equal([again() for _ in range(5)], tail)
+    assert len(head) == 10
+    with pytest.raises(ConfigError, match="pink_horizon"):
+        dataclasses.replace(TD3_SMALL, noise="pink", pink_horizon=2).validate()
+    agent = DDPG(4, 2, dataclasses.replace(TD3_SMALL, noise="pink", noise_sigma=0.2, noise_sigma_final=0.2), seed=0)
+    assert isinstance(agent.noise, PinkNoise) and agent.noise.sigma == 0.2
 
 
 def test_gaussian_noise_is_uncorrelated_with_sigma():

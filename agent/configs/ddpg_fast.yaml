@@ -33,6 +33,7 @@ agent:
   noise_sigma: 0.3
   noise_sigma_final: 0.05
   noise_decay_steps: 300000
+  pink_horizon: 200            # unused with gaussian noise
   ou_theta: 0.15               # unused with gaussian noise
   ou_mu: 0.0
   ou_dt: 1.0

@@ -35,6 +35,7 @@ agent:
   noise_sigma: 0.1
   noise_sigma_final: 0.1
   noise_decay_steps: 0
+  pink_horizon: 200            # unused with gaussian noise (noise: pink: steps per drawn sequence)
   ou_theta: 0.15               # unused with gaussian noise
   ou_mu: 0.0
   ou_dt: 1.0

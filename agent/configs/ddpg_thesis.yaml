@@ -43,6 +43,7 @@ agent:
   noise_sigma: 0.2
   noise_sigma_final: 0.2       # no decay
   noise_decay_steps: 0
+  pink_horizon: 200            # unused: OU noise
   ou_theta: 0.15
   ou_mu: 0.0
   ou_dt: 1.0                   # per control step (Lillicrap): stationary std 0.38, lag-1 correlation 0.85
