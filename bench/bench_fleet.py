@@ -108,7 +108,8 @@ def cli_rows(reps: int, episodes: int, tmp: Path) -> tuple[dict, bool]:
         base = free_udp_port()
         if base + 10 < 65536:
             break
-    spawned = SpawnedVehicles(2, log_dir=tmp / "cli", record=False, ports=[base, base + 10]).start()
+    # recording, as sitl-run does by default (and as the spawned ones do): like for like
+    spawned = SpawnedVehicles(2, log_dir=tmp / "cli", ports=[base, base + 10]).start()
     try:
         Fleet.connect(spawned.addresses, load_task_config(), log=quiet).close()     # both answer
         common = ["--episodes", str(episodes), "--seed", "7"]
