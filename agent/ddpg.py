@@ -153,6 +153,9 @@ class DDPGConfig:
     """with bc_weight > 0: policy term −Q/mean|Q| (TD3+BC), so λ_BC does not depend on the reward scale"""
     actor_delay_updates: int = 0
     """critic-only updates after pretrain() (or from the first update), before the actor learns"""
+    fly_target_actor: bool = False
+    """the policy that flies (held-out evaluations, agent-fly, Ray evaluations) is the target actor μ',
+    the actor's Polyak average at rate τ, not the actor itself; exploration still uses the actor"""
     caps_temporal: float = 0.0
     """λ_T of CAPS (Mysore et al. 2021): actor loss + λ_T mean ‖μ(s) − μ(s')‖₂, s' the row's successor (0 = off)"""
     caps_spatial: float = 0.0
@@ -594,6 +597,11 @@ class DDPG:
         self.pretrain_steps = 0   # pretrain() steps done (agent/demos.py)
         self.exploring = True     # set_exploration(False): the thesis's noise-off phase
         self._obs_t = torch.zeros(obs_dim)   # reused input buffer of the single-observation forward
+
+    @property
+    def flying_actor(self) -> Actor:
+        """The actor that flies the noise-free policy: μ, or its Polyak average μ' (``fly_target_actor``)."""
+        return self.actor_target if self.cfg.fly_target_actor else self.actor
 
     # The optimizers are made at their first use: building one imports torch._dynamo (~2 s here),
     # which a pilot that only flies (agent-fly, a Ray worker) never needs.

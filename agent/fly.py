@@ -205,7 +205,7 @@ def fly_here(args, task, agent, extra, starts, report, spawned=None) -> list:
             if env.observation_space.shape[0] != agent.obs_dim:
                 raise FlyError(f"the policy observes {agent.obs_dim} values, this task gives "
                                f"{env.observation_space.shape[0]}", 2)
-            policy = actor_policy(agent.actor)
+            policy = actor_policy(agent.flying_actor)
         motions = evaluate.scenario_motions(args.scenario, args.episodes, args.seed, env.v_max_mps)
         return fly_episodes(fleet, policy, list(zip(range(args.episodes), starts, motions)), on_result=report,
                             t_min_ahead=True)

@@ -105,9 +105,9 @@ class WorkerSpec:
         return cls(config.to_dict(task), action_repeat, observation, cfg, obs_dim, seed, **kw)
 
 
-def actor_weights(agent) -> dict:
-    """The actor's parameters as numpy arrays (what a broadcast carries)."""
-    return {k: v.detach().cpu().numpy().copy() for k, v in agent.actor.state_dict().items()}
+def actor_weights(agent, actor=None) -> dict:
+    """The parameters of ``actor`` (default: the agent's actor) as numpy arrays (what a broadcast carries)."""
+    return {k: v.detach().cpu().numpy().copy() for k, v in (actor or agent.actor).state_dict().items()}
 
 
 class RolloutWorker:
@@ -216,6 +216,7 @@ class RayRollouts:
         self._inflight: dict = {}            # ObjectRef of a collect -> worker
         self._ready: list = []               # episodes that came back while an evaluation waited
         self._version, self._weights_ref, self._synced_at = 0, None, None
+        self._eval_version = 0                    # evaluation broadcasts of the target actor: -1, -2, ...
         self.batches: list[dict] = []        # per batch: worker, steps, busy_s (worker), round_s (driver)
         self._sent_at: dict = {}
 
@@ -307,6 +308,11 @@ class RayRollouts:
         A chunk whose worker failed is flown again on its restarted worker (at most 3 times)."""
         self.cut()
         version, ref = self._weights(force=True)
+        if self.agent is not None and self.agent.cfg.fly_target_actor:
+            # the target actor flies: its own broadcast, under a version collection never uses, so
+            # the next collect() loads the actor again
+            self._eval_version -= 1
+            version, ref = self._eval_version, self.ray.put(actor_weights(self.agent, self.agent.flying_actor))
         items = sorted(items, key=lambda item: item[0])
         n = len(self.workers)
         chunks = {k: items[k::n] for k in range(n) if items[k::n]}

@@ -251,7 +251,7 @@ class TrainingRollouts:
         """The noise-free actor on ``items`` (:func:`fly_episodes`) in evaluation mode; the caller
         cuts any open training episode first (:meth:`cut`)."""
         with evaluation_mode(self.fleet.envs):
-            return fly_episodes(self.fleet, actor_policy(self.agent.actor), items)
+            return fly_episodes(self.fleet, actor_policy(self.agent.flying_actor), items)
 
     # -- checkpoints -------------------------------------------------------------------------------
     def rng_state(self) -> dict:

@@ -307,6 +307,13 @@ TD3_SMALL = dataclasses.replace(SMALL, algorithm="td3", policy_delay=2, target_n
                                 critic_action_layer="input")
 
 
+def test_flying_actor_is_the_target_actor_when_asked():
+    agent = DDPG(4, 2, TD3_SMALL, seed=0)
+    assert agent.flying_actor is agent.actor
+    agent = DDPG(4, 2, dataclasses.replace(TD3_SMALL, fly_target_actor=True), seed=0)
+    assert agent.flying_actor is agent.actor_target and agent.actor_target is not agent.actor
+
+
 def test_twin_min_weight_mixes_the_minimum_with_the_mean():
     """WD3's target: β·min + (1 − β)·mean, by hand; β = 1 is TD3's minimum, 0 the mean."""
     q1, q2 = torch.tensor([1.0, -2.0, 3.0]), torch.tensor([0.5, -1.0, 4.0])

@@ -58,6 +58,35 @@ def test_fly_writes_table_json_and_trajectory_figures(vehicle, untrained_policy,
     assert json.loads(js.read_text()) == s and r2.returncode == 0
 
 
+def test_fly_target_actor_flies_the_polyak_average(vehicle, tmp_path):
+    """fly_target_actor: agent-fly flies μ' (the target actor), not μ: the same summary as a
+    checkpoint whose actor holds μ' itself, another than the actor's own."""
+    import torch
+    task = load_task_config()
+    builder = ObservationBuilder(task)
+    extra = {"kind": train.POLICY_KIND, "task": config.to_dict(task), "observation": builder.state_dict()}
+
+    def checkpoint(name, flag, actor_from_target):
+        agent = DDPG(builder.obs_dim, 3, dataclasses.replace(DDPGConfig(), actor_hidden=(8,), critic_hidden=(8, 8),
+                                                              fly_target_actor=flag))
+        with torch.no_grad():                               # μ moves away from μ' = the initial actor
+            for p in agent.actor.parameters():
+                p.add_(0.3 * torch.randn(p.shape, generator=torch.Generator().manual_seed(p.numel())))
+        if actor_from_target:
+            agent.actor.load_state_dict(agent.actor_target.state_dict())
+        agent.save(tmp_path / name, extra=extra)
+        return tmp_path / name
+
+    def summary(path):
+        js = tmp_path / f"{path.stem}.json"
+        r = run_fly("--udp", vehicle.port, "--policy", path, "--episodes", 3, "--seed", 8, "--json", js)
+        assert r.returncode == 0, r.stderr
+        return {k: v for k, v in json.loads(js.read_text()).items() if k != "policy"}
+    flag_on = summary(checkpoint("target.pt", True, False))
+    assert flag_on == summary(checkpoint("copied.pt", False, True))
+    assert flag_on != summary(checkpoint("actor.pt", False, False))
+
+
 def test_scenario_keys_can_change_but_not_what_the_policy_sees(vehicle, untrained_policy, tmp_path):
     cfg = tmp_path / "scn.yaml"
     cfg.write_text("task:\n  radius_m: 4.0\n  time_limit_s: 5.0\n")

@@ -49,6 +49,7 @@ agent:
   bc_q_filter: true
   bc_q_normalise: true
   actor_delay_updates: 0
+  fly_target_actor: false      # the actor flies (evaluations, agent-fly); true: the target actor, its Polyak average
   caps_temporal: 0.0           # CAPS action smoothness (agent/ddpg.py DDPG.caps_terms): off
   caps_spatial: 0.0
   caps_sigma: 0.05

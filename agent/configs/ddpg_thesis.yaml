@@ -58,6 +58,7 @@ agent:
   bc_q_filter: true            # clone only where Q(s, a_demo) > Q(s, mu(s))
   bc_q_normalise: true         # with bc_weight > 0: policy term -Q/mean|Q| (TD3+BC)
   actor_delay_updates: 0       # critic-only updates after pretrain() / from the start
+  fly_target_actor: false      # the actor flies (Algorithm 1)
   caps_temporal: 0.0           # CAPS action smoothness (agent/ddpg.py DDPG.caps_terms): off
   caps_spatial: 0.0
   caps_sigma: 0.05
