@@ -216,7 +216,7 @@ class RayRollouts:
         self._inflight: dict = {}            # ObjectRef of a collect -> worker
         self._ready: list = []               # episodes that came back while an evaluation waited
         self._version, self._weights_ref, self._synced_at = 0, None, None
-        self._eval_version = 0                    # evaluation broadcasts of the target actor: -1, -2, ...
+        self._eval_version = 0               # evaluation broadcasts of the target actor, counted
         self.batches: list[dict] = []        # per batch: worker, steps, busy_s (worker), round_s (driver)
         self._sent_at: dict = {}
 
@@ -309,10 +309,11 @@ class RayRollouts:
         self.cut()
         version, ref = self._weights(force=True)
         if self.agent is not None and self.agent.cfg.fly_target_actor:
-            # the target actor flies: its own broadcast, under a version collection never uses, so
-            # the next collect() loads the actor again
-            self._eval_version -= 1
-            version, ref = self._eval_version, self.ray.put(actor_weights(self.agent, self.agent.flying_actor))
+            # the target actor flies: its own broadcast, under a version no collection (nor a new
+            # worker, version -1) has, so the next collect() loads the actor again
+            self._eval_version += 1
+            version = ("target actor", self._eval_version)
+            ref = self.ray.put(actor_weights(self.agent, self.agent.flying_actor))
         items = sorted(items, key=lambda item: item[0])
         n = len(self.workers)
         chunks = {k: items[k::n] for k in range(n) if items[k::n]}

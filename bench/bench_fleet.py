@@ -285,14 +285,14 @@ def main(argv=None) -> int:
         def evaluation(name, thing):
             t0 = time.perf_counter()
             if isinstance(thing, Fleet):
-                results = fly_episodes(thing, actor_policy(shipped.actor), items)
+                results = fly_episodes(thing, actor_policy(shipped.flying_actor), items)
             else:
                 results = thing.evaluate(items)
             dt = time.perf_counter() - t0
             summaries.setdefault(name, evaluate.summarize(results, fly_task))
             return dt
         for name, thing in evaluators.items():           # warm-up, untimed
-            fly_episodes(thing, actor_policy(shipped.actor), items[:2]) if isinstance(thing, Fleet) \
+            fly_episodes(thing, actor_policy(shipped.flying_actor), items[:2]) if isinstance(thing, Fleet) \
                 else thing.evaluate(items[:2])
         walls = interleaved(evaluators, args.reps, evaluation)
         for ro in eval_remote.values():

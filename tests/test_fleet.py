@@ -135,13 +135,13 @@ def test_an_evaluation_gives_the_same_episodes_on_one_or_two_vehicles(pair, ship
     addresses = [f"127.0.0.1:{v.port}" for v in pair]
     one = fleet_of(addresses[:1], task, extra)
     try:
-        alone = fly_episodes(one, actor_policy(agent.actor), items_of(task))
+        alone = fly_episodes(one, actor_policy(agent.flying_actor), items_of(task))
     finally:
         one.close()
     two = fleet_of(addresses, task, extra)
     flown_by = {}
     try:
-        both = fly_episodes(two, actor_policy(agent.actor), items_of(task),
+        both = fly_episodes(two, actor_policy(agent.flying_actor), items_of(task),
                             on_result=lambda k, r: flown_by.setdefault(k, r))
     finally:
         two.close()
@@ -176,14 +176,14 @@ def test_a_vehicle_killed_mid_evaluation_is_dropped_and_its_episode_flown_again(
             vehicles[1].proc.send_signal(signal.SIGKILL)
             killed.append(index)
     try:
-        results = fly_episodes(fleet, actor_policy(agent.actor), items_of(task, 6), on_result=kill_vehicle_1)
+        results = fly_episodes(fleet, actor_policy(agent.flying_actor), items_of(task, 6), on_result=kill_vehicle_1)
         assert fleet.live() == [0] and 1 in fleet.dropped
     finally:
         fleet.close()
     assert any("vehicle 1" in m and "dropped" in m and "1 vehicle fly on" in m for m in messages), messages
     ref = fleet_of(addresses[:1], task, extra)
     try:
-        alone = fly_episodes(ref, actor_policy(agent.actor), items_of(task, 6))
+        alone = fly_episodes(ref, actor_policy(agent.flying_actor), items_of(task, 6))
     finally:
         ref.close()
     assert as_rows(results) == as_rows(alone)

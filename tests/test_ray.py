@@ -74,7 +74,7 @@ def test_workers_land_on_both_nodes_and_evaluate_as_a_local_run(cluster, shipped
     fleet.envs[0].obs_builder.load_state_dict(extra["observation"])
     fleet.envs[0].obs_builder.freeze()
     try:
-        local = fly_episodes(fleet, actor_policy(agent.actor), items)
+        local = fly_episodes(fleet, actor_policy(agent.flying_actor), items)   # the target actor: fly_target_actor
     finally:
         fleet.close()
 
