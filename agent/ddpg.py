@@ -68,8 +68,8 @@ from agent.checkpoint import CheckpointError
 from sitl import config
 from sitl.config import require
 
-__all__ = ["DDPG", "DDPGConfig", "Actor", "Critic", "ReplayBuffer", "OUNoise", "GaussianNoise", "PinkNoise", "CheckpointError",
-           "td_target", "soft_update", "smoothed_target_action", "twin_min", "n_step_rows", "load_preset"]
+__all__ = ["DDPG", "DDPGConfig", "Actor", "Critic", "ReplayBuffer", "OUNoise", "GaussianNoise", "PinkNoise",
+           "CheckpointError", "td_target", "soft_update", "smoothed_target_action", "twin_min", "n_step_rows", "load_preset"]
 
 
 # ----------------------------------------------------------------------------- hyper-parameters
@@ -530,12 +530,11 @@ class PinkNoise:
     A sequence of ``horizon`` steps is drawn at each ``reset()`` (and when one runs out) by
     spectral synthesis: complex Gaussian amplitudes scaled by f^(−1/2) (power ∝ 1/f), the lowest
     frequency 1/horizon, the zero frequency left out, inverse real FFT, then scaled to unit
-    variance per dimension (exactly, over the sequence).
+    variance per dimension (exactly, over the sequence). ``horizon`` >= 4 (DDPGConfig.pink_horizon
+    is validated so).
     """
 
     def __init__(self, size: int, rng: np.random.Generator, sigma: float = 0.1, horizon: int = 200):
-        if horizon < 4:
-            raise ValueError(f"pink noise horizon: must be >= 4 steps, got {horizon}")
         self.size, self.sigma, self.rng, self.horizon = size, sigma, rng, horizon
         self._seq = np.zeros((0, size))
         self._i = 0

@@ -35,9 +35,7 @@ same whatever flies them (agent/rollouts.py); per-episode lines come as episodes
 from __future__ import annotations
 
 import argparse
-import atexit
 import json
-import os
 import sys
 from importlib import resources
 from pathlib import Path
@@ -50,6 +48,7 @@ from agent.observation import describe as describe_observation
 from agent.task import TaskConfig, load_task_config
 from sitl import config
 from sitl.config import ConfigError
+from sitl.launch import exit_without_teardown
 
 FLY_STREAM = 0xF1E5        # seeds agent-fly's starts apart from training and its held-out starts
 SCENARIO_KEYS = ("radius_m", "terminal_distance_m", "time_limit_s", "target_ned", "start_sampling",
@@ -286,13 +285,8 @@ def plot_trajectories(results, task: TaskConfig, out_dir: Path) -> list[Path]:
 
 def cli() -> None:
     """The console script (and ``python -m agent.fly``): :func:`main`, then out without the
-    interpreter's teardown of its modules (~0.5 s with torch loaded, the same for any number of
-    vehicles): the atexit handlers run and the streams are flushed first, as at a normal exit."""
-    status = main()
-    atexit._run_exitfuncs()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(status)
+    interpreter's module teardown (sitl.launch.exit_without_teardown; the same for any number of vehicles)."""
+    exit_without_teardown(main())
 
 
 if __name__ == "__main__":

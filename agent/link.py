@@ -409,11 +409,7 @@ class Link:
             if timeout_s > 0:
                 time.sleep(min(timeout_s, 0.05))
             return []
-        mav = self._mav
-        if state:
-            return wire.parse_reply(mav, data)
-        mav.buf, mav.buf_index = bytearray(), 0     # each datagram stands alone: no partial frame carries over
-        return mav.parse_buffer(data) or []
+        return (wire.parse_reply if state else wire.parse_datagram)(self._mav, data)
 
     def _note(self, m) -> None:
         """Book-keeping for messages that are not what we wait for (heartbeat, STATUSTEXT)."""

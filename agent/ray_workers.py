@@ -153,7 +153,7 @@ class RolloutWorker:
                 "pid": os.getpid(), "vehicle": self.fleet.address(0),
                 "vehicle_info": dataclasses.asdict(self.fleet.envs[0].info_vehicle)}
 
-    def _load(self, version: int, weights: dict | None, env_steps: int) -> None:
+    def _load(self, version, weights: dict | None, env_steps: int) -> None:
         if self.agent is None:
             return
         if version != self.version and weights is not None:
@@ -174,7 +174,7 @@ class RolloutWorker:
         return {"worker": self.index, "episodes": episodes, "steps": steps, "busy_s": time.perf_counter() - t0,
                 "version": self.version}
 
-    def evaluate(self, version: int, weights: dict | None, items: list) -> list:
+    def evaluate(self, version, weights: dict | None, items: list) -> list:
         """Evaluation: the noise-free pilot on ``items`` (index, start, motion); [(index, result)]."""
         from agent.pd_pilot import env_policy
         from agent.rollouts import actor_policy, batch_policy, evaluation_mode, fly_episodes
@@ -307,13 +307,14 @@ class RayRollouts:
         """Each item (index, start, motion) flown once, split over the workers; results in index order.
         A chunk whose worker failed is flown again on its restarted worker (at most 3 times)."""
         self.cut()
-        version, ref = self._weights(force=True)
         if self.agent is not None and self.agent.cfg.fly_target_actor:
             # the target actor flies: its own broadcast, under a version no collection (nor a new
             # worker, version -1) has, so the next collect() loads the actor again
             self._eval_version += 1
             version = ("target actor", self._eval_version)
             ref = self.ray.put(actor_weights(self.agent, self.agent.flying_actor))
+        else:
+            version, ref = self._weights(force=True)
         items = sorted(items, key=lambda item: item[0])
         n = len(self.workers)
         chunks = {k: items[k::n] for k in range(n) if items[k::n]}

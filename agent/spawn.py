@@ -8,8 +8,9 @@
 Each vehicle is ``sitl-run --lockstep --instance i --port P --bind 127.0.0.1`` (sitl.launch's
 command: this environment's ``sitl-run``), P a free UDP port chosen here; its stderr goes to
 ``LOG_DIR/sitl-spawned-i<i>-p<P>.log`` (P: two pilots may share a log directory), where it
-names its recording; :meth:`SpawnedVehicles.recordings` reads the names there. :meth:`SpawnedVehicles.stop` (also at exit) sends SIGINT, so
-each finishes its MCAP recording, and kills one that does not end within ``stop_timeout_s``.
+names its recording; :meth:`SpawnedVehicles.recordings` reads the names there.
+:meth:`SpawnedVehicles.stop` (also at exit) sends SIGINT, so each finishes its MCAP recording,
+and kills one that does not end within ``stop_timeout_s``.
 Only the processes started here are signalled.
 """
 from __future__ import annotations
@@ -113,8 +114,8 @@ class SpawnedVehicles:
             text = path.read_text(errors="replace") if path.exists() else ""
             for named in re.findall(r"recording into (\S+?\.mcap)(?:,|$)", text, flags=re.M):
                 base = Path(named).with_suffix("")
-                found += [p for p in base.parent.glob(f"{base.name}*.mcap")
-                          if p.name == f"{base.name}.mcap" or re.fullmatch(re.escape(base.name) + r"\.p\d{4}\.mcap", p.name)]
+                part = re.compile(re.escape(base.name) + r"(\.p\d{4})?\.mcap")
+                found += [p for p in base.parent.glob(f"{base.name}*.mcap") if part.fullmatch(p.name)]
         return sorted(set(found))
 
     def report(self) -> str:

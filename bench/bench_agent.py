@@ -120,8 +120,7 @@ def bare_client_rate(port: int, steps: int) -> float:
 
     def until_state(newer_than: int) -> int:
         while True:
-            mav.buf, mav.buf_index = bytearray(), 0
-            for m in mav.parse_buffer(sock.recv(65535)) or []:
+            for m in wire.parse_datagram(mav, sock.recv(65535)):
                 if m.get_msgId() == pos_id and m.time_boot_ms > newer_than:
                     return m.time_boot_ms
     sock.send(wire.encode_reset(mav, (0.0, 0.0, -20.0), 0.0))

@@ -13,10 +13,8 @@ the key), 1 if the UDP or the --foxglove port cannot be bound.
 from __future__ import annotations
 
 import argparse
-import atexit
 import ipaddress
 import signal
-import os
 import socket
 import sys
 import time
@@ -27,7 +25,7 @@ from sitl.endpoint import Endpoint
 from sitl.live import DEFAULT_PORT, LiveView, LiveViewError, tee
 from sitl.recorder import Recorder, RecorderError, make_run_name
 from sitl.settings import load_sim_settings
-from sitl.launch import parse_address
+from sitl.launch import exit_without_teardown, parse_address
 from sitl.vehicle import load_vehicle_params
 
 BASE_PORT = 14550
@@ -169,14 +167,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def cli() -> None:
     """The console script: :func:`main` (the recording finished, the socket and live view closed
-    there), then out without the interpreter's teardown of its modules, which is most of the time
-    a pilot waits for a spawned vehicle to stop (agent/spawn.py); atexit handlers and the streams
-    run and flush first, as at a normal exit."""
-    status = main()
-    atexit._run_exitfuncs()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(status)
+    there), then out without the interpreter's module teardown (sitl.launch.exit_without_teardown),
+    which was most of the time a pilot waits for a spawned vehicle to stop (agent/spawn.py)."""
+    exit_without_teardown(main())
 
 
 if __name__ == "__main__":

@@ -1,8 +1,10 @@
 """How other processes reach a vehicle: its UDP address, a free port for a new one, the command
-that starts one. Shared by the vehicle's CLI, the pilot, the ground tools, the benches and the
+that starts one, and how a console script ends fast (:func:`exit_without_teardown`). Shared by the vehicle's CLI, the pilot, the ground tools, the benches and the
 tests; it imports nothing of the vehicle itself (DESIGN §1)."""
 from __future__ import annotations
 
+import atexit
+import os
 import shutil
 import socket
 import sys
@@ -44,3 +46,13 @@ def sitl_command() -> list[str]:
         return [str(script)]
     found = shutil.which("sitl-run")
     return [found] if found else [sys.executable, "-m", "sitl.cli"]
+
+
+def exit_without_teardown(status: int) -> None:
+    """End a console script (sitl-run, agent-fly) with ``status`` once its main() has closed what it
+    opened, without the interpreter's teardown of its modules (0.1 s for sitl-run, ~0.5 s with
+    torch loaded): the atexit handlers run and the streams are flushed first, as at a normal exit."""
+    atexit._run_exitfuncs()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from sitl import wire  # noqa: F401  (sets MAVLINK20 before pymavlink is imported anywhere)
+from sitl import wire  # first: sets MAVLINK20 before pymavlink is imported anywhere
 from pymavlink.dialects.v20 import common as mavlink2
 from sitl.launch import free_udp_port, sitl_command  # noqa: F401  (free_udp_port re-exported for the tests)
 
@@ -61,8 +61,7 @@ class Link:
             data, _ = self.sock.recvfrom(65535)
         except (socket.timeout, BlockingIOError):
             return []
-        self.mav.buf, self.mav.buf_index = bytearray(), 0     # datagrams are parsed one by one
-        msgs = self.mav.parse_buffer(data) or []
+        msgs = wire.parse_datagram(self.mav, data)             # datagrams are parsed one by one
         return [m for m in msgs if m.get_type() != "BAD_DATA"]
 
     def collect(self, seconds: float) -> list:

@@ -151,13 +151,13 @@ def test_pink_noise_has_a_1_over_f_spectrum_unit_variance_and_resumes():
     assert slope == pytest.approx(-1.0, abs=0.1)
     assert np.corrcoef(xs[:-1, 0], xs[1:, 0])[0, 1] > 0.5                  # long memory: not white
     pn.reset()
-    head = [pn() for _ in range(10)]
+    for _ in range(10):                                                     # mid-episode
+        pn()
     saved = pn.state_dict()
     tail = [pn() for _ in range(5)]
     again = PinkNoise(2, np.random.default_rng(99), horizon=256)
     again.load_state_dict(saved)
     np.testing.assert_array_equal([again() for _ in range(5)], tail)
-    assert len(head) == 10
     with pytest.raises(ConfigError, match="pink_horizon"):
         dataclasses.replace(TD3_SMALL, noise="pink", pink_horizon=2).validate()
     agent = DDPG(4, 2, dataclasses.replace(TD3_SMALL, noise="pink", noise_sigma=0.2, noise_sigma_final=0.2), seed=0)

@@ -61,8 +61,7 @@ class Bench:
                 data = self.sock.recv(65535)
             except BlockingIOError:
                 return out
-            self.mav.buf, self.mav.buf_index = bytearray(), 0
-            out += [m for m in self.mav.parse_buffer(data) or [] if m.get_type() != "BAD_DATA"]
+            out += [m for m in wire.parse_datagram(self.mav, data) if m.get_type() != "BAD_DATA"]
 
     def texts(self) -> list[str]:
         return [wire.decode_statustext(m) for m in self.received() if m.get_type() == "STATUSTEXT"]

@@ -24,8 +24,9 @@ next chunk, any other record written here, ``flush`` and ``finish`` wait for it 
 file's order is the order of the calls, and its write error (OSError) is raised by the next of
 those calls on the recorder's thread. The thread is started once per file and fed by a queue:
 starting one per chunk cost the vehicle's thread ~0.5 ms a chunk (``Thread.start`` waits until
-the new thread runs), ~3 µs per lockstep step, a quarter of the recording's cost. A killed process loses what it lost before: the open
-chunk and the one in flight, at most ``flush_period_s`` of data (the recorder's flush waits).
+the new thread runs), ~3 µs per lockstep step, a quarter of the recording's cost. A killed
+process loses what it lost before: the open chunk and the one in flight, at most
+``flush_period_s`` of data (the recorder's flush waits).
 """
 from __future__ import annotations
 

@@ -10,16 +10,16 @@ import math
 import struct
 from typing import NamedTuple
 
-from sitl.wire.protocol import (CMD_ARM_DISARM, CMD_SET_MESSAGE_INTERVAL, COEFFICIENT_TYPE_MASK, CRC,
-                                MAV_CMD_RESET, MAV_CMD_RESET_MOTION, MAV_COMP_ID_AUTOPILOT1, Result, crc16,
-                                mavlink2, message_id, text_field)
+from sitl.wire.protocol import (CMD_ARM_DISARM, CMD_SET_MESSAGE_INTERVAL, COEFFICIENT_TYPE_MASK,
+                                MAV_CMD_RESET, MAV_CMD_RESET_MOTION, MAV_COMP_ID_AUTOPILOT1, Result, crc_ok,
+                                mavlink2, message_id, text_field, unpack_payload)
 
 __all__ = ["encode_coefficients", "encode_actuator_coefficients", "encode_reset", "encode_reset_motion",
            "encode_heartbeat", "encode_arm", "encode_param_read", "encode_message_interval", "LocalPosition",
            "Attitude", "AttitudeQuaternion", "VehicleStatus", "ParamValue", "CommandAck",
            "decode_local_position", "decode_attitude", "decode_attitude_quaternion", "decode_position_target",
            "decode_applied_coefficients", "decode_heartbeat", "decode_param_value", "decode_command_ack",
-           "decode_statustext", "parse_reply"]
+           "decode_statustext", "parse_reply", "parse_datagram"]
 
 
 _M = mavlink2
@@ -196,10 +196,10 @@ def decode_statustext(m) -> str:
 
 # -- the pilot's hot path: one lockstep reply ----------------------------------------------------
 _LPN, _ATT = _M.MAVLink_local_position_ned_message, _M.MAVLink_attitude_message
-_FAST_REPLY = {   # msgid: (crc_extra byte, payload unpacker, unpacked fields -> SI tuple)
-    _LPN.id: (bytes((_LPN.crc_extra,)), _LPN.unpacker, LocalPosition._make),
+_FAST_REPLY = {   # msgid: (crc_extra, payload unpacker, unpacked fields -> SI tuple)
+    _LPN.id: (_LPN.crc_extra, _LPN.unpacker, LocalPosition._make),
     # ATTITUDE's fields are (time, roll, pitch, yaw, rollspeed, pitchspeed, yawspeed); Attitude is (t, θ, φ, ψ, P, Q, R)
-    _ATT.id: (bytes((_ATT.crc_extra,)), _ATT.unpacker, lambda v: Attitude(v[0], v[2], v[1], v[3], v[4], v[5], v[6])),
+    _ATT.id: (_ATT.crc_extra, _ATT.unpacker, lambda v: Attitude(v[0], v[2], v[1], v[3], v[4], v[5], v[6])),
 }
 _ATTITUDE_QUATERNION_ID = _M.MAVLink_attitude_quaternion_message.id
 
@@ -212,27 +212,23 @@ def parse_reply(mav, data: bytes) -> list:
     ~100 µs a datagram on, byte by byte), ATTITUDE_QUATERNION (the same state again) is skipped,
     every other frame is decoded by ``mav`` (pymavlink messages). A frame with a bad CRC is dropped,
     as pymavlink drops it. A datagram that is not plain unsigned MAVLink 2 frames end to end goes to
-    ``mav.parse_buffer`` whole. ``mav``: a pymavlink ``MAVLink`` whose parse state this resets.
+    :func:`parse_datagram` whole. ``mav``: a pymavlink ``MAVLink`` whose parse state this resets.
     """
     out = []
     i, n = 0, len(data)
     while i < n:
         if data[i] != 0xFD or i + 12 > n or data[i + 2] != 0:      # not MAVLink 2, or signed/flagged
-            return _parse_whole(mav, data)
+            return parse_datagram(mav, data)
         plen = data[i + 1]
         end = i + 12 + plen
         if end > n:
-            return _parse_whole(mav, data)
+            return parse_datagram(mav, data)
         msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
         fast = _FAST_REPLY.get(msgid)
         if fast is not None:
             crc_extra, unpacker, make = fast
-            crc_end = i + 10 + plen
-            if CRC.unpack_from(data, crc_end)[0] == crc16(crc_extra, crc16(data[i + 1:crc_end])):
-                payload = data[i + 10:crc_end]
-                if plen != unpacker.size:                 # MAVLink 2 trims trailing zero bytes
-                    payload = payload.ljust(unpacker.size, b"\0")[:unpacker.size]
-                out.append(make(unpacker.unpack(payload)))
+            if crc_ok(data, i, plen, crc_extra):
+                out.append(make(unpack_payload(data, i, plen, unpacker)))
         elif msgid != _ATTITUDE_QUATERNION_ID:
             try:
                 out.append(mav.decode(bytearray(data[i:end])))
@@ -242,6 +238,8 @@ def parse_reply(mav, data: bytes) -> list:
     return out
 
 
-def _parse_whole(mav, data: bytes) -> list:
-    mav.buf, mav.buf_index = bytearray(), 0       # each datagram stands alone: no partial frame carries over
+def parse_datagram(mav, data: bytes) -> list:
+    """The pymavlink messages of one datagram; each datagram stands alone (``mav``'s parse state
+    is reset first, so no partial frame of an earlier one carries over)."""
+    mav.buf, mav.buf_index = bytearray(), 0
     return mav.parse_buffer(data) or []

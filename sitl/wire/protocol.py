@@ -20,7 +20,7 @@ __all__ = ["MAV_COMP_ID_AUTOPILOT1", "MAV_CMD_RESET", "MAV_CMD_RESET_MOTION", "C
            "CMD_GET_MESSAGE_INTERVAL", "CMD_REQUEST_MESSAGE", "CMD_REQUEST_AUTOPILOT_CAPABILITIES",
            "CMD_GET_HOME_POSITION", "FORCE_ARM_MAGIC", "CAPABILITIES", "SIGNING_EPOCH_S", "SIGNATURE_LEN",
            "V2_HEADER", "CRC", "Result", "Severity", "SystemStatus", "enum_name", "message_id",
-           "message_name", "batch", "time_boot_ms", "text_field", "mavlink2"]
+           "message_name", "batch", "crc_ok", "unpack_payload", "time_boot_ms", "text_field", "mavlink2"]
 
 
 try:  # pymavlink's own choice: the C CRC when fastcrc is installed
@@ -113,6 +113,25 @@ def batch(frames: Sequence[bytes], limit: int = MAX_DATAGRAM) -> list[bytes]:
     if cur:
         out.append(cur)
     return out
+
+
+_BYTE = [bytes((i,)) for i in range(256)]   # crc_extra as one byte, without building it per frame
+
+
+def crc_ok(data: bytes, i: int, plen: int, crc_extra: int) -> bool:
+    """Whether the MAVLink 2 frame at ``data[i]`` with payload length ``plen`` carries a good CRC
+    (X.25 over header and payload, then the message's ``crc_extra``)."""
+    crc_end = i + 10 + plen
+    return CRC.unpack_from(data, crc_end)[0] == crc16(_BYTE[crc_extra], crc16(data[i + 1:crc_end]))
+
+
+def unpack_payload(data: bytes, i: int, plen: int, unpacker: struct.Struct) -> tuple:
+    """The payload fields of the MAVLink 2 frame at ``data[i]`` by one ``struct`` call; MAVLink 2
+    trims trailing zero bytes of a payload, so they are put back first."""
+    payload = data[i + 10:i + 10 + plen]
+    if plen != unpacker.size:
+        payload = payload.ljust(unpacker.size, b"\0")[:unpacker.size]
+    return unpacker.unpack(payload)
 
 
 def time_boot_ms(t_us: int) -> int:

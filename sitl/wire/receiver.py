@@ -16,8 +16,9 @@ from typing import NamedTuple
 
 from sitl.wire.protocol import (CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_GET_HOME_POSITION, CMD_GET_MESSAGE_INTERVAL,
                                 CMD_REQUEST_AUTOPILOT_CAPABILITIES, CMD_REQUEST_MESSAGE, CMD_SET_MESSAGE_INTERVAL,
-                                COEFFICIENT_TYPE_MASK, CRC, FORCE_ARM_MAGIC, MAV_CMD_RESET, MAV_CMD_RESET_MOTION,
-                                SIGNATURE_LEN, crc16, mavlink2, text_field, time_boot_ms)
+                                COEFFICIENT_TYPE_MASK, FORCE_ARM_MAGIC, MAV_CMD_RESET, MAV_CMD_RESET_MOTION,
+                                SIGNATURE_LEN, crc_ok, mavlink2, text_field, time_boot_ms,
+                                unpack_payload)
 from sitl.wire.signing import Signing
 
 __all__ = ["CARRIER_ATTITUDE_TARGET", "CARRIER_ACTUATOR_CONTROL", "Control", "Rejected", "Reset",
@@ -315,7 +316,6 @@ _FAST_UNPACK = {
     _M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: _AttitudeTargetFields._make,
     _M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET: _ActuatorTargetFields._make,
 }
-_BYTE = [bytes((i,)) for i in range(256)]   # crc_extra as one byte, without building it per frame
 
 
 class Receiver:
@@ -371,23 +371,17 @@ class Receiver:
             entry = _DECODERS.get(msgid)
             fast = self._fast.get(msgid)
             if fast is not None:                     # control: a request from one struct call
-                crc_end = 10 + plen
-                if CRC.unpack_from(frame, crc_end)[0] != crc16(_BYTE[cls.crc_extra], crc16(frame[1:crc_end])):
+                if not crc_ok(frame, 0, plen, cls.crc_extra):
                     c.malformed += 1
                     continue
-                unpacker = cls.unpacker             # MAVLink 2 trims trailing zero bytes: put them back
-                payload = frame[10:crc_end]
-                if plen != unpacker.size:
-                    payload = payload.ljust(unpacker.size, b"\0")[:unpacker.size]
-                m = fast(unpacker.unpack(payload))
+                m = fast(unpack_payload(frame, 0, plen, cls.unpacker))
                 c.frames += 1
                 # control requests (Control, Rejected) all change state
                 out.append(Inbound(entry[0](m), frame[5], frame[6], (m.target_system, m.target_component), good_sig,
                                    True))
                 continue
             if entry is None:
-                crc_end = 10 + plen
-                if CRC.unpack_from(frame, crc_end)[0] != crc16(bytes((cls.crc_extra,)), crc16(frame[1:crc_end])):
+                if not crc_ok(frame, 0, plen, cls.crc_extra):
                     c.malformed += 1
                     continue
                 c.frames += 1
