@@ -1,7 +1,7 @@
 """The main job (`python -m agent.demo`, `make fly`): the shipped pilot flies the thesis task.
 
-Starts `sitl-run --lockstep` on a free UDP port, recording into ``logs/``; flies the shipped
-default policy (agent/policies/default.pt) for 100 episodes with agent-fly (the PD baseline,
+``agent-fly --spawn 1``: starts `sitl-run --lockstep` on a free UDP port, recording into ``logs/``;
+flies the shipped default policy (agent/policies/default.pt) for 100 episodes (the PD baseline,
 announced as such, if no trained policy is shipped); prints thesis Table 1; stops the vehicle
 with SIGINT so that it finishes its recording (``logs/sitl-*.mcap``, open it in Foxglove or with
 ``log-info``).
@@ -11,14 +11,10 @@ with SIGINT so that it finishes its recording (``logs/sitl-*.mcap``, open it in 
 from __future__ import annotations
 
 import argparse
-import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 from agent import fly
-from sitl.launch import free_udp_port, sitl_command
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -37,27 +33,15 @@ def main(argv: list[str] | None = None) -> int:
         if pilot == "pd":
             print("demo: no trained policy is shipped yet (agent/policies/default.pt): flying the PD baseline",
                   file=sys.stderr)
-    port = free_udp_port()
     log_dir = Path(args.log_dir)
-    log_dir.mkdir(parents=True, exist_ok=True)
     before = set(log_dir.glob("*.mcap"))
-    vehicle = subprocess.Popen(sitl_command() + ["--lockstep", "--port", str(port), "--log-dir", str(log_dir)])
-    try:
-        fly_args = ["--udp", str(port), "--pilot", pilot, "--episodes", str(args.episodes), "--seed", str(args.seed)]
-        if args.json:
-            fly_args += ["--json", args.json]
-        if args.plot:
-            fly_args += ["--plot", args.plot]
-        rc = fly.main(fly_args)
-    finally:
-        if vehicle.poll() is None:
-            vehicle.send_signal(signal.SIGINT)       # the recorder finishes and renames its .part
-            try:
-                vehicle.wait(20)
-            except subprocess.TimeoutExpired:
-                vehicle.kill()
-                vehicle.wait(5)
-    time.sleep(0.1)
+    fly_args = ["--spawn", "1", "--spawn-log-dir", str(log_dir), "--pilot", pilot,
+                "--episodes", str(args.episodes), "--seed", str(args.seed)]
+    if args.json:
+        fly_args += ["--json", args.json]
+    if args.plot:
+        fly_args += ["--plot", args.plot]
+    rc = fly.main(fly_args)
     new = sorted(set(log_dir.glob("*.mcap")) - before)
     if new:
         print(f"demo: recording {new[-1]} (log-info {new[-1]}; or open it in Foxglove)")

@@ -128,7 +128,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.spawn is not None:
         # started before the pilot is loaded (torch's import): their start-up overlaps it
         from agent.spawn import SpawnedVehicles
-        spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir).start()
+        try:
+            spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir).start()
+        except LinkError as e:
+            print(f"agent-fly: {e}", file=sys.stderr)
+            return 1
     try:
         return _main(args, spawned)
     finally:

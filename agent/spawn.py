@@ -6,7 +6,9 @@
     print(vehicles.report())        # where their recordings went
 
 Each vehicle is ``sitl-run --lockstep --instance i --port P --bind 127.0.0.1`` (sitl.launch's
-command: this environment's ``sitl-run``), P a free UDP port chosen here; its stderr goes to
+command: this environment's ``sitl-run``), P a free UDP port chosen here; :meth:`SpawnedVehicles.start` returns once each vehicle says it is
+listening (a port taken between choosing and binding it, by another process's socket, is chosen
+again), or raises :class:`SpawnError` with the vehicle's last words. Its stderr goes to
 ``LOG_DIR/sitl-spawned-i<i>-p<P>.log`` (P: two pilots may share a log directory), where it
 names its recording; :meth:`SpawnedVehicles.recordings` reads the names there.
 :meth:`SpawnedVehicles.stop` (also at exit) sends SIGINT, so each finishes its MCAP recording,
@@ -25,7 +27,17 @@ import sys
 import time
 from pathlib import Path
 
+from agent.link import LinkError
 from sitl.launch import free_udp_port, sitl_command
+
+
+class SpawnError(LinkError):
+    """A spawned vehicle ended, or did not say it was listening, before it was ready (a LinkError:
+    the pilot has no vehicle to talk to)."""
+
+
+_READY = "sitl-run: udp "             # sitl-run's line once its socket is bound (sitl.cli)
+_BUSY = "cannot bind udp"             # ... and its error when the port was taken
 
 
 def _end_with_parent() -> None:
@@ -38,15 +50,17 @@ class SpawnedVehicles:
     """``n`` sitl-run --lockstep processes on free loopback ports (module docstring)."""
 
     def __init__(self, n: int, log_dir: str | Path = "logs", record: bool = True, stop_timeout_s: float = 10.0,
-                 ports: list[int] | None = None):
+                 ports: list[int] | None = None, ready_timeout_s: float = 30.0):
         if n < 1:
             raise ValueError(f"--spawn: must be >= 1, got {n}")
         if ports is not None and len(ports) != n:
             raise ValueError(f"{n} vehicles, {len(ports)} ports")
         self.n, self.log_dir, self.record = n, Path(log_dir), record
-        self.stop_timeout_s = stop_timeout_s
+        self.stop_timeout_s, self.ready_timeout_s = stop_timeout_s, ready_timeout_s
+        self._choose_ports = ports is None
         self.ports: list[int] = list(ports or [])      # none given: free ones, chosen at start()
         self.procs: list[subprocess.Popen | None] = [None] * n
+        self._log_offsets = [0] * n                    # where each one's latest start begins in its stderr log
         self._stopped = False
 
     @property
@@ -54,19 +68,69 @@ class SpawnedVehicles:
         return [f"127.0.0.1:{p}" for p in self.ports]
 
     def start(self) -> "SpawnedVehicles":
+        """Start the vehicles and wait (bounded) until each is listening; SpawnError if one cannot start."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.ports = self.ports or [free_udp_port() for _ in range(self.n)]
+        if self._choose_ports:
+            self.ports = self._free_ports(self.n)
+        atexit.register(self.stop)
         for i in range(self.n):
             self._start(i)
-        atexit.register(self.stop)
+        for i in range(self.n):
+            tries = 5 if self._choose_ports else 1
+            while not self._wait_ready(i):            # its port was taken before it bound it
+                tries -= 1
+                if tries == 0:
+                    self._fail(i, "ended")
+                self.ports[i] = self._free_ports(1, taken=self.ports)[0]
+                self._start(i)
         return self
+
+    @staticmethod
+    def _free_ports(n: int, taken=()) -> list[int]:
+        ports: list[int] = []
+        while len(ports) < n:                 # the kernel may hand out a just-released port again
+            port = free_udp_port()
+            if port not in ports and port not in taken:
+                ports.append(port)
+        return ports
+
+    def _wait_ready(self, i: int) -> bool:
+        """Wait until vehicle ``i`` says it is listening (True) or ends because its port was taken
+        (False); SpawnError if it ends otherwise or says nothing within ``ready_timeout_s``."""
+        deadline = time.monotonic() + self.ready_timeout_s
+        while True:
+            ended = self.procs[i].poll() is not None
+            text = self._latest_log(i)        # read after poll: all it wrote before it ended
+            if _READY in text:
+                return True
+            if ended:
+                if _BUSY in text:
+                    return False
+                self._fail(i, "ended")
+            if time.monotonic() >= deadline:
+                self._fail(i, f"did not say it was listening within {self.ready_timeout_s:g} s")
+            time.sleep(0.01)
+
+    def _fail(self, i: int, what: str) -> None:
+        self.stop()
+        raise SpawnError(f"spawned vehicle {i} (port {self.ports[i]}) {what}: {self.stderr_tail(i) or 'no output'}")
+
+    def _latest_log(self, i: int) -> str:
+        try:
+            with open(self.stderr_path(i), "rb") as f:
+                f.seek(self._log_offsets[i])
+                return f.read().decode(errors="replace")
+        except FileNotFoundError:
+            return ""
 
     def _start(self, i: int) -> None:
         cmd = sitl_command() + ["--lockstep", "--instance", str(i), "--port", str(self.ports[i]),
                                 "--bind", "127.0.0.1", "--log-dir", str(self.log_dir)]
         if not self.record:
             cmd.append("--no-record")
-        with open(self.stderr_path(i), "a") as err:
+        path = self.stderr_path(i)
+        self._log_offsets[i] = path.stat().st_size if path.exists() else 0
+        with open(path, "a") as err:
             self.procs[i] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
                                              env=dict(os.environ, PYTHONUNBUFFERED="1"),
                                              preexec_fn=_end_with_parent if sys.platform == "linux" else None)

@@ -21,7 +21,7 @@ from agent import evaluate, fly
 from agent.ddpg import DDPG, DDPGConfig, load_preset
 from agent.fleet import Fleet, vehicle_addresses
 from agent.rollouts import TrainingRollouts, actor_policy, batch_policy, fly_episodes, vehicle_seed
-from agent.spawn import SpawnedVehicles
+from agent.spawn import SpawnedVehicles, SpawnError
 from agent.task import load_task_config
 from sitl.launch import free_udp_port
 
@@ -211,6 +211,29 @@ def test_two_spawners_sharing_a_log_dir_each_report_their_own_recordings(tmp_pat
     assert len(mine) == len(theirs) == 1 and mine != theirs
     assert sorted(mine + theirs) == sorted(tmp_path.glob("sitl-*.mcap"))
     assert str(mine[0]) in a.report() and str(theirs[0]) not in a.report()
+
+
+@pytest.mark.integration
+def test_a_spawned_vehicle_whose_free_port_is_taken_before_it_binds_gets_another(tmp_path):
+    """The race a free port has (chosen, released, taken by someone's socket before sitl-run binds
+    it): that vehicle ends with "cannot bind"; the spawner starts it again on another free port."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as squatter:
+        squatter.bind(("127.0.0.1", 0))
+        busy = squatter.getsockname()[1]
+
+        class Unlucky(SpawnedVehicles):
+            handed = [busy]
+
+            def _free_ports(self, n, taken=()):     # the kernel's first pick: a port someone takes meanwhile
+                return [self.handed.pop()] if self.handed else super()._free_ports(n, taken)
+
+        with Unlucky(1, log_dir=tmp_path, record=False) as spawned:
+            assert spawned.ports[0] != busy
+            Fleet.connect(spawned.addresses, load_task_config(), compute_t_min=False, log=lambda text: None).close()
+        assert "cannot bind" in (tmp_path / f"sitl-spawned-i0-p{busy}.log").read_text()
+
+        with pytest.raises(SpawnError, match=rf"port {busy}\) ended: .*cannot bind"):
+            SpawnedVehicles(1, log_dir=tmp_path, record=False, ports=[busy]).start()   # asked for: no other
 
 
 @pytest.mark.integration
