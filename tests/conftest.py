@@ -154,6 +154,17 @@ class SitlLauncher:
         self.started: list[SitlProcess] = []
 
     def __call__(self, *args: str, port: int | None = None, wait: bool = True) -> SitlProcess:
+        chosen = port is None and "--port" not in args and "--instance" not in args
+        for _ in range(5 if chosen else 1):
+            p = self._start(args, port if not chosen else free_udp_port())
+            if not (chosen and wait) or self._bound(p):
+                break                 # else a free port was taken before sitl-run bound it: another one
+        if wait:
+            p.link().close()
+            p._links.pop()
+        return p
+
+    def _start(self, args, port: int | None) -> SitlProcess:
         n = len(self.started)
         log_dir = self.base_dir / f"logs{n}"
         cmd = sitl_command() + ["--log-dir", str(log_dir)]
@@ -162,7 +173,6 @@ class SitlLauncher:
         elif "--instance" in args:
             port = 14550 + 10 * int(args[args.index("--instance") + 1])
         else:
-            port = port or free_udp_port()
             cmd += ["--port", str(port)]
         cmd += list(args)
         out_path, err_path = self.base_dir / f"sitl{n}.out", self.base_dir / f"sitl{n}.err"
@@ -171,10 +181,20 @@ class SitlLauncher:
             proc = subprocess.Popen(cmd, stdout=out, stderr=err, env=env)
         p = SitlProcess(proc, port, log_dir, out_path, err_path)
         self.started.append(p)
-        if wait:
-            p.link().close()
-            p._links.pop()
         return p
+
+    @staticmethod
+    def _bound(p: SitlProcess) -> bool:
+        """Wait (bounded) until ``p`` says it is listening; False if it ended because its port was taken."""
+        end = time.monotonic() + START_TIMEOUT_S
+        while time.monotonic() < end:
+            ended = p.proc.poll() is not None
+            if "sitl-run: udp " in p.stderr():
+                return True
+            if ended:
+                return "cannot bind udp" not in p.stderr()    # another error: link() reports it
+            time.sleep(0.01)
+        return True
 
     def stop_all(self) -> None:
         for p in self.started:
