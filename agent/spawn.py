@@ -6,9 +6,10 @@
     print(vehicles.report())        # where their recordings went
 
 Each vehicle is ``sitl-run --lockstep --instance i --port P --bind 127.0.0.1`` (sitl.launch's
-command: this environment's ``sitl-run``), P a free UDP port chosen here; :meth:`SpawnedVehicles.start` returns once each vehicle says it is
-listening (a port taken between choosing and binding it, by another process's socket, is chosen
-again), or raises :class:`SpawnError` with the vehicle's last words. Its stderr goes to
+command: this environment's ``sitl-run``), P a free UDP port chosen here.
+:meth:`SpawnedVehicles.start` returns once each vehicle says it is listening (a port taken
+between choosing and binding it, by another process's socket, is chosen again), or raises
+:class:`SpawnError` with the vehicle's last words. Its stderr goes to
 ``LOG_DIR/sitl-spawned-i<i>-p<P>.log`` (P: two pilots may share a log directory), where it
 names its recording; :meth:`SpawnedVehicles.recordings` reads the names there.
 :meth:`SpawnedVehicles.stop` (also at exit) sends SIGINT, so each finishes its MCAP recording,
