@@ -220,12 +220,13 @@ def vehicle_argument_error(args) -> str | None:
 def open_fleet(args, task, log=None, spawned=None, **env_kwargs):
     """The fleet of --udp/--vehicles or --spawn: (fleet, spawned vehicles or None). LinkError if
     a vehicle does not answer (bounded); spawned ones are stopped again then. ``spawned``: the
-    --spawn vehicles if already started (agent-fly starts them before loading its pilot)."""
+    --spawn vehicles if already launched (agent-fly launches them before loading its pilot)."""
     if args.spawn is None:
         return Fleet.connect(vehicle_addresses(args.udp, args.vehicles), task, log=log, **env_kwargs), None
     if spawned is None:
         from agent.spawn import SpawnedVehicles
-        spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir).start()
+        spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir).launch()
+    spawned.wait_ready()                  # SpawnError (a LinkError) if one cannot start
     (log or say)(f"spawned {spawned.n} sitl-run --lockstep at {', '.join(spawned.addresses)} "
                      f"(watch one: gcs-watch --udp {spawned.ports[0]})")
     try:

@@ -126,10 +126,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     spawned = None
     if args.spawn is not None:
-        # started before the pilot is loaded (torch's import): their start-up overlaps it
+        # launched before the pilot is loaded (torch's import): their start-up overlaps it;
+        # open_fleet waits for them to listen
         from agent.spawn import SpawnedVehicles
         try:
-            spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir).start()
+            spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir).launch()
         except LinkError as e:
             print(f"agent-fly: {e}", file=sys.stderr)
             return 1

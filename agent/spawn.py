@@ -70,12 +70,24 @@ class SpawnedVehicles:
 
     def start(self) -> "SpawnedVehicles":
         """Start the vehicles and wait (bounded) until each is listening; SpawnError if one cannot start."""
-        self.log_dir.mkdir(parents=True, exist_ok=True)
+        return self.launch().wait_ready()
+
+    def launch(self) -> "SpawnedVehicles":
+        """Start the processes and return at once (the caller does other work, then :meth:`wait_ready`)."""
+        try:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise SpawnError(f"cannot keep the spawned vehicles' logs in {self.log_dir}: {e.strerror or e}") from None
         if self._choose_ports:
             self.ports = self._free_ports(self.n)
         atexit.register(self.stop)
         for i in range(self.n):
             self._start(i)
+        return self
+
+    def wait_ready(self) -> "SpawnedVehicles":
+        """Wait (bounded) until each launched vehicle is listening; one whose free port was taken
+        before it bound it starts again on another; SpawnError if one cannot start."""
         for i in range(self.n):
             tries = 5 if self._choose_ports else 1
             while not self._wait_ready(i):            # its port was taken before it bound it

@@ -334,3 +334,12 @@ def test_vehicle_options_are_checked(tmp_path):
     assert r.returncode == 2 and "--vehicles goes with --udp" in r.stderr
     r = run_fly("--udp", 1, "--spawn", 1)
     assert r.returncode == 2 and "do not go together" in r.stderr
+
+
+def test_agent_fly_says_in_one_line_when_the_spawn_log_dir_cannot_be_made(tmp_path, capsys):
+    """--spawn-log-dir naming a file: a one-line error and exit 1, no vehicle started, no traceback."""
+    not_a_dir = tmp_path / "file"
+    not_a_dir.write_text("")
+    assert fly.main(["--spawn", "1", "--spawn-log-dir", str(not_a_dir), "--episodes", "1"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("agent-fly: cannot keep the spawned vehicles' logs in") and "\n" not in err
