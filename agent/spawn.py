@@ -29,16 +29,12 @@ import time
 from pathlib import Path
 
 from agent.link import LinkError
-from sitl.launch import free_udp_port, sitl_command
+from sitl.launch import free_udp_port, sitl_command, wait_listening
 
 
 class SpawnError(LinkError):
     """A spawned vehicle ended, or did not say it was listening, before it was ready (a LinkError:
     the pilot has no vehicle to talk to)."""
-
-
-_READY = "sitl-run: udp "             # sitl-run's line once its socket is bound (sitl.cli)
-_BUSY = "cannot bind udp"             # ... and its error when the port was taken
 
 
 def _end_with_parent() -> None:
@@ -108,21 +104,14 @@ class SpawnedVehicles:
         return ports
 
     def _wait_ready(self, i: int) -> bool:
-        """Wait until vehicle ``i`` says it is listening (True) or ends because its port was taken
-        (False); SpawnError if it ends otherwise or says nothing within ``ready_timeout_s``."""
-        deadline = time.monotonic() + self.ready_timeout_s
-        while True:
-            ended = self.procs[i].poll() is not None
-            text = self._latest_log(i)        # read after poll: all it wrote before it ended
-            if _READY in text:
-                return True
-            if ended:
-                if _BUSY in text:
-                    return False
-                self._fail(i, "ended")
-            if time.monotonic() >= deadline:
-                self._fail(i, f"did not say it was listening within {self.ready_timeout_s:g} s")
-            time.sleep(0.01)
+        """Wait until vehicle ``i`` is listening (True) or ends because its port was taken (False);
+        SpawnError if it ends otherwise or says nothing within ``ready_timeout_s``."""
+        said = wait_listening(self.procs[i], lambda: self._latest_log(i), self.ready_timeout_s)
+        if said == "ended":
+            self._fail(i, "ended")
+        if said == "silent":
+            self._fail(i, f"did not say it was listening within {self.ready_timeout_s:g} s")
+        return said == "listening"
 
     def _fail(self, i: int, what: str) -> None:
         self.stop()

@@ -36,8 +36,14 @@ def start_at(target, radius: float, elevation_deg: float, azimuth_deg: float) ->
     return tuple(np.asarray(target, dtype=float) + offset)       # below the target (z down) when e > 0
 
 
+def sample(env) -> tuple[float, float, float, float]:
+    """Time, distance to the target, speed and tilt of the env's vehicle now."""
+    s = env.state
+    return env.t, math.dist(s.position, env.target), float(np.linalg.norm(s.velocity)), tilt_deg(s.phi, s.theta)
+
+
 def pilot(name: str | None, address: str, log):
-    """(title, env, policy(obs, env)) for a policy path, None (the shipped one) or 'pd'."""
+    """(title, fleet, policy(obs, env)) for a policy path, None (the shipped one) or 'pd'."""
     argv = ["--udp", "1"] + (["--pilot", "pd"] if name == "pd" else ["--policy", name] if name else [])
     task, agent, title, extra = fly.load_pilot(fly.build_parser().parse_args(argv), None)
     fleet = Fleet.connect([address], task, log=log)
@@ -64,9 +70,7 @@ def main(argv=None) -> int:
             rows: list[tuple[float, float, float, float]] = []    # t, distance, speed, tilt per decision
 
             def logged(obs, env, policy=policy):
-                s = env.state
-                rows.append((env.t, math.dist(s.position, env.target), float(np.linalg.norm(s.velocity)),
-                             tilt_deg(s.phi, s.theta)))
+                rows.append(sample(env))
                 return policy(obs, env)
             print(title)
             print("  elev    az  outcome   T/T_min  peak v  v@5m  v@2m  v_cross  peak tilt (at)")
@@ -75,8 +79,7 @@ def main(argv=None) -> int:
                     rows.clear()
                     r = evaluate.run_episode(env, logged, start=start_at(env.target, env.task.radius_m,
                                                                          elevation, azimuth))
-                    s = env.state
-                    rows.append((env.t, r.final_distance_m, float(np.linalg.norm(s.velocity)), tilt_deg(s.phi, s.theta)))
+                    rows.append(sample(env))                          # the state that ended it
                     t, d, v, tilt = np.array(rows).T
                     at = lambda m: v[np.argmin(abs(d - m))]       # noqa: E731
                     print(f"  {elevation:4.0f}  {azimuth:4.0f}  {r.reason:8s}  {r.t_s / r.T_min_s:6.2f}  {v.max():6.2f}"

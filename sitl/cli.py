@@ -25,7 +25,7 @@ from sitl.endpoint import Endpoint
 from sitl.live import DEFAULT_PORT, LiveView, LiveViewError, tee
 from sitl.recorder import Recorder, RecorderError, make_run_name
 from sitl.settings import load_sim_settings
-from sitl.launch import exit_without_teardown, parse_address
+from sitl.launch import LISTENING, PORT_TAKEN, exit_without_teardown, parse_address
 from sitl.vehicle import load_vehicle_params
 
 BASE_PORT = 14550
@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         ep = Endpoint(params, sim, bind=(bind_ip, port), outs=args.out, sysid=instance + 1, signing=signing, log=_log)
     except OSError as e:
-        print(f"sitl-run: error: cannot bind udp {bind_ip}:{port}: {e.strerror or e}", file=sys.stderr)
+        print(f"sitl-run: error: {PORT_TAKEN} {bind_ip}:{port}: {e.strerror or e}", file=sys.stderr)
         return 1
     wall_start_ns = time.time_ns()         # the time origin of the recording and of the live view
     try:                                   # after the bind, so a busy port leaves no recording behind
@@ -152,11 +152,11 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, lambda *_: ep.stop())
     signal.signal(signal.SIGTERM, lambda *_: ep.stop())
     mode = "lockstep" if sim.lockstep else f"real time x{sim.speedup:g}"
-    _log(f"udp {bind_ip}:{port} sysid {instance + 1} {mode}"
-         + (f", telemetry out to {', '.join(f'{h}:{p}' for h, p in args.out)}" if args.out else "")
-         + (", signing required" if signing else "")
-         + (f", recording into {recorder.path.with_suffix('')}" if recorder is not None else ", not recording")
-         + (f", live view on {live.server.url}" if live is not None else ""))
+    print(f"{LISTENING}{bind_ip}:{port} sysid {instance + 1} {mode}"     # the line launchers wait for
+          + (f", telemetry out to {', '.join(f'{h}:{p}' for h, p in args.out)}" if args.out else "")
+          + (", signing required" if signing else "")
+          + (f", recording into {recorder.path.with_suffix('')}" if recorder is not None else ", not recording")
+          + (f", live view on {live.server.url}" if live is not None else ""), file=sys.stderr, flush=True)
     try:
         ep.run()
     finally:

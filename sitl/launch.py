@@ -1,6 +1,7 @@
 """How other processes reach a vehicle: its UDP address, a free port for a new one, the command
-that starts one, and how a console script ends fast (:func:`exit_without_teardown`). Shared by the vehicle's CLI, the pilot, the ground tools, the benches and the
-tests; it imports nothing of the vehicle itself (DESIGN §1)."""
+that starts one, when a started one is listening (:func:`wait_listening`), and how a console
+script ends fast (:func:`exit_without_teardown`). Shared by the vehicle's CLI, the pilot, the
+ground tools, the benches and the tests; it imports nothing of the vehicle itself (DESIGN §1)."""
 from __future__ import annotations
 
 import atexit
@@ -8,6 +9,7 @@ import os
 import shutil
 import socket
 import sys
+import time
 from pathlib import Path
 
 
@@ -46,6 +48,27 @@ def sitl_command() -> list[str]:
         return [str(script)]
     found = shutil.which("sitl-run")
     return [found] if found else [sys.executable, "-m", "sitl.cli"]
+
+
+LISTENING = "sitl-run: udp "         # the start of sitl-run's stderr line once its socket is bound (sitl.cli)
+PORT_TAKEN = "cannot bind udp"        # in its stderr error when the port is taken
+
+
+def wait_listening(proc, stderr_text, timeout_s: float) -> str:
+    """Wait (bounded) for a started ``sitl-run``: "listening", "port taken" (it ended unable to
+    bind), "ended" (otherwise) or "silent" (neither within ``timeout_s``). ``stderr_text()``: what
+    it has written to stderr so far."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        ended = proc.poll() is not None
+        text = stderr_text()                  # read after poll: all it wrote before it ended
+        if LISTENING in text:
+            return "listening"
+        if ended:
+            return "port taken" if PORT_TAKEN in text else "ended"
+        if time.monotonic() >= deadline:
+            return "silent"
+        time.sleep(0.01)
 
 
 def exit_without_teardown(status: int) -> None:

@@ -21,7 +21,7 @@ import pytest
 
 from sitl import wire  # first: sets MAVLINK20 before pymavlink is imported anywhere
 from pymavlink.dialects.v20 import common as mavlink2
-from sitl.launch import free_udp_port, sitl_command  # noqa: F401  (free_udp_port re-exported for the tests)
+from sitl.launch import free_udp_port, sitl_command, wait_listening  # noqa: F401  (free_udp_port re-exported for the tests)
 
 START_TIMEOUT_S = 20.0          # imports on a busy 2-core machine take a few seconds
 
@@ -185,16 +185,8 @@ class SitlLauncher:
 
     @staticmethod
     def _bound(p: SitlProcess) -> bool:
-        """Wait (bounded) until ``p`` says it is listening; False if it ended because its port was taken."""
-        end = time.monotonic() + START_TIMEOUT_S
-        while time.monotonic() < end:
-            ended = p.proc.poll() is not None
-            if "sitl-run: udp " in p.stderr():
-                return True
-            if ended:
-                return "cannot bind udp" not in p.stderr()    # another error: link() reports it
-            time.sleep(0.01)
-        return True
+        """False if ``p`` ended because its port was taken; else True (any other failure: link() reports it)."""
+        return wait_listening(p.proc, p.stderr, START_TIMEOUT_S) != "port taken"
 
     def stop_all(self) -> None:
         for p in self.started:
