@@ -1,7 +1,9 @@
 """Checkpoint files: atomic writes, tolerant reads, clear errors (one role: file I/O).
 
 A checkpoint is a ``torch.save`` of a plain dict of tensors, numbers, strings and lists, so it
-loads with ``weights_only=True`` (no pickled code runs on load). The learner's own state comes
+loads with ``weights_only=True`` (no pickled code runs on load). :func:`read_arrays` reads the
+same file without torch, tensors as numpy arrays (what a pilot that only flies needs:
+agent/policy.py). The learner's own state comes
 from :meth:`agent.ddpg.DDPG.state_dict`; the trainer adds an ``extra`` dict (task, observation
 statistics, counters, what trained it).
 
@@ -11,12 +13,17 @@ missing keys take the values that reproduce the old learner (one critic, 1-step 
 """
 from __future__ import annotations
 
+import collections
 import contextlib
 import os
+import pickle
 import signal
 import tempfile
 import threading
+import zipfile
 from pathlib import Path
+
+import numpy as np
 
 
 CHECKPOINT_FORMAT = "quadsitl-ddpg/2"
@@ -89,6 +96,66 @@ def read(path: str | os.PathLike) -> dict:
     except FileNotFoundError:
         raise CheckpointError(f"{path}: checkpoint file not found") from None
     except Exception as e:   # torch raises RuntimeError, pickle/EOF/zip errors for damaged files
+        raise CheckpointError(f"{path}: not a readable DDPG checkpoint (corrupt or truncated): "
+                              f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
+    if not isinstance(state, dict) or state.get("format") not in READABLE_FORMATS:
+        raise CheckpointError(f"{path}: not a DDPG checkpoint (no '{CHECKPOINT_FORMAT}' format tag)")
+    return state
+
+
+# torch's storage classes in a checkpoint's pickle, by the numpy dtype of their bytes
+_STORAGE_DTYPES = {"DoubleStorage": np.float64, "FloatStorage": np.float32, "HalfStorage": np.float16,
+                   "LongStorage": np.int64, "IntStorage": np.int32, "ShortStorage": np.int16,
+                   "CharStorage": np.int8, "ByteStorage": np.uint8, "BoolStorage": np.bool_}
+
+
+def _rebuild_array(storage, offset, size, stride, *_):
+    """torch._utils._rebuild_tensor_v2 for numpy: the strided view of ``storage``, copied."""
+    itemsize = storage.dtype.itemsize
+    if not size:
+        return storage[offset:offset + 1].reshape(()).copy()
+    return np.lib.stride_tricks.as_strided(storage[offset:], shape=tuple(size),
+                                           strides=tuple(s * itemsize for s in stride)).copy()
+
+
+class _ArrayUnpickler(pickle.Unpickler):
+    """The pickle of a ``torch.save`` zip file, with tensors rebuilt as numpy arrays. Like
+    ``weights_only=True`` it allows no global but these few, so no pickled code runs."""
+
+    def __init__(self, file, archive: zipfile.ZipFile, prefix: str):
+        super().__init__(file)
+        self.archive, self.prefix = archive, prefix
+
+    def find_class(self, module, name):
+        if module == "collections" and name == "OrderedDict":
+            return collections.OrderedDict
+        if module == "torch._utils" and name == "_rebuild_tensor_v2":
+            return _rebuild_array
+        if module == "torch" and name in _STORAGE_DTYPES:
+            return _STORAGE_DTYPES[name]
+        raise pickle.UnpicklingError(f"{module}.{name} is not allowed in a checkpoint")
+
+    def persistent_load(self, pid):
+        kind, dtype, key, _location, numel = pid          # ("storage", storage class, key, device, numel)
+        if kind != "storage" or not isinstance(dtype, type):
+            raise pickle.UnpicklingError(f"unknown persistent id {pid!r}")
+        data = self.archive.read(f"{self.prefix}data/{key}")
+        return np.frombuffer(data, dtype=np.dtype(dtype).newbyteorder("<"), count=int(numel))
+
+
+def read_arrays(path: str | os.PathLike) -> dict:
+    """:func:`read` without torch: the same contents, every tensor a numpy array."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            pkl = next(n for n in archive.namelist() if n.endswith("data.pkl"))
+            prefix = pkl[:-len("data.pkl")]
+            if prefix + "byteorder" in archive.namelist() and archive.read(prefix + "byteorder") != b"little":
+                raise ValueError("big-endian checkpoint")
+            with archive.open(pkl) as f:
+                state = _ArrayUnpickler(f, archive, prefix).load()
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: checkpoint file not found") from None
+    except Exception as e:   # zip, pickle, EOF and lookup errors for damaged files
         raise CheckpointError(f"{path}: not a readable DDPG checkpoint (corrupt or truncated): "
                               f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
     if not isinstance(state, dict) or state.get("format") not in READABLE_FORMATS:

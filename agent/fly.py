@@ -79,19 +79,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def load_pilot(args, user: dict | None):
-    """(task config, DDPG agent or None for pd, title, the checkpoint's extra or None) for --pilot/--policy."""
+    """(task config, the policy or None for pd, title, the checkpoint's extra or None) for
+    --pilot/--policy. The policy is an agent.policy.LoadedPolicy: read and flown without torch."""
     if args.pilot == "pd":
         # PD computes the coefficients itself, every control period: no moment scale, no repeat
         task = load_task_config(user, {"action_moment_scale": 1.0, "action_repeat": 1})
         return task, None, "PD baseline (agent/pd_pilot.py)", None
-    from agent.ddpg import DDPG                 # torch: imported after --spawn's vehicles are started
-    from agent.trainer import POLICY_KIND
-    path = Path(args.policy) if args.policy else default_policy_path()
-    if not path.exists():
-        raise CheckpointError(f"{path}: policy not found" + ("" if args.policy else
-                              " (no shipped default policy; train one with agent-train, or fly --pilot pd)"))
-    agent, extra = DDPG.from_checkpoint(path, acting=True)
-    if extra.get("kind") != POLICY_KIND:
+    from agent import policy
+    path = policy_path(args)
+    loaded = policy.load(path)
+    extra = loaded.extra
+    if extra.get("kind") != policy.POLICY_KIND:
         raise CheckpointError(f"{path}: not a policy written by agent-train (no task/observation settings)")
     trained = {**LEGACY_TASK, "action_repeat": extra.get("env", {}).get("action_repeat", 1), **extra["task"]}
     if user and isinstance(user.get("task"), dict):
@@ -101,18 +99,27 @@ def load_pilot(args, user: dict | None):
                                   f"(scenario keys: {', '.join(SCENARIO_KEYS)})")
             trained[key] = value
     task = config.from_dict(TaskConfig, trained, "task")
-    return task, agent, f"{agent.cfg.algorithm.upper()} policy {path}", extra
+    return task, loaded, f"{loaded.algorithm.upper()} policy {path}", extra
 
 
-def policy_facts(agent, task: TaskConfig, extra: dict | None) -> dict:
+def policy_path(args) -> Path:
+    """The checkpoint --policy names, or the shipped one; CheckpointError if it is not there."""
+    path = Path(args.policy) if args.policy else default_policy_path()
+    if not path.exists():
+        raise CheckpointError(f"{path}: policy not found" + ("" if args.policy else
+                              " (no shipped default policy; train one with agent-train, or fly --pilot pd)"))
+    return path
+
+
+def policy_facts(loaded, task: TaskConfig, extra: dict | None) -> dict:
     """The ``policy`` block of the JSON: the checkpoint's own (agent-train writes it), or, for
     checkpoints older than that block, the same facts read from the rest of the checkpoint."""
-    if agent is None:
+    if loaded is None:
         return {"algorithm": "pd", "preset": None, "env_steps": 0, "demonstrations": 0, "observation": None}
     if "policy" in extra:
         return extra["policy"]
-    return {"algorithm": agent.cfg.algorithm, "preset": extra.get("train", {}).get("preset"),
-            "env_steps": agent.env_steps, "demonstrations": int(extra.get("progress", {}).get("demo_episodes", 0)),
+    return {"algorithm": loaded.algorithm, "preset": extra.get("train", {}).get("preset"),
+            "env_steps": loaded.env_steps, "demonstrations": int(extra.get("progress", {}).get("demo_episodes", 0)),
             "observation": describe_observation(task)}
 
 
@@ -209,7 +216,7 @@ def fly_here(args, task, agent, extra, starts, report, spawned=None) -> list:
             if env.observation_space.shape[0] != agent.obs_dim:
                 raise FlyError(f"the policy observes {agent.obs_dim} values, this task gives "
                                f"{env.observation_space.shape[0]}", 2)
-            policy = actor_policy(agent.flying_actor)
+            policy = actor_policy(agent.policy)
         motions = evaluate.scenario_motions(args.scenario, args.episodes, args.seed, env.v_max_mps)
         return fly_episodes(fleet, policy, list(zip(range(args.episodes), starts, motions)), on_result=report,
                             t_min_ahead=True)
@@ -220,7 +227,7 @@ def fly_here(args, task, agent, extra, starts, report, spawned=None) -> list:
             print(f"agent-fly: {spawned.report()}", file=sys.stderr)
 
 
-def fly_on_ray(args, task, agent, extra, starts, report) -> list:
+def fly_on_ray(args, task, loaded, extra, starts, report) -> list:
     """The episodes on Ray workers (--ray ADDRESS --workers N), split over them."""
     from agent import ray_workers
     from agent.observation import ObservationBuilder
@@ -228,6 +235,10 @@ def fly_on_ray(args, task, agent, extra, starts, report) -> list:
         ray_workers.import_ray()
     except ray_workers.RayUnavailable as e:
         raise FlyError(str(e)) from None
+    agent = None
+    if loaded is not None:         # the workers rebuild the learner's actor from its config and weights
+        from agent.ddpg import DDPG
+        agent, _ = DDPG.from_checkpoint(policy_path(args), acting=True)
     observation = extra.get("observation") if agent is not None else None
     if agent is not None and ObservationBuilder(task).obs_dim != agent.obs_dim:
         raise FlyError(f"the policy observes {agent.obs_dim} values, this task gives "

@@ -2,8 +2,8 @@
 
 Evaluation (:func:`fly_episodes`): each episode is drawn from the seed by its *index* before any
 flies (agent/evaluate.py), handed to whichever vehicle is free, and its result filed under that
-index. The pilot is deterministic at evaluation (no noise, :meth:`agent.ddpg.Actor.act_rows` gives
-each row the same bits in any batch) and a lockstep vehicle is deterministic given its start and
+index. The pilot is deterministic at evaluation (no noise, :meth:`agent.policy.MLPPolicy.act_rows`
+gives each row the same bits in any batch) and a lockstep vehicle is deterministic given its start and
 its commands, so the per-episode results, and the summary, are the same with 1, 2 or N vehicles
 (or Ray workers, agent/ray_workers.py). An episode whose vehicle failed is flown again from the
 start on another (or the same, recovered) vehicle: the same start gives the same flight.
@@ -27,6 +27,7 @@ import numpy as np
 from agent.evaluate import EpisodeResult, episode_result
 from agent.fleet import Fleet
 from agent.link import LinkError
+from agent.policy import MLPPolicy
 from agent.task import AT_REST, Motion
 from agent.tmin import Ahead
 
@@ -64,8 +65,11 @@ def batch_policy(policy):
 
 
 def actor_policy(actor):
-    """The noise-free actor as ``policy(obs_rows, envs)``: one batched, batch-invariant forward."""
-    return lambda obs, envs: actor.act_rows(obs)
+    """The noise-free actor as ``policy(obs_rows, envs)``: a numpy snapshot of its weights now
+    (agent/policy.py: the same flights wherever a policy is evaluated), one batched,
+    batch-invariant forward a round."""
+    policy = MLPPolicy.of(actor)
+    return lambda obs, envs: policy.act_rows(obs)
 
 
 @contextlib.contextmanager

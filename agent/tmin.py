@@ -35,9 +35,10 @@ constant controls on N equal intervals instead:
 
 Restricting the controls to N pieces can only lengthen T; with N = 48 the result is within
 0.2 % of N = 192 over the sphere of radius 10 m with the Iris (tests/test_tmin.py checks 1 %).
-One call costs ~25 ms when a limit binds and microseconds otherwise: once per episode. (The
-Newton systems are solved by torch on one thread: numpy's threaded OpenBLAS is 5-50x slower for
-these ~150x150 systems on a busy 2-core machine.)
+One call costs ~25-60 ms when a limit binds and microseconds otherwise: once per episode. (The
+Newton systems are solved by numpy with its BLAS held to one thread, threadpoolctl: threaded
+OpenBLAS is 2-5x slower for these ~150x150 systems on a busy 2-core machine. No torch here: a
+pilot that only flies never imports it, agent/policy.py.)
 
 Caveat: the simulator enforces its speed limits by clamping velocity (sitl/dynamics.py), which
 acts like drag: descending at the vertical limit, the clamp holds the weight for free. A point
@@ -53,7 +54,7 @@ import signal
 import struct
 
 import numpy as np
-import torch
+from threadpoolctl import threadpool_limits
 
 UP = np.array([0.0, 0.0, -1.0])   # NED: up is −z
 
@@ -91,14 +92,9 @@ def t_min(start_ned, target_ned, k_twr: float, g: float, v_max_xyz=None, n_steps
     # Constant net acceleration A d̂ for T_free ends at velocity 2Δ/T_free: optimal if inside the box.
     if np.all(np.abs(2.0 * delta / T_free) <= vmax):
         return T_free
-    # The KKT solves go through torch with one thread: numpy's threaded OpenBLAS is 5-50x slower
-    # than one thread for these ~150x150 systems on a busy 2-core machine.
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
+    # one BLAS thread: threaded OpenBLAS is 2-5x slower for these ~150x150 solves on a busy 2-core machine
+    with threadpool_limits(limits=1, user_api="blas"):
         return _t_min_numeric(delta, k_twr, g, vmax, n_steps, rtol)
-    finally:
-        torch.set_num_threads(threads)
 
 
 def _t_min_numeric(delta, k, g, vmax, n, rtol) -> float:
@@ -178,8 +174,7 @@ def _t_min_numeric(delta, k, g, vmax, n, rtol) -> float:
             gF = grad.copy()
             gF[-1] -= t
             kkt[:nv, :nv] = H
-            rhs = torch.from_numpy(np.concatenate([-gF, np.zeros(3)]))
-            dx = torch.linalg.solve(torch.from_numpy(kkt), rhs).numpy()[:nv]
+            dx = np.linalg.solve(kkt, np.concatenate([-gF, np.zeros(3)]))[:nv]
             decrement = -gF @ dx
             if decrement / 2 < 1e-9:
                 break

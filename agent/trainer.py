@@ -46,12 +46,12 @@ from agent.env import SitlEnv
 from agent.fleet import Fleet
 from agent.link import LinkError, LinkLost, VehicleDisarmed, VehicleRestarted
 from agent.observation import describe as describe_observation
+from agent.policy import POLICY_KIND
 from agent.rollouts import Episode, TrainingRollouts
 from agent.task import TaskConfig
 from agent.trainlog import TrainLog
 from sitl import config
 
-POLICY_KIND = "quadsitl-policy/1"      # the ``extra`` of a checkpoint agent-fly can fly
 INTERRUPTIONS = (LinkLost, VehicleRestarted, VehicleDisarmed)
 __all__ = ["Trainer", "RunSettings", "Episode", "POLICY_KIND", "INTERRUPTIONS", "Progress", "Quiet", "eval_score"]
 

@@ -199,7 +199,8 @@ def main(argv=None) -> int:
           f"(range in brackets)", flush=True)
     tmp = Path(tempfile.mkdtemp(prefix="bench-fleet-"))
     task = load_task_config()
-    fly_task, shipped, _, extra = fly.load_pilot(fly.build_parser().parse_args(["--udp", "1"]), None)
+    fly_task, _, _, extra = fly.load_pilot(fly.build_parser().parse_args(["--udp", "1"]), None)
+    shipped, _ = DDPG.from_checkpoint(fly.default_policy_path(), acting=True)    # Ray workers rebuild the learner
     items = [(k, s, None) for k, s in enumerate(evaluate.heldout_starts(fly_task, args.eval_episodes, 0,
                                                                         stream=fly.FLY_STREAM))]
 

@@ -52,8 +52,7 @@ def pilot(name: str | None, address: str, log):
         return title, fleet, env_policy(env.info_vehicle)
     env.obs_builder.load_state_dict(extra["observation"])
     env.obs_builder.freeze()
-    actor = agent.flying_actor
-    return title, fleet, lambda obs, env: actor.act_rows(np.asarray(obs)[None])[0]
+    return title, fleet, lambda obs, env: agent.policy.act(obs)
 
 
 def main(argv=None) -> int:

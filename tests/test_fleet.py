@@ -56,9 +56,9 @@ def pair(sitl_module):
 
 @pytest.fixture(scope="module")
 def shipped():
-    """The shipped policy as agent-fly loads it: (task, agent, extra)."""
-    task, agent, _, extra = fly.load_pilot(fly.build_parser().parse_args(["--udp", "1"]), None)
-    return task, agent, extra
+    """The shipped policy as agent-fly loads it: (task, its numpy pilot, extra)."""
+    task, loaded, _, extra = fly.load_pilot(fly.build_parser().parse_args(["--udp", "1"]), None)
+    return task, loaded.policy, extra
 
 
 def fleet_of(addresses, task, extra=None, **kw) -> Fleet:
@@ -131,17 +131,17 @@ def test_batched_stepping_keeps_each_vehicle_in_lockstep(pair):
 
 
 def test_an_evaluation_gives_the_same_episodes_on_one_or_two_vehicles(pair, shipped):
-    task, agent, extra = shipped
+    task, pilot, extra = shipped
     addresses = [f"127.0.0.1:{v.port}" for v in pair]
     one = fleet_of(addresses[:1], task, extra)
     try:
-        alone = fly_episodes(one, actor_policy(agent.flying_actor), items_of(task))
+        alone = fly_episodes(one, actor_policy(pilot), items_of(task))
     finally:
         one.close()
     two = fleet_of(addresses, task, extra)
     flown_by = {}
     try:
-        both = fly_episodes(two, actor_policy(agent.flying_actor), items_of(task),
+        both = fly_episodes(two, actor_policy(pilot), items_of(task),
                             on_result=lambda k, r: flown_by.setdefault(k, r))
     finally:
         two.close()
@@ -164,7 +164,7 @@ def test_the_pd_pilot_flies_a_fleet_too(pair):
 def test_a_vehicle_killed_mid_evaluation_is_dropped_and_its_episode_flown_again(sitl, shipped):
     """Vehicle 1 dies while flying: the fleet says so and drops it, its episode is flown again on
     vehicle 0, and every per-episode result is the one vehicle 0 alone gives."""
-    task, agent, extra = shipped
+    task, pilot, extra = shipped
     vehicles = [sitl("--lockstep", "--no-record"), sitl("--lockstep", "--no-record")]
     addresses = [f"127.0.0.1:{v.port}" for v in vehicles]
     messages = []
@@ -176,14 +176,14 @@ def test_a_vehicle_killed_mid_evaluation_is_dropped_and_its_episode_flown_again(
             vehicles[1].proc.send_signal(signal.SIGKILL)
             killed.append(index)
     try:
-        results = fly_episodes(fleet, actor_policy(agent.flying_actor), items_of(task, 6), on_result=kill_vehicle_1)
+        results = fly_episodes(fleet, actor_policy(pilot), items_of(task, 6), on_result=kill_vehicle_1)
         assert fleet.live() == [0] and 1 in fleet.dropped
     finally:
         fleet.close()
     assert any("vehicle 1" in m and "dropped" in m and "1 vehicle fly on" in m for m in messages), messages
     ref = fleet_of(addresses[:1], task, extra)
     try:
-        alone = fly_episodes(ref, actor_policy(agent.flying_actor), items_of(task, 6))
+        alone = fly_episodes(ref, actor_policy(pilot), items_of(task, 6))
     finally:
         ref.close()
     assert as_rows(results) == as_rows(alone)

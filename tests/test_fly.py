@@ -100,6 +100,19 @@ def test_scenario_keys_can_change_but_not_what_the_policy_sees(vehicle, untraine
     assert r.returncode == 2 and "task.obs_pos_bound_m" in r.stderr
 
 
+def test_flying_a_policy_never_imports_torch(vehicle, tmp_path):
+    """agent-fly reads the checkpoint and flies its actor in numpy (agent/policy.py): torch's
+    import (seconds on a small machine) is not part of flying."""
+    js = tmp_path / "s.json"
+    code = ("import sys; from agent import fly; rc = fly.main(sys.argv[1:]); "
+            "print('torch imported:', 'torch' in sys.modules); sys.exit(rc)")
+    r = subprocess.run([sys.executable, "-c", code, "--udp", str(vehicle.port), "--episodes", "2", "--json", str(js)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "torch imported: False" in r.stdout
+    assert json.loads(js.read_text())["policy"]["algorithm"] == "td3"
+
+
 def test_missing_policy_is_a_clear_error(vehicle, tmp_path):
     r = run_fly("--udp", vehicle.port, "--policy", tmp_path / "nope.pt")
     assert r.returncode == 1 and "nope.pt" in r.stderr and "Traceback" not in r.stderr

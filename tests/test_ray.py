@@ -59,7 +59,10 @@ def cluster():
 
 @pytest.fixture(scope="module")
 def shipped():
-    task, agent, _, extra = fly.load_pilot(fly.build_parser().parse_args(["--udp", "1"]), None)
+    """The shipped policy: its task and extra as agent-fly reads them, the learner the workers rebuild."""
+    from agent.ddpg import DDPG
+    task, _, _, extra = fly.load_pilot(fly.build_parser().parse_args(["--udp", "1"]), None)
+    agent, _ = DDPG.from_checkpoint(fly.default_policy_path(), acting=True)
     return task, agent, extra
 
 
