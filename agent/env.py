@@ -86,6 +86,7 @@ class SitlEnv(gym.Env):
         self._t0_ms = 0
         self._prev_action = None
         self._distance = math.nan
+        self._closing = 0.0            # m/s toward the target (min_time's time-to-go term)
         self.T_min = math.nan
         self.start = None
         self.motion = AT_REST
@@ -156,6 +157,7 @@ class SitlEnv(gym.Env):
         self._t0_ms = self.state.t_ms
         self._prev_action = None
         self._distance = math.dist(self.state.position, self.target)
+        self._closing = self.closing_speed(self.state)
         self.path = [self.state.position] if self.record_path else []
         return self._observe(), self._info(None)
 
@@ -186,8 +188,9 @@ class SitlEnv(gym.Env):
         self._steps += 1
         if self.record_path:
             self.path.append(s.position)
-        prev_distance = self._distance
+        prev_distance, prev_closing = self._distance, self._closing
         self._distance = d = math.dist(s.position, self.target)
+        self._closing = self.closing_speed(s)
         angle = advance_angle_deg(s.velocity, s.position, self.target)
         end = self.link.flight_end          # set when the vehicle announces a crash/disarm
         crashed = s.z >= GROUND_Z_M or (end is not None and end.reason in ("crash", "disarm"))
@@ -195,13 +198,20 @@ class SitlEnv(gym.Env):
         terminated, truncated, reason = terminal(self._steps, self.t, d, angle, crashed, rules,
                                                  tilt_deg(s.phi, s.theta))
         r = reward(rules.reward_model, rules, prev_distance, d, angle, self._steps, self.dt,
-                   reason, a, self._prev_action, (s.P, s.Q))
+                   reason, a, self._prev_action, (s.P, s.Q), (prev_closing, self._closing))
         self._prev_action = a
         return float(r), terminated, truncated, reason
 
     def finish_step(self, total: float, terminated: bool, truncated: bool, reason: str | None):
         """The gymnasium step result after the action's control periods."""
         return self._observe(), total, terminated, truncated, self._info(reason)
+
+    def closing_speed(self, s: State) -> float:
+        """The speed of ``s`` toward the target, m/s (negative: moving away; 0 at the target)."""
+        rx, ry, rz = self.target[0] - s.x, self.target[1] - s.y, self.target[2] - s.z
+        d = math.sqrt(rx * rx + ry * ry + rz * rz)
+        vx, vy, vz = s.velocity
+        return (vx * rx + vy * ry + vz * rz) / d if d > 1e-9 else 0.0
 
     @property
     def t(self) -> float:

@@ -55,7 +55,16 @@ or ``lost``; optionally (``success_speed_bonus`` > 0) plus ``success_speed_bonus
 on success, the speed at which the last step closed on the target (m/s): it pays at once for what
 the time cost pays only through the return (arriving fast, not braking). It is not shaping: it can
 move the optimum toward a faster crossing (a detour that arrives faster may pay), so it is off
-unless set. Because Φ depends on the distance alone, the optimum of the shaped return is the
+unless set. Optionally (``time_to_go_gain`` c > 0) plus a second potential in seconds,
+``c · (t_go(s) − t_go(s'))`` with :func:`time_to_go` (Φ = −c · t_go): the time a mass closing at
+``v_c`` with acceleration ``a`` (``time_to_go_accel_mps2``) needs for the distance left. Distance
+alone cannot tell a flight that brakes from one that passes through — both close the same metres,
+the braking one later, and the critic must learn that from the time cost through the return
+(docs/learning.md: it did not). t_go falls as the vehicle speeds up toward the target and rises as
+it brakes or turns away, so each decision is paid at once for what it does to the time still
+needed; with c equal to the time cost, the shaped return of a flight is its bonus minus the time
+cost of what it loses against the bound (the critic learns a residual). It is shaping too, so the
+optimum stays the fastest flight. Because Φ depends on the distance alone (without the t_go term), the optimum of the shaped return is the
 optimum of "bonus − time cost": reach the success sphere as early as possible, at any speed —
 the final velocity is free, so the fastest policy crosses the sphere without braking. The
 penalty exceeds the largest cost-to-go of a slow flight, so ending an episode early never pays.
@@ -70,6 +79,13 @@ import numpy as np
 from agent.task import TaskConfig
 
 _MODEL3_A, _MODEL3_B, _MODEL3_C = 0.0888, -0.9436, 84.923797313630573   # Algorithm 4
+
+
+def time_to_go(distance: float, closing_speed: float, accel: float) -> float:
+    """t_go = (√(v_c² + 2 a d) − v_c) / a, s: the time to close ``distance`` d (m) from closing speed
+    v_c (m/s, > 0 toward the target) at constant acceleration a (m/s²) toward it. It is 0 at the
+    target when closing, 2|v_c|/a when moving away from it (the time to turn back)."""
+    return (math.sqrt(closing_speed * closing_speed + 2.0 * accel * distance) - closing_speed) / accel
 
 
 def angle_reward(model: str, cfg: TaskConfig, advance_angle_deg: float) -> float:
@@ -88,7 +104,7 @@ FAILURES = ("crash", "diverged", "tilted", "lost")
 
 def reward(model: str, cfg: TaskConfig, prev_distance: float, distance: float,
            advance_angle_deg: float, n_steps: int, dt: float, terminated_reason: str | None,
-           action=None, prev_action=None, rates_PQ=(0.0, 0.0)) -> float:
+           action=None, prev_action=None, rates_PQ=(0.0, 0.0), closing_mps=(0.0, 0.0)) -> float:
     """Reward of one control step (see the module docstring for each model).
 
     ``prev_distance``/``distance``: m to the target before/after the step; ``n_steps``: control
@@ -96,7 +112,9 @@ def reward(model: str, cfg: TaskConfig, prev_distance: float, distance: float,
     step's outcome from :func:`agent.task.terminal` ("timeout" included), None if it goes on;
     ``action``/``prev_action``: the commands (c_T, c_My, c_Mx) of this step and the one before
     (only the progress model's smoothness term reads them; None = no previous action);
-    ``rates_PQ``: body roll and pitch rates after the step, rad/s (min_time's rate cost).
+    ``rates_PQ``: body roll and pitch rates after the step, rad/s (min_time's rate cost);
+    ``closing_mps``: the closing speed toward the target before and after the step, m/s
+    (min_time's time-to-go term).
     """
     if model in ("model1", "model2", "model3"):
         if terminated_reason is None:
@@ -121,6 +139,10 @@ def reward(model: str, cfg: TaskConfig, prev_distance: float, distance: float,
         P, Q = rates_PQ
         r = cfg.progress_per_m * (prev_distance - distance) - cfg.time_penalty_per_s * dt \
             - cfg.rate_cost * (P * P + Q * Q) * dt
+        if cfg.time_to_go_gain:
+            a = cfg.time_to_go_accel_mps2
+            r += cfg.time_to_go_gain * (time_to_go(prev_distance, closing_mps[0], a)
+                                        - time_to_go(distance, closing_mps[1], a))
         if terminated_reason == "success":
             r += cfg.success_bonus + cfg.success_speed_bonus * max(0.0, (prev_distance - distance) / dt)
         elif terminated_reason in FAILURES:

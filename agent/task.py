@@ -32,7 +32,8 @@ TRAIN_RULE_KEYS = ("terminal_distance_m", "time_limit_s", "divergence", "diverge
                    "divergence_angle_deg", "tilt_limit_deg", "max_distance_m", "reward_model",
                    "model1_step_edges_deg", "model1_step_values", "success_reward_constant",
                    "failure_reward_constant", "progress_gain", "time_penalty_per_s", "success_bonus",
-                   "failure_penalty", "smoothness_gain", "progress_per_m", "rate_cost", "success_speed_bonus")
+                   "failure_penalty", "smoothness_gain", "progress_per_m", "rate_cost", "success_speed_bonus",
+                   "time_to_go_gain", "time_to_go_accel_mps2")
 
 
 @dataclass(frozen=True)
@@ -102,6 +103,8 @@ class TaskConfig:
     progress_per_m: float = 1.0
     rate_cost: float = 0.0
     success_speed_bonus: float = 0.0
+    time_to_go_gain: float = 0.0
+    time_to_go_accel_mps2: float = 15.0
     # observation (agent/observation.py) and action
     obs_normalization: Literal["scale01", "scale11", "running"] = "scale11"
     obs_attitude: Literal["sincos", "euler", "rotation"] = "rotation"
@@ -137,11 +140,12 @@ class TaskConfig:
                 f"{where}.model1_step_edges_deg", f"must be increasing, inside (0, 180), got {list(edges)}")
         for key in ("success_reward_constant", "failure_reward_constant", "progress_gain",
                     "time_penalty_per_s", "success_bonus", "failure_penalty", "smoothness_gain",
-                    "progress_per_m", "rate_cost", "success_speed_bonus", "tilt_limit_deg", "max_distance_m",
-                    "obs_near_field_m"):
+                    "progress_per_m", "rate_cost", "success_speed_bonus", "time_to_go_gain", "tilt_limit_deg",
+                    "max_distance_m", "obs_near_field_m"):
             require(getattr(self, key) >= 0, f"{where}.{key}", f"must be >= 0, got {getattr(self, key)}")
         require(self.tilt_limit_deg <= 180, f"{where}.tilt_limit_deg", f"must be in [0, 180], got {self.tilt_limit_deg}")
-        for key in ("obs_pos_bound_m", "obs_vel_bound_mps", "obs_rate_bound_rad_s", "obs_running_clip"):
+        for key in ("obs_pos_bound_m", "obs_vel_bound_mps", "obs_rate_bound_rad_s", "obs_running_clip",
+                    "time_to_go_accel_mps2"):
             require(getattr(self, key) > 0, f"{where}.{key}", f"must be > 0, got {getattr(self, key)}")
         require(0 < self.action_moment_scale <= 1, f"{where}.action_moment_scale",
                 f"must be in (0, 1], got {self.action_moment_scale}")

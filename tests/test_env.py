@@ -196,3 +196,14 @@ def test_an_evaluation_start_in_motion(link):
     np.testing.assert_allclose(env.state.velocity, m.vel_ned, atol=1e-4)
     assert (env.state.phi, env.state.theta) == pytest.approx((0.1, -0.2), abs=1e-5)
     assert math.isnan(env.T_min)                    # T_min is a bound from rest
+
+
+def test_closing_speed_is_the_velocity_toward_the_target(link):
+    """What min_time's time-to-go term reads: the speed toward the target (negative: away)."""
+    env = make_env(link)
+    m = Motion((2.0, -1.0, 0.5), 0.0, 0.0, 0.0, 0.0)
+    env.reset(options={"start": (0.0, 10.0, -30.0), "motion": m})     # the target is 10 m west (-y)
+    assert env.closing_speed(env.state) == pytest.approx(1.0, abs=1e-3)
+    assert env._closing == pytest.approx(1.0, abs=1e-3)
+    env.reset(options={"start": (0.0, -10.0, -30.0), "motion": m})    # now 10 m east: moving away
+    assert env.closing_speed(env.state) == pytest.approx(-1.0, abs=1e-3)

@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from agent.rewards import angle_reward, reward
+from agent.rewards import angle_reward, reward, time_to_go
 from agent.task import TaskConfig
 
 CFG = TaskConfig()            # the shipped values: success C 500, failure C 10, model 1 step at 90°
@@ -97,6 +97,33 @@ def test_min_time_speed_bonus_pays_the_closing_speed_of_the_last_step():
     assert reward("min_time", cfg, 1.0, 0.9, 0.0, 3, DT, None) == pytest.approx(0.1 - 0.04)
     with pytest.raises(Exception, match="success_speed_bonus"):
         TaskConfig(success_speed_bonus=-1.0).validate("task")
+
+
+def test_time_to_go_is_the_constant_acceleration_closing_time():
+    a = 15.0
+    assert time_to_go(10.0, 0.0, a) == pytest.approx(math.sqrt(2 * 10.0 / a))      # from rest: d = a t²/2
+    t = time_to_go(5.0, 8.0, a)
+    assert 8.0 * t + 0.5 * a * t * t == pytest.approx(5.0)                        # closing: d = v t + a t²/2
+    assert time_to_go(0.0, 3.0, a) == 0.0                                          # at the target, closing
+    assert time_to_go(0.0, -3.0, a) == pytest.approx(2 * 3.0 / a)                  # moving away: turn back first
+
+
+def test_min_time_time_to_go_term_pays_speeding_up_and_charges_braking():
+    cfg = TaskConfig(reward_model="min_time", progress_per_m=1.0, time_penalty_per_s=2.0, time_to_go_gain=2.0,
+                     time_to_go_accel_mps2=15.0)
+    base = TaskConfig(reward_model="min_time", progress_per_m=1.0, time_penalty_per_s=2.0)
+    # the same 0.16 m closed at 8 m/s: coasting on at 8 m/s, or braking to 7 m/s
+    coast = reward("min_time", cfg, 5.0, 4.84, 0.0, 3, DT, None, closing_mps=(8.0, 8.0))
+    brake = reward("min_time", cfg, 5.0, 4.84, 0.0, 3, DT, None, closing_mps=(8.0, 7.0))
+    plain = reward("min_time", base, 5.0, 4.84, 0.0, 3, DT, None, closing_mps=(8.0, 7.0))
+    assert coast == pytest.approx(plain + 2.0 * (time_to_go(5.0, 8.0, 15.0) - time_to_go(4.84, 8.0, 15.0)))
+    assert brake < plain < coast            # distance alone cannot tell them apart; t_go can
+    # a potential: over a flight the terms sum to c (t_go(first) - t_go(last)), whatever the path
+    states = [(10.0, 0.0), (9.7, 3.0), (8.0, 6.0), (4.0, 9.0), (1.0, 4.0), (0.3, 5.0)]
+    total = sum(reward("min_time", cfg, d0, d1, 0.0, 3, DT, None, closing_mps=(v0, v1))
+                - reward("min_time", base, d0, d1, 0.0, 3, DT, None, closing_mps=(v0, v1))
+                for (d0, v0), (d1, v1) in zip(states[:-1], states[1:]))
+    assert total == pytest.approx(2.0 * (time_to_go(10.0, 0.0, 15.0) - time_to_go(0.3, 5.0, 15.0)))
 
 
 def test_unknown_model_is_an_error():
