@@ -86,6 +86,26 @@ def _stats(values) -> dict | None:
             "std": float(v.std(ddof=1)) if v.size > 1 else 0.0}
 
 
+def elevation_deg(start, target) -> float:
+    """The elevation of the target seen from ``start``, degrees (+90: straight up; NED, up is −z)."""
+    d = np.asarray(target, dtype=float) - np.asarray(start, dtype=float)
+    r = float(np.linalg.norm(d))
+    return math.degrees(math.asin(max(-1.0, min(1.0, -d[2] / r)))) if r > 0 else 0.0
+
+
+def episode_rows(results: list[EpisodeResult], task: TaskConfig) -> list[dict]:
+    """One row per episode, in episode order (``agent-fly --json``'s ``per_episode``): where it
+    started, how it ended, its completion time against T_min (null where T_min is not defined)."""
+    rows = []
+    for i, r in enumerate(results):
+        t_min = r.T_min_s if math.isfinite(r.T_min_s) else None
+        rows.append({"index": i, "start_ned": list(r.start), "elevation_deg": elevation_deg(r.start, task.target_ned),
+                     "reason": r.reason, "success": r.success, "final_distance_m": r.final_distance_m,
+                     "time_s": r.t_s, "T_min_s": t_min,
+                     "time_over_tmin": r.t_s / t_min if r.success and t_min else None})
+    return rows
+
+
 def summarize(results: list[EpisodeResult], task: TaskConfig, scenario: str = "thesis") -> dict:
     """The evaluation summary: the keys of ``agent-fly --json`` (agent-fly adds ``policy``)."""
     ok = [r for r in results if r.success]

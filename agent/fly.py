@@ -21,7 +21,9 @@ rest, so time_over_tmin is null there.
 completion_time_s {min, max, mean, std} (successful episodes; null if none), time_over_tmin
 {mean, max}, scenario {name, radius_m, terminal_distance_m, time_limit_s, motion}, and policy
 {algorithm, preset, env_steps, demonstrations, observation}: what flew (``--pilot pd``:
-algorithm "pd", demonstrations 0, observation null).
+algorithm "pd", demonstrations 0, observation null); and per_episode, a row per episode in
+episode order {index, start_ned, elevation_deg (of the target seen from the start), reason,
+success, final_distance_m, time_s, T_min_s, time_over_tmin}.
 ``--plot DIR`` writes 3-D trajectory figures like thesis Figs 10–12: ``trajectory-1..3.png``
 (start, target, path of the first three episodes) and ``trajectories.png`` (all of them).
 
@@ -180,6 +182,7 @@ def _main(args, spawned) -> int:
     summary = evaluate.summarize(results, task, args.scenario)
     summary["policy"] = policy_facts(agent, task, extra)
     print(evaluate.format_table(summary, results, title=f"Pilot: {title}"))
+    summary["per_episode"] = evaluate.episode_rows(results, task)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")

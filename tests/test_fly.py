@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from agent import fly, train
+from agent import evaluate, fly, train
 from agent.ddpg import DDPG, DDPGConfig
 from agent.observation import ObservationBuilder
 from agent.task import load_task_config
@@ -17,7 +17,7 @@ from sitl import config
 from sitl.logfile import LogFile
 
 SUMMARY_KEYS = {"episodes", "success_rate", "final_distance_m", "completion_time_s", "time_over_tmin", "scenario",
-                "policy"}
+                "policy", "per_episode"}
 
 
 def run_fly(*args, timeout=180):
@@ -51,6 +51,14 @@ def test_fly_writes_table_json_and_trajectory_figures(vehicle, untrained_policy,
         assert row in r.stdout
     s = json.loads(js.read_text())
     assert set(s) == SUMMARY_KEYS and s["episodes"] == 3
+    rows = s["per_episode"]
+    assert [row["index"] for row in rows] == [0, 1, 2]
+    assert [row["start_ned"] for row in rows] == [list(p) for p in evaluate.heldout_starts(
+        load_task_config(), 3, 5, stream=fly.FLY_STREAM)]                 # the starts of --seed 5, in order
+    assert min(row["final_distance_m"] for row in rows) == s["final_distance_m"]["min"]
+    assert sum(row["success"] for row in rows) == round(3 * s["success_rate"])
+    for row in rows:
+        assert -90 <= row["elevation_deg"] <= 90 and row["T_min_s"] > 0
     assert sorted(p.name for p in plots.iterdir()) == ["trajectories.png", "trajectory-1.png", "trajectory-2.png",
                                                       "trajectory-3.png"]
     # the same seed flies the same starts: an untrained actor is deterministic too
@@ -137,6 +145,7 @@ def test_motion_scenario_starts_each_flight_in_motion_and_says_so(vehicle, tmp_p
     assert s["scenario"]["name"] == "motion" and s["scenario"]["motion"] == fly.evaluate.MOTION_SCENARIO
     assert "in motion" in r.stdout
     assert s["time_over_tmin"] == {"mean": None, "max": None}        # T_min bounds a start at rest
+    assert all(row["T_min_s"] is None and row["time_over_tmin"] is None for row in s["per_episode"])
     # the same seed at rest is another evaluation: the starts are the same, the flights are not
     js0 = tmp_path / "rest.json"
     assert run_fly("--udp", vehicle.port, "--pilot", "pd", "--episodes", 4, "--json", js0).returncode == 0
