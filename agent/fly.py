@@ -156,7 +156,7 @@ def _main(args, spawned) -> int:
         if args.config:
             user = config.read_yaml(args.config)
             config.check_sections(user, ("task",), args.config)
-        task, agent, title, extra = load_pilot(args, user)
+        task, loaded, title, extra = load_pilot(args, user)
     except ConfigError as e:
         print(f"agent-fly: {e}", file=sys.stderr)
         return 2
@@ -170,9 +170,9 @@ def _main(args, spawned) -> int:
               f"T_min {r.T_min_s:5.2f} s", file=sys.stderr, flush=True)
     try:
         if args.ray is not None:
-            results = fly_on_ray(args, task, agent, extra, starts, report)
+            results = fly_on_ray(args, task, loaded, extra, starts, report)
         else:
-            results = fly_here(args, task, agent, extra, starts, report, spawned)
+            results = fly_here(args, task, loaded, extra, starts, report, spawned)
     except LinkError as e:
         print(f"agent-fly: {e}", file=sys.stderr)
         return 1
@@ -180,7 +180,7 @@ def _main(args, spawned) -> int:
         print(f"agent-fly: {e}", file=sys.stderr)
         return e.status
     summary = evaluate.summarize(results, task, args.scenario)
-    summary["policy"] = policy_facts(agent, task, extra)
+    summary["policy"] = policy_facts(loaded, task, extra)
     print(evaluate.format_table(summary, results, title=f"Pilot: {title}"))
     summary["per_episode"] = evaluate.episode_rows(results, task)
     if args.json:
@@ -200,7 +200,7 @@ class FlyError(RuntimeError):
         self.status = status
 
 
-def fly_here(args, task, agent, extra, starts, report, spawned=None) -> list:
+def fly_here(args, task, loaded, extra, starts, report, spawned=None) -> list:
     """The episodes on this machine's vehicles (--udp [--vehicles N] or --spawn N)."""
     from agent.pd_pilot import env_policy
     from agent.rollouts import actor_policy, batch_policy, fly_episodes
@@ -216,10 +216,10 @@ def fly_here(args, task, agent, extra, starts, report, spawned=None) -> list:
             if extra.get("observation") is not None:
                 env.obs_builder.load_state_dict(extra["observation"])
             env.obs_builder.freeze()
-            if env.observation_space.shape[0] != agent.obs_dim:
-                raise FlyError(f"the policy observes {agent.obs_dim} values, this task gives "
+            if env.observation_space.shape[0] != loaded.obs_dim:
+                raise FlyError(f"the policy observes {loaded.obs_dim} values, this task gives "
                                f"{env.observation_space.shape[0]}", 2)
-            policy = actor_policy(agent.policy)
+            policy = actor_policy(loaded.policy)
         motions = evaluate.scenario_motions(args.scenario, args.episodes, args.seed, env.v_max_mps)
         return fly_episodes(fleet, policy, list(zip(range(args.episodes), starts, motions)), on_result=report,
                             t_min_ahead=True)
