@@ -93,11 +93,19 @@ def read(path: str | os.PathLike) -> dict:
     try:
         import torch
         state = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise CheckpointError(f"{path}: checkpoint file not found") from None
     except Exception as e:   # torch raises RuntimeError, pickle/EOF/zip errors for damaged files
-        raise CheckpointError(f"{path}: not a readable DDPG checkpoint (corrupt or truncated): "
-                              f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
+        raise _unreadable(path, e) from None
+    return _ours(state, path)
+
+
+def _unreadable(path, e: Exception) -> CheckpointError:
+    if isinstance(e, FileNotFoundError):
+        return CheckpointError(f"{path}: checkpoint file not found")
+    return CheckpointError(f"{path}: not a readable DDPG checkpoint (corrupt or truncated): "
+                           f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+
+
+def _ours(state, path) -> dict:
     if not isinstance(state, dict) or state.get("format") not in READABLE_FORMATS:
         raise CheckpointError(f"{path}: not a DDPG checkpoint (no '{CHECKPOINT_FORMAT}' format tag)")
     return state
@@ -153,11 +161,6 @@ def read_arrays(path: str | os.PathLike) -> dict:
                 raise ValueError("big-endian checkpoint")
             with archive.open(pkl) as f:
                 state = _ArrayUnpickler(f, archive, prefix).load()
-    except FileNotFoundError:
-        raise CheckpointError(f"{path}: checkpoint file not found") from None
     except Exception as e:   # zip, pickle, EOF and lookup errors for damaged files
-        raise CheckpointError(f"{path}: not a readable DDPG checkpoint (corrupt or truncated): "
-                              f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
-    if not isinstance(state, dict) or state.get("format") not in READABLE_FORMATS:
-        raise CheckpointError(f"{path}: not a DDPG checkpoint (no '{CHECKPOINT_FORMAT}' format tag)")
-    return state
+        raise _unreadable(path, e) from None
+    return _ours(state, path)
