@@ -175,10 +175,11 @@ def test_a_checkpoint_from_before_the_train_part_flies_as_it_was_trained(vehicle
 @pytest.mark.skipif(not fly.default_policy_path().exists(), reason="no shipped policy yet")
 def test_the_shipped_policy_reaches_the_target(vehicle, tmp_path):
     js = tmp_path / "default.json"
-    r = run_fly("--udp", vehicle.port, "--episodes", 10, "--seed", 11, "--json", js)
+    # 30 starts: the card's policy succeeds on ~98 % of starts, so 10 would fail one seed in ~50
+    r = run_fly("--udp", vehicle.port, "--episodes", 30, "--seed", 11, "--json", js)
     assert r.returncode == 0, r.stderr
     s = json.loads(js.read_text())
-    assert s["success_rate"] >= 0.9 and s["completion_time_s"]["mean"] < 13.8
+    assert s["success_rate"] >= 0.9 and s["completion_time_s"]["mean"] < 13.8     # the thesis's mean: 13.8 s
 
 
 def test_demo_flies_and_leaves_a_finished_recording(tmp_path):
