@@ -64,10 +64,11 @@ the braking one later, and the critic must learn that from the time cost through
 it brakes or turns away, so each decision is paid at once for what it does to the time still
 needed; with c equal to the time cost, the shaped return of a flight is its bonus minus the time
 cost of what it loses against the bound (the critic learns a residual). It is shaping too, so the
-optimum stays the fastest flight. Because Φ depends on the distance alone (without the t_go term), the optimum of the shaped return is the
-optimum of "bonus − time cost": reach the success sphere as early as possible, at any speed —
-the final velocity is free, so the fastest policy crosses the sphere without braking. The
-penalty exceeds the largest cost-to-go of a slow flight, so ending an episode early never pays.
+optimum stays the fastest flight. Because Φ depends on the state alone (distance and, with the
+t_go term, closing speed), the optimum of the shaped return is the optimum of "bonus − time
+cost": reach the success sphere as early as possible, at any speed — the final velocity is free,
+so the fastest policy crosses the sphere without braking. The penalty exceeds the largest
+cost-to-go of a slow flight, so ending an episode early never pays.
 """
 from __future__ import annotations
 

@@ -37,7 +37,7 @@ Restricting the controls to N pieces can only lengthen T; with N = 48 the result
 0.2 % of N = 192 over the sphere of radius 10 m with the Iris (tests/test_tmin.py checks 1 %).
 One call costs ~25-60 ms when a limit binds and microseconds otherwise: once per episode. (The
 Newton systems are solved by numpy with its BLAS held to one thread, threadpoolctl: threaded
-OpenBLAS is 2-5x slower for these ~150x150 systems on a busy 2-core machine. No torch here: a
+OpenBLAS was 1.8x slower for these ~150x150 systems on a busy 2-core machine. No torch here: a
 pilot that only flies never imports it, agent/policy.py.)
 
 Caveat: the simulator enforces its speed limits by clamping velocity (sitl/dynamics.py), which
@@ -92,7 +92,7 @@ def t_min(start_ned, target_ned, k_twr: float, g: float, v_max_xyz=None, n_steps
     # Constant net acceleration A d̂ for T_free ends at velocity 2Δ/T_free: optimal if inside the box.
     if np.all(np.abs(2.0 * delta / T_free) <= vmax):
         return T_free
-    # one BLAS thread: threaded OpenBLAS is 2-5x slower for these ~150x150 solves on a busy 2-core machine
+    # one BLAS thread: threaded OpenBLAS was 1.8x slower for these ~150x150 solves on a busy 2-core machine
     with threadpool_limits(limits=1, user_api="blas"):
         return _t_min_numeric(delta, k_twr, g, vmax, n_steps, rtol)
 

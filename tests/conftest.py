@@ -223,6 +223,28 @@ _INTEGRATION_MODULES = {"test_clients", "test_fly", "test_gcs_logs", "test_gcs_r
                         "test_ddpg_demos"}
 
 
+@pytest.fixture
+def damaged_checkpoints(tmp_path):
+    """A small DDPG's checkpoint and what a reader must refuse, naming the file: (good path,
+    [truncated, garbage, missing], other — a torch file that is not a DDPG checkpoint)."""
+    import dataclasses
+
+    import torch
+
+    from agent.ddpg import DDPG, DDPGConfig
+    small = dataclasses.replace(DDPGConfig(), actor_hidden=(32, 32), critic_hidden=(32, 32), replay_size=2000,
+                                batch_size=16)
+    good = tmp_path / "good.pt"
+    DDPG(5, 2, small, seed=1).save(good)
+    data = good.read_bytes()
+    truncated, garbage = tmp_path / "truncated.pt", tmp_path / "garbage.pt"
+    truncated.write_bytes(data[: len(data) // 2])
+    garbage.write_bytes(b"not a checkpoint at all" * 10)
+    other = tmp_path / "other.pt"
+    torch.save({"weights": torch.zeros(3)}, other)
+    return good, [truncated, garbage, tmp_path / "missing.pt"], other
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         module = item.module.__name__.rpartition(".")[2]

@@ -279,15 +279,9 @@ def test_checkpoint_round_trip_resumes_exactly(tmp_path):
     assert len(light.replay) == 0 and light.updates == 11
 
 
-def test_damaged_and_incompatible_checkpoints_raise_checkpoint_error_naming_the_file(tmp_path):
-    agent = DDPG(5, 2, SMALL, seed=1)
-    good = tmp_path / "good.pt"
-    agent.save(good)
-    data = good.read_bytes()
-    truncated, garbage = tmp_path / "truncated.pt", tmp_path / "garbage.pt"
-    truncated.write_bytes(data[: len(data) // 2])
-    garbage.write_bytes(b"not a checkpoint at all" * 10)
-    for bad in (truncated, garbage, tmp_path / "missing.pt"):
+def test_damaged_and_incompatible_checkpoints_raise_checkpoint_error_naming_the_file(damaged_checkpoints):
+    good, bad_files, other = damaged_checkpoints
+    for bad in bad_files:
         with pytest.raises(CheckpointError, match=bad.name):
             DDPG(5, 2, SMALL, seed=1).load(bad)
     with pytest.raises(CheckpointError, match="obs_dim 5 in the file, 6 expected"):
@@ -296,8 +290,6 @@ def test_damaged_and_incompatible_checkpoints_raise_checkpoint_error_naming_the_
         DDPG(5, 3, SMALL).load(good)
     with pytest.raises(CheckpointError, match="actor_hidden"):
         DDPG(5, 2, dataclasses.replace(SMALL, actor_hidden=(16, 16))).load(good)
-    other = tmp_path / "other.pt"
-    torch.save({"weights": torch.zeros(3)}, other)
     with pytest.raises(CheckpointError, match="other.pt: not a DDPG checkpoint"):
         DDPG(5, 2, SMALL).load(other)
 

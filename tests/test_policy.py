@@ -50,19 +50,12 @@ def test_read_arrays_reads_what_torch_load_reads(tmp_path):
     same(checkpoint.read_arrays(shipped), torch.load(shipped, weights_only=True))
 
 
-def test_read_arrays_rejects_damaged_files_and_foreign_code(tmp_path):
-    agent = DDPG(5, 2, SMALL, seed=1)
-    good = tmp_path / "good.pt"
-    agent.save(good)
-    data = good.read_bytes()
-    truncated, garbage = tmp_path / "truncated.pt", tmp_path / "garbage.pt"
-    truncated.write_bytes(data[: len(data) // 2])
-    garbage.write_bytes(b"not a checkpoint at all" * 10)
-    for bad in (truncated, garbage, tmp_path / "missing.pt"):
+def test_read_arrays_rejects_damaged_files_and_foreign_code(damaged_checkpoints, tmp_path):
+    good, bad_files, other = damaged_checkpoints
+    assert checkpoint.read_arrays(good)["obs_dim"] == 5
+    for bad in bad_files:
         with pytest.raises(CheckpointError, match=bad.name):
             checkpoint.read_arrays(bad)
-    other = tmp_path / "other.pt"
-    torch.save({"weights": torch.zeros(3)}, other)
     with pytest.raises(CheckpointError, match="other.pt: not a DDPG checkpoint"):
         checkpoint.read_arrays(other)
     # a pickle that would call a function on load: refused, not run
