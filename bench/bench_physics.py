@@ -20,7 +20,7 @@ import time
 from sitl.vehicle import PhysicsSettings, Vehicle, load_vehicle_params
 
 # (integrator, BDF5 start-up, sub-steps per control period; None = the shipped default)
-CASES = [("rk4", "rk4", None), ("rk4", "rk4", 10), ("bdf5", "rk4", 10), ("bdf5", "bdf", 10)]
+CASES = [("rk4", "rk4", None), ("rk4", "rk4", 2), ("rk4", "rk4", 10), ("bdf5", "rk4", 10), ("bdf5", "bdf", 10)]
 AMPLITUDES = (0.1, 0.5)   # command spread around hover: gentle, and hard enough to fly into the speed limits
 ACCURACY_S = 2.0     # s, horizon of the accuracy comparison
 

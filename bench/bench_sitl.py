@@ -12,7 +12,7 @@ Prints one table (steps/s; one step = one control period of 20 ms of sim time):
   (plain socket, ``MAVLink.parse_buffer``, ``sitl.wire`` encoders: as agent/link.py does):
   replies batched into one datagram (the default) or as three datagrams, recording off, and
   batched with recording on (the overhead ratio of the MCAP recorder), and the physics of
-  10 sub-steps of 2 ms (the default before issue 10) for comparison.
+  2 sub-steps of 10 ms (the default until December 2026) for comparison.
 
 All servers run at once and are timed in ``--rounds`` interleaved rounds, a burst of ``--steps``
 lockstep steps each (200 steps: some 40 ms), the order reversed every other round (echo, off, on,
@@ -251,8 +251,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         unbatched = Path(tmp) / "unbatched.yaml"
         unbatched.write_text("sim:\n  batch_datagrams: false\n")
-        ten = Path(tmp) / "ten.yaml"
-        ten.write_text("sim:\n  physics:\n    physics_substeps: 10\n")
+        two = Path(tmp) / "two.yaml"
+        two.write_text("sim:\n  physics:\n    physics_substeps: 2\n")
         sitl = ["-m", "sitl.cli", "--lockstep"]
         servers = []
         try:
@@ -260,7 +260,7 @@ def main() -> None:
             servers.append(Server("off", [*sitl, "--no-record", "--port"], True))
             servers.append(Server("on", [*sitl, "--log-dir", tmp, "--port"], True))
             servers.append(Server("three", [*sitl, "--no-record", "--config", str(unbatched), "--port"], True))
-            servers.append(Server("ten", [*sitl, "--no-record", "--config", str(ten), "--port"], True))
+            servers.append(Server("two", [*sitl, "--no-record", "--config", str(two), "--port"], True))
             for srv in servers:
                 srv.run(500)                      # warm-up
                 srv.rates.clear()
@@ -287,8 +287,8 @@ def main() -> None:
         ("lockstep over UDP, replies in 1 datagram, recording off", "off", paired("off", "echo") + " of the floor"),
         ("lockstep over UDP, replies in 1 datagram, recording on", "on", paired("on", "off") + " of recording off"),
         ("lockstep over UDP, replies in 3 datagrams, recording off", "three", paired("three", "off") + " of 1 datagram"),
-        ("lockstep, 10 sub-steps (2 ms, the default before issue 10), recording off", "ten",
-         paired("ten", "echo") + " of the floor"),
+        ("lockstep, 2 sub-steps (10 ms, the default until December 2026), recording off", "two",
+         paired("two", "echo") + " of the floor"),
     ]
     print(f"sitl bench: {platform.python_implementation()} {platform.python_version()}, {cpu_model()}, "
           f"{os.cpu_count()} CPUs, load {load0:.1f} -> {os.getloadavg()[0]:.1f}; {a.rounds} interleaved rounds "

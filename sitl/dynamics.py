@@ -86,8 +86,8 @@ def limit_speed(s: State, v_max_x: float, v_max_y: float, v_max_z: float, h: flo
     step (the velocity started at or inside the limit), so it moved the vehicle ½·excess·h too
     far. Without this a vehicle pushing against a limit creeps ½·a·h per second beyond it, and
     the flight depends on the step size at first order (at full climb thrust, 45 mm/s with
-    10 ms steps); with it, a 10 ms step agrees with a 0.05 ms one to 1e-4 m in 2 s of
-    speed-limited flight (bench/bench_physics.py). ``s`` is returned unchanged (the same object)
+    10 ms steps); with it, the default 20 ms step agrees with a 1 ms one to 8e-4 m in 2 s of
+    speed-limited flight, a 10 ms step with a 0.5 ms one to 1.3e-4 m (bench/bench_physics.py). ``s`` is returned unchanged (the same object)
     when no component exceeds its limit.
     """
     u, v, w = s[U], s[V], s[W]

@@ -112,7 +112,7 @@ class PhysicsSettings:
     integrator: Literal["rk4", "bdf5"] = "rk4"   # RK4, or the thesis BDF5 (eq 3.33)
     bdf5_startup: Literal["rk4", "bdf"] = "rk4"  # first four BDF5 steps: RK4, or BDF1..BDF4 (§3.3.1.7)
     control_period_ms: int = 20                 # ms, one agent action (DESIGN §5 default)
-    physics_substeps: int = 2                   # physics steps per control period (10 ms steps)
+    physics_substeps: int = 1                   # physics steps per control period (1: one 20 ms RK4 step, as the thesis integrates once per time step)
     crash_speed_mps: float = 2.0                # m/s, ground contact faster than this is a crash
 
     @property

@@ -88,7 +88,8 @@ def test_speedup_scales_sim_time_exactly_and_streams_keep_the_wall_rate(bench):
     b.send(wire.encode_heartbeat(b.mav))
     t0 = b.ep.vehicle.sim_time_us
     b.advance(1.0, turns=100)                     # 1 s of wall clock, in 10 ms turns
-    assert b.ep.vehicle.sim_time_us - t0 == pytest.approx(4_000_000, abs=10_000)   # within one physics step
+    step_us = b.ep.sim.physics.physics_dt_us
+    assert b.ep.vehicle.sim_time_us - t0 == pytest.approx(4_000_000, abs=step_us)   # within one physics step
     positions = [m for m in b.received() if m.get_type() == "LOCAL_POSITION_NED"]
     assert 19 <= len(positions) <= 21             # the 20 Hz stream follows the wall clock, not sim time
 
@@ -102,7 +103,8 @@ def test_held_command_then_failsafe_hover_after_exactly_the_timeout(bench):
     assert b.ep.counters.failsafes == 0 and not b.ep.in_failsafe
     s = b.ep.vehicle.snapshot()
     assert s.theta > 0.01 and s.phi < -0.01                           # the held command acted
-    b.advance(0.06, turns=3)                                          # past 1.0 s of sim without a command
+    b.advance(0.08, turns=4)                                          # past 1.0 s of sim without a command (checked
+                                                                      # before each 20 ms physics step: 1.02 s is the first > 1 s)
     assert b.ep.counters.failsafes == 1 and b.ep.in_failsafe
     assert any(t.startswith("FAILSAFE: no command for 1 s, hover") for t in b.texts())
     b.advance(3.0, turns=150)                                         # the PD levels it and holds the height

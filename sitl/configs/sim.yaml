@@ -5,7 +5,8 @@ sim:
     integrator: rk4             # rk4, or bdf5 (thesis eq 3.33)
     bdf5_startup: rk4           # first BDF5 steps: rk4, or bdf (BDF1..BDF4)
     control_period_ms: 20       # one command = one lockstep step (DESIGN §5)
-    physics_substeps: 2         # physics steps per control period (10 ms; RK4 error at 2 s ~2e-8 m, bench/bench_physics.py)
+    physics_substeps: 1         # physics steps per control period (1 = one 20 ms RK4 step, the thesis's one
+                                # integration per time step; error at 2 s 3.8e-7 m, bench/bench_physics.py)
     crash_speed_mps: 2.0        # ground contact faster than this is a crash
 
   lockstep: false               # true: sim time advances only on control messages (also --lockstep)
