@@ -135,6 +135,12 @@ class SitlEnv(gym.Env):
             self._t_min_cache[key] = t_min(*job) if value is None else value
         return self._t_min_cache[key]
 
+    def offer_t_min(self, job: tuple, value: float) -> None:
+        """Keep ``value``, the T_min of ``job`` computed elsewhere (agent/rollouts.py: a batch), if
+        it is this env's own job for that start (same vehicle parameters and task)."""
+        if self.t_min_job(job[0]) == job:
+            self._t_min_cache[job[0]] = value
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         options = options or {}

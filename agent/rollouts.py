@@ -29,7 +29,7 @@ from agent.fleet import Fleet
 from agent.link import LinkError
 from agent.policy import MLPPolicy
 from agent.task import AT_REST, Motion
-from agent.tmin import Ahead
+from agent.tmin import Ahead, t_min_many
 
 NOISE_STREAM = 0x0415E        # seeds the exploration noise of vehicles 1..N-1 (vehicle 0: the learner's own)
 
@@ -89,32 +89,39 @@ def evaluation_mode(envs):
 def fly_episodes(fleet: Fleet, policy, items, on_result=None, t_min_ahead: bool = False) -> list[EpisodeResult]:
     """Fly each of ``items`` — (index, start, motion) — once, on whichever vehicle is free, with
     ``policy(obs_rows, envs) -> action_rows``; the results in index order. ``on_result(index,
-    result)`` is called as each episode ends (progress lines). ``t_min_ahead``: the starts' T_min
-    (the envs compute it at each reset) are computed in a helper process while the vehicles fly
-    (agent.tmin.Ahead; the same values), instead of in this one at each reset, where it holds up
-    every vehicle of the fleet."""
+    result)`` is called as each episode ends (progress lines). The T_min of the starts at rest
+    are solved side by side (agent.tmin.t_min_many: the same values as one by one, a third of
+    the CPU): before flying, or with ``t_min_ahead`` in a helper process while the vehicles fly
+    (agent.tmin.Ahead), instead of one at each reset, where each holds up the whole fleet."""
     queue = collections.deque(sorted(items, key=lambda item: item[0]))
-    with _t_min_ahead(fleet.envs, queue if t_min_ahead else ()):
+    with _t_min_side_by_side(fleet.envs, queue, t_min_ahead):
         return _fly_episodes(fleet, policy, queue, on_result)
 
 
 @contextlib.contextmanager
-def _t_min_ahead(envs, items):
-    """The envs with an agent.tmin.Ahead for the T_min of ``items``' starts at rest (those they will compute)."""
+def _t_min_side_by_side(envs, items, ahead: bool):
+    """The envs with the T_min of ``items``' starts at rest (those they will compute) known in
+    advance, or coming from an agent.tmin.Ahead helper."""
     jobs = [envs[0].t_min_job(start) for _, start, motion in items
             if envs[0].compute_t_min and Motion(*(motion or AT_REST)).at_rest]
     if len(jobs) < 2:
         yield
         return
-    ahead = Ahead(jobs)
+    if not ahead:
+        for job, value in zip(jobs, t_min_many(jobs)):
+            for e in envs:
+                e.offer_t_min(job, value)
+        yield
+        return
+    helper = Ahead(jobs)
     for e in envs:
-        e.t_min_ahead = ahead
+        e.t_min_ahead = helper
     try:
         yield
     finally:
         for e in envs:
             e.t_min_ahead = None
-        ahead.close()
+        helper.close()
 
 
 def _fly_episodes(fleet: Fleet, policy, queue, on_result) -> list[EpisodeResult]:

@@ -31,14 +31,18 @@ constant controls on N equal intervals instead:
   the optimum is feasible too (a mass at rest can hover first, k > 1).
 * We solve it with a primal log-barrier Newton method with equality constraints (Boyd &
   Vandenberghe §11.3), from a strictly feasible slow straight flight, to a relative duality
-  gap in σ below rtol/2 (T within rtol/4).
+  gap in σ below rtol/2 (T within rtol/4). The unknowns are the node velocities Y_k and σ
+  (w_k = N (Y_k − Y_{k−1})): the thrust ball then couples only neighbouring nodes and the
+  speed box none, so each Newton system is block-tridiagonal (3x3 blocks) plus the σ column
+  and the three equality rows, solved by block cyclic reduction and a 4x4 Schur complement.
 
 Restricting the controls to N pieces can only lengthen T; with N = 48 the result is within
 0.2 % of N = 192 over the sphere of radius 10 m with the Iris (tests/test_tmin.py checks 1 %).
-One call costs ~25-60 ms when a limit binds and microseconds otherwise: once per episode. (The
-Newton systems are solved by numpy with its BLAS held to one thread, threadpoolctl: threaded
-OpenBLAS was 1.8x slower for these ~150x150 systems on a busy 2-core machine. No torch here: a
-pilot that only flies never imports it, agent/policy.py.)
+Many starts are solved side by side (:func:`t_min_many`: each problem takes its own steps, so
+its value is the same bits alone or in any batch); ~40 Newton steps a start, ~100 ms alone
+and ~25 ms a start in a batch of 16-24 on the slow 2-core VM, microseconds when no limit
+binds (the dense solve it replaced: ~60-80 ms a start). No torch here: a pilot that only
+flies never imports it, agent/policy.py.
 
 Caveat: the simulator enforces its speed limits by clamping velocity (sitl/dynamics.py), which
 acts like drag: descending at the vertical limit, the clamp holds the weight for free. A point
@@ -54,9 +58,9 @@ import signal
 import struct
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 UP = np.array([0.0, 0.0, -1.0])   # NED: up is −z
+AHEAD_BATCH = 16                  # Ahead's largest batch (t_min_many): ~3x cheaper a start than one alone
 
 
 def t_min_unlimited(start_ned, target_ned, k_twr: float, g: float) -> float:
@@ -79,116 +83,207 @@ def t_min(start_ned, target_ned, k_twr: float, g: float, v_max_xyz=None, n_steps
     speed limits (m/s), None or inf for none; ``n_steps``: control pieces of the numerical
     solution; ``rtol``: relative tolerance on T.
     """
-    if not k_twr > 1.0:
-        raise ValueError(f"thrust-to-weight ratio must be > 1 (the mass must be able to hover), got {k_twr}")
-    delta = np.asarray(target_ned, dtype=float) - np.asarray(start_ned, dtype=float)
-    r = float(np.linalg.norm(delta))
-    if r == 0.0:
-        return 0.0
-    T_free = t_min_unlimited(start_ned, target_ned, k_twr, g)
-    vmax = np.full(3, np.inf) if v_max_xyz is None else np.asarray(v_max_xyz, dtype=float)
-    if np.any(vmax <= 0):
-        raise ValueError(f"speed limits must be > 0, got {vmax.tolist()}")
-    # Constant net acceleration A d̂ for T_free ends at velocity 2Δ/T_free: optimal if inside the box.
-    if np.all(np.abs(2.0 * delta / T_free) <= vmax):
-        return T_free
-    # one BLAS thread: threaded OpenBLAS was 1.8x slower for these ~150x150 solves on a busy 2-core machine
-    with threadpool_limits(limits=1, user_api="blas"):
-        return _t_min_numeric(delta, k_twr, g, vmax, n_steps, rtol)
+    return t_min_many([(start_ned, target_ned, k_twr, g, v_max_xyz, n_steps, rtol)])[0]
 
 
-def _t_min_numeric(delta, k, g, vmax, n, rtol) -> float:
-    """Minimum time for N-piece controls as one convex program (module docstring), by a barrier method."""
-    r = float(np.linalg.norm(delta))
-    d_hat = delta / r
+def t_min_many(jobs) -> list[float]:
+    """:func:`t_min` of each job (its argument tuple), the numerical ones solved side by side.
+
+    Each program takes its own Newton steps, step sizes and barrier stages, and the batch
+    arithmetic is per problem (element-wise, or per problem's own small matrices), so a value
+    is the same bits whatever else is in the batch (tests/test_tmin.py checks it): one start's
+    T_min does not depend on which evaluation, fleet or helper computed it.
+    """
+    out: list[float] = [math.nan] * len(jobs)
+    groups: dict[tuple, list] = {}
+    for i, job in enumerate(jobs):
+        start_ned, target_ned, k_twr, g, *rest = job
+        v_max_xyz = rest[0] if rest else None
+        n_steps = rest[1] if len(rest) > 1 else 48
+        rtol = rest[2] if len(rest) > 2 else 1e-4
+        if not k_twr > 1.0:
+            raise ValueError(f"thrust-to-weight ratio must be > 1 (the mass must be able to hover), got {k_twr}")
+        delta = np.asarray(target_ned, dtype=float) - np.asarray(start_ned, dtype=float)
+        r = float(np.linalg.norm(delta))
+        if r == 0.0:
+            out[i] = 0.0
+            continue
+        T_free = t_min_unlimited(start_ned, target_ned, k_twr, g)
+        vmax = np.full(3, np.inf) if v_max_xyz is None else np.asarray(v_max_xyz, dtype=float)
+        if np.any(vmax <= 0):
+            raise ValueError(f"speed limits must be > 0, got {vmax.tolist()}")
+        # Constant net acceleration A d̂ for T_free ends at velocity 2Δ/T_free: optimal if inside the box.
+        if np.all(np.abs(2.0 * delta / T_free) <= vmax):
+            out[i] = T_free
+            continue
+        groups.setdefault((float(k_twr), float(g), tuple(vmax.tolist()), int(n_steps), float(rtol)), []).append((i, delta))
+    for (k, g, vmax, n, rtol), members in groups.items():
+        T = _t_min_numeric(np.array([d for _, d in members]), k, g, np.array(vmax), n, rtol)
+        for (i, _), value in zip(members, T):
+            out[i] = float(value)
+    return out
+
+
+def _solve_block_tridiagonal(D, O, R):
+    """Solve symmetric positive definite block-tridiagonal systems (one per problem b): diagonal
+    blocks D[b, k] (3x3), O[b, k] at (k, k+1) and its transpose at (k+1, k), right-hand sides
+    R[b, k] (3 x m). Block cyclic reduction: the odd unknowns are eliminated all at once, which
+    leaves a system of the same form in the even ones (half as many), solved the same way; then
+    the odd ones are substituted back. log2(N) levels of a few batched operations each instead
+    of a loop of N steps (a Python loop over tiny blocks is what a step cost here).
+    """
+    N = D.shape[1]
+    if N == 1:
+        return np.linalg.solve(D[:, 0], R[:, 0])[:, None]
+    b, m = D.shape[0], R.shape[-1]
+    n_odd, n_even = N // 2, (N + 1) // 2
+    # Row k = 2j+1 (odd j): O_{k−1}ᵀ z_{k−1} + D_k z_k + O_k z_{k+1} = r_k.
+    left = np.swapaxes(O[:, 0::2][:, :n_odd], -1, -2)    # O_{k−1}ᵀ
+    right = O[:, 1::2]                                   # O_k (none for a last odd unknown)
+    if right.shape[1] < n_odd:
+        right = np.concatenate([right, np.zeros((b, 1, 3, 3))], axis=1)
+    X = np.linalg.solve(D[:, 1::2], np.concatenate([left, right, R[:, 1::2]], axis=-1))
+    X_left, X_right, X_r = X[..., :3], X[..., 3:6], X[..., 6:]
+    # Even row i sees odd j = i on its right (through leftᵀ) and odd j = i − 1 on its left (rightᵀ).
+    left_t, right_t = np.swapaxes(left, -1, -2), np.swapaxes(right, -1, -2)
+    D_even, R_even = D[:, 0::2].copy(), R[:, 0::2].copy()
+    D_even[:, :n_odd] -= left_t @ X_left
+    R_even[:, :n_odd] -= left_t @ X_r
+    D_even[:, 1:] -= (right_t @ X_right)[:, :n_even - 1]
+    R_even[:, 1:] -= (right_t @ X_r)[:, :n_even - 1]
+    O_even = -(left_t @ X_right)[:, :n_even - 1]         # (i, i+1), through odd j = i
+    Z_even = _solve_block_tridiagonal(D_even, O_even, R_even)
+    Z_next = Z_even[:, 1:]
+    if Z_next.shape[1] < n_odd:
+        Z_next = np.concatenate([Z_next, np.zeros((b, 1, 3, m))], axis=1)
+    Z = np.empty((b, N, 3, m))
+    Z[:, 0::2] = Z_even
+    Z[:, 1::2] = X_r - X_left @ Z_even[:, :n_odd] - X_right @ Z_next
+    return Z
+
+
+def _t_min_numeric(deltas, k, g, vmax, n, rtol) -> np.ndarray:
+    """Minimum times for N-piece controls, one convex program (module docstring) per row of
+    ``deltas`` (B x 3), by a barrier method, all rows side by side (:func:`t_min_many`).
+
+    Unknowns per problem: the node velocities over T, Y_k = V(t_{k+1}) / T (k < N), and σ; the
+    piece accelerations are w_k = N (Y_k − Y_{k−1}) (Y_{−1} = 0) and the end position over T²
+    is the trapezoid (1/N)(Σ_{k<N−1} Y_k + ½ Y_{N−1}). In these unknowns the barrier's Hessian is
+    block-tridiagonal (the thrust ball couples neighbouring nodes, the speed box is diagonal),
+    so a Newton step costs O(N) instead of the O(N³) of a dense solve.
+    """
+    deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
+    B = len(deltas)
+    r = np.sqrt(deltas[:, 0] ** 2 + deltas[:, 1] ** 2 + deltas[:, 2] ** 2)
+    d_hat = deltas / r[:, None]
     box = np.isfinite(vmax)
+    on = box.astype(float)
     c2 = np.where(box, vmax, 1.0) ** 2
     R2 = (k * g) ** 2
     gz = np.array([0.0, 0.0, g])
-    beta = (n - np.arange(n) - 0.5) / n ** 2             # p(T) = T² Σ_k beta_k w_k
-    idx = np.arange(n)
-    upper = np.maximum.outer(idx, idx)                   # (Lᵀ D L)_jk = Σ_{m >= max(j,k)} D_m
-    nv = 3 * n + 1                                       # x = [w_x (n), w_y (n), w_z (n), σ], σ = 1/T²
+    eye = np.eye(3)
+    a = np.full(n, 1.0 / n)                               # end position over T² = Σ_k a_k Y_k (trapezoid)
+    a[-1] = 0.5 / n
+    m = n + n * int(box.sum())                            # number of inequality constraints
+    nodes = (np.arange(n) + 1.0) / n
 
-    def unpack(x):
-        W = x[:3 * n].reshape(3, n).T
-        Y = np.cumsum(W, axis=0) / n                     # V_k = T Y_k: node velocities / T
-        return W, Y, x[-1]
+    def barrier(Y, sigma):
+        """φ per problem: −Σ log(R² − ‖w_k − g ẑ‖²) − Σ log(v_max_i² σ − Y_ki²); inf outside."""
+        X = n * np.diff(Y, axis=1, prepend=0.0) - gz
+        q = R2 - (X[..., 0] ** 2 + X[..., 1] ** 2 + X[..., 2] ** 2)
+        sv = np.where(box, c2 * sigma[:, None, None] - Y ** 2, 1.0)
+        inside = np.all(q > 0, axis=1) & np.all(sv > 0, axis=(1, 2))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            phi = -np.log(q).sum(axis=1) - np.log(sv).reshape(len(Y), 3 * n).sum(axis=1)
+        return np.where(inside, phi, math.inf)
 
-    def barrier(x):
-        """φ(x): −Σ log(R² − ‖w_k − g ẑ‖²) − Σ log(v_max_i² σ − Y_ki²); inf outside."""
-        W, Y, sigma = unpack(x)
-        X = W - gz
-        q = R2 - np.einsum("ij,ij->i", X, X)
-        sv = (c2 * sigma - Y ** 2)[:, box]
-        if np.any(q <= 0) or np.any(sv <= 0):
-            return math.inf
-        return -np.sum(np.log(q)) - np.sum(np.log(sv))
+    def newton_step(Y, sigma, t, delta):
+        """Newton step (dY, dσ) of −tσ + φ on the equality Σ a_k Y_k = σ Δ, and its decrement λ²."""
+        b = len(Y)
+        X = n * np.diff(Y, axis=1, prepend=0.0) - gz
+        q = R2 - (X[..., 0] ** 2 + X[..., 1] ** 2 + X[..., 2] ** 2)
+        sv = np.where(box, c2 * sigma[:, None, None] - Y ** 2, 1.0)
+        gX = 2.0 * X / q[..., None]                         # ∂(−log q_k)/∂X_k
+        gX_next = np.concatenate([gX[:, 1:], np.zeros((b, 1, 3))], axis=1)
+        gY = n * (gX - gX_next) + on * 2.0 * Y / sv
+        g_sigma = -t - (on * c2 / sv).reshape(b, 3 * n).sum(axis=1)
+        G = (2.0 / q)[..., None, None] * eye + (4.0 / q ** 2)[..., None, None] * (X[..., :, None] * X[..., None, :])
+        G_next = np.concatenate([G[:, 1:], np.zeros((b, 1, 3, 3))], axis=1)
+        D = n * n * (G + G_next) + (on * (2.0 / sv + 4.0 * Y ** 2 / sv ** 2))[..., None] * eye
+        O = -n * n * G[:, 1:]                               # block (k, k+1): ∂²/∂Y_k∂Y_{k+1}
+        h = on * (-2.0 * Y * c2 / sv ** 2)                  # ∂²φ/∂Y∂σ
+        h_ss = (on * c2 ** 2 / sv ** 2).reshape(b, 3 * n).sum(axis=1)
+        # Right-hand sides: −∇_Y, the σ column, and the three equality columns a_k e_i.
+        rhs = np.zeros((b, n, 3, 5))
+        rhs[..., 0] = -gY
+        rhs[..., 1] = h
+        rhs[..., 2:] = a[None, :, None, None] * eye
+        Z = _solve_block_tridiagonal(D, O, rhs)
+        # The remaining 4x4 system in (dσ, ν): the σ row and the equality rows, dY = Z0 − Z1 dσ − Z_{2+i} ν_i.
+        hZ = (h[..., None] * Z).reshape(b, -1, 5).sum(axis=1)            # hᵀ Z_j
+        AZ = (a[None, :, None, None] * Z).sum(axis=1)                    # (b, 3, 5): A Z_j
+        M = np.empty((b, 4, 4))
+        rhs4 = np.empty((b, 4))
+        M[:, 0, 0] = h_ss - hZ[:, 1]
+        M[:, 0, 1:] = -hZ[:, 2:] - delta
+        rhs4[:, 0] = -g_sigma - hZ[:, 0]
+        M[:, 1:, 0] = -AZ[:, :, 1] - delta
+        M[:, 1:, 1:] = -AZ[:, :, 2:]
+        rhs4[:, 1:] = -AZ[:, :, 0]
+        sol = np.linalg.solve(M, rhs4[..., None])[..., 0]
+        d_sigma, nu = sol[:, 0], sol[:, 1:]
+        dY = Z[..., 0] - Z[..., 1] * d_sigma[:, None, None] - (Z[..., 2:] * nu[:, None, None, :]).sum(axis=-1)
+        lam2 = -((gY * dY).reshape(b, 3 * n).sum(axis=1) + g_sigma * d_sigma)
+        return dY, d_sigma, lam2
 
-    def derivatives(x):
-        W, Y, sigma = unpack(x)
-        X = W - gz
-        q = R2 - np.einsum("ij,ij->i", X, X)
-        sv = np.where(box, c2 * sigma - Y ** 2, 1.0)
-        on = box.astype(float)
-        gY = on * 2.0 * Y / sv                           # ∂φ/∂Y
-        hYY = on * (2.0 / sv + 4.0 * Y ** 2 / sv ** 2)   # ∂²φ/∂Y² (diagonal)
-        hYs = on * (-2.0 * Y * c2 / sv ** 2)             # ∂²φ/∂Y∂σ
-        grad = np.empty(nv)
-        grad[:3 * n] = (2.0 * X / q[:, None] + np.cumsum(gY[::-1], axis=0)[::-1] / n).T.reshape(-1)
-        grad[-1] = -np.sum(on * c2 / sv)
-        H = np.zeros((nv, nv))
-        S = np.cumsum(hYY[::-1], axis=0)[::-1]
-        Ss = np.cumsum(hYs[::-1], axis=0)[::-1] / n
-        for i in range(3):
-            H[i * n:(i + 1) * n, i * n:(i + 1) * n] = S[upper, i] / n ** 2
-            H[i * n:(i + 1) * n, -1] = H[-1, i * n:(i + 1) * n] = Ss[:, i]
-        H[-1, -1] = np.sum(on * c2 ** 2 / sv ** 2)
-        coef = 4.0 / q ** 2
-        for i in range(3):
-            for j in range(3):
-                H[i * n + idx, j * n + idx] += coef * X[:, i] * X[:, j] + (2.0 / q if i == j else 0.0)
-        return grad, H
-
-    # Equality Σ_k beta_k w_k − σ Δ = 0 (3 rows), and the KKT matrix around it.
-    A = np.zeros((3, nv))
-    for i in range(3):
-        A[i, i * n:(i + 1) * n] = beta
-    A[:, -1] = -delta
-    kkt = np.zeros((nv + 3, nv + 3))
-    kkt[nv:, :nv], kkt[:nv, nv:] = A, A.T
-    # Strictly feasible start: a slow straight flight, constant w = a0 d̂ for a long T0.
-    T0 = 2.0 * max(math.sqrt(4.0 * r / ((k - 1.0) * g)), 2.0 * r * float(np.max(np.abs(d_hat[box]) / vmax[box])))
+    # Strictly feasible start: a slow straight flight, constant w = 2 r σ0 d̂ for a long T0.
+    T0 = 2.0 * np.maximum(np.sqrt(4.0 * r / ((k - 1.0) * g)),
+                          2.0 * r * np.max(np.abs(d_hat[:, box]) / vmax[box], axis=1))
     while True:
-        sigma0 = 1.0 / T0 ** 2
-        x = np.concatenate([np.repeat(2.0 * r * sigma0 * d_hat, n), [sigma0]])
-        if barrier(x) < math.inf:
+        sigma = 1.0 / T0 ** 2
+        Y = nodes[None, :, None] * (2.0 * sigma[:, None] * deltas)[:, None, :]
+        bad = barrier(Y, sigma) == math.inf
+        if not bad.any():
             break
-        T0 *= 2.0
-    m = n + n * int(box.sum())                           # number of inequality constraints
-    t = 1.0 / sigma0
-    while True:
-        F = -t * x[-1] + barrier(x)
-        for _ in range(100):                             # centering: Newton with equality constraints
-            grad, H = derivatives(x)
-            gF = grad.copy()
-            gF[-1] -= t
-            kkt[:nv, :nv] = H
-            dx = np.linalg.solve(kkt, np.concatenate([-gF, np.zeros(3)]))[:nv]
-            decrement = -gF @ dx
-            if decrement / 2 < 1e-9:
-                break
-            alpha = 1.0
-            while alpha > 1e-12:                         # backtracking: stay feasible, Armijo
-                F_new = -t * (x[-1] + alpha * dx[-1]) + barrier(x + alpha * dx)
-                if F_new <= F - 0.25 * alpha * decrement:
-                    break
-                alpha *= 0.5
-            x, F = x + alpha * dx, F_new
-        if m / t < 0.5 * rtol * x[-1]:                   # σ within rtol/2 of optimal: T within rtol/4
-            break
-        t *= 50.0
-    return 1.0 / math.sqrt(x[-1])
+        T0 = np.where(bad, 2.0 * T0, T0)
+    t = 1.0 / sigma
+    F = -t * sigma + barrier(Y, sigma)
+    newton = np.zeros(B, dtype=int)
+    live = np.ones(B, dtype=bool)
+    while live.any():
+        i = np.flatnonzero(live)
+        dY, d_sigma, lam2 = newton_step(Y[i], sigma[i], t[i], deltas[i])
+        centred = (lam2 / 2 < 1e-9) | (newton[i] >= 100)
+        # Backtracking (stay feasible, Armijo) for the problems still centring.
+        s = i[~centred]
+        alpha = np.ones(len(s))
+        todo = np.ones(len(s), dtype=bool)
+        F_new = np.empty(len(s))
+        dYs, dss, l2s = dY[~centred], d_sigma[~centred], lam2[~centred]
+        while todo.any():
+            j = np.flatnonzero(todo)
+            sj = s[j]
+            f = -t[sj] * (sigma[sj] + alpha[j] * dss[j]) + barrier(Y[sj] + alpha[j, None, None] * dYs[j],
+                                                                   sigma[sj] + alpha[j] * dss[j])
+            ok = (f <= F[sj] - 0.25 * alpha[j] * l2s[j]) | (alpha[j] <= 1e-12)
+            F_new[j[ok]] = f[ok]
+            todo[j[ok]] = False
+            alpha[j[~ok]] *= 0.5
+        stuck = alpha <= 1e-12                            # no descent left: centred as far as it goes
+        go = ~stuck
+        Y[s[go]] += alpha[go, None, None] * dYs[go]
+        sigma[s[go]] += alpha[go] * dss[go]
+        F[s[go]] = F_new[go]
+        newton[s[go]] += 1
+        # Centred problems: done when σ is within rtol/2 of optimal (T within rtol/4), else the next stage.
+        c = np.concatenate([i[centred], s[stuck]])
+        finished = m / t[c] < 0.5 * rtol * sigma[c]
+        live[c[finished]] = False
+        nxt = c[~finished]
+        t[nxt] *= 50.0
+        F[nxt] = -t[nxt] * sigma[nxt] + barrier(Y[nxt], sigma[nxt])
+        newton[nxt] = 0
+    return 1.0 / np.sqrt(sigma)
 
 
 class Ahead:
@@ -221,10 +316,13 @@ class Ahead:
             status = 0
             try:
                 os.close(r)
-                for i, job in enumerate(self.jobs):
-                    rec = self.RECORD.pack(i, t_min(*job))
+                i, size = 0, 1
+                while i < len(self.jobs):                 # batches of 1, 2, 4, ... 16: the first soon
+                    chunk = self.jobs[i:i + size]
+                    rec = b"".join(self.RECORD.pack(i + j, value) for j, value in enumerate(t_min_many(chunk)))
                     while rec:
                         rec = rec[os.write(w, rec):]
+                    i, size = i + len(chunk), min(2 * size, AHEAD_BATCH)
             except BaseException:
                 status = 1
             finally:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from agent.tmin import Ahead, _t_min_numeric, t_min, t_min_unlimited
+from agent.tmin import Ahead, _solve_block_tridiagonal, _t_min_numeric, t_min, t_min_many, t_min_unlimited
 
 G = 9.81
 K_IRIS = 28.2656 / (1.5 * 9.81)          # sitl/configs/vehicle.yaml: T_max / (m g) = 1.921
@@ -39,7 +39,7 @@ def test_closed_form_matches_notes(k, r, elev_deg):
 def test_numeric_program_reproduces_closed_form_when_limits_are_inactive(delta):
     delta = np.array(delta)
     exact = t_min_unlimited(-delta, np.zeros(3), 2.0, G)
-    T = _t_min_numeric(delta, 2.0, G, np.array([100.0, 100.0, 100.0]), 48, 1e-6)
+    T = _t_min_numeric(delta[None], 2.0, G, np.array([100.0, 100.0, 100.0]), 48, 1e-6)[0]
     assert T == pytest.approx(exact, rel=1e-5)
 
 
@@ -136,3 +136,39 @@ def test_ahead_without_its_helper_answers_none():
     ahead = Ahead([job])
     ahead.close()                                        # gone before it said anything
     assert ahead.get(job) in (None, t_min(*job))
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 6, 7, 48])
+def test_block_tridiagonal_solver_equals_a_dense_solve(n):
+    # The Newton systems' solver (block cyclic reduction) against numpy's dense solve of the same matrix.
+    rng = np.random.default_rng(n)
+    b, m = 2, 5
+    D = rng.normal(size=(b, n, 3, 3))
+    D = D @ np.swapaxes(D, -1, -2) + 6.0 * np.eye(3)            # diagonal blocks: symmetric, dominant
+    O = rng.normal(size=(b, n - 1, 3, 3))                        # off-diagonal blocks: any (not symmetric)
+    dense = np.zeros((b, 3 * n, 3 * n))
+    for k in range(n):
+        dense[:, 3 * k:3 * k + 3, 3 * k:3 * k + 3] = D[:, k]
+    for k in range(n - 1):
+        dense[:, 3 * k:3 * k + 3, 3 * k + 3:3 * k + 6] = O[:, k]
+        dense[:, 3 * k + 3:3 * k + 6, 3 * k:3 * k + 3] = np.swapaxes(O[:, k], -1, -2)
+    R = rng.normal(size=(b, n, 3, m))
+    Z = _solve_block_tridiagonal(D, O, R)
+    expected = np.linalg.solve(dense, R.reshape(b, 3 * n, m)).reshape(b, n, 3, m)
+    assert np.abs(Z - expected).max() < 1e-12
+
+
+def test_many_starts_side_by_side_give_the_same_bits_as_each_alone():
+    # One start's T_min must not depend on the batch it was solved in (agent-fly, the trainer's
+    # evaluations and Ray workers batch different sets of starts): bit for bit, any order, any subset.
+    rng = np.random.default_rng(11)
+    starts = [tuple(TARGET + 10.0 * d / np.linalg.norm(d)) for d in rng.normal(size=(9, 3))]
+    starts.append((0.0, 0.0, -20.0))                             # straight up: a limit binds, 1-D solution
+    starts.append(tuple(TARGET + np.array([0.3, 0.0, 0.0])))     # near: no limit binds, the closed form
+    jobs = [(s, tuple(TARGET), K_IRIS, G, VMAX_IRIS) for s in starts]
+    alone = [t_min(*job) for job in jobs]
+    assert t_min_many(jobs) == alone
+    order = rng.permutation(len(jobs))
+    assert t_min_many([jobs[i] for i in order]) == [alone[i] for i in order]
+    assert t_min_many(jobs[3:7]) == alone[3:7]
+    assert t_min_many([]) == []
