@@ -23,9 +23,13 @@ thesis §3.3 steps 3–6: observation (agent/observation.py), distance and advan
 rules (agent/task.py), reward (agent/rewards.py).
 
 ``info`` (every step): ``reason`` (None, "success", "timeout", "diverged" or "crash"),
-``distance`` (m), ``t`` (s since the reset), ``T_min`` (s, the point-mass time-optimal bound of
-this episode to the nearest point of the success sphere, agent/tmin.py, from the vehicle's own parameters read over the link: k = T_max/(m g)
-and the speed limits; NaN while ``compute_t_min`` is off), ``success``, ``steps``.
+``distance`` (m), ``t`` (s since the reset), ``success``, ``steps``; on the episode's last
+step also ``T_min`` (s, the point-mass time-optimal bound of this episode to the
+nearest point of the success sphere, agent/tmin.py, from the vehicle's own parameters read over
+the link: k = T_max/(m g) and the speed limits; NaN while ``compute_t_min`` is off or the start
+is in motion). ``env.T_min`` is the same value, computed when first asked for: a fleet's
+evaluation asks at the episode's end, so a T_min still being solved by agent.tmin.Ahead's
+helper holds up no reset.
 
 Crash: the vehicle cannot go below z = 0; ground contact ends the episode as ``crash`` — the
 vehicle disarms on a hard touchdown (announced as a flight end "crash"), and a soft landing is
@@ -87,7 +91,7 @@ class SitlEnv(gym.Env):
         self._prev_action = None
         self._distance = math.nan
         self._closing = 0.0            # m/s toward the target (min_time's time-to-go term)
-        self.T_min = math.nan
+        self._T_min = math.nan          # T_min of this episode, None until first asked for (T_min)
         self.start = None
         self.motion = AT_REST
         self._t_min_cache: dict[tuple, float] = {}
@@ -158,7 +162,7 @@ class SitlEnv(gym.Env):
             self.state = self.link.reset_motion(motion.vel_ned, motion.phi, motion.theta, motion.P, motion.Q)
         self.start, self.motion = start, motion
         # T_min is the bound from rest: it is reported for starts at rest only
-        self.T_min = self.t_min_for(start) if self.compute_t_min and motion.at_rest else math.nan
+        self._T_min = None if self.compute_t_min and motion.at_rest else math.nan
         self._steps = 0
         self._t0_ms = self.state.t_ms
         self._prev_action = None
@@ -229,9 +233,19 @@ class SitlEnv(gym.Env):
         return self.obs_builder.build(s.position, s.velocity, s.euler, (s.P, s.Q, s.R),
                                       self.target, self._prev_action)
 
+    @property
+    def T_min(self) -> float:
+        """This episode's T_min (s; module docstring), solved or fetched when first asked for."""
+        if self._T_min is None:
+            self._T_min = self.t_min_for(self.start)
+        return self._T_min
+
     def _info(self, reason: str | None) -> dict:
-        return {"reason": reason, "distance": self._distance, "t": self.t, "T_min": self.T_min,
+        info = {"reason": reason, "distance": self._distance, "t": self.t,
                 "success": reason == "success", "steps": self._steps}
+        if reason is not None:
+            info["T_min"] = self.T_min
+        return info
 
     def recover(self, wait_s: float = 60.0) -> VehicleInfo:
         """After a link failure: wait for the vehicle (bounded), re-read its parameters."""

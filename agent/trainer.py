@@ -244,7 +244,7 @@ class Trainer:
         sps = self.steps_per_s()
         rec = {"episode": n, "step": agent.env_steps, "return": ep.ret, "final_distance_m": info["distance"],
                "t_s": info["t"], "reason": info["reason"], "success": bool(info["success"]),
-               "T_min_s": info["T_min"], "steps_per_s": sps}
+               "T_min_s": info.get("T_min", math.nan), "steps_per_s": sps}
         self.curves.episode(rec)
         self.log.episode(**rec)
         if self.live is not None:

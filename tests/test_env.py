@@ -105,7 +105,7 @@ def test_t_min_uses_the_vehicle_parameters_read_over_the_link(link):
     # to the nearest point of the success sphere: 9.5 m north of the start, level
     expected = t_min((10.0, 0.0, -30.0), (0.5, 0.0, -30.0), v.k, v.g_mps2,
                      (v.v_max_x_mps, v.v_max_y_mps, v.v_max_z_mps))
-    assert info["T_min"] == pytest.approx(expected)
+    assert "T_min" not in info and env.T_min == pytest.approx(expected)   # asked for: solved then
     # level flight, 9.5 m: between the unlimited closed form sqrt(2 d / A), A = g sqrt(k^2 - 1), and
     # accelerate-at-A-then-cruise at the 12 m/s north limit (a feasible plan, so an upper bound)
     A, d, vx = v.g_mps2 * math.sqrt(v.k ** 2 - 1), 9.5, v.v_max_x_mps
