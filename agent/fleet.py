@@ -22,6 +22,7 @@ agent/rollouts.py.
 """
 from __future__ import annotations
 
+import os
 import select
 import sys
 import time
@@ -195,6 +196,8 @@ def add_vehicle_arguments(p) -> None:
                    help="start N sitl-run --lockstep on free loopback ports, fly them, stop them at exit")
     p.add_argument("--spawn-log-dir", default="logs", metavar="DIR",
                    help="with --spawn: where the spawned vehicles record (default logs/)")
+    p.add_argument("--spawn-config", metavar="FILE",
+                   help="with --spawn: a sitl-run --config file (vehicle:/sim: sections) for every spawned vehicle")
     p.add_argument("--ray", metavar="ADDRESS",
                    help="fly on Ray workers (pip install '.[ray]'): local (start a local Ray runtime), "
                         "auto or HOST:PORT (join a running cluster)")
@@ -212,6 +215,11 @@ def vehicle_argument_error(args) -> str | None:
         v = getattr(args, name)
         if v is not None and v < 1:
             return f"--{name}: must be >= 1, got {v}"
+    if getattr(args, "spawn_config", None) is not None:
+        if args.spawn is None:
+            return "--spawn-config goes with --spawn (a vehicle started by hand takes sitl-run --config itself)"
+        if not os.path.isfile(args.spawn_config):
+            return f"--spawn-config: no such file: {args.spawn_config}"
     if args.vehicles != 1 and args.udp is None:
         return "--vehicles goes with --udp (--spawn N and --ray --workers N say how many themselves)"
     return None
@@ -225,7 +233,7 @@ def open_fleet(args, task, log=None, spawned=None, **env_kwargs):
         return Fleet.connect(vehicle_addresses(args.udp, args.vehicles), task, log=log, **env_kwargs), None
     if spawned is None:
         from agent.spawn import SpawnedVehicles
-        spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir).launch()
+        spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir, config=args.spawn_config).launch()
     spawned.wait_ready()                  # SpawnError (a LinkError) if one cannot start
     (log or say)(f"spawned {spawned.n} sitl-run --lockstep at {', '.join(spawned.addresses)} "
                      f"(watch one: gcs-watch --udp {spawned.ports[0]})")

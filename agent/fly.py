@@ -139,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
         # open_fleet waits for them to listen
         from agent.spawn import SpawnedVehicles
         try:
-            spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir).launch()
+            spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir, config=args.spawn_config).launch()
         except LinkError as e:
             print(f"agent-fly: {e}", file=sys.stderr)
             return 1

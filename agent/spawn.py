@@ -6,7 +6,8 @@
     print(vehicles.report())        # where their recordings went
 
 Each vehicle is ``sitl-run --lockstep --instance i --port P --bind 127.0.0.1`` (sitl.launch's
-command: this environment's ``sitl-run``), P a free UDP port chosen here.
+command: this environment's ``sitl-run``), P a free UDP port chosen here, plus ``--config FILE``
+when given one (``--spawn-config``: e.g. the vehicle a policy was trained on).
 :meth:`SpawnedVehicles.start` returns once each vehicle says it is listening (a port taken
 between choosing and binding it, by another process's socket, is chosen again), or raises
 :class:`SpawnError` with the vehicle's last words. Its stderr goes to
@@ -47,12 +48,13 @@ class SpawnedVehicles:
     """``n`` sitl-run --lockstep processes on free loopback ports (module docstring)."""
 
     def __init__(self, n: int, log_dir: str | Path = "logs", record: bool = True, stop_timeout_s: float = 10.0,
-                 ports: list[int] | None = None, ready_timeout_s: float = 30.0):
+                 ports: list[int] | None = None, ready_timeout_s: float = 30.0, config: str | Path | None = None):
         if n < 1:
             raise ValueError(f"--spawn: must be >= 1, got {n}")
         if ports is not None and len(ports) != n:
             raise ValueError(f"{n} vehicles, {len(ports)} ports")
         self.n, self.log_dir, self.record = n, Path(log_dir), record
+        self.config = None if config is None else Path(config)     # sitl-run --config FILE for each vehicle
         self.stop_timeout_s, self.ready_timeout_s = stop_timeout_s, ready_timeout_s
         self._choose_ports = ports is None
         self.ports: list[int] = list(ports or [])      # none given: free ones, chosen at start()
@@ -130,6 +132,8 @@ class SpawnedVehicles:
                                 "--bind", "127.0.0.1", "--log-dir", str(self.log_dir)]
         if not self.record:
             cmd.append("--no-record")
+        if self.config is not None:
+            cmd += ["--config", str(self.config)]
         path = self.stderr_path(i)
         self._log_offsets[i] = path.stat().st_size if path.exists() else 0
         with open(path, "a") as err:

@@ -334,6 +334,32 @@ def test_vehicle_options_are_checked(tmp_path):
     assert r.returncode == 2 and "--vehicles goes with --udp" in r.stderr
     r = run_fly("--udp", 1, "--spawn", 1)
     assert r.returncode == 2 and "do not go together" in r.stderr
+    r = run_fly("--udp", 1, "--spawn-config", tmp_path / "sim.yaml")
+    assert r.returncode == 2 and "--spawn-config goes with --spawn" in r.stderr
+    r = run_fly("--spawn", 1, "--spawn-config", tmp_path / "missing.yaml")
+    assert r.returncode == 2 and "--spawn-config: no such file" in r.stderr
+
+
+@pytest.mark.integration
+def test_spawned_vehicles_take_a_sim_config_and_a_bad_one_is_their_last_words(tmp_path):
+    """--spawn-config: each spawned sitl-run gets --config FILE (here the 2 x 10 ms physics the
+    shipped policy was trained on, read back as the SIM_SUBSTEPS parameter); a file sitl-run
+    refuses ends the start with sitl-run's own one-line reason."""
+    from conftest import Link
+    from sitl import wire
+    good = tmp_path / "two.yaml"
+    good.write_text("sim:\n  physics:\n    physics_substeps: 2\n")
+    with SpawnedVehicles(1, log_dir=tmp_path, record=False, config=good) as spawned:
+        link = Link(spawned.ports[0])
+        try:
+            link.send(wire.encode_param_read(link.mav, "SIM_SUBSTEPS"))
+            assert link.wait("PARAM_VALUE", 5.0).param_value == 2.0
+        finally:
+            link.close()
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("sim:\n  physics:\n    physics_substeps: 3\n")     # 20 ms / 3 is not whole µs
+    with pytest.raises(SpawnError, match="physics_substeps"):
+        SpawnedVehicles(1, log_dir=tmp_path, record=False, config=bad).start()
 
 
 def test_agent_fly_says_in_one_line_when_the_spawn_log_dir_cannot_be_made(tmp_path, capsys):
