@@ -60,6 +60,7 @@ import struct
 import numpy as np
 
 UP = np.array([0.0, 0.0, -1.0])   # NED: up is −z
+N_STEPS, RTOL = 48, 1e-4          # t_min's defaults: control pieces, relative tolerance on T
 AHEAD_BATCH = 16                  # Ahead's largest batch (t_min_many): ~3x cheaper a start than one alone
 
 
@@ -75,8 +76,8 @@ def t_min_unlimited(start_ned, target_ned, k_twr: float, g: float) -> float:
     return math.sqrt(2.0 * r / A)
 
 
-def t_min(start_ned, target_ned, k_twr: float, g: float, v_max_xyz=None, n_steps: int = 48,
-          rtol: float = 1e-4) -> float:
+def t_min(start_ned, target_ned, k_twr: float, g: float, v_max_xyz=None, n_steps: int = N_STEPS,
+          rtol: float = RTOL) -> float:
     """Time-optimal bound (s) from rest at ``start_ned`` to pass through ``target_ned`` (module docstring).
 
     ``k_twr``: thrust-to-weight ratio T_max/(m g) > 1; ``g``: m/s²; ``v_max_xyz``: per-axis NED
@@ -97,31 +98,34 @@ def t_min_many(jobs) -> list[float]:
     out: list[float] = [math.nan] * len(jobs)
     groups: dict[tuple, list] = {}
     for i, job in enumerate(jobs):
-        start_ned, target_ned, k_twr, g, *rest = job
-        v_max_xyz = rest[0] if rest else None
-        n_steps = rest[1] if len(rest) > 1 else 48
-        rtol = rest[2] if len(rest) > 2 else 1e-4
-        if not k_twr > 1.0:
-            raise ValueError(f"thrust-to-weight ratio must be > 1 (the mass must be able to hover), got {k_twr}")
-        delta = np.asarray(target_ned, dtype=float) - np.asarray(start_ned, dtype=float)
-        r = float(np.linalg.norm(delta))
-        if r == 0.0:
-            out[i] = 0.0
-            continue
-        T_free = t_min_unlimited(start_ned, target_ned, k_twr, g)
-        vmax = np.full(3, np.inf) if v_max_xyz is None else np.asarray(v_max_xyz, dtype=float)
-        if np.any(vmax <= 0):
-            raise ValueError(f"speed limits must be > 0, got {vmax.tolist()}")
-        # Constant net acceleration A d̂ for T_free ends at velocity 2Δ/T_free: optimal if inside the box.
-        if np.all(np.abs(2.0 * delta / T_free) <= vmax):
-            out[i] = T_free
-            continue
-        groups.setdefault((float(k_twr), float(g), tuple(vmax.tolist()), int(n_steps), float(rtol)), []).append((i, delta))
+        value, key, delta = _closed_form_or_program(*job)
+        if key is None:
+            out[i] = value
+        else:
+            groups.setdefault(key, []).append((i, delta))
     for (k, g, vmax, n, rtol), members in groups.items():
         T = _t_min_numeric(np.array([d for _, d in members]), k, g, np.array(vmax), n, rtol)
         for (i, _), value in zip(members, T):
             out[i] = float(value)
     return out
+
+
+def _closed_form_or_program(start_ned, target_ned, k_twr, g, v_max_xyz=None, n_steps=N_STEPS, rtol=RTOL):
+    """One job of :func:`t_min_many`: (T, None, None) where no speed limit binds (the closed form),
+    else (None, the program's parameters, Δ = target − start) for the numerical solution."""
+    if not k_twr > 1.0:
+        raise ValueError(f"thrust-to-weight ratio must be > 1 (the mass must be able to hover), got {k_twr}")
+    delta = np.asarray(target_ned, dtype=float) - np.asarray(start_ned, dtype=float)
+    if float(np.linalg.norm(delta)) == 0.0:
+        return 0.0, None, None
+    T_free = t_min_unlimited(start_ned, target_ned, k_twr, g)
+    vmax = np.full(3, np.inf) if v_max_xyz is None else np.asarray(v_max_xyz, dtype=float)
+    if np.any(vmax <= 0):
+        raise ValueError(f"speed limits must be > 0, got {vmax.tolist()}")
+    # Constant net acceleration A d̂ for T_free ends at velocity 2Δ/T_free: optimal if inside the box.
+    if np.all(np.abs(2.0 * delta / T_free) <= vmax):
+        return T_free, None, None
+    return None, (float(k_twr), float(g), tuple(vmax.tolist()), int(n_steps), float(rtol)), delta
 
 
 def _solve_block_tridiagonal(D, O, R):
@@ -187,11 +191,16 @@ def _t_min_numeric(deltas, k, g, vmax, n, rtol) -> np.ndarray:
     m = n + n * int(box.sum())                            # number of inequality constraints
     nodes = (np.arange(n) + 1.0) / n
 
-    def barrier(Y, sigma):
-        """φ per problem: −Σ log(R² − ‖w_k − g ẑ‖²) − Σ log(v_max_i² σ − Y_ki²); inf outside."""
+    def slacks(Y, sigma):
+        """X_k = w_k − g ẑ, the thrust ball's slack q_k = R² − ‖X_k‖², the speed box's
+        v_max_i² σ − Y_ki² (1 on an axis without a limit)."""
         X = n * np.diff(Y, axis=1, prepend=0.0) - gz
         q = R2 - (X[..., 0] ** 2 + X[..., 1] ** 2 + X[..., 2] ** 2)
-        sv = np.where(box, c2 * sigma[:, None, None] - Y ** 2, 1.0)
+        return X, q, np.where(box, c2 * sigma[:, None, None] - Y ** 2, 1.0)
+
+    def barrier(Y, sigma):
+        """φ per problem: −Σ log(R² − ‖w_k − g ẑ‖²) − Σ log(v_max_i² σ − Y_ki²); inf outside."""
+        _, q, sv = slacks(Y, sigma)
         inside = np.all(q > 0, axis=1) & np.all(sv > 0, axis=(1, 2))
         with np.errstate(invalid="ignore", divide="ignore"):
             phi = -np.log(q).sum(axis=1) - np.log(sv).reshape(len(Y), 3 * n).sum(axis=1)
@@ -200,9 +209,7 @@ def _t_min_numeric(deltas, k, g, vmax, n, rtol) -> np.ndarray:
     def newton_step(Y, sigma, t, delta):
         """Newton step (dY, dσ) of −tσ + φ on the equality Σ a_k Y_k = σ Δ, and its decrement λ²."""
         b = len(Y)
-        X = n * np.diff(Y, axis=1, prepend=0.0) - gz
-        q = R2 - (X[..., 0] ** 2 + X[..., 1] ** 2 + X[..., 2] ** 2)
-        sv = np.where(box, c2 * sigma[:, None, None] - Y ** 2, 1.0)
+        X, q, sv = slacks(Y, sigma)
         gX = 2.0 * X / q[..., None]                         # ∂(−log q_k)/∂X_k
         gX_next = np.concatenate([gX[:, 1:], np.zeros((b, 1, 3))], axis=1)
         gY = n * (gX - gX_next) + on * 2.0 * Y / sv
