@@ -48,6 +48,7 @@ _ID_ATTITUDE = wire.message_id("ATTITUDE")
 _ID_COMMAND_ACK = wire.message_id("COMMAND_ACK")
 _ID_PARAM_VALUE = wire.message_id("PARAM_VALUE")
 _ID_STATUSTEXT = wire.message_id("STATUSTEXT")
+_NOTED = frozenset((_ID_HEARTBEAT, _ID_STATUSTEXT))   # what Link._note reads besides the state, in a step's replies
 
 
 class LinkError(RuntimeError):
@@ -395,7 +396,8 @@ class Link:
 
     def _recv(self, timeout_s: float, state: bool = False):
         """Messages of one datagram (possibly none); None on timeout. ``state``: the lockstep reply's
-        LOCAL_POSITION_NED and ATTITUDE come as wire.LocalPosition / wire.Attitude (wire.parse_reply)."""
+        LOCAL_POSITION_NED and ATTITUDE come as wire.LocalPosition / wire.Attitude (wire.parse_reply),
+        and of the other frames only those :meth:`_note` reads are decoded."""
         if self._backlog:
             msgs, self._backlog = self._backlog, []
             return msgs
@@ -409,7 +411,7 @@ class Link:
             if timeout_s > 0:
                 time.sleep(min(timeout_s, 0.05))
             return []
-        return (wire.parse_reply if state else wire.parse_datagram)(self._mav, data)
+        return wire.parse_reply(self._mav, data, _NOTED) if state else wire.parse_datagram(self._mav, data)
 
     def _note(self, m) -> None:
         """Book-keeping for messages that are not what we wait for (heartbeat, STATUSTEXT)."""

@@ -351,6 +351,37 @@ def test_parse_reply_gives_what_pymavlink_decodes():
         assert got == want
 
 
+def test_parse_reply_decodes_only_the_frames_kept_besides_the_state():
+    enc, mav = wire.Encoder(1), client()
+    s = state(x=2.0)
+    data = (enc.heartbeat(True, 0, wire.SystemStatus.ACTIVE) + _reply_datagram(enc, s, 40_000)
+            + enc.global_position(40_000, s, (47.0, 8.0, 400.0)))
+    every = [m if isinstance(m, tuple) else m.get_type() for m in wire.parse_reply(mav, data)]
+    assert "GLOBAL_POSITION_INT" in every and "HEARTBEAT" in every
+    kept = [m if isinstance(m, tuple) else m.get_type()
+            for m in wire.parse_reply(mav, data, keep={wire.message_id("HEARTBEAT")})]
+    assert kept == [m for m in every if m != "GLOBAL_POSITION_INT"]
+
+
+def test_coefficient_commands_are_the_bytes_pymavlink_packs():
+    """encode_coefficients builds SET_ATTITUDE_TARGET itself (the pilot's hot path): the same bytes
+    as pymavlink's encode + pack, sequence numbers included (wrapping at 256), for any values."""
+    rng = random.Random(11)
+    ours, theirs = client(), client()
+    for n in range(600):
+        stamp = rng.choice([0, 20, 2**32 - 20, 2**32 + 40, rng.randrange(2**33)])
+        c = [rng.choice([0.0, -0.0, 1.0, -1.0, rng.uniform(-1, 1), math.nan]) for _ in range(3)]
+        target = rng.choice([(1, 1), (2, 1), (1, 0)])
+        got = wire.encode_coefficients(ours, stamp, *c, target=target)
+        want = theirs.set_attitude_target_encode(stamp & 0xFFFFFFFF, target[0], target[1], wire.COEFFICIENT_TYPE_MASK,
+                                                 [1.0, 0.0, 0.0, 0.0], c[2], c[1], 0.0, (c[0] + 1.0) / 2.0).pack(theirs)
+        theirs.seq = (theirs.seq + 1) % 256
+        assert got == want, n
+    assert ours.seq == 600 % 256
+    decoded = parse(wire.encode_coefficients(ours, 5, 0.5, -0.25, 0.75))[0]
+    assert (decoded.thrust, decoded.body_pitch_rate, decoded.body_roll_rate) == (0.75, -0.25, 0.75)
+
+
 def test_parse_reply_drops_corrupt_frames_and_falls_back_for_signed_ones():
     enc, mav = wire.Encoder(1), client()
     s = state(x=1.5, theta=0.25)

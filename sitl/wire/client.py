@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 from sitl.wire.protocol import (CMD_ARM_DISARM, CMD_SET_MESSAGE_INTERVAL, COEFFICIENT_TYPE_MASK,
                                 MAV_CMD_RESET, MAV_CMD_RESET_MOTION, MAV_COMP_ID_AUTOPILOT1, Result, crc_ok,
-                                mavlink2, message_id, text_field, unpack_payload)
+                                frame_v2, mavlink2, message_id, text_field, unpack_payload)
 
 __all__ = ["encode_coefficients", "encode_actuator_coefficients", "encode_reset", "encode_reset_motion",
            "encode_heartbeat", "encode_arm", "encode_param_read", "encode_message_interval", "LocalPosition",
@@ -23,6 +23,7 @@ __all__ = ["encode_coefficients", "encode_actuator_coefficients", "encode_reset"
 
 
 _M = mavlink2
+_SET_ATTITUDE_TARGET = _M.MAVLink_set_attitude_target_message      # wire order: time, q, rates, thrust, ids, mask
 
 def _pack(mav, msg) -> bytes:
     buf = msg.pack(mav)
@@ -37,9 +38,15 @@ def encode_coefficients(mav, stamp_ms: int, c_T: float, c_My: float, c_Mx: float
     ``stamp_ms`` is the time_boot_ms of the state this command answers (lockstep: equal to the
     last reply's stamp advances one control period).
     """
-    return _pack(mav, mav.set_attitude_target_encode(
-        stamp_ms & 0xFFFFFFFF, target[0], target[1], COEFFICIENT_TYPE_MASK, [1.0, 0.0, 0.0, 0.0],
-        c_Mx, c_My, 0.0, (c_T + 1.0) / 2.0))
+    if mav.signing.sign_outgoing:
+        return _pack(mav, mav.set_attitude_target_encode(
+            stamp_ms & 0xFFFFFFFF, target[0], target[1], COEFFICIENT_TYPE_MASK, [1.0, 0.0, 0.0, 0.0],
+            c_Mx, c_My, 0.0, (c_T + 1.0) / 2.0))
+    seq = mav.seq            # the pilot's hot path: the same bytes as pymavlink's pack, a fifth of the time
+    mav.seq = (seq + 1) % 256
+    return frame_v2(_SET_ATTITUDE_TARGET, (stamp_ms & 0xFFFFFFFF, 1.0, 0.0, 0.0, 0.0, c_Mx, c_My, 0.0,
+                                           (c_T + 1.0) / 2.0, target[0], target[1], COEFFICIENT_TYPE_MASK),
+                    seq, mav.srcSystem, mav.srcComponent)
 
 
 def encode_actuator_coefficients(mav, stamp_ms: int, c_T: float, c_My: float, c_Mx: float,
@@ -204,13 +211,15 @@ _FAST_REPLY = {   # msgid: (crc_extra, payload unpacker, unpacked fields -> SI t
 _ATTITUDE_QUATERNION_ID = _M.MAVLink_attitude_quaternion_message.id
 
 
-def parse_reply(mav, data: bytes) -> list:
+def parse_reply(mav, data: bytes, keep=None) -> list:
     """The messages of one datagram from the vehicle, for the pilot's lockstep loop.
 
     LOCAL_POSITION_NED and ATTITUDE come back as :class:`LocalPosition` and :class:`Attitude`
     (CRC checked, payload unpacked by one ``struct`` call: what pymavlink's ``parse_buffer`` spends
     ~100 µs a datagram on, byte by byte), ATTITUDE_QUATERNION (the same state again) is skipped,
-    every other frame is decoded by ``mav`` (pymavlink messages). A frame with a bad CRC is dropped,
+    every other frame is decoded by ``mav`` (pymavlink messages) — only those whose message id is
+    in ``keep`` if it is given (the streams a lockstep pilot does not read, such as
+    GLOBAL_POSITION_INT, are then skipped undecoded). A frame with a bad CRC is dropped,
     as pymavlink drops it. A datagram that is not plain unsigned MAVLink 2 frames end to end goes to
     :func:`parse_datagram` whole. ``mav``: a pymavlink ``MAVLink`` whose parse state this resets.
     """
@@ -229,7 +238,7 @@ def parse_reply(mav, data: bytes) -> list:
             crc_extra, unpacker, make = fast
             if crc_ok(data, i, plen, crc_extra):
                 out.append(make(unpack_payload(data, i, plen, unpacker)))
-        elif msgid != _ATTITUDE_QUATERNION_ID:
+        elif msgid != _ATTITUDE_QUATERNION_ID and (keep is None or msgid in keep):
             try:
                 out.append(mav.decode(bytearray(data[i:end])))
             except (_M.MAVError, struct.error, ValueError, TypeError, IndexError):

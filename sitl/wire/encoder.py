@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 from sitl.frames import Euler, ned_to_geodetic, quaternion_from_euler
 from sitl.wire.protocol import (CAPABILITIES, CRC, MAV_COMP_ID_AUTOPILOT1, SIGNATURE_LEN, STATUSTEXT_LEN,
-                                Result, Severity, SystemStatus, crc16, mavlink2, time_boot_ms)
+                                Result, Severity, SystemStatus, crc16, frame_v2, mavlink2, time_boot_ms)
 from sitl.wire.signing import Signing
 
 __all__ = ["Framer", "Encoder", "strip_signatures"]
@@ -29,17 +29,9 @@ _POSITION_ONLY = (mavlink2.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink2.POSITIO
                   | mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE | mavlink2.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 
 
-_HEAD = struct.Struct("<BBBBBBHB")   # the MAVLink 2 header after its magic byte (V2_HEADER[1:]): len, flags, seq, ids
-_BYTE = [bytes((i,)) for i in range(256)]   # one byte each: crc_extra without building a bytes per frame
-
-
 class Framer:
-    """Builds MAVLink 2 frames from a pymavlink message class and its fields in wire order.
-
-    Faster than pymavlink's ``msg.pack`` (no message object, one struct call for the payload, the
-    CRC chained over header, payload and crc_extra without copying them) and owns the sequence
-    number and the optional signature.
-    """
+    """Builds MAVLink 2 frames from a pymavlink message class and its fields in wire order
+    (:func:`~sitl.wire.protocol.frame_v2`), and owns the sequence number and the optional signature."""
 
     def __init__(self, sysid: int, compid: int, signing: Signing | None = None):
         self.sysid = sysid
@@ -49,22 +41,9 @@ class Framer:
 
     def frame(self, cls, *fields) -> bytes:
         """One frame of message class ``cls`` (e.g. MAVLink_attitude_message) from wire-order fields."""
-        payload = cls.unpacker.pack(*fields).rstrip(b"\0") or b"\0"   # MAVLink 2 trims trailing zeros
-        msgid = cls.id
         seq = self.seq
         self.seq = (seq + 1) & 0xFF
-        signing = self.signing
-        head = _HEAD.pack(len(payload), 0 if signing is None else 1, 0, seq, self.sysid, self.compid,
-                          msgid & 0xFFFF, msgid >> 16)
-        crc = CRC.pack(crc16(_BYTE[cls.crc_extra], crc16(payload, crc16(head))))   # over all but the magic
-        if signing is None:
-            return b"".join((b"\xfd", head, payload, crc))
-        buf = bytearray(b"\xfd")
-        buf += head
-        buf += payload
-        buf += crc
-        signing.sign(buf)
-        return bytes(buf)
+        return frame_v2(cls, fields, seq, self.sysid, self.compid, self.signing)
 
 
 def _clamp_i16(v: float) -> int:

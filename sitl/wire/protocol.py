@@ -20,7 +20,8 @@ __all__ = ["MAV_COMP_ID_AUTOPILOT1", "MAV_CMD_RESET", "MAV_CMD_RESET_MOTION", "C
            "CMD_GET_MESSAGE_INTERVAL", "CMD_REQUEST_MESSAGE", "CMD_REQUEST_AUTOPILOT_CAPABILITIES",
            "CMD_GET_HOME_POSITION", "FORCE_ARM_MAGIC", "CAPABILITIES", "SIGNING_EPOCH_S", "SIGNATURE_LEN",
            "V2_HEADER", "CRC", "Result", "Severity", "SystemStatus", "enum_name", "message_id",
-           "message_name", "batch", "crc_ok", "unpack_payload", "time_boot_ms", "text_field", "mavlink2"]
+           "message_name", "batch", "frame_v2", "crc_ok", "unpack_payload", "time_boot_ms", "text_field",
+           "mavlink2"]
 
 
 try:  # pymavlink's own choice: the C CRC when fastcrc is installed
@@ -116,6 +117,26 @@ def batch(frames: Sequence[bytes], limit: int = MAX_DATAGRAM) -> list[bytes]:
 
 
 _BYTE = [bytes((i,)) for i in range(256)]   # crc_extra as one byte, without building it per frame
+_HEAD = struct.Struct("<BBBBBBHB")   # the MAVLink 2 header after its magic byte (V2_HEADER[1:]): len, flags, seq, ids
+
+
+def frame_v2(cls, fields, seq: int, sysid: int, compid: int, signing=None) -> bytes:
+    """One MAVLink 2 frame of pymavlink message class ``cls`` (e.g. MAVLink_attitude_message) from
+    its fields in wire order, byte for byte what pymavlink's ``msg.pack`` gives (tested), without
+    building a message object: one struct call for the payload, the CRC chained over header,
+    payload and crc_extra. ``signing``: a :class:`sitl.wire.signing.Signing` to sign it, or None."""
+    payload = cls.unpacker.pack(*fields).rstrip(b"\0") or b"\0"   # MAVLink 2 trims trailing zeros
+    msgid = cls.id
+    head = _HEAD.pack(len(payload), 0 if signing is None else 1, 0, seq, sysid, compid, msgid & 0xFFFF, msgid >> 16)
+    crc = CRC.pack(crc16(_BYTE[cls.crc_extra], crc16(payload, crc16(head))))   # over all but the magic
+    if signing is None:
+        return b"".join((b"\xfd", head, payload, crc))
+    buf = bytearray(b"\xfd")
+    buf += head
+    buf += payload
+    buf += crc
+    signing.sign(buf)
+    return bytes(buf)
 
 
 def crc_ok(data: bytes, i: int, plen: int, crc_extra: int) -> bool:
