@@ -118,6 +118,7 @@ class ObservationBuilder:
         bound = [p] * 3 + near + los + [v] * 3 + att + [w] * 3 + ([1.0] * 3 if cfg.obs_prev_action else [])
         self.hi = np.array(bound, dtype=np.float64)
         self.lo = -self.hi
+        self._span = self.hi - self.lo
         self.obs_dim = len(bound)
         self.running = RunningNorm(self.obs_dim, cfg.obs_running_clip) if cfg.obs_normalization == "running" else None
         self.update_stats = True    # running mode only: False freezes the statistics (evaluation)
@@ -134,30 +135,34 @@ class ObservationBuilder:
             att = [math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), math.sin(psi), math.cos(psi)]
         else:
             att = [phi, theta, psi]
-        e = np.asarray(pos_ned, dtype=np.float64) - np.asarray(target_ned, dtype=np.float64)
-        parts = [e]
+        (x, y, z), (tx, ty, tz) = pos_ned, target_ned
+        e = [x - tx, y - ty, z - tz]               # float64 arithmetic: the bits numpy would give
+        feats = list(e)
         if cfg.obs_near_field_m > 0:
-            parts.append(np.tanh(e / cfg.obs_near_field_m))
-        v = np.asarray(vel_ned, dtype=np.float64)
+            feats += np.tanh(np.array(e) / cfg.obs_near_field_m).tolist()
+        v = [float(c) for c in vel_ned]
         if cfg.obs_line_of_sight:
-            d = math.sqrt(float(e @ e))
-            u = e / d if d > 0 else np.zeros(3)               # from the target to the vehicle
-            along = float(v @ u)
-            cross = v - along * u
-            parts.append(np.array([d, -along, math.sqrt(float(cross @ cross))]))
-        parts += [v, att, np.asarray(rates_PQR, dtype=np.float64)]
-        if self.cfg.obs_prev_action:
-            parts.append(np.zeros(3) if prev_action is None else np.asarray(prev_action, dtype=np.float64))
-        return np.concatenate(parts)
+            ea, va = np.array(e), np.array(v)
+            d = math.sqrt(float(ea @ ea))
+            u = ea / d if d > 0 else np.zeros(3)               # from the target to the vehicle
+            along = float(va @ u)
+            cross = va - along * u
+            feats += [d, -along, math.sqrt(float(cross @ cross))]
+        feats += v
+        feats += att
+        feats += [float(c) for c in rates_PQR]
+        if cfg.obs_prev_action:
+            feats += [0.0, 0.0, 0.0] if prev_action is None else [float(c) for c in prev_action]
+        return np.array(feats, dtype=np.float64)
 
     def build(self, pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
         """Observation for the networks: ``raw(...)`` scaled per ``obs_normalization``, float32."""
         x = self.raw(pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action)
         mode = self.cfg.obs_normalization
         if mode == "scale01":
-            y = (x - self.lo) / (self.hi - self.lo)
+            y = (x - self.lo) / self._span
         elif mode == "scale11":
-            y = 2.0 * (x - self.lo) / (self.hi - self.lo) - 1.0
+            y = 2.0 * (x - self.lo) / self._span - 1.0
         else:
             if self.update_stats:
                 self.running.update(x)

@@ -219,14 +219,15 @@ def advance_angle_deg(vel_ned, pos_ned, target_ned) -> float:
     neither toward nor away, the zero of reward models 2 and 3, and not "diverged" (> 90°).
     At the target itself (distance below 1e-9 m) we return 0° (any motion starts there).
     """
-    v = np.asarray(vel_ned, dtype=float)
-    d = np.asarray(target_ned, dtype=float) - np.asarray(pos_ned, dtype=float)
-    speed, dist = float(np.linalg.norm(v)), float(np.linalg.norm(d))
+    vx, vy, vz = (float(c) for c in vel_ned)          # scalar math: called every control period
+    (tx, ty, tz), (px, py, pz) = target_ned, pos_ned
+    dx, dy, dz = float(tx - px), float(ty - py), float(tz - pz)
+    speed, dist = math.sqrt(vx * vx + vy * vy + vz * vz), math.sqrt(dx * dx + dy * dy + dz * dz)
     if dist < 1e-9:
         return 0.0
     if speed < 1e-9:
         return 90.0
-    cos_angle = float(np.dot(v, d)) / (speed * dist)
+    cos_angle = (vx * dx + vy * dy + vz * dz) / (speed * dist)
     return math.degrees(math.acos(min(1.0, max(-1.0, cos_angle))))
 
 
