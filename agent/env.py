@@ -27,9 +27,9 @@ rules (agent/task.py), reward (agent/rewards.py).
 step also ``T_min`` (s, the point-mass time-optimal bound of this episode to the
 nearest point of the success sphere, agent/tmin.py, from the vehicle's own parameters read over
 the link: k = T_max/(m g) and the speed limits; NaN while ``compute_t_min`` is off or the start
-is in motion). ``env.T_min`` is the same value, computed when first asked for: a fleet's
-evaluation asks at the episode's end, so a T_min still being solved by agent.tmin.Ahead's
-helper holds up no reset.
+is in motion). ``env.T_min`` is the same value, computed when first asked for, so no reset
+waits for it. An evaluation over a fleet (agent/rollouts.py) turns the envs' own T_min off and
+solves its starts' side by side instead.
 
 Crash: the vehicle cannot go below z = 0; ground contact ends the episode as ``crash`` — the
 vehicle disarms on a hard touchdown (announced as a flight end "crash"), and a soft landing is
@@ -95,7 +95,6 @@ class SitlEnv(gym.Env):
         self.start = None
         self.motion = AT_REST
         self._t_min_cache: dict[tuple, float] = {}
-        self.t_min_ahead = None
 
     def _check_vehicle(self) -> None:
         v = self.info_vehicle
@@ -129,21 +128,11 @@ class SitlEnv(gym.Env):
     def t_min_for(self, start) -> float:
         """T_min (s) from rest at ``start`` to the nearest point of the success sphere (radius the
         terminal distance around the target): success is declared there, so a bound to the target
-        itself would not bound the completion time. Cached per start (evaluations repeat starts);
-        taken from ``t_min_ahead`` (an agent.tmin.Ahead computing an evaluation's starts ahead,
-        agent/rollouts.py) when it has it."""
+        itself would not bound the completion time. Cached per start (evaluations repeat starts)."""
         key = tuple(float(c) for c in start)
         if key not in self._t_min_cache:
-            job = self.t_min_job(key)
-            value = self.t_min_ahead.get(job) if self.t_min_ahead is not None else None
-            self._t_min_cache[key] = t_min(*job) if value is None else value
+            self._t_min_cache[key] = t_min(*self.t_min_job(key))
         return self._t_min_cache[key]
-
-    def offer_t_min(self, job: tuple, value: float) -> None:
-        """Keep ``value``, the T_min of ``job`` computed elsewhere (agent/rollouts.py: a batch), if
-        it is this env's own job for that start (same vehicle parameters and task)."""
-        if self.t_min_job(job[0]) == job:
-            self._t_min_cache[job[0]] = value
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -185,7 +174,7 @@ class SitlEnv(gym.Env):
     @staticmethod
     def clip_action(action) -> np.ndarray:
         """The action (a_T, a_My, a_Mx) as 3 floats in [−1, 1]."""
-        return np.clip(np.asarray(action, dtype=np.float64).reshape(3), -1.0, 1.0)
+        return np.minimum(np.maximum(np.asarray(action, dtype=np.float64).reshape(3), -1.0), 1.0)
 
     def coefficients(self, a: np.ndarray) -> tuple[float, float, float]:
         """The command of action ``a``: (c_T, c_My, c_Mx) = (a_T, s·a_My, s·a_Mx), s the moment scale."""

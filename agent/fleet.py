@@ -6,9 +6,11 @@
 
 Each vehicle keeps its own lockstep (agent/link.py: the command stamped with its own sim time,
 retried with the same stamp, never double-stepped); the fleet only overlaps the waits: every
-command of a control period goes out first, then the replies are read as they arrive from N
-non-blocking sockets (``select``), so N vehicles step in about the wall time of one while the
-machine has a core for each. ``action_repeat`` periods run per vehicle until its episode ends.
+vehicle's command goes out first, then the replies are read as they arrive from N non-blocking
+sockets (``select``), and a vehicle whose decision has control periods left (``action_repeat``)
+gets its next command as soon as its reply is in. :meth:`Fleet.step` is one decision of each
+vehicle; :meth:`Fleet.send` and :meth:`Fleet.wait` are its halves, for a driver that decides
+for each vehicle as its result comes (agent/rollouts.py's evaluation) rather than in rounds.
 
 A vehicle that fails in a step is reported in ``failed`` (its episode is the caller's to discard)
 and the others' results stand. :meth:`Fleet.recover` then decides: a vehicle that still answers
@@ -67,6 +69,7 @@ class Fleet:
         self._log = log or say
         self.dropped: dict[int, str] = {}       # vehicle -> why it was dropped
         self._strikes = [0] * len(envs)           # failures since the vehicle last flew a step
+        self._deciding: dict[int, list] = {}      # vehicle -> [action, reward so far, periods left] (send/wait)
 
     @classmethod
     def connect(cls, addresses: list[str], task, connect_timeout_s: float = 30.0, reconnect_s: float = 5.0,
@@ -101,56 +104,66 @@ class Fleet:
     # -- stepping ----------------------------------------------------------------------------------
     def step(self, actions: dict[int, np.ndarray]) -> tuple[dict[int, tuple], dict[int, LinkError]]:
         """One agent decision of each vehicle in ``actions`` (vehicle -> action): its
-        ``action_repeat`` control periods (fewer if its episode ends), every period's commands sent
-        before any reply is read. Returns (results, failed): ``results[i]`` as :meth:`SitlEnv.step`,
-        ``failed[i]`` the LinkError that interrupted vehicle i (its episode is lost)."""
-        envs = self.envs
-        acts = {i: envs[i].clip_action(a) for i, a in actions.items()}
-        total = dict.fromkeys(acts, 0.0)
-        outcome: dict[int, tuple] = {}
+        ``action_repeat`` control periods (fewer if its episode ends). Returns (results, failed):
+        ``results[i]`` as :meth:`SitlEnv.step`, ``failed[i]`` the LinkError that interrupted
+        vehicle i (its episode is lost). :meth:`send` then :meth:`wait` until all are in."""
+        self.send(actions)
+        results: dict[int, tuple] = {}
         failed: dict[int, LinkError] = {}
-        flying = sorted(acts)
-        for _ in range(envs[0].action_repeat):       # one task: the same repeat for every vehicle
-            for i in flying:
-                envs[i].link.send_step(*envs[i].coefficients(acts[i]))
-            replies = self._replies(flying, failed)
-            still = []
-            for i in flying:
-                if i in failed:
-                    continue
-                r, terminated, truncated, reason = envs[i].after_control(replies[i], acts[i])
-                total[i] += r
-                outcome[i] = (terminated, truncated, reason)
-                if not (terminated or truncated):
-                    still.append(i)
-            flying = still
-            if not flying:
-                break
-        results = {i: envs[i].finish_step(total[i], *outcome[i]) for i in acts if i not in failed}
-        for i in results:
-            self._strikes[i] = 0
+        while self._deciding:
+            done, lost = self.wait()
+            results.update(done)
+            failed.update(lost)
         return results, failed
 
-    def _replies(self, vehicles: list[int], failed: dict) -> dict:
-        """Each vehicle's reply to the command just sent, read as they come (bounded by each
-        link's retries); a vehicle whose link raises goes into ``failed``."""
-        waiting = {i: self.envs[i].link for i in vehicles}
-        got = {}
-        while waiting:
-            for i, link in list(waiting.items()):
+    def send(self, actions: dict[int, np.ndarray]) -> None:
+        """Start one decision of each vehicle in ``actions`` (none may have one under way): the
+        command of its first control period goes out now; :meth:`wait` collects the results."""
+        for i, a in actions.items():
+            env = self.envs[i]
+            a = env.clip_action(a)
+            self._deciding[i] = [a, 0.0, env.action_repeat]      # action, reward so far, periods left
+            env.link.send_step(*env.coefficients(a))
+
+    def deciding(self, i: int) -> bool:
+        """Whether vehicle ``i`` has a decision under way (sent, its result not yet collected)."""
+        return i in self._deciding
+
+    def wait(self) -> tuple[dict[int, tuple], dict[int, LinkError]]:
+        """The decisions that ended, as (results, failed) like :meth:`step`: at least one, unless
+        none is under way. Each reply is taken as it arrives and a vehicle with control periods
+        left gets its next command at once, so no vehicle waits for the others' replies (nor for
+        the pilot's work on them) between the periods of one decision."""
+        deciding, envs = self._deciding, self.envs
+        results: dict[int, tuple] = {}
+        failed: dict[int, LinkError] = {}
+        while deciding:
+            for i in list(deciding):
+                env = envs[i]
                 try:
-                    state = link.poll_step(0.0)
+                    state = env.link.poll_step(0.0)
                 except LinkError as e:
                     failed[i] = e
-                    del waiting[i]
+                    del deciding[i]
                     continue
-                if state is not None:
-                    got[i] = state
-                    del waiting[i]
-            if waiting:
-                timeout = min(link.step_deadline for link in waiting.values()) - time.monotonic()
-                select.select(list(waiting.values()), [], [], max(0.0, timeout))
-        return got
+                if state is None:
+                    continue
+                d = deciding[i]
+                r, terminated, truncated, reason = env.after_control(state, d[0])
+                d[1] += r
+                d[2] -= 1
+                if terminated or truncated or not d[2]:
+                    results[i] = env.finish_step(d[1], terminated, truncated, reason)
+                    self._strikes[i] = 0
+                    del deciding[i]
+                else:
+                    env.link.send_step(*env.coefficients(d[0]))
+            if results or failed or not deciding:
+                break
+            links = [envs[i].link for i in deciding]
+            timeout = min(link.step_deadline for link in links) - time.monotonic()
+            select.select(links, [], [], max(0.0, timeout))
+        return results, failed
 
     # -- failures ----------------------------------------------------------------------------------
     def recover(self, i: int, error: Exception) -> bool:

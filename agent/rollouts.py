@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -89,43 +90,58 @@ def evaluation_mode(envs):
 def fly_episodes(fleet: Fleet, policy, items, on_result=None, t_min_ahead: bool = False) -> list[EpisodeResult]:
     """Fly each of ``items`` — (index, start, motion) — once, on whichever vehicle is free, with
     ``policy(obs_rows, envs) -> action_rows``; the results in index order. ``on_result(index,
-    result)`` is called as each episode ends (progress lines). The T_min of the starts at rest
-    are solved side by side (agent.tmin.t_min_many: the same values as one by one, a third of
-    the CPU): before flying, or with ``t_min_ahead`` in a helper process while the vehicles fly
-    (agent.tmin.Ahead), instead of one at each reset, where each holds up the whole fleet."""
+    result)`` is called as each result is complete (progress lines). The T_min of the starts at
+    rest are solved side by side (agent.tmin.t_min_many: the same values as one by one, a
+    fraction of the CPU): before flying, or with ``t_min_ahead`` in a helper process while the
+    vehicles fly (agent.tmin.Ahead). An episode's result waits for its T_min; its vehicle does not."""
     queue = collections.deque(sorted(items, key=lambda item: item[0]))
-    with _t_min_side_by_side(fleet.envs, queue, t_min_ahead):
-        return _fly_episodes(fleet, policy, queue, on_result)
+    env = fleet.envs[0]
+    jobs = {index: env.t_min_job(start) for index, start, motion in queue
+            if env.compute_t_min and Motion(*(motion or AT_REST)).at_rest}
+    with _t_min_source(list(jobs.values()), t_min_ahead) as t_min, _t_min_by_the_driver(fleet.envs):
+        return _fly_episodes(fleet, policy, queue, on_result, jobs, t_min)
 
 
 @contextlib.contextmanager
-def _t_min_side_by_side(envs, items, ahead: bool):
-    """The envs with the T_min of ``items``' starts at rest (those they will compute) known in
-    advance, or coming from an agent.tmin.Ahead helper."""
-    jobs = [envs[0].t_min_job(start) for _, start, motion in items
-            if envs[0].compute_t_min and Motion(*(motion or AT_REST)).at_rest]
-    if len(jobs) < 2:
-        yield
-        return
-    if not ahead:
-        for job, value in zip(jobs, t_min_many(jobs)):
-            for e in envs:
-                e.offer_t_min(job, value)
-        yield
+def _t_min_source(jobs, ahead: bool):
+    """``t_min(job, wait) -> value or None`` for ``jobs``: solved here at once, or by an
+    agent.tmin.Ahead helper (``wait=False``: None while it is still solving that one)."""
+    if not ahead or len(jobs) < 2:
+        known = dict(zip(jobs, t_min_many(jobs)))
+        yield lambda job, wait=True: known[job]
         return
     helper = Ahead(jobs)
-    for e in envs:
-        e.t_min_ahead = helper
     try:
-        yield
+        yield lambda job, wait=True: _from_helper(helper, job, wait)
     finally:
-        for e in envs:
-            e.t_min_ahead = None
         helper.close()
 
 
-def _fly_episodes(fleet: Fleet, policy, queue, on_result) -> list[EpisodeResult]:
+def _from_helper(helper: Ahead, job, wait: bool):
+    value = helper.get(job, wait)
+    return t_min_many([job])[0] if value is None and wait else value    # the helper gone: solve it here
+
+
+@contextlib.contextmanager
+def _t_min_by_the_driver(envs):
+    """The envs with their own T_min off: the evaluation attaches each episode's T_min itself."""
+    saved = [e.compute_t_min for e in envs]
+    for e in envs:
+        e.compute_t_min = False
+    try:
+        yield
+    finally:
+        for e, on in zip(envs, saved):
+            e.compute_t_min = on
+
+
+def _fly_episodes(fleet: Fleet, policy, queue, on_result, jobs: dict, t_min) -> list[EpisodeResult]:
+    """Each vehicle is decided for as soon as its last decision's result is in (one batched
+    inference for every vehicle whose result came in the same wait), not in rounds: a vehicle
+    does not wait for the others' replies. The same results: each flight depends only on its
+    start and the policy's rows (batch-invariant), not on which vehicle flies it or when."""
     flying: dict[int, list] = {}         # vehicle -> [item, obs, return so far]
+    unsolved: dict[int, EpisodeResult] = {}      # ended, its T_min not solved yet
     done: dict[int, EpisodeResult] = {}
     envs = fleet.envs
 
@@ -133,6 +149,11 @@ def _fly_episodes(fleet: Fleet, policy, queue, on_result) -> list[EpisodeResult]
         queue.appendleft(item)           # flown again from its start: the same flight
         flying.pop(i, None)
         fleet.recover(i, error)
+
+    def complete(index, result, value):
+        done[index] = result if value is None else dataclasses.replace(result, T_min_s=float(value))
+        if on_result is not None:
+            on_result(index, done[index])
 
     while queue or flying:
         for i in fleet.live():
@@ -146,11 +167,11 @@ def _fly_episodes(fleet: Fleet, policy, queue, on_result) -> list[EpisodeResult]
                 lost(i, item, e)
                 continue
             flying[i] = [item, obs, 0.0]
-        rows = sorted(flying)
-        if not rows:
-            continue
-        actions = policy(np.stack([flying[i][1] for i in rows]), [envs[i] for i in rows])
-        results, failed = fleet.step(dict(zip(rows, actions)))
+        rows = [i for i in sorted(flying) if not fleet.deciding(i)]
+        if rows:
+            actions = policy(np.stack([flying[i][1] for i in rows]), [envs[i] for i in rows])
+            fleet.send(dict(zip(rows, actions)))
+        results, failed = fleet.wait()
         for i, error in failed.items():
             lost(i, flying[i][0], error)
         for i, (obs, r, terminated, truncated, info) in results.items():
@@ -158,10 +179,17 @@ def _fly_episodes(fleet: Fleet, policy, queue, on_result) -> list[EpisodeResult]
             entry[1], entry[2] = obs, entry[2] + r
             if terminated or truncated:
                 index = entry[0][0]
-                done[index] = episode_result(envs[i], info, entry[2])
+                result = episode_result(envs[i], info, entry[2])
                 del flying[i]
-                if on_result is not None:
-                    on_result(index, done[index])
+                if index in jobs:
+                    unsolved[index] = result
+                else:
+                    complete(index, result, None)
+        for index in list(unsolved):
+            if (value := t_min(jobs[index], wait=False)) is not None:
+                complete(index, unsolved.pop(index), value)
+    for index in sorted(unsolved):
+        complete(index, unsolved[index], t_min(jobs[index]))
     return [done[k] for k in sorted(done)]
 
 

@@ -61,7 +61,7 @@ import numpy as np
 
 UP = np.array([0.0, 0.0, -1.0])   # NED: up is −z
 N_STEPS, RTOL = 48, 1e-4          # t_min's defaults: control pieces, relative tolerance on T
-AHEAD_BATCH = 16                  # Ahead's largest batch (t_min_many): ~3x cheaper a start than one alone
+AHEAD_FIRST, AHEAD_BATCH = 8, 32  # Ahead's first and largest batches (t_min_many): ~4x cheaper a start than one alone
 
 
 def t_min_unlimited(start_ned, target_ned, k_twr: float, g: float) -> float:
@@ -299,10 +299,10 @@ class Ahead:
     ``jobs``: argument tuples of :func:`t_min` (start, goal, k, g, speed limits), in the order
     they will be asked for. The helper is a fork of this process (the same code and inputs, so
     the same bits as a call here) that writes each value, in order, down a pipe; :meth:`get`
-    reads up to the one asked for (waiting for it if the helper is behind). Without ``os.fork``,
-    if the helper fails or is silent for ``patience_s``, :meth:`get` answers None and the caller
-    computes the value itself. One evaluation's T_min (~25 ms a start when a limit binds) then
-    no longer holds up every vehicle of a fleet at each reset.
+    reads up to the one asked for (waiting for it if the helper is behind, unless told not to).
+    Without ``os.fork``, if the helper fails or is silent for ``patience_s``, :meth:`get` answers
+    None and the caller computes the value itself. One evaluation's T_min (~20-30 ms a start in
+    a batch when a limit binds) then no longer holds up the vehicles of a fleet.
     """
 
     RECORD = struct.Struct("<Id")
@@ -323,8 +323,8 @@ class Ahead:
             status = 0
             try:
                 os.close(r)
-                i, size = 0, 1
-                while i < len(self.jobs):                 # batches of 1, 2, 4, ... 16: the first soon
+                i, size = 0, AHEAD_FIRST
+                while i < len(self.jobs):                 # batches of 8, 16, 32, 32 ...: the first soon
                     chunk = self.jobs[i:i + size]
                     rec = b"".join(self.RECORD.pack(i + j, value) for j, value in enumerate(t_min_many(chunk)))
                     while rec:
@@ -337,14 +337,17 @@ class Ahead:
         os.close(w)
         self._pid, self._fd = pid, r
 
-    def get(self, job) -> float | None:
-        """T_min of ``job`` from the helper, or None (not one of its jobs, or the helper is gone)."""
+    def get(self, job, wait: bool = True) -> float | None:
+        """T_min of ``job`` from the helper, or None: not one of its jobs, the helper is gone, or
+        (``wait=False``) not computed yet — then it only takes in what the helper has sent."""
         if job in self.values:
             return self.values[job]
         if job not in self._index:
             return None
         while job not in self.values and self._fd is not None:
-            ready, _, _ = select.select([self._fd], [], [], self.patience_s)
+            ready, _, _ = select.select([self._fd], [], [], self.patience_s if wait else 0.0)
+            if not ready and not wait:
+                break
             chunk = os.read(self._fd, 4096) if ready else b""
             if not chunk:                                 # finished early, failed or silent: no more
                 self.close()

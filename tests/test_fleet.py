@@ -130,6 +130,41 @@ def test_batched_stepping_keeps_each_vehicle_in_lockstep(pair):
         fleet.close()
 
 
+def test_send_and_wait_run_each_vehicle_through_its_decision_on_its_own(pair):
+    """Fleet.send/wait, the halves of step: a decision of K control periods steps each vehicle K
+    periods (its next command sent as its reply comes), wait hands over each decision as it ends,
+    and a vehicle can be decided for again while the other's decision is still under way."""
+    task = load_task_config()
+    fleet = fleet_of([f"127.0.0.1:{v.port}" for v in pair], task, action_repeat=3)
+    try:
+        for env in fleet.envs:
+            env.reset(options={"start": (3.0, -4.0, -25.0)})
+        t0 = [env.state.t_ms for env in fleet.envs]
+        dt_ms = round(fleet.envs[0].dt * 1000)
+        a = np.array([0.2, 0.0, 0.1])
+        fleet.send({0: a, 1: a})
+        assert fleet.deciding(0) and fleet.deciding(1)
+        got = {}
+        while len(got) < 2:
+            done, failed = fleet.wait()
+            assert done and not failed                       # at least one each time
+            got.update(done)
+        assert not fleet.deciding(0) and not fleet.deciding(1)
+        assert [env.state.t_ms - t for env, t in zip(fleet.envs, t0)] == [3 * dt_ms] * 2
+        assert np.array_equal(got[0][0], got[1][0]) and got[0][1] == got[1][1]
+        fleet.send({0: a})                                   # vehicle 0 alone: 1 waits, unstepped
+        while fleet.deciding(0):
+            fleet.wait()
+        fleet.send({1: a})
+        fleet.send({0: a})                                   # 0 again while 1's decision runs
+        while fleet.deciding(0) or fleet.deciding(1):
+            fleet.wait()
+        assert [env.state.t_ms - t for env, t in zip(fleet.envs, t0)] == [9 * dt_ms, 6 * dt_ms]
+        assert fleet.wait() == ({}, {})                      # nothing under way: nothing to wait for
+    finally:
+        fleet.close()
+
+
 def test_an_evaluation_gives_the_same_episodes_on_one_or_two_vehicles(pair, shipped):
     task, pilot, extra = shipped
     addresses = [f"127.0.0.1:{v.port}" for v in pair]

@@ -131,6 +131,20 @@ def test_ahead_gives_the_same_bits_as_a_call_here_and_none_for_what_it_was_not_g
     assert ahead.get(jobs[0]) == t_min(*jobs[0])         # kept after the helper is gone
 
 
+def test_ahead_without_waiting_answers_none_until_the_helper_has_sent_a_value():
+    rng = np.random.default_rng(4)
+    starts = [tuple(TARGET + 10.0 * d / np.linalg.norm(d)) for d in rng.normal(size=(3, 3))]
+    jobs = [(s, tuple(TARGET), K_IRIS, G, VMAX_IRIS) for s in starts]
+    ahead = Ahead(jobs)
+    try:
+        first = ahead.get(jobs[-1], wait=False)            # asked at once: the helper has just started
+        assert first is None or first == t_min(*jobs[-1])
+        assert ahead.get(jobs[-1]) == t_min(*jobs[-1])       # waiting: the value
+        assert [ahead.get(job, wait=False) for job in jobs] == [t_min(*job) for job in jobs]
+    finally:
+        ahead.close()
+
+
 def test_ahead_without_its_helper_answers_none():
     job = ((10.0, 0.0, -30.0), tuple(TARGET), K_IRIS, G, VMAX_IRIS)
     ahead = Ahead([job])
