@@ -41,16 +41,15 @@ import json
 import sys
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from agent import evaluate
-from agent.checkpoint import CheckpointError
-from agent.fleet import add_vehicle_arguments, open_fleet, vehicle_argument_error
-from agent.link import LinkError
-from agent.observation import describe as describe_observation
-from agent.task import TaskConfig, load_task_config
-from sitl import config
-from sitl.config import ConfigError
+from agent.options import add_vehicle_arguments, vehicle_argument_error
 from sitl.launch import exit_without_teardown
+
+# numpy, the link, the task and the rest are imported where they are used: --spawn N starts its
+# vehicles first, so their start-up overlaps this process's imports (agent/options.py)
+if TYPE_CHECKING:
+    from agent.task import TaskConfig
 
 FLY_STREAM = 0xF1E5        # seeds agent-fly's starts apart from training and its held-out starts
 SCENARIO_KEYS = ("radius_m", "terminal_distance_m", "time_limit_s", "target_ned", "start_sampling",
@@ -83,6 +82,10 @@ def build_parser() -> argparse.ArgumentParser:
 def load_pilot(args, user: dict | None):
     """(task config, the policy or None for pd, title, the checkpoint's extra or None) for
     --pilot/--policy. The policy is an agent.policy.LoadedPolicy: read and flown without torch."""
+    from agent.checkpoint import CheckpointError
+    from agent.task import TaskConfig, load_task_config
+    from sitl import config
+    from sitl.config import ConfigError
     if args.pilot == "pd":
         # PD computes the coefficients itself, every control period: no moment scale, no repeat
         task = load_task_config(user, {"action_moment_scale": 1.0, "action_repeat": 1})
@@ -106,6 +109,7 @@ def load_pilot(args, user: dict | None):
 
 def policy_path(args) -> Path:
     """The checkpoint --policy names, or the shipped one; CheckpointError if it is not there."""
+    from agent.checkpoint import CheckpointError
     path = Path(args.policy) if args.policy else default_policy_path()
     if not path.exists():
         raise CheckpointError(f"{path}: policy not found" + ("" if args.policy else
@@ -116,6 +120,7 @@ def policy_path(args) -> Path:
 def policy_facts(loaded, task: TaskConfig, extra: dict | None) -> dict:
     """The ``policy`` block of the JSON: the checkpoint's own (agent-train writes it), or, for
     checkpoints older than that block, the same facts read from the rest of the checkpoint."""
+    from agent.observation import describe as describe_observation
     if loaded is None:
         return {"algorithm": "pd", "preset": None, "env_steps": 0, "demonstrations": 0, "observation": None}
     if "policy" in extra:
@@ -135,8 +140,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     spawned = None
     if args.spawn is not None:
-        # launched before the pilot is loaded (torch's import): their start-up overlaps it;
+        # launched before the pilot and its modules are loaded: their start-up overlaps that;
         # open_fleet waits for them to listen
+        from agent.link import LinkError
         from agent.spawn import SpawnedVehicles
         try:
             spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir, config=args.spawn_config).launch()
@@ -151,6 +157,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(args, spawned) -> int:
+    from agent import evaluate
+    from agent.checkpoint import CheckpointError
+    from agent.link import LinkError
+    from sitl import config
+    from sitl.config import ConfigError
     try:
         user = None
         if args.config:
@@ -202,6 +213,8 @@ class FlyError(RuntimeError):
 
 def fly_here(args, task, loaded, extra, starts, report, spawned=None) -> list:
     """The episodes on this machine's vehicles (--udp [--vehicles N] or --spawn N)."""
+    from agent import evaluate
+    from agent.fleet import open_fleet
     from agent.pd_pilot import env_policy
     from agent.rollouts import actor_policy, batch_policy, fly_episodes
     try:
@@ -232,7 +245,7 @@ def fly_here(args, task, loaded, extra, starts, report, spawned=None) -> list:
 
 def fly_on_ray(args, task, loaded, extra, starts, report) -> list:
     """The episodes on Ray workers (--ray ADDRESS --workers N), split over them."""
-    from agent import ray_workers
+    from agent import evaluate, ray_workers
     from agent.observation import ObservationBuilder
     try:
         ray_workers.import_ray()

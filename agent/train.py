@@ -44,7 +44,8 @@ from pathlib import Path
 from agent import ray_workers
 from agent.ddpg import DDPG, CheckpointError, load_preset, read_preset
 from agent.demos import learner_class
-from agent.fleet import add_vehicle_arguments, open_fleet, vehicle_argument_error
+from agent.fleet import open_fleet
+from agent.options import add_vehicle_arguments, vehicle_argument_error
 from agent.link import LinkError
 from agent.live import LiveViewError, TrainingLiveView
 from agent.observation import ObservationBuilder

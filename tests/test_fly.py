@@ -142,7 +142,7 @@ def test_motion_scenario_starts_each_flight_in_motion_and_says_so(vehicle, tmp_p
     r = run_fly("--udp", vehicle.port, "--pilot", "pd", "--episodes", 4, "--scenario", "motion", "--json", js)
     assert r.returncode == 0, r.stderr
     s = json.loads(js.read_text())
-    assert s["scenario"]["name"] == "motion" and s["scenario"]["motion"] == fly.evaluate.MOTION_SCENARIO
+    assert s["scenario"]["name"] == "motion" and s["scenario"]["motion"] == evaluate.MOTION_SCENARIO
     assert "in motion" in r.stdout
     assert s["time_over_tmin"] == {"mean": None, "max": None}        # T_min bounds a start at rest
     assert all(row["T_min_s"] is None and row["time_over_tmin"] is None for row in s["per_episode"])

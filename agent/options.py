@@ -1,0 +1,44 @@
+"""The vehicle options of agent-fly and agent-train (--udp, --vehicles, --spawn, --ray, --workers)
+and their one-line complaints. Imports nothing heavy: agent-fly parses them and starts its
+--spawn vehicles before it imports numpy and the rest, so their start-up overlaps its own."""
+from __future__ import annotations
+
+import os
+
+
+def add_vehicle_arguments(p) -> None:
+    """Where the vehicles are: --udp (+ --vehicles), --spawn, or --ray with --workers."""
+    p.add_argument("--udp", help="vehicle address: PORT or HOST:PORT (sitl-run --lockstep)")
+    p.add_argument("--vehicles", type=int, default=1, metavar="N",
+                   help="with --udp: fly N vehicles at once, at PORT + 10 i (sitl-run --lockstep --instance i)")
+    p.add_argument("--spawn", type=int, metavar="N",
+                   help="start N sitl-run --lockstep on free loopback ports, fly them, stop them at exit")
+    p.add_argument("--spawn-log-dir", default="logs", metavar="DIR",
+                   help="with --spawn: where the spawned vehicles record (default logs/)")
+    p.add_argument("--spawn-config", metavar="FILE",
+                   help="with --spawn: a sitl-run --config file (vehicle:/sim: sections) for every spawned vehicle")
+    p.add_argument("--ray", metavar="ADDRESS",
+                   help="fly on Ray workers (pip install '.[ray]'): local (start a local Ray runtime), "
+                        "auto or HOST:PORT (join a running cluster)")
+    p.add_argument("--workers", type=int, default=2, metavar="N",
+                   help="with --ray: Ray workers, each with its own sitl-run on its node (default 2)")
+
+
+def vehicle_argument_error(args) -> str | None:
+    """The one-line complaint about the vehicle options, or None."""
+    given = [name for name in ("udp", "spawn", "ray") if getattr(args, name) is not None]
+    if len(given) != 1:
+        return ("give one of --udp PORT, --spawn N or --ray ADDRESS" if not given else
+                f"--{given[0]} and --{given[1]} do not go together")
+    for name in ("vehicles", "spawn", "workers"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            return f"--{name}: must be >= 1, got {v}"
+    if getattr(args, "spawn_config", None) is not None:
+        if args.spawn is None:
+            return "--spawn-config goes with --spawn (a vehicle started by hand takes sitl-run --config itself)"
+        if not os.path.isfile(args.spawn_config):
+            return f"--spawn-config: no such file: {args.spawn_config}"
+    if args.vehicles != 1 and args.udp is None:
+        return "--vehicles goes with --udp (--spawn N and --ray --workers N say how many themselves)"
+    return None
