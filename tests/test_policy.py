@@ -1,6 +1,7 @@
 """The torch-free flying path (agent/policy.py, agent/checkpoint.py read_arrays) against torch itself."""
 import dataclasses
 import pickle
+import subprocess
 import zipfile
 
 import numpy as np
@@ -61,8 +62,9 @@ def test_read_arrays_rejects_damaged_files_and_foreign_code(damaged_checkpoints,
     # a pickle that would call a function on load: refused, not run
     evil = tmp_path / "evil.pt"
     with zipfile.ZipFile(evil, "w") as z:
-        z.writestr("archive/data.pkl", pickle.dumps({"format": checkpoint.CHECKPOINT_FORMAT, "x": print}))
-    with pytest.raises(CheckpointError, match="builtins.print is not allowed"):
+        # (subprocess.call, not print: once Ray is imported, builtins.print is Ray's own safe_print)
+        z.writestr("archive/data.pkl", pickle.dumps({"format": checkpoint.CHECKPOINT_FORMAT, "x": subprocess.call}))
+    with pytest.raises(CheckpointError, match="subprocess.call is not allowed"):
         checkpoint.read_arrays(evil)
 
 
