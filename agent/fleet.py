@@ -105,7 +105,9 @@ class Fleet:
         """One agent decision of each vehicle in ``actions`` (vehicle -> action): its
         ``action_repeat`` control periods (fewer if its episode ends). Returns (results, failed):
         ``results[i]`` as :meth:`SitlEnv.step`, ``failed[i]`` the LinkError that interrupted
-        vehicle i (its episode is lost). :meth:`send` then :meth:`wait` until all are in."""
+        vehicle i (its episode is lost). :meth:`send` then :meth:`wait` until all are in (so
+        any decision still under way from an earlier :meth:`send` is collected too: a driver
+        uses either step or send/wait)."""
         self.send(actions)
         results: dict[int, tuple] = {}
         failed: dict[int, LinkError] = {}
