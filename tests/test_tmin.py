@@ -14,6 +14,16 @@ VMAX_IRIS = (12.0, 12.0, 3.0)
 TARGET = np.array([0.0, 0.0, -30.0])
 
 
+def iris_jobs(starts):
+    """t_min's arguments for each start toward TARGET with the Iris's k and speed limits."""
+    return [(tuple(start), tuple(TARGET), K_IRIS, G, VMAX_IRIS) for start in starts]
+
+
+def sphere_starts(rng, n):
+    """``n`` random starts on the sphere of radius 10 m around TARGET."""
+    return [tuple(TARGET + 10.0 * d / np.linalg.norm(d)) for d in rng.normal(size=(n, 3))]
+
+
 def one_axis_time(dist, accel, vmax):
     """Exact 1-D rest-to-pass time: full acceleration, then cruise at vmax once reached."""
     if dist <= vmax ** 2 / (2 * accel):
@@ -118,9 +128,7 @@ def test_far_horizontal_target_beats_any_constant_direction_and_matches_brute_fo
 
 def test_ahead_gives_the_same_bits_as_a_call_here_and_none_for_what_it_was_not_given():
     # agent.tmin.Ahead (agent-fly's evaluations: T_min computed in a forked helper while flying)
-    rng = np.random.default_rng(3)
-    starts = [tuple(TARGET + 10.0 * d / np.linalg.norm(d)) for d in rng.normal(size=(4, 3))]
-    jobs = [(s, tuple(TARGET), K_IRIS, G, VMAX_IRIS) for s in starts]
+    jobs = iris_jobs(sphere_starts(np.random.default_rng(3), 4))
     ahead = Ahead(jobs)
     try:
         for job in reversed(jobs):                       # any order: it reads on up to the one asked for
@@ -132,9 +140,7 @@ def test_ahead_gives_the_same_bits_as_a_call_here_and_none_for_what_it_was_not_g
 
 
 def test_ahead_without_waiting_answers_none_until_the_helper_has_sent_a_value():
-    rng = np.random.default_rng(4)
-    starts = [tuple(TARGET + 10.0 * d / np.linalg.norm(d)) for d in rng.normal(size=(3, 3))]
-    jobs = [(s, tuple(TARGET), K_IRIS, G, VMAX_IRIS) for s in starts]
+    jobs = iris_jobs(sphere_starts(np.random.default_rng(4), 3))
     ahead = Ahead(jobs)
     try:
         first = ahead.get(jobs[-1], wait=False)            # asked at once: the helper has just started
@@ -176,10 +182,10 @@ def test_many_starts_side_by_side_give_the_same_bits_as_each_alone():
     # One start's T_min must not depend on the batch it was solved in (agent-fly, the trainer's
     # evaluations and Ray workers batch different sets of starts): bit for bit, any order, any subset.
     rng = np.random.default_rng(11)
-    starts = [tuple(TARGET + 10.0 * d / np.linalg.norm(d)) for d in rng.normal(size=(9, 3))]
+    starts = sphere_starts(rng, 9)
     starts.append((0.0, 0.0, -20.0))                             # straight up: a limit binds, 1-D solution
     starts.append(tuple(TARGET + np.array([0.3, 0.0, 0.0])))     # near: no limit binds, the closed form
-    jobs = [(s, tuple(TARGET), K_IRIS, G, VMAX_IRIS) for s in starts]
+    jobs = iris_jobs(starts)
     alone = [t_min(*job) for job in jobs]
     assert t_min_many(jobs) == alone
     order = rng.permutation(len(jobs))
