@@ -201,7 +201,7 @@ def main(argv=None) -> int:
     ap.add_argument("--max-elevation", type=float, default=90.0, metavar="DEG",
                     help="only the starts whose target is within DEG of the horizontal (the slow ones)")
     ap.add_argument("--bisections", type=int, default=7)
-    ap.add_argument("--iters", type=int, default=25, help="L-BFGS iterations per bisection step")
+    ap.add_argument("--iters", type=int, default=60, help="L-BFGS iterations per bisection step (25 stops short: docs/learning.md)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
 
