@@ -43,7 +43,6 @@ from sitl.frames import Euler                                 # noqa: E402
 from sitl.settings import load_sim_settings                  # noqa: E402
 from sitl.vehicle import Vehicle, load_vehicle_params        # noqa: E402
 
-torch.set_default_dtype(torch.float64)
 BINS = [(-90, -60), (-60, -30), (-30, 0), (0, 30), (30, 60), (60, 90)]
 
 
@@ -102,7 +101,7 @@ def limit_speed(p, s, h):
 def positions(p, starts, c, repeat, h, periods):
     """Positions (periods x B x 3) after each control period of decisions c (B x K x 3)."""
     B = len(starts)
-    s = torch.cat([starts, torch.zeros(B, 9)], dim=1)
+    s = torch.cat([starts, torch.zeros(B, 9, dtype=starts.dtype)], dim=1)
     out = []
     for n in range(periods):
         if n % repeat == 0:
@@ -230,7 +229,7 @@ def main(argv=None) -> int:
     pd = [pd_flight(params, sim, st, tuple(target), repeat, radius, scale) for st in starts]
     extra = 10                                      # periods past PD's arrival, its last decision held
     K = int(math.ceil((max(n or 0 for n, _ in pd) + extra) / repeat))
-    raw = torch.zeros(B, K, 3)
+    raw = torch.zeros(B, K, 3, dtype=torch.float64)
     for b, (n, c) in enumerate(pd):
         if n is not None:
             c = np.array(c)

@@ -36,6 +36,7 @@ def _vehicle_positions(params, sim, start, c, repeat, periods):
 
 
 def test_the_torch_dynamics_fly_the_vehicles_flights():
+    assert torch.get_default_dtype() == torch.float32     # importing the tool changed nothing global
     params, sim = load_vehicle_params(), load_sim_settings()
     rng = np.random.default_rng(3)
     repeat, periods = 2, 120
