@@ -51,7 +51,7 @@ from agent.observation import ObservationBuilder
 from agent.rewards import reward
 from agent.task import (AT_REST, Motion, TaskConfig, advance_angle_deg, sample_start, sample_training_start,
                         terminal, tilt_deg)
-from agent.tmin import t_min
+from agent.tmin import sphere_job, t_min
 
 GROUND_Z_M = 0.0       # NED z of the ground at home: z >= this is ground contact
 
@@ -118,12 +118,8 @@ class SitlEnv(gym.Env):
 
     def t_min_job(self, start) -> tuple:
         """The arguments of agent.tmin.t_min for T_min from rest at ``start`` (:meth:`t_min_for`)."""
-        key = tuple(float(c) for c in start)
         v = self.info_vehicle
-        delta = self.target - np.asarray(key)
-        r = float(np.linalg.norm(delta))
-        goal = np.asarray(key) + delta * max(0.0, 1.0 - self.task.terminal_distance_m / r) if r > 0 else self.target
-        return key, tuple(float(c) for c in goal), v.k, v.g_mps2, (v.v_max_x_mps, v.v_max_y_mps, v.v_max_z_mps)
+        return sphere_job(start, self.target, self.task.terminal_distance_m, v.k, v.g_mps2, self.v_max_mps)
 
     def t_min_for(self, start) -> float:
         """T_min (s) from rest at ``start`` to the nearest point of the success sphere (radius the

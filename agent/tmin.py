@@ -76,6 +76,18 @@ def t_min_unlimited(start_ned, target_ned, k_twr: float, g: float) -> float:
     return math.sqrt(2.0 * r / A)
 
 
+def sphere_job(start_ned, target_ned, radius_m: float, k_twr: float, g: float, v_max_xyz) -> tuple:
+    """The arguments of :func:`t_min` from rest at ``start_ned`` to the nearest point of the
+    success sphere of ``radius_m`` around ``target_ned`` (success is declared there, so a bound to
+    the target itself would not bound the completion time): (start, goal, k, g, v_max_xyz)."""
+    key = tuple(float(c) for c in start_ned)
+    target = np.asarray(target_ned, dtype=float)
+    delta = target - np.asarray(key)
+    r = float(np.linalg.norm(delta))
+    goal = np.asarray(key) + delta * max(0.0, 1.0 - radius_m / r) if r > 0 else target
+    return key, tuple(float(c) for c in goal), k_twr, g, tuple(v_max_xyz)
+
+
 def t_min(start_ned, target_ned, k_twr: float, g: float, v_max_xyz=None, n_steps: int = N_STEPS,
           rtol: float = RTOL) -> float:
     """Time-optimal bound (s) from rest at ``start_ned`` to pass through ``target_ned`` (module docstring).

@@ -38,8 +38,9 @@ from agent.fly import FLY_STREAM                             # noqa: E402
 from agent.link import VehicleInfo                           # noqa: E402
 from agent.pd_pilot import PDPilot                           # noqa: E402
 from agent.task import load_task_config                     # noqa: E402
-from agent.tmin import t_min_many                            # noqa: E402
+from agent.tmin import sphere_job, t_min_many                # noqa: E402
 from sitl.frames import Euler                                 # noqa: E402
+from sitl.params import VEHICLE_PARAMS                        # noqa: E402
 from sitl.settings import load_sim_settings                  # noqa: E402
 from sitl.vehicle import Vehicle, load_vehicle_params        # noqa: E402
 
@@ -146,50 +147,38 @@ def closest(p, starts, target, raw, N, repeat, h, moment_scale, iters):
         return raw.detach(), distances()
 
 
-def replay(params, sim, start, target, c, repeat, radius, max_periods):
-    """Fly decisions c (K x 3) on sitl.vehicle.Vehicle from rest at ``start``: (the first control
-    period that ends inside the sphere (1-based) or None, peak tilt deg, peak speed and speed on
-    entering the sphere m/s)."""
-    v = Vehicle(params, sim)
+def fly(params, sim, start, target, repeat, radius, decide, max_periods):
+    """Fly sitl.vehicle.Vehicle from rest at ``start``, ``decide(k, state)`` giving decision k's
+    coefficients every ``repeat`` periods: (the first control period that ends inside the sphere
+    (1-based) or None, the decisions, peak tilt deg, peak speed and speed on entering the sphere m/s)."""
+    v, decisions = Vehicle(params, sim), []
     v.reset(tuple(start))
-    tilt = peak = 0.0
+    s, tilt, peak = v.snapshot(), 0.0, 0.0
     for n in range(max_periods):
         if n % repeat == 0:
-            k = min(n // repeat, len(c) - 1)
-            v.set_command(*(float(x) for x in c[k]))
+            c = decide(n // repeat, s)
+            decisions.append(c)
+            v.set_command(*(float(x) for x in c))
         v.step_control()
         s = v.snapshot()
         tilt = max(tilt, math.degrees(math.acos(max(-1.0, min(1.0, math.cos(s.theta) * math.cos(s.phi))))))
         speed = math.hypot(s.x_dot, s.y_dot, s.z_dot)
         peak = max(peak, speed)
         if math.dist((s.x, s.y, s.z), target) <= radius:
-            return n + 1, tilt, peak, speed
-    return None, tilt, peak, math.nan
+            return n + 1, decisions, tilt, peak, speed
+    return None, decisions, tilt, peak, math.nan
 
 
-def pd_flight(params, sim, start, target, repeat, radius, scale, max_periods=1000):
-    """The PD pilot (agent/pd_pilot.py) from rest at ``start``, deciding every ``repeat`` periods,
-    its moments within ``scale``: (periods to the sphere or None, its decisions)."""
-    info = VehicleInfo(mass_kg=params.mass_kg, g_mps2=params.g_mps2, T_min_N=params.T_min_N, T_max_N=params.T_max_N,
-                       Mx_max_Nm=params.Mx_max_Nm, My_max_Nm=params.My_max_Nm, Ixx_kgm2=params.Ixx_kgm2,
-                       Iyy_kgm2=params.Iyy_kgm2, Izz_kgm2=params.Izz_kgm2, arm_length_m=params.arm_length_m,
-                       v_max_x_mps=params.v_max_x_mps, v_max_y_mps=params.v_max_y_mps,
-                       v_max_z_mps=params.v_max_z_mps)
-    pilot, v, decisions = PDPilot(info), Vehicle(params, sim), []
-    v.reset(tuple(start))
-    for n in range(max_periods):
-        s = v.snapshot()
-        if n % repeat == 0:
-            c = pilot.act((s.x, s.y, s.z), (s.x_dot, s.y_dot, s.z_dot), Euler(phi=s.phi, theta=s.theta, psi=s.psi),
-                          (s.P, s.Q, s.R), target)
-            c[1:] = np.clip(c[1:], -scale, scale)
-            decisions.append(c)
-            v.set_command(*(float(x) for x in c))
-        v.step_control()
-        s = v.snapshot()
-        if math.dist((s.x, s.y, s.z), target) <= radius:
-            return n + 1, decisions
-    return None, decisions
+def pd_decide(params, target, scale):
+    """The PD pilot (agent/pd_pilot.py) as ``decide``, its moments within ``scale``."""
+    pilot = PDPilot(VehicleInfo.from_params({name: getattr(params, f) for name, f in VEHICLE_PARAMS}))
+
+    def decide(k, s):
+        c = pilot.act((s.x, s.y, s.z), (s.x_dot, s.y_dot, s.z_dot), Euler(phi=s.phi, theta=s.theta, psi=s.psi),
+                      (s.P, s.Q, s.R), target)
+        c[1:] = np.clip(c[1:], -scale, scale)
+        return c
+    return decide
 
 
 def main(argv=None) -> int:
@@ -212,11 +201,7 @@ def main(argv=None) -> int:
     radius, target = task.terminal_distance_m, np.array(task.target_ned)
     starts = np.array(evaluate.heldout_starts(task, args.episodes, args.seed, stream=FLY_STREAM))
     vmax = (params.v_max_x_mps, params.v_max_y_mps, params.v_max_z_mps)
-    jobs = []
-    for st in starts:
-        d = target - st
-        goal = st + d * (1.0 - radius / np.linalg.norm(d))
-        jobs.append((tuple(st), tuple(goal), params.thrust_to_weight, params.g_mps2, vmax))
+    jobs = [sphere_job(st, target, radius, params.thrust_to_weight, params.g_mps2, vmax) for st in starts]
     elev = np.degrees(np.arcsin(-(target - starts)[:, 2] / np.linalg.norm(target - starts, axis=1)))
     keep = np.abs(elev) <= args.max_elevation
     starts, elev, jobs = starts[keep], elev[keep], [j for j, k in zip(jobs, keep) if k]
@@ -226,7 +211,8 @@ def main(argv=None) -> int:
     st_t, tg_t = torch.as_tensor(starts), torch.as_tensor(target)
     # The first feasible flight of each start: the PD pilot's, deciding every `repeat` periods
     # with the task's moment scale, replayed (the torch model must agree that it arrives).
-    pd = [pd_flight(params, sim, st, tuple(target), repeat, radius, scale) for st in starts]
+    pd_pilot = pd_decide(params, tuple(target), scale)
+    pd = [fly(params, sim, st, tuple(target), repeat, radius, pd_pilot, 1000)[:2] for st in starts]
     extra = 10                                      # periods past PD's arrival, its last decision held
     K = int(math.ceil((max(n or 0 for n, _ in pd) + extra) / repeat))
     raw = torch.zeros(B, K, 3, dtype=torch.float64)
@@ -268,7 +254,8 @@ def main(argv=None) -> int:
         if best[b] is None:
             continue
         c = coefficients(best[b][1], scale).numpy()
-        n, *prof[b] = replay(params, sim, starts[b], tuple(target), c, repeat, radius, int(hi.max()) + 20)
+        n, _, *prof[b] = fly(params, sim, starts[b], tuple(target), repeat, radius,
+                             lambda k, s, c=c: c[min(k, len(c) - 1)], int(hi.max()) + 20)
         if n is not None:
             T_fly[b] = n * h
     ratio = T_fly / T_min
