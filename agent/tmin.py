@@ -140,6 +140,27 @@ def _closed_form_or_program(start_ned, target_ned, k_twr, g, v_max_xyz=None, n_s
     return None, (float(k_twr), float(g), tuple(vmax.tolist()), int(n_steps), float(rtol)), delta
 
 
+def _solve_spd3(A, B):
+    """X = A⁻¹ B for stacks of symmetric positive definite 3x3 matrices A (..., 3, 3) and
+    right-hand sides B (..., 3, m): the Cholesky factor L (A = L Lᵀ) written out, then forward and
+    back substitution, element-wise over the stack (numpy's batched solve calls LAPACK once per
+    tiny matrix; Cholesky needs no pivoting on SPD matrices). Element-wise, so each problem's
+    bits do not depend on the rest of the batch."""
+    l00 = np.sqrt(A[..., 0, 0])
+    l10, l20 = A[..., 1, 0] / l00, A[..., 2, 0] / l00
+    l11 = np.sqrt(A[..., 1, 1] - l10 * l10)
+    l21 = (A[..., 2, 1] - l20 * l10) / l11
+    l22 = np.sqrt(A[..., 2, 2] - l20 * l20 - l21 * l21)
+    l00, l10, l20, l11, l21, l22 = (x[..., None] for x in (l00, l10, l20, l11, l21, l22))
+    y0 = B[..., 0, :] / l00                                  # L y = B
+    y1 = (B[..., 1, :] - l10 * y0) / l11
+    y2 = (B[..., 2, :] - l20 * y0 - l21 * y1) / l22
+    x2 = y2 / l22                                            # Lᵀ x = y
+    x1 = (y1 - l21 * x2) / l11
+    x0 = (y0 - l10 * x1 - l20 * x2) / l00
+    return np.stack([x0, x1, x2], axis=-2)
+
+
 def _solve_block_tridiagonal(D, O, R):
     """Solve symmetric positive definite block-tridiagonal systems (one per problem b): diagonal
     blocks D[b, k] (3x3), O[b, k] at (k, k+1) and its transpose at (k+1, k), right-hand sides
@@ -150,7 +171,7 @@ def _solve_block_tridiagonal(D, O, R):
     """
     N = D.shape[1]
     if N == 1:
-        return np.linalg.solve(D[:, 0], R[:, 0])[:, None]
+        return _solve_spd3(D[:, 0], R[:, 0])[:, None]
     b, m = D.shape[0], R.shape[-1]
     n_odd, n_even = N // 2, (N + 1) // 2
     # Row k = 2j+1 (odd j): O_{k−1}ᵀ z_{k−1} + D_k z_k + O_k z_{k+1} = r_k.
@@ -158,7 +179,7 @@ def _solve_block_tridiagonal(D, O, R):
     right = O[:, 1::2]                                   # O_k (none for a last odd unknown)
     if right.shape[1] < n_odd:
         right = np.concatenate([right, np.zeros((b, 1, 3, 3))], axis=1)
-    X = np.linalg.solve(D[:, 1::2], np.concatenate([left, right, R[:, 1::2]], axis=-1))
+    X = _solve_spd3(D[:, 1::2], np.concatenate([left, right, R[:, 1::2]], axis=-1))
     X_left, X_right, X_r = X[..., :3], X[..., 3:6], X[..., 6:]
     # Even row i sees odd j = i on its right (through leftᵀ) and odd j = i − 1 on its left (rightᵀ).
     left_t, right_t = np.swapaxes(left, -1, -2), np.swapaxes(right, -1, -2)
