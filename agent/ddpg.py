@@ -117,6 +117,9 @@ class DDPGConfig:
     """σ of the Gaussian added to μ'(s') in the target (TD3 smoothing: 0.2; 0 = none)"""
     target_noise_clip: float = 0.5
     """the smoothing noise is clipped to ± this (TD3: 0.5)"""
+    target_noise_final: float | None = None
+    """σ of the smoothing after noise_decay_steps, reached linearly from target_noise as the exploration
+    noise reaches noise_sigma_final (None = target_noise throughout)"""
     noise: Literal["ou", "gaussian", "pink"] = "ou"
     """exploration noise N: Ornstein-Uhlenbeck (eq 2.37), uncorrelated Gaussian, or pink (1/f, PinkNoise)"""
     pink_horizon: int = 200
@@ -195,6 +198,10 @@ class DDPGConfig:
             require(getattr(self, key) >= 1, f"{where}.{key}", f"must be >= 1, got {getattr(self, key)}")
         for key in ("noise_sigma", "noise_sigma_final", "target_noise", "target_noise_clip"):
             require(getattr(self, key) >= 0, f"{where}.{key}", f"must be >= 0, got {getattr(self, key)}")
+        require(self.target_noise_final is None or self.target_noise_final >= 0, f"{where}.target_noise_final",
+                f"must be >= 0 or null, got {self.target_noise_final}")
+        require(self.target_noise_final is None or self.noise_decay_steps > 0, f"{where}.target_noise_final",
+                "decays over noise_decay_steps, which is 0 (set it, or target_noise_final: null)")
         require(self.ou_theta > 0, f"{where}.ou_theta", f"must be > 0, got {self.ou_theta}")
         require(self.pink_horizon >= 4, f"{where}.pink_horizon", f"must be >= 4, got {self.pink_horizon}")
         require(0 < self.ou_dt and self.ou_theta * self.ou_dt < 2, f"{where}.ou_dt",
@@ -686,11 +693,23 @@ class DDPG:
 
     @property
     def current_sigma(self) -> float:
+        """The exploration noise's σ now (linear from noise_sigma to noise_sigma_final)."""
         c = self.cfg
-        if c.noise_decay_steps == 0:
-            return c.noise_sigma
-        frac = min(1.0, self.env_steps / c.noise_decay_steps)
-        return c.noise_sigma + frac * (c.noise_sigma_final - c.noise_sigma)
+        return c.noise_sigma + self._decayed * (c.noise_sigma_final - c.noise_sigma)
+
+    @property
+    def current_target_noise(self) -> float:
+        """The target smoothing's σ now (linear from target_noise to target_noise_final, if set)."""
+        c = self.cfg
+        if c.target_noise_final is None:
+            return c.target_noise
+        return c.target_noise + self._decayed * (c.target_noise_final - c.target_noise)
+
+    @property
+    def _decayed(self) -> float:
+        """How far the noise schedules have gone: 0 at the start, 1 from noise_decay_steps on."""
+        n = self.cfg.noise_decay_steps
+        return 0.0 if n == 0 else min(1.0, self.env_steps / n)
 
     def reset_noise(self) -> None:
         """Start a new noise process (each episode, Algorithm 1)."""
@@ -739,7 +758,7 @@ class DDPG:
 
     def target_q(self, next_obs: torch.Tensor) -> torch.Tensor:
         """Q'(s', a') with a' = μ'(s') (smoothed for TD3), the minimum over the twin target critics."""
-        a_next = smoothed_target_action(self.actor_target(next_obs), self.cfg.target_noise,
+        a_next = smoothed_target_action(self.actor_target(next_obs), self.current_target_noise,
                                         self.cfg.target_noise_clip, self.torch_gen)
         qs = [c(next_obs, a_next) for c in self.critic_targets]
         return qs[0] if len(qs) == 1 else twin_min(*qs, weight=self.cfg.twin_min_weight)

@@ -215,6 +215,30 @@ def test_noise_sigma_decays_linearly():
     assert agent.current_sigma == pytest.approx(0.1)
 
 
+def test_target_smoothing_decays_with_the_exploration_noise_when_asked():
+    cfg = dataclasses.replace(TD3_SMALL, noise="gaussian", noise_sigma=0.4, noise_sigma_final=0.1,
+                              noise_decay_steps=100, target_noise=0.2, target_noise_final=0.05)
+    agent = DDPG(3, 1, cfg, seed=0)
+    assert agent.current_target_noise == pytest.approx(0.2)
+    fill(agent, 50)
+    assert agent.current_target_noise == pytest.approx(0.125) and agent.current_sigma == pytest.approx(0.25)
+    fill(agent, 100)
+    assert agent.current_target_noise == pytest.approx(0.05)
+    # the update uses it: with the smoothing decayed to 0, the target is the target actor's own action
+    zero = DDPG(3, 1, dataclasses.replace(cfg, target_noise_final=0.0), seed=0)
+    fill(zero, 100)
+    s = torch.zeros(4, 3)
+    a = zero.actor_target(s)
+    expected = twin_min(*(c(s, a) for c in zero.critic_targets), weight=zero.cfg.twin_min_weight)
+    torch.testing.assert_close(zero.target_q(s), expected)
+    # unset, it stays target_noise; set without a decay, it is refused
+    unset = DDPG(3, 1, dataclasses.replace(cfg, target_noise_final=None), seed=0)
+    fill(unset, 100)
+    assert unset.current_target_noise == 0.2
+    with pytest.raises(ConfigError, match="target_noise_final"):
+        dataclasses.replace(cfg, noise_decay_steps=0).validate("agent")
+
+
 # --- learning ----------------------------------------------------------------------------------
 def test_updates_reduce_critic_loss_and_improve_the_policy_on_a_synthetic_bandit():
     # One-step task: reward −‖a − a*(s)‖² with a*(s) = 0.5 tanh(s[:2]), every transition terminal,

@@ -29,6 +29,7 @@ agent:
   twin_min_weight: 1.0          # unused: one critic
   target_noise: 0.0
   target_noise_clip: 0.5
+  target_noise_final: null     # null: the smoothing stays target_noise (else it decays with the exploration noise)
   noise: gaussian
   noise_sigma: 0.3
   noise_sigma_final: 0.05

@@ -31,6 +31,7 @@ agent:
   twin_min_weight: 1.0          # the target is min(Q1', Q2') (Fujimoto); < 1 mixes in their mean (WD3)
   target_noise: 0.2
   target_noise_clip: 0.5
+  target_noise_final: null     # null: the smoothing stays target_noise (else it decays with the exploration noise)
   noise: gaussian
   noise_sigma: 0.1
   noise_sigma_final: 0.1

@@ -39,6 +39,7 @@ agent:
   twin_min_weight: 1.0         # unused: one critic
   target_noise: 0.0            # no target smoothing
   target_noise_clip: 0.5
+  target_noise_final: null     # null: the smoothing stays target_noise (else it decays with the exploration noise)
   noise: ou                    # eq 2.37, theta 0.15, sigma 0.2, mu 0
   noise_sigma: 0.2
   noise_sigma_final: 0.2       # no decay
