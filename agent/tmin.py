@@ -39,8 +39,9 @@ constant controls on N equal intervals instead:
 Restricting the controls to N pieces can only lengthen T; with N = 48 the result is within
 0.2 % of N = 192 over the sphere of radius 10 m with the Iris (tests/test_tmin.py checks 1 %).
 Many starts are solved side by side (:func:`t_min_many`: each problem takes its own steps, so
-its value is the same bits alone or in any batch); ~40 Newton steps a start, ~100 ms alone
-and ~25 ms a start in a batch of 16-24 on the slow 2-core VM, microseconds when no limit
+its value is the same bits alone or in any batch); ~50 Newton steps a start, ~100 ms alone
+and ~15-20 ms a start in a batch of 24-48 on the slow 2-core VM (30 in a batch of 8: a batch's
+cost is mostly numpy's per-call overhead, the same for 8 starts as for 48), microseconds when no limit
 binds (the dense solve it replaced: ~60-80 ms a start). No torch here: a pilot that only
 flies never imports it, agent/policy.py.
 
@@ -61,7 +62,7 @@ import numpy as np
 
 UP = np.array([0.0, 0.0, -1.0])   # NED: up is −z
 N_STEPS, RTOL = 48, 1e-4          # t_min's defaults: control pieces, relative tolerance on T
-AHEAD_FIRST, AHEAD_BATCH = 8, 32  # Ahead's first and largest batches (t_min_many): ~4x cheaper a start than one alone
+AHEAD_FIRST, AHEAD_BATCH = 24, 32  # Ahead's first and largest batches (t_min_many): ~6x cheaper a start than one alone
 
 
 def t_min_unlimited(start_ned, target_ned, k_twr: float, g: float) -> float:
@@ -293,7 +294,10 @@ def _t_min_numeric(deltas, k, g, vmax, n, rtol) -> np.ndarray:
     while live.any():
         i = np.flatnonzero(live)
         dY, d_sigma, lam2 = newton_step(Y[i], sigma[i], t[i], deltas[i])
-        centred = (lam2 / 2 < 1e-9) | (newton[i] >= 100)
+        # Centred when λ²/2 (the centring objective's suboptimality) < 1e-6: σ is then off its central
+        # point by ~1e-6 / t, negligible beside the stopping gap m / t (1e-9 took ~20 % more steps for
+        # T the same to 5e-11 relative).
+        centred = (lam2 / 2 < 1e-6) | (newton[i] >= 100)
         # Backtracking (stay feasible, Armijo) for the problems still centring.
         s = i[~centred]
         alpha = np.ones(len(s))
@@ -334,7 +338,7 @@ class Ahead:
     the same bits as a call here) that writes each value, in order, down a pipe; :meth:`get`
     reads up to the one asked for (waiting for it if the helper is behind, unless told not to).
     Without ``os.fork``, if the helper fails or is silent for ``patience_s``, :meth:`get` answers
-    None and the caller computes the value itself. One evaluation's T_min (~20-30 ms a start in
+    None and the caller computes the value itself. One evaluation's T_min (~15-20 ms a start in
     a batch when a limit binds) then no longer holds up the vehicles of a fleet.
     """
 
@@ -357,7 +361,7 @@ class Ahead:
             try:
                 os.close(r)
                 i, size = 0, AHEAD_FIRST
-                while i < len(self.jobs):                 # batches of 8, 16, 32, 32 ...: the first soon
+                while i < len(self.jobs):                 # batches of 24, 32, 32 ...: a 24-episode evaluation in one
                     chunk = self.jobs[i:i + size]
                     rec = b"".join(self.RECORD.pack(i + j, value) for j, value in enumerate(t_min_many(chunk)))
                     while rec:
