@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.spawn is not None:
         # launched before the pilot and its modules are loaded: their start-up overlaps that;
         # open_fleet waits for them to listen
-        from agent.link import LinkError
+        from agent.errors import LinkError
         from agent.spawn import SpawnedVehicles
         try:
             spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir, config=args.spawn_config).launch()

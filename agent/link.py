@@ -30,6 +30,7 @@ import time
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from agent.errors import CommandDenied, LinkError, LinkLost, VehicleDisarmed, VehicleRestarted  # noqa: F401 (the link's API)
 from sitl import wire
 from sitl.frames import Euler
 from sitl.launch import parse_address
@@ -49,26 +50,6 @@ _ID_COMMAND_ACK = wire.message_id("COMMAND_ACK")
 _ID_PARAM_VALUE = wire.message_id("PARAM_VALUE")
 _ID_STATUSTEXT = wire.message_id("STATUSTEXT")
 _NOTED = frozenset((_ID_HEARTBEAT, _ID_STATUSTEXT))   # what Link._note reads besides the state, in a step's replies
-
-
-class LinkError(RuntimeError):
-    """A problem on the link to the vehicle, phrased for the user."""
-
-
-class LinkLost(LinkError):
-    """The vehicle stopped answering (every retry of a request timed out)."""
-
-
-class VehicleRestarted(LinkError):
-    """The vehicle is not the one we were flying: its sim time went back or it booted again."""
-
-
-class VehicleDisarmed(LinkError):
-    """The vehicle is disarmed (crash, a ground station's disarm): it will not step until reset."""
-
-
-class CommandDenied(LinkError):
-    """The vehicle answered a command with something other than ACCEPTED."""
 
 
 @dataclass(frozen=True)

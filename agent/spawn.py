@@ -29,7 +29,7 @@ import sys
 import time
 from pathlib import Path
 
-from agent.link import LinkError
+from agent.errors import LinkError
 from sitl.launch import free_udp_port, sitl_command, wait_listening
 
 
