@@ -22,10 +22,9 @@ import time
 from sitl import config, wire
 from sitl.config import ConfigError
 from sitl.endpoint import Endpoint
-from sitl.live import DEFAULT_PORT, LiveView, LiveViewError, tee
 from sitl.recorder import Recorder, RecorderError, make_run_name
 from sitl.settings import load_sim_settings
-from sitl.launch import LISTENING, PORT_TAKEN, exit_without_teardown, parse_address
+from sitl.launch import FOXGLOVE_PORT, LISTENING, PORT_TAKEN, exit_without_teardown, parse_address
 from sitl.vehicle import load_vehicle_params
 
 BASE_PORT = 14550
@@ -60,8 +59,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", help="YAML file with sections vehicle: and sim: overriding the defaults")
     p.add_argument("--log-dir", default="logs", help="directory of the MCAP recordings (default logs/)")
     p.add_argument("--no-record", action="store_true", help="do not record")
-    p.add_argument("--foxglove", nargs="?", type=int, const=DEFAULT_PORT, metavar="PORT",
-                   help=f"serve the live view to Foxglove on ws://BIND:PORT (default {DEFAULT_PORT})")
+    p.add_argument("--foxglove", nargs="?", type=int, const=FOXGLOVE_PORT, metavar="PORT",
+                   help=f"serve the live view to Foxglove on ws://BIND:PORT (default {FOXGLOVE_PORT})")
     p.add_argument("--signing-key", metavar="FILE",
                    help="require MAVLink 2 signing for every command that changes state; FILE holds "
                         "64 hex digits or a passphrase (SHA-256 of it, as MAVProxy's 'signing setup')")
@@ -132,14 +131,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sitl-run: error: {PORT_TAKEN} {bind_ip}:{port}: {e.strerror or e}", file=sys.stderr)
         return 1
     wall_start_ns = time.time_ns()         # the time origin of the recording and of the live view
-    try:                                   # after the bind, so a busy port leaves no recording behind
-        live = None if args.foxglove is None else LiveView(config_dict, wall_start_ns, port=args.foxglove,
-                                                           host=bind_ip, origin=sim.origin,
-                                                           target_radius_m=sim.target_radius_m)
-    except LiveViewError as e:
-        ep.sock.close()
-        print(f"sitl-run: error: {e}", file=sys.stderr)
-        return 1
+    live = None
+    if args.foxglove is not None:          # foxglove-sdk is loaded only for a live view (~20-35 ms of a start)
+        from sitl.live import LiveView, LiveViewError
+        try:                               # after the bind, so a busy port leaves no recording behind
+            live = LiveView(config_dict, wall_start_ns, port=args.foxglove, host=bind_ip, origin=sim.origin,
+                            target_radius_m=sim.target_radius_m)
+        except LiveViewError as e:
+            ep.sock.close()
+            print(f"sitl-run: error: {e}", file=sys.stderr)
+            return 1
     try:
         recorder = _open_recorder(args, instance, sim, config_dict, wall_start_ns)
     except RecorderError as e:
@@ -147,7 +148,11 @@ def main(argv: list[str] | None = None) -> int:
         if live is not None:
             live.close()
         return _error(f"--log-dir: {e}")
-    ep.rec = tee(recorder, live)
+    if live is None:
+        ep.rec = recorder
+    else:
+        from sitl.live import tee
+        ep.rec = tee(recorder, live)
 
     signal.signal(signal.SIGINT, lambda *_: ep.stop())
     signal.signal(signal.SIGTERM, lambda *_: ep.stop())

@@ -14,9 +14,11 @@ import foxglove
 import orjson
 from foxglove.websocket import Capability
 
+from sitl.launch import FOXGLOVE_PORT
+
 log = logging.getLogger(__name__)
 
-DEFAULT_PORT = 8765      # Foxglove's own default for a WebSocket connection
+DEFAULT_PORT = FOXGLOVE_PORT     # Foxglove's own default for a WebSocket connection
 BACKLOG = 256            # messages queued per client before its oldest data messages are dropped
 
 

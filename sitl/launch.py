@@ -52,6 +52,7 @@ def sitl_command() -> list[str]:
 
 LISTENING = "sitl-run: udp "         # the start of sitl-run's stderr line once its socket is bound (sitl.cli)
 PORT_TAKEN = "cannot bind udp"        # in its stderr error when the port is taken
+FOXGLOVE_PORT = 8765                  # Foxglove's own default for a WebSocket connection: the live views'
 
 
 def wait_listening(proc, stderr_text, timeout_s: float) -> str:
