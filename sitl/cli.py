@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     wall_start_ns = time.time_ns()         # the time origin of the recording and of the live view
     live = None
     if args.foxglove is not None:          # foxglove-sdk is loaded only for a live view (~20-35 ms of a start)
-        from sitl.live import LiveView, LiveViewError
+        from sitl.live import LiveView, LiveViewError, tee
         try:                               # after the bind, so a busy port leaves no recording behind
             live = LiveView(config_dict, wall_start_ns, port=args.foxglove, host=bind_ip, origin=sim.origin,
                             target_radius_m=sim.target_radius_m)
@@ -148,11 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         if live is not None:
             live.close()
         return _error(f"--log-dir: {e}")
-    if live is None:
-        ep.rec = recorder
-    else:
-        from sitl.live import tee
-        ep.rec = tee(recorder, live)
+    ep.rec = recorder if live is None else tee(recorder, live)
 
     signal.signal(signal.SIGINT, lambda *_: ep.stop())
     signal.signal(signal.SIGTERM, lambda *_: ep.stop())
