@@ -8,11 +8,14 @@
     sitl-run --lockstep --foxglove   # also the live view for Foxglove on ws://127.0.0.1:8765
 
 Exit status: 0 after SIGINT/SIGTERM, 2 for a bad command line or configuration (one line naming
-the key), 1 if the UDP or the --foxglove port cannot be bound.
+the key), 1 if the UDP or the --foxglove port cannot be bound, or if it did not finish within
+STOP_DEADLINE_S of the signal (it prints every thread's stack to stderr first). SIGUSR1 prints
+every thread's stack to stderr and the vehicle goes on (for one that seems stuck).
 """
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import ipaddress
 import signal
 import socket
@@ -28,6 +31,7 @@ from sitl.launch import FOXGLOVE_PORT, LISTENING, PORT_TAKEN, exit_without_teard
 from sitl.vehicle import load_vehicle_params
 
 BASE_PORT = 14550
+STOP_DEADLINE_S = 8.0      # SIGINT/SIGTERM to exit at most (before a launcher's SIGKILL, 10 s, loses the stacks)
 SECTIONS = ("vehicle", "sim")
 
 
@@ -150,8 +154,13 @@ def main(argv: list[str] | None = None) -> int:
         return _error(f"--log-dir: {e}")
     ep.rec = recorder if live is None else tee(recorder, live)
 
-    signal.signal(signal.SIGINT, lambda *_: ep.stop())
-    signal.signal(signal.SIGTERM, lambda *_: ep.stop())
+    def stop(*_) -> None:
+        if not ep.stopping:                # the first signal: a shutdown that hangs ends with the stacks printed
+            faulthandler.dump_traceback_later(STOP_DEADLINE_S, exit=True)
+        ep.stop()
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    faulthandler.register(signal.SIGUSR1, all_threads=True)    # C-level: answers even if the loop is stuck
     mode = "lockstep" if sim.lockstep else f"real time x{sim.speedup:g}"
     print(f"{LISTENING}{bind_ip}:{port} sysid {instance + 1} {mode}"     # the line launchers wait for
           + (f", telemetry out to {', '.join(f'{h}:{p}' for h, p in args.out)}" if args.out else "")

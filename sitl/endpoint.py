@@ -211,6 +211,10 @@ class Endpoint:
     def stop(self) -> None:
         self._stopping = True
 
+    @property
+    def stopping(self) -> bool:
+        return self._stopping
+
     def close(self) -> str:
         """End the run: close the flight (reason 'shutdown'), announce, finish the recording.
 

@@ -9,6 +9,7 @@ vehicle, so the pilot and the ground tools may use it (DESIGN §1: shared small 
 from __future__ import annotations
 
 import logging
+import threading
 
 import foxglove
 import orjson
@@ -20,6 +21,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_PORT = FOXGLOVE_PORT     # Foxglove's own default for a WebSocket connection
 BACKLOG = 256            # messages queued per client before its oldest data messages are dropped
+STOP_GRACE_S = 3.0       # close() waits this long for the server's clients to be let go
 
 
 class LiveViewError(RuntimeError):
@@ -94,8 +96,16 @@ class LiveServer:
         self._server.clear_session()
 
     def close(self) -> None:
-        if not self._closed:
-            self._closed = True
-            self._server.stop()
+        """Stop serving. Waits at most STOP_GRACE_S: the server's stop waits for each client's
+        connection to end, and no client may hold up the process that serves it."""
+        if self._closed:
+            return
+        self._closed = True
+        stopping = threading.Thread(target=self._server.stop, name="foxglove-stop", daemon=True)
+        stopping.start()
+        stopping.join(STOP_GRACE_S)
+        if stopping.is_alive():
+            log.warning("live view: the Foxglove server had not stopped after %g s; left to end with the process",
+                        STOP_GRACE_S)
 
 

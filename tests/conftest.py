@@ -14,6 +14,7 @@ import os
 import signal
 import socket
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -132,7 +133,9 @@ class SitlProcess:
         return self.out_path.read_text() if self.out_path.exists() else ""
 
     def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
-        """Signal the process and wait for it (SIGKILL after ``timeout``); returns the exit status."""
+        """Signal the process and wait for it (SIGKILL after ``timeout``); returns the exit status.
+        One that had to be killed (or exits non-zero) prints its stderr, every thread's stack in it
+        (sitl-run prints them on SIGUSR1 and when its own stop deadline passes), into the test's report."""
         for link in self._links:
             link.close()
         self._links = []
@@ -141,8 +144,13 @@ class SitlProcess:
             try:
                 self.proc.wait(timeout)
             except subprocess.TimeoutExpired:
+                self.proc.send_signal(signal.SIGUSR1)
+                time.sleep(1.0)
                 self.proc.kill()
                 self.proc.wait(5)
+        if self.proc.returncode != 0 and sig in (signal.SIGINT, signal.SIGTERM):
+            print(f"sitl-run (port {self.port}) exit status {self.proc.returncode}; its stderr:\n"
+                  f"{self.stderr()[-6000:]}", file=sys.stderr)
         return self.proc.returncode
 
 

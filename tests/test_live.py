@@ -200,3 +200,26 @@ def test_busy_port_is_a_one_line_error_and_leaves_no_recording(tmp_path):
     assert r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr, r.stderr
     assert f"cannot serve Foxglove on ws://127.0.0.1:{port}" in r.stderr
     assert not (tmp_path / "logs").exists()
+
+
+def test_closing_waits_a_bounded_time_for_a_server_that_does_not_stop(caplog):
+    """The foxglove server's stop waits for its clients' connections; close() gives it
+    STOP_GRACE_S and goes on, so no client can keep a vehicle (or log-replay) from exiting."""
+    from sitl import foxglove_server
+
+    server = foxglove_server.LiveServer(port=0)
+    real = server._server
+
+    class SlowToStop:                    # the real server, whose stop takes longer than the grace
+        def stop(self):
+            time.sleep(foxglove_server.STOP_GRACE_S + 3.0)
+            real.stop()
+
+    server._server = SlowToStop()
+    t0 = time.monotonic()
+    server.close()
+    took = time.monotonic() - t0
+    assert foxglove_server.STOP_GRACE_S - 0.1 < took < foxglove_server.STOP_GRACE_S + 1.5, took
+    assert "had not stopped" in caplog.text
+    server.close()                       # idempotent: returns at once
+    assert time.monotonic() - t0 < foxglove_server.STOP_GRACE_S + 1.5

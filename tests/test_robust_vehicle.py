@@ -235,3 +235,17 @@ def test_recordings_hold_no_key_and_no_signature(signed_vehicle):
             assert msg.get_type() != "BAD_DATA" and msg._header.incompat_flags == 0
             frames += 1
     assert frames > 40
+
+
+def test_sigusr1_prints_every_threads_stack_and_the_vehicle_flies_on(sitl):
+    v = sitl("--lockstep", "--no-record")
+    link = v.link()
+    v.proc.send_signal(signal.SIGUSR1)
+    end = time.monotonic() + 10
+    while "Current thread" not in v.stderr() and time.monotonic() < end:
+        time.sleep(0.05)
+    err = v.stderr()
+    assert "Current thread" in err and "sitl/endpoint.py" in err, err     # the main loop's frames
+    link.send(wire.encode_reset(link.mav, (0.0, 0.0, -10.0), 0.0, (1.0, 0.0, -10.0)))
+    link.wait("COMMAND_ACK", 5.0, lambda m: m.command == wire.MAV_CMD_RESET)
+    assert v.stop() == 0
