@@ -32,6 +32,7 @@ from sitl.vehicle import load_vehicle_params
 
 BASE_PORT = 14550
 STOP_DEADLINE_S = 8.0      # SIGINT/SIGTERM to exit at most (before a launcher's SIGKILL, 10 s, loses the stacks)
+EXIT_HANDLERS_S = 2.0      # the atexit handlers' share of it, once the recording is closed
 SECTIONS = ("vehicle", "sim")
 
 
@@ -179,7 +180,7 @@ def cli() -> None:
     """The console script: :func:`main` (the recording finished, the socket and live view closed
     there), then out without the interpreter's module teardown (sitl.launch.exit_without_teardown),
     which was most of the time a pilot waits for a spawned vehicle to stop (agent/spawn.py)."""
-    exit_without_teardown(main())
+    exit_without_teardown(main(), EXIT_HANDLERS_S)
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ import os
 import shutil
 import socket
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -72,11 +73,21 @@ def wait_listening(proc, stderr_text, timeout_s: float) -> str:
         time.sleep(0.01)
 
 
-def exit_without_teardown(status: int) -> None:
+def exit_without_teardown(status: int, handlers_s: float | None = None) -> None:
     """End a console script (sitl-run, agent-fly) with ``status`` once its main() has closed what it
     opened, without the interpreter's teardown of its modules (0.1 s for sitl-run, ~0.5 s with
-    torch loaded): the atexit handlers run and the streams are flushed first, as at a normal exit."""
-    atexit._run_exitfuncs()
+    torch loaded): the atexit handlers run and the streams are flushed first, as at a normal exit.
+    ``handlers_s``: give the atexit handlers at most this long (sitl-run: a library's handler,
+    foxglove-sdk's runtime shutdown, must not keep a vehicle that has closed its recording alive)."""
+    if handlers_s is None:
+        atexit._run_exitfuncs()
+    else:
+        handlers = threading.Thread(target=atexit._run_exitfuncs, name="atexit", daemon=True)
+        handlers.start()
+        handlers.join(handlers_s)
+        if handlers.is_alive():
+            print(f"{Path(sys.argv[0]).name}: warning: exit handlers still running after {handlers_s:g} s; "
+                  "exiting without them", file=sys.stderr)
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(status)

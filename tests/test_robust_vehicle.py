@@ -249,3 +249,27 @@ def test_sigusr1_prints_every_threads_stack_and_the_vehicle_flies_on(sitl):
     link.send(wire.encode_reset(link.mav, (0.0, 0.0, -10.0), 0.0, (1.0, 0.0, -10.0)))
     link.wait("COMMAND_ACK", 5.0, lambda m: m.command == wire.MAV_CMD_RESET)
     assert v.stop() == 0
+
+
+@pytest.mark.integration                 # starts a Python process
+def test_exit_handlers_that_hang_do_not_keep_a_process_alive():
+    """sitl.launch.exit_without_teardown with a bound (sitl-run's exit): a handler that never
+    returns is left behind with a warning, the status is kept; handlers that return all run."""
+    import subprocess
+    import sys
+
+    script = ("import atexit, sys, time\n"
+              "from sitl.launch import exit_without_teardown\n"
+              "atexit.register(lambda: print('quick ran', flush=True))\n"     # runs last (LIFO)
+              "atexit.register(lambda: time.sleep(60) if sys.argv[1] == 'hang' else None)\n"
+              "exit_without_teardown(7, 1.0)\n")
+    for mode in ("hang", "quick"):
+        t0 = time.monotonic()
+        r = subprocess.run([sys.executable, "-c", script, mode], capture_output=True, text=True, timeout=30)
+        took = time.monotonic() - t0
+        assert r.returncode == 7, r
+        if mode == "hang":
+            assert 0.9 < took < 10 and "exit handlers still running after 1 s" in r.stderr, (took, r)
+            assert "quick ran" not in r.stdout
+        else:
+            assert "quick ran" in r.stdout and r.stderr == "", r
