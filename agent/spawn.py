@@ -16,13 +16,20 @@ names its recording; :meth:`SpawnedVehicles.recordings` reads the names there.
 :meth:`SpawnedVehicles.stop` (also at exit) sends SIGINT, so each finishes its MCAP recording,
 and kills one that does not end within ``stop_timeout_s``.
 Only the processes started here are signalled.
+
+With N > 1 on Linux the vehicles are forks of one ``python -m sitl.forks`` (sitl/forks.py: the
+vehicle's modules imported once, not N times beside the pilot's own start); each is still one
+process with its own port, log and recording, signalled and restarted one by one as above. Without
+it (one vehicle, or another OS) each is its own ``sitl-run``.
 """
 from __future__ import annotations
 
 import atexit
 import ctypes
+import json
 import os
 import re
+import select
 import signal
 import subprocess
 import sys
@@ -44,6 +51,132 @@ def _end_with_parent() -> None:
     ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)     # PR_SET_PDEATHSIG = 1
 
 
+class _ForkServer:
+    """``python -m sitl.forks`` (sitl/forks.py): :meth:`fork` asks it for a vehicle, answered at once
+    by a :class:`_Forked` whose pid is read when first needed (the server may still be importing)."""
+
+    def __init__(self, stderr_path: Path, env: dict):
+        with open(stderr_path, "a") as err:          # its own words (an import error) go to vehicle 0's log
+            self.proc = subprocess.Popen([sys.executable, "-m", "sitl.forks"], stdin=subprocess.PIPE,
+                                         stdout=subprocess.PIPE, stderr=err, env=env, bufsize=0,
+                                         preexec_fn=_end_with_parent if sys.platform == "linux" else None)
+        self._pending: list[_Forked] = []             # asked for, pid not read yet (replies come in order)
+        self.exits: dict[int, int] = {}               # pid -> exit status, as the server reaped them
+        self._buf = b""
+
+    def fork(self, argv: list[str], stderr_path: Path) -> "_Forked":
+        forked = _Forked(self)
+        try:
+            self.proc.stdin.write((json.dumps({"argv": argv, "stderr": str(stderr_path)}) + "\n").encode())
+        except OSError:                               # the server has ended: never forked
+            forked._pid = -1
+            return forked
+        self._pending.append(forked)
+        return forked
+
+    def read(self, timeout_s: float) -> bool:
+        """Read what the server has said within ``timeout_s`` (pids, exits); False if it has ended."""
+        ready, _, _ = select.select([self.proc.stdout], [], [], max(0.0, timeout_s))
+        if not ready:
+            return True
+        chunk = os.read(self.proc.stdout.fileno(), 65536)
+        if not chunk:
+            for forked in self._pending:              # never forked: the server ended first
+                forked._pid = -1
+            self._pending.clear()
+            return False
+        self._buf += chunk
+        *lines, self._buf = self._buf.split(b"\n")
+        for line in lines:
+            said = json.loads(line)
+            if "exited" in said:
+                self.exits[said["exited"]] = said["status"]
+            elif self._pending:
+                forked = self._pending.pop(0)
+                forked._pid = said.get("pid", -1)      # {"error": ...}: a request it could not read
+        return True
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """End the server (its stdin closed) once its vehicles are stopped; SIGKILL if it lingers."""
+        try:
+            self.proc.stdin.close()
+        except OSError:
+            pass
+        try:
+            self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(5)
+        self.proc.stdout.close()
+
+
+class _Forked:
+    """A vehicle forked by :class:`_ForkServer`, with the part of ``subprocess.Popen`` the spawner
+    uses (pid, poll, wait, send_signal, kill, returncode). Not a child of the pilot: its end is seen
+    through a pidfd, its exit status is the one the server reports (-1 if it never reported it)."""
+
+    def __init__(self, server: _ForkServer):
+        self._server = server
+        self._pid: int | None = None                  # None until the server's reply is read
+        self.returncode: int | None = None
+        self._pidfd: int | None = None
+
+    @property
+    def pid(self) -> int:
+        """The vehicle's pid (waits, bounded, for the server's reply); -1 if it was never forked."""
+        if self._pid is None:
+            self._resolve()
+        return self._pid
+
+    def _resolve(self, timeout_s: float = 30.0) -> None:
+        """Read the pid (bounded) and open its pidfd; a vehicle never forked has pid -1, returncode -1."""
+        deadline = time.monotonic() + timeout_s
+        while self._pid is None:
+            alive = self._server.read(min(0.1, max(0.0, deadline - time.monotonic())))
+            if self._pid is None and (not alive or time.monotonic() > deadline):
+                self._pid = -1
+        if self._pid == -1:
+            self.returncode = -1
+        elif self._pidfd is None and self.returncode is None:
+            try:
+                self._pidfd = os.pidfd_open(self._pid)
+            except ProcessLookupError:                # ended (and reaped) already
+                self._ended()
+
+    def _ended(self) -> None:
+        deadline = time.monotonic() + 0.5             # the server reports the exit right after it
+        while self._pid not in self._server.exits and time.monotonic() < deadline:
+            if not self._server.read(0.05):
+                break
+        self.returncode = self._server.exits.get(self._pid, -1)
+        if self._pidfd is not None:
+            os.close(self._pidfd)
+            self._pidfd = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            self._resolve()
+        if self.returncode is None and select.select([self._pidfd], [], [], 0)[0]:
+            self._ended()
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0:
+                raise subprocess.TimeoutExpired(f"vehicle pid {self.pid}", timeout)
+            select.select([self._pidfd], [], [], 0.1 if left is None else min(0.1, left))
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            signal.pidfd_send_signal(self._pidfd, sig)   # by pidfd: never a recycled pid
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
 class SpawnedVehicles:
     """``n`` sitl-run --lockstep processes on free loopback ports (module docstring)."""
 
@@ -60,6 +193,7 @@ class SpawnedVehicles:
         self.ports: list[int] = list(ports or [])      # none given: free ones, chosen at start()
         self.procs: list[subprocess.Popen | None] = [None] * n
         self._log_offsets = [0] * n                    # where each one's latest start begins in its stderr log
+        self._forks: _ForkServer | None = None         # N > 1 on Linux: the vehicles are its forks
         self._stopped = False
 
     @property
@@ -79,6 +213,8 @@ class SpawnedVehicles:
         if self._choose_ports:
             self.ports = self._free_ports(self.n)
         atexit.register(self.stop)
+        if self.n > 1 and sys.platform == "linux":
+            self._forks = _ForkServer(self.stderr_path(0), self._env())
         for i in range(self.n):
             self._start(i)
         return self
@@ -128,18 +264,25 @@ class SpawnedVehicles:
             return ""
 
     def _start(self, i: int) -> None:
-        cmd = sitl_command() + ["--lockstep", "--instance", str(i), "--port", str(self.ports[i]),
-                                "--bind", "127.0.0.1", "--log-dir", str(self.log_dir)]
+        args = ["--lockstep", "--instance", str(i), "--port", str(self.ports[i]), "--bind", "127.0.0.1",
+                "--log-dir", str(self.log_dir)]
         if not self.record:
-            cmd.append("--no-record")
+            args.append("--no-record")
         if self.config is not None:
-            cmd += ["--config", str(self.config)]
+            args += ["--config", str(self.config)]
         path = self.stderr_path(i)
         self._log_offsets[i] = path.stat().st_size if path.exists() else 0
+        if self._forks is not None and self._forks.proc.poll() is None:
+            self.procs[i] = self._forks.fork(args, path)
+            return
         with open(path, "a") as err:
-            self.procs[i] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
-                                             env=dict(os.environ, PYTHONUNBUFFERED="1"),
+            self.procs[i] = subprocess.Popen(sitl_command() + args, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
+                                             env=self._env(),
                                              preexec_fn=_end_with_parent if sys.platform == "linux" else None)
+
+    @staticmethod
+    def _env() -> dict:
+        return dict(os.environ, PYTHONUNBUFFERED="1")
 
     def stderr_path(self, i: int) -> Path:
         return self.log_dir / f"sitl-spawned-i{i}-p{self.ports[i]}.log"
@@ -172,6 +315,8 @@ class SpawnedVehicles:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait(5)
+        if self._forks is not None:
+            self._forks.close()
 
     def recordings(self) -> list[Path]:
         """The MCAP recordings these vehicles wrote: each names its file on stderr ("recording into

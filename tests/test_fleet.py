@@ -13,6 +13,7 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -269,6 +270,69 @@ def test_a_spawned_vehicle_whose_free_port_is_taken_before_it_binds_gets_another
 
         with pytest.raises(SpawnError, match=rf"port {busy}\) ended: .*cannot bind"):
             SpawnedVehicles(1, log_dir=tmp_path, record=False, ports=[busy]).start()   # asked for: no other
+
+
+def _ppid(pid: int) -> int:
+    with open(f"/proc/{pid}/stat") as f:
+        return int(f.read().rsplit(")", 1)[1].split()[1])
+
+
+def _running(pid: int) -> bool:
+    """The process exists and has not exited (a zombie has)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.integration
+@pytest.mark.skipif(sys.platform != "linux", reason="the fork server is Linux's")
+def test_two_spawned_vehicles_are_forks_of_one_server_each_with_its_own_port_log_and_recording(tmp_path):
+    """--spawn N > 1: one `python -m sitl.forks` imports the vehicle, each vehicle is a fork of it;
+    they fly, are killed and restarted, and stop (status 0, their recordings finished) one by one."""
+    task = load_task_config()
+    spawned = SpawnedVehicles(2, log_dir=tmp_path).start()
+    try:
+        server = spawned._forks.proc.pid
+        pids = [p.pid for p in spawned.procs]
+        assert [_ppid(pid) for pid in pids] == [server, server] and len(set(spawned.ports)) == 2
+        fleet = Fleet.connect(spawned.addresses, task, compute_t_min=False, log=lambda text: None)
+        fleet.close()
+        os.kill(pids[1], signal.SIGKILL)
+        assert spawned.procs[1].wait(10) == -signal.SIGKILL           # the status, as the server reaped it
+        assert spawned.restart(1) and spawned.procs[1].pid != pids[1]
+        Fleet.connect(spawned.addresses, task, compute_t_min=False, log=lambda text: None).close()
+        assert _ppid(spawned.procs[1].pid) == server
+    finally:
+        spawned.stop()
+    assert [p.returncode for p in spawned.procs] == [0, 0] and spawned._forks.proc.returncode == 0
+    for i in range(2):
+        log = spawned.stderr_path(i).read_text()
+        assert f"sysid {i + 1} lockstep" in log and "stopped: ran" in log, log
+    recs = spawned.recordings()            # vehicle 0's, vehicle 1's killed one (left .part) and its restart's
+    assert len(recs) == 2 and all(r.stat().st_size > 0 for r in recs), recs
+    assert len(list(tmp_path.glob("sitl-*.mcap.part"))) == 1
+
+
+@pytest.mark.integration
+@pytest.mark.skipif(sys.platform != "linux", reason="the fork server is Linux's")
+def test_a_pilot_killed_outright_takes_its_forked_vehicles_down_with_their_recordings_finished(tmp_path):
+    script = ("import os, signal, sys\n"
+              "from agent.spawn import SpawnedVehicles\n"
+              f"s = SpawnedVehicles(2, log_dir={str(tmp_path)!r}).start()\n"
+              "print(s._forks.proc.pid, *[p.pid for p in s.procs], flush=True)\n"
+              "os.kill(os.getpid(), signal.SIGKILL)\n")
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert r.returncode == -signal.SIGKILL, r.stderr
+    pids = [int(x) for x in r.stdout.split()]
+    assert len(pids) == 3
+    deadline = time.monotonic() + 15
+    while any(map(_running, pids)) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(map(_running, pids))
+    recs = sorted(tmp_path.glob("sitl-*.mcap"))
+    assert len(recs) == 2 and not list(tmp_path.glob("*.part")), list(tmp_path.iterdir())
 
 
 @pytest.mark.integration

@@ -273,3 +273,38 @@ def test_exit_handlers_that_hang_do_not_keep_a_process_alive():
             assert "quick ran" not in r.stdout
         else:
             assert "quick ran" in r.stdout and r.stderr == "", r
+
+
+@pytest.mark.integration                 # starts a Python process
+def test_the_fork_server_answers_a_bad_request_with_an_error_and_ends_with_its_input(tmp_path):
+    """sitl/forks.py (what --spawn N uses): a line it cannot read gets {"error": ...}; a bad sitl-run
+    command line forks a vehicle that ends with status 2 and says why in its log; a good one runs
+    until the server's input ends, then is stopped (SIGTERM: status 0, recording finished)."""
+    import json
+    import subprocess
+    import sys
+
+    from sitl.launch import free_udp_port
+
+    bad, good = tmp_path / "bad.log", tmp_path / "good.log"
+    server = subprocess.Popen([sys.executable, "-m", "sitl.forks"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True)
+    try:
+        server.stdin.write("not json\n" + json.dumps({"argv": ["--port", "-5"], "stderr": str(bad)}) + "\n"
+                           + json.dumps({"argv": ["--lockstep", "--port", str(free_udp_port()), "--log-dir", str(tmp_path)],
+                                         "stderr": str(good)}) + "\n")
+        server.stdin.flush()
+        end = time.monotonic() + 30
+        while "sitl-run: udp" not in (good.read_text() if good.exists() else "") and time.monotonic() < end:
+            time.sleep(0.02)
+        out, err = server.communicate(timeout=30)      # its input ends: the running vehicle is stopped
+    finally:
+        server.kill()
+    said = [json.loads(line) for line in out.splitlines()]
+    assert server.returncode == 0 and err == "", (out, err)
+    assert "bad request 'not json'" in said[0]["error"]
+    pids = [s["pid"] for s in said if "pid" in s]
+    exits = {s["exited"]: s["status"] for s in said if "exited" in s}
+    assert len(pids) == 2 and exits == {pids[0]: 2, pids[1]: 0}, said
+    assert "sitl-run: error: --port" in bad.read_text()
+    assert "stopped: ran" in good.read_text() and len(list(tmp_path.glob("sitl-*.mcap"))) == 1
