@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import collections
 import math
+import os
 import select
 import socket
 import time
@@ -134,6 +135,11 @@ class Endpoint:
         self.address = self.sock.getsockname()
         self._poll = select.poll()
         self._poll.register(self.sock, select.POLLIN)
+        # stop() writes here: a signal handler's stop ends the wait at once (an interrupted poll is
+        # retried with the rest of its timeout, PEP 475, so a flag alone waited up to max_wait_s)
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_w, False)
+        self._poll.register(self._wake_r, select.POLLIN)
 
         now = self._clock()
         self.started_wall = now
@@ -210,6 +216,10 @@ class Endpoint:
 
     def stop(self) -> None:
         self._stopping = True
+        try:
+            os.write(self._wake_w, b"\0")
+        except OSError:                         # closed already, or a byte is waiting there anyway
+            pass
 
     @property
     def stopping(self) -> bool:
@@ -232,6 +242,8 @@ class Endpoint:
         if self.rec is not None:
             self.rec.close()
         self.sock.close()
+        os.close(self._wake_r)
+        os.close(self._wake_w)
         return summary
 
     def summary(self) -> str:

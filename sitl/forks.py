@@ -112,3 +112,4 @@ def _stop_children() -> None:
 
 if __name__ == "__main__":
     serve()
+    cli.exit_without_teardown(0, cli.EXIT_HANDLERS_S)    # the pilot waits for this exit: no module teardown

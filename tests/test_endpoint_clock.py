@@ -122,3 +122,25 @@ def test_failsafe_t_min_descends(bench):
     b.advance(0.3, turns=15)
     s = b.ep.vehicle.snapshot()
     assert s.z_dot > 2.0 and (s.c_T, s.c_My, s.c_Mx) == (-1.0, 0.0, 0.0)
+
+
+def test_a_stop_from_a_signal_handler_ends_the_wait_at_once():
+    """sitl-run stops from its SIGINT handler: an interrupted poll is retried with the rest of its
+    timeout (PEP 475), so stop() must wake the loop, not only set a flag."""
+    import signal
+    import time
+
+    ep = Endpoint(PARAMS, load_sim_settings({"sim": {"lockstep": True}}), bind=("127.0.0.1", free_udp_port()),
+                  log=lambda text: None)
+    old = signal.signal(signal.SIGALRM, lambda *_: ep.stop())
+    try:
+        ep._next_timers = float("inf")         # nothing else due: the wait is max_wait_s unless woken
+        signal.setitimer(signal.ITIMER_REAL, 0.1)
+        t0 = time.monotonic()
+        ep.serve_once(max_wait_s=5.0)
+        took = time.monotonic() - t0
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+        ep.close()
+    assert ep.stopping and took < 2.0, took
