@@ -171,7 +171,10 @@ class _Forked:
 
     def send_signal(self, sig: int) -> None:
         if self.poll() is None:
-            signal.pidfd_send_signal(self._pidfd, sig)   # by pidfd: never a recycled pid
+            try:
+                signal.pidfd_send_signal(self._pidfd, sig)   # by pidfd: never a recycled pid
+            except ProcessLookupError:                   # it ended since poll(), as Popen.send_signal allows
+                pass
 
     def kill(self) -> None:
         self.send_signal(signal.SIGKILL)
