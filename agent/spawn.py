@@ -25,7 +25,6 @@ it (one vehicle, or another OS) each is its own ``sitl-run``.
 from __future__ import annotations
 
 import atexit
-import ctypes
 import json
 import os
 import re
@@ -37,18 +36,12 @@ import time
 from pathlib import Path
 
 from agent.errors import LinkError
-from sitl.launch import free_udp_port, sitl_command, wait_listening
+from sitl.launch import end_with_parent, free_udp_port, sitl_command, wait_listening
 
 
 class SpawnError(LinkError):
     """A spawned vehicle ended, or did not say it was listening, before it was ready (a LinkError:
     the pilot has no vehicle to talk to)."""
-
-
-def _end_with_parent() -> None:
-    """In the child, before exec (Linux): SIGTERM it when the pilot dies, even by SIGKILL (a Ray
-    worker killed by Ray), so no vehicle outlives the process that started it."""
-    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)     # PR_SET_PDEATHSIG = 1
 
 
 class _ForkServer:
@@ -59,7 +52,7 @@ class _ForkServer:
         with open(stderr_path, "a") as err:          # its own words (an import error) go to vehicle 0's log
             self.proc = subprocess.Popen([sys.executable, "-m", "sitl.forks"], stdin=subprocess.PIPE,
                                          stdout=subprocess.PIPE, stderr=err, env=env, bufsize=0,
-                                         preexec_fn=_end_with_parent if sys.platform == "linux" else None)
+                                         preexec_fn=end_with_parent if sys.platform == "linux" else None)
         self._pending: list[_Forked] = []             # asked for, pid not read yet (replies come in order)
         self.exits: dict[int, int] = {}               # pid -> exit status, as the server reaped them
         self._buf = b""
@@ -279,9 +272,9 @@ class SpawnedVehicles:
             self.procs[i] = self._forks.fork(args, path)
             return
         with open(path, "a") as err:
-            self.procs[i] = subprocess.Popen(sitl_command() + args, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
-                                             env=self._env(),
-                                             preexec_fn=_end_with_parent if sys.platform == "linux" else None)
+            self.procs[i] = subprocess.Popen(sitl_command() + args, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                             stderr=err, env=self._env(),
+                                             preexec_fn=end_with_parent if sys.platform == "linux" else None)
 
     @staticmethod
     def _env() -> dict:

@@ -18,7 +18,6 @@ pilot that dies does. SIGINT is ignored here: the pilot stops the vehicles itsel
 """
 from __future__ import annotations
 
-import ctypes
 import json
 import os
 import signal
@@ -27,8 +26,8 @@ import time
 import traceback
 
 from sitl import cli
+from sitl.launch import end_with_parent
 
-PR_SET_PDEATHSIG = 1
 STOP_TIMEOUT_S = 10.0
 _children: set[int] = set()                            # forked, not reaped yet
 
@@ -53,7 +52,7 @@ def _vehicle(argv: list[str], stderr_path: str, server_pid: int) -> None:
     """In the forked child: become ``sitl-run argv`` with stderr appended to ``stderr_path``; never returns."""
     status = 1
     try:
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        end_with_parent()
         if os.getppid() != server_pid:                 # the server ended between the fork and the prctl
             os._exit(1)
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGCHLD):
@@ -100,14 +99,21 @@ def serve() -> None:
 def _stop_children() -> None:
     """SIGTERM the vehicles still running, wait for them (each reported by :func:`_reap`), SIGKILL late ones."""
     for pid in list(_children):
-        os.kill(pid, signal.SIGTERM)
+        _signal(pid, signal.SIGTERM)
     deadline = time.monotonic() + STOP_TIMEOUT_S
     while _children and time.monotonic() < deadline:
         time.sleep(0.02)                               # SIGCHLD runs _reap
     for pid in list(_children):
-        os.kill(pid, signal.SIGKILL)
+        _signal(pid, signal.SIGKILL)
     while _children:
         time.sleep(0.02)
+
+
+def _signal(pid: int, sig: int) -> None:
+    try:
+        os.kill(pid, sig)
+    except ProcessLookupError:                         # reaped by _reap since the list was taken
+        pass
 
 
 if __name__ == "__main__":

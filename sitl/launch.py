@@ -5,8 +5,10 @@ ground tools, the benches and the tests; it imports nothing of the vehicle itsel
 from __future__ import annotations
 
 import atexit
+import ctypes
 import os
 import shutil
+import signal
 import socket
 import sys
 import threading
@@ -71,6 +73,13 @@ def wait_listening(proc, stderr_text, timeout_s: float) -> str:
         if time.monotonic() >= deadline:
             return "silent"
         time.sleep(0.01)
+
+
+def end_with_parent() -> None:
+    """In a child process (Linux): SIGTERM it when the process that started it dies, even by
+    SIGKILL (PR_SET_PDEATHSIG), so no vehicle outlives its pilot (agent/spawn.py, before exec) or
+    its fork server (sitl/forks.py, after fork)."""
+    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)     # PR_SET_PDEATHSIG = 1
 
 
 def exit_without_teardown(status: int, handlers_s: float | None = None) -> None:
