@@ -16,8 +16,6 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-import yaml
-from importlib import resources
 
 from sitl import config
 from sitl.config import require
@@ -178,7 +176,7 @@ def load_task_config(user: dict | None = None, overrides: dict | None = None,
     """Shipped task.yaml, then a preset's ``task:`` keys (agent/configs/ddpg_<name>.yaml), then the
     user file's ``task:`` section, then ``overrides`` (flat; None values ignored). Nested parts
     (``train:``, ``train.rules:``) merge key by key, so a user file may set one key of them."""
-    data = yaml.safe_load((resources.files("agent") / "configs" / "task.yaml").read_text())["task"]
+    data = config.shipped_yaml("agent", "task.yaml")["task"]
     for layer in ((preset or {}).get("task"), (user or {}).get("task")):
         if layer is None:
             continue

@@ -93,6 +93,13 @@ def _open_recorder(args, instance: int, sim, config_dict: dict, wall_start_ns: i
                     viz_wall_hz=sim.log_viz_wall_hz if sim.lockstep else None)
 
 
+def preload() -> None:
+    """Read now what every vehicle's start reads the same way (the shipped vehicle and sim files):
+    the fork server (sitl/forks.py) calls it once, so its vehicles start without it."""
+    load_vehicle_params()
+    load_sim_settings()
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     instance = args.instance

@@ -19,7 +19,9 @@ and :func:`load` picks the section it is asked for; unknown sections are reporte
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import math
 import types
 import typing
@@ -30,6 +32,9 @@ from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 import yaml
 
 T = TypeVar("T")
+# libyaml's parser where PyYAML was built with it (~10x faster than the pure-Python one: every
+# sitl-run and agent-fly parses several shipped files at start); the same safe subset of YAML
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 class ConfigError(ValueError):
@@ -44,7 +49,7 @@ def read_yaml(path: str | Path) -> dict:
     except OSError as e:
         raise ConfigError(f"{path}: cannot read config file: {e.strerror or e}") from None
     try:
-        data = yaml.safe_load(text)
+        data = parse_yaml(text)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
@@ -55,6 +60,22 @@ def read_yaml(path: str | Path) -> dict:
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: top level must be a mapping of sections, got {type(data).__name__}")
     return data
+
+
+def parse_yaml(text: str) -> Any:
+    """The YAML document ``text`` (safe tags only), parsed by libyaml where available."""
+    return yaml.load(text, Loader=_LOADER)
+
+
+def shipped_yaml(package: str, name: str) -> Any:
+    """The packaged file ``package/configs/name``, parsed: a fresh copy each call (callers merge
+    into it), the file read and parsed once per process (a fork server's vehicles inherit it)."""
+    return copy.deepcopy(_shipped_yaml(package, name))
+
+
+@functools.lru_cache(maxsize=None)
+def _shipped_yaml(package: str, name: str) -> Any:
+    return parse_yaml((resources.files(package) / "configs" / name).read_text())
 
 
 def check_sections(data: dict, allowed: typing.Iterable[str], source: str) -> None:
@@ -162,8 +183,7 @@ def load(cls: type[T], section: str, package: str, default_file: str,
     ``user`` is the parsed user file (see :func:`read_yaml`), ``overrides`` a flat dict of
     command-line values (None values are ignored).
     """
-    default_path = resources.files(package) / "configs" / default_file
-    data = yaml.safe_load(default_path.read_text()) or {}
+    data = shipped_yaml(package, default_file) or {}
     if section in data and isinstance(data[section], dict):
         data = data[section]
     merged = dict(data)

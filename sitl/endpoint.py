@@ -23,10 +23,9 @@ import os
 import select
 import socket
 import time
-from importlib import metadata
 from typing import Callable
 
-from sitl import wire
+from sitl import __version__, wire
 from sitl.failsafe import Failsafe
 from sitl.flights import Flights
 from sitl.params import Parameters
@@ -49,10 +48,11 @@ _LOG_LEVEL = {wire.Severity.EMERGENCY: "fatal", wire.Severity.ALERT: "fatal", wi
 
 
 def _sw_version() -> int:
-    """AUTOPILOT_VERSION.flight_sw_version: major, minor, patch, type (255 = official) bytes."""
+    """AUTOPILOT_VERSION.flight_sw_version: major, minor, patch, type (255 = official) bytes, from
+    the package's own version (the recording's "version" too; no metadata lookup at start)."""
     try:
-        parts = [int(p) for p in metadata.version("quadsitl").split(".")[:3]]
-    except (metadata.PackageNotFoundError, ValueError):
+        parts = [int(p) for p in __version__.split(".")[:3]]
+    except ValueError:
         parts = [0, 0, 0]
     parts += [0] * (3 - len(parts))
     return parts[0] << 24 | parts[1] << 16 | parts[2] << 8 | 255

@@ -5,7 +5,10 @@
 A ``sitl-run`` spends ~0.4 s of CPU importing (pymavlink's dialect, yaml, mcap, the vehicle) before
 it binds its port; N spawned vehicles spent N times that beside the pilot's own start on the same
 cores. Here the import happens once and each vehicle is a fork of the imported interpreter running
-``sitl.cli.main(argv)``: the same program, the same arguments, the same exit.
+``sitl.cli.main(argv)``: the same program, the same arguments, the same exit. Before its first fork
+the server also reads what every vehicle's start reads the same way (``cli.preload``: the shipped
+configs) and moves its objects out of the collector's reach (``gc.freeze``: a vehicle's
+collections then never touch, and so never copy, the inherited pages).
 
 Protocol, one JSON object per line. Requests on stdin: ``{"argv": [...], "stderr": PATH}`` (the
 sitl-run arguments; the file its stderr is appended to). Replies on stdout, in request order:
@@ -18,6 +21,7 @@ pilot that dies does. SIGINT is ignored here: the pilot stops the vehicles itsel
 """
 from __future__ import annotations
 
+import gc
 import json
 import os
 import signal
@@ -79,6 +83,8 @@ def _vehicle(argv: list[str], stderr_path: str, server_pid: int) -> None:
 def serve() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGCHLD, _reap)
+    cli.preload()
+    gc.freeze()            # what is imported now is never scanned by a vehicle's collector: its pages stay shared
     server_pid = os.getpid()
     for line in sys.stdin:
         try:

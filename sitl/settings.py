@@ -9,10 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from importlib import resources
 from typing import Literal
-
-import yaml
 
 from sitl import config
 from sitl.config import require
@@ -104,7 +101,7 @@ def load_sim_settings(user: dict | None = None, overrides: dict | None = None) -
     The nested ``physics:`` mapping is merged key by key, so a user file may set one physics key.
     """
     if user and isinstance(user.get("sim"), dict) and isinstance(user["sim"].get("physics"), dict):
-        shipped = yaml.safe_load((resources.files("sitl") / "configs" / "sim.yaml").read_text())["sim"]
+        shipped = config.shipped_yaml("sitl", "sim.yaml")["sim"]
         user = {**user, "sim": {**user["sim"], "physics": {**shipped["physics"], **user["sim"]["physics"]}}}
     return config.load(SimSettings, "sim", "sitl", "sim.yaml", user, overrides)
 

@@ -67,7 +67,6 @@ import os
 import shlex
 import sys
 import time
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -81,6 +80,17 @@ log = logging.getLogger(__name__)
 
 LIBRARY = f"quadsitl-recorder/{__version__}"
 MAP_FRAME, BODY_FRAME = "map", "base_link"
+
+
+def library_versions() -> dict[str, str]:
+    """The versions of the libraries a recording is written and read with (its metadata), from the
+    modules themselves: they are loaded already, and importlib.metadata would add ~40 ms to every
+    vehicle's start."""
+    import mcap
+    import pymavlink
+    import zstandard
+    return {"mcap": mcap.__version__, "orjson": orjson.__version__, "pymavlink": pymavlink.__version__,
+            "zstandard": zstandard.__version__}
 
 
 class RecorderError(RuntimeError):
@@ -323,11 +333,7 @@ class Recorder:
             "wall_start_ns": str(self._t0), "python": sys.version.split()[0], "pid": str(os.getpid()),
             "recorder": LIBRARY, "time": "log_time = wall_start_ns + sim time",
         }
-        for package in ("mcap", "orjson", "pymavlink", "numpy"):
-            try:
-                meta[package] = version(package)
-            except PackageNotFoundError:
-                pass
+        meta.update(library_versions())
         if self._origin is not None:
             meta["origin_lat_deg"], meta["origin_lon_deg"], meta["origin_alt_m"] = (repr(float(v)) for v in self._origin)
         for k, v in (run_info or {}).items():
