@@ -12,7 +12,7 @@ from importlib import resources
 import pytest
 import yaml
 
-from sitl import wire
+from sitl import config, wire
 from pymavlink.dialects.v20 import common as mavlink2
 from conftest import free_udp_port
 
@@ -284,6 +284,7 @@ def test_instance_sets_port_and_sysid(sitl):
     ("sim:\n  physics:\n    integrator: euler\n", "sim.physics.integrator"),
     ("sim:\n  stream_rate_hz: 500\n", "sim.stream_rate_hz"),
     ("agent:\n  gamma: 0.9\n", "agent"),
+    ("sim:\n  target_ned_m: [3.0, 4.0\n", "invalid YAML (line 3, column 1)"),
 ])
 def test_bad_config_exits_2_naming_the_key(sitl, tmp_path, text, key):
     cfg = tmp_path / "bad.yaml"
@@ -292,6 +293,15 @@ def test_bad_config_exits_2_naming_the_key(sitl, tmp_path, text, key):
     assert v.proc.wait(20) == 2
     err = v.stderr()
     assert key in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_shipped_files_parse_as_pyyaml_parses_them_and_each_call_gets_its_own_copy():
+    for package, name in (("sitl", "vehicle.yaml"), ("sitl", "sim.yaml"), ("agent", "task.yaml")):
+        text = (resources.files(package) / "configs" / name).read_text()
+        assert config.parse_yaml(text) == yaml.safe_load(text)       # libyaml or not: the same data
+        first = config.shipped_yaml(package, name)
+        first[next(iter(first))] = "changed by a caller"
+        assert config.shipped_yaml(package, name) == yaml.safe_load(text)
 
 
 def test_config_file_overrides_keys(sitl, tmp_path):
