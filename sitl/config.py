@@ -22,10 +22,10 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import importlib
 import math
 import types
 import typing
-from importlib import resources
 from pathlib import Path
 from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 
@@ -75,7 +75,10 @@ def shipped_yaml(package: str, name: str) -> Any:
 
 @functools.lru_cache(maxsize=None)
 def _shipped_yaml(package: str, name: str) -> Any:
-    return parse_yaml((resources.files(package) / "configs" / name).read_text())
+    # beside the package's own file, as the wheel and an editable install both place it
+    # (importlib.resources, for zipped packages, would cost ~20 ms of every vehicle's import)
+    path = Path(importlib.import_module(package).__file__).parent / "configs" / name
+    return parse_yaml(path.read_text())
 
 
 def check_sections(data: dict, allowed: typing.Iterable[str], source: str) -> None:
