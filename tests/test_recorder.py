@@ -365,9 +365,9 @@ def test_metadata_config_and_run(rec):
     assert run["start_utc"] == "2025-12-06T05:46:40.123+00:00"
     assert run["lockstep"] == "true" and run["port"] == "14580"
     assert run["mcap"] and run["version"] and run["command_line"]
-    import mcap, orjson, pymavlink, zstandard      # the versions of what wrote the file, as loaded
-    assert [run[m.__name__] for m in (mcap, orjson, pymavlink, zstandard)] == [
-        m.__version__ for m in (mcap, orjson, pymavlink, zstandard)]
+    from importlib.metadata import version        # the installed versions of what wrote the file
+    names = ("mcap", "orjson", "pymavlink", "zstandard")
+    assert [run[name] for name in names] == [version(name) for name in names]
     assert (float(run["origin_lat_deg"]), float(run["origin_lon_deg"]), float(run["origin_alt_m"])) == ORIGIN
 
 

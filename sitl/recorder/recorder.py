@@ -70,7 +70,10 @@ import time
 from pathlib import Path
 from typing import Any, Iterable
 
+import mcap
 import orjson
+import pymavlink
+import zstandard
 
 from sitl import __version__, frames
 from sitl.recorder.mcap_writer import WRITERS
@@ -86,9 +89,6 @@ def library_versions() -> dict[str, str]:
     """The versions of the libraries a recording is written and read with (its metadata), from the
     modules themselves: they are loaded already, and importlib.metadata would add ~40 ms to every
     vehicle's start."""
-    import mcap
-    import pymavlink
-    import zstandard
     return {"mcap": mcap.__version__, "orjson": orjson.__version__, "pymavlink": pymavlink.__version__,
             "zstandard": zstandard.__version__}
 
