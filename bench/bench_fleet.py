@@ -8,7 +8,9 @@
    no learning — with 1, 2, 4 vehicles in one pilot process (agent/fleet.py) and with 1, 2 Ray
    workers (agent/ray_workers.py), against the 1-vehicle figure of the same run.
 2. **Evaluation**: the wall time of an ``--eval-episodes`` evaluation (default 100) of the shipped
-   policy, on the same configurations; every summary must equal the 1-vehicle one.
+   policy, on the same configurations; every summary must equal the 1-vehicle one. In one pilot
+   process T_min is solved by a helper while the vehicles fly, as ``agent-fly`` does
+   (agent.tmin.Ahead); each Ray worker solves its own starts' before flying them.
 3. **Training**: ``--train-steps`` steps of agent-train's loop (agent/trainer.py, td3 preset, no
    evaluations): learner updates/s, env steps/s and the learner's idle share (wall time not spent
    in updates), counted from the first update on, with N = 1, 2, 4 vehicles and Ray workers.
@@ -286,7 +288,7 @@ def main(argv=None) -> int:
         def evaluation(name, thing):
             t0 = time.perf_counter()
             if isinstance(thing, Fleet):
-                results = fly_episodes(thing, actor_policy(shipped.flying_actor), items)
+                results = fly_episodes(thing, actor_policy(shipped.flying_actor), items, t_min_ahead=True)
             else:
                 results = thing.evaluate(items)
             dt = time.perf_counter() - t0
