@@ -64,7 +64,6 @@ import torch
 from torch import nn
 
 from agent import checkpoint
-from agent.policy import ROW_BLOCK   # rows of every forward of Actor.act_rows (zero-padded), as in evaluation
 from agent.checkpoint import CheckpointError
 from sitl import config
 from sitl.config import require
@@ -264,6 +263,7 @@ def _fan_in_init(layer: nn.Linear, gen: torch.Generator, bound: float | None = N
 
 
 FINAL_INIT = 3e-3   # final layers U(±3e-3): initial actions and Q-values near zero (§2.5.2.2)
+ROW_BLOCK = 16      # rows of every forward of Actor.act_rows (zero-padded)
 
 
 class Actor(nn.Module):

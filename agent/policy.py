@@ -7,11 +7,13 @@ network was trained: ``agent-fly`` then never imports torch (its import was ~3 s
 where this one costs ~0.03 ms). The same class flies the trainer's held-out evaluations and
 Ray workers' evaluations, so one policy gives the same flights wherever it is evaluated.
 
-Batch invariance: :meth:`MLPPolicy.act_rows` runs every product on blocks of exactly
-``ROW_BLOCK`` rows, zero-padded, so a row's action has the same bits whatever the other rows
-are and wherever it sits among them (a plain batched product can differ from a one-row product
-in the last bit, and a closed loop carries that on). One pilot flying 1 or N vehicles therefore
-flies each episode the same (agent/fleet.py; tests/test_fleet.py checks it).
+Batch invariance: :meth:`MLPPolicy.act_rows` multiplies a stack of one-row matrices (n × 1 ×
+obs_dim), so numpy runs the same one-row product for every row, and a row's action has the same
+bits whatever the other rows are and wherever it sits among them. A product of the n rows as one
+matrix does not promise that: on a 2-core AMD EPYC VM OpenBLAS gave rows 6-10 of a zero-padded
+16-row block (the scheme this replaced) other last bits than the same rows at the top of the
+block, and a closed loop carries a last bit on. One pilot flying 1 or N vehicles therefore flies
+each episode the same (agent/fleet.py; tests/test_policy.py and tests/test_fleet.py check it).
 
 :func:`load` reads a checkpoint written by ``agent-train`` (agent/checkpoint.py
 :func:`~agent.checkpoint.read_arrays`, torch-free) into the policy and the facts ``agent-fly``
@@ -26,7 +28,6 @@ import numpy as np
 
 from agent.checkpoint import CheckpointError, read_arrays
 
-ROW_BLOCK = 16      # rows of every product of MLPPolicy.act_rows (zero-padded)
 POLICY_KIND = "quadsitl-policy/1"      # the ``extra`` kind of a checkpoint agent-fly can fly (agent-train writes it)
 
 
@@ -43,7 +44,6 @@ class MLPPolicy:
                 raise ValueError(f"layer sizes do not chain: {Wa.shape[1]} outputs into {Wb.shape[0]} inputs")
         self.obs_dim = self.layers[0][0].shape[0]
         self.act_dim = self.layers[-1][0].shape[1]
-        self._block = np.zeros((ROW_BLOCK, self.obs_dim), dtype=np.float32)
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "MLPPolicy":
@@ -64,20 +64,14 @@ class MLPPolicy:
         return actor if isinstance(actor, cls) else cls.from_state_dict(actor.state_dict())
 
     def act_rows(self, obs: np.ndarray) -> np.ndarray:
-        """μ(s) of each row of ``obs`` (n × obs_dim) as float64 (n × act_dim), in blocks of ROW_BLOCK rows."""
-        obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim)
-        out = np.empty((len(obs), self.act_dim))
-        block, last = self._block, len(self.layers) - 1
-        for k in range(0, len(obs), ROW_BLOCK):
-            part = obs[k:k + ROW_BLOCK]
-            block[:] = 0.0
-            block[:len(part)] = part
-            x = block
-            for i, (W, b) in enumerate(self.layers):
-                x = x @ W + b
-                x = np.tanh(x) if i == last else np.maximum(x, 0.0)
-            out[k:k + len(part)] = x[:len(part)]
-        return out
+        """μ(s) of each row of ``obs`` (n × obs_dim) as float64 (n × act_dim), each row a one-row
+        product of its own (module docstring: batch invariance)."""
+        x = np.asarray(obs, dtype=np.float32).reshape(-1, 1, self.obs_dim)
+        last = len(self.layers) - 1
+        for i, (W, b) in enumerate(self.layers):
+            x = x @ W + b
+            x = np.tanh(x) if i == last else np.maximum(x, 0.0)
+        return x[:, 0, :].astype(np.float64)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """μ(s) of one observation (the same bits as its row in :meth:`act_rows`)."""

@@ -11,7 +11,7 @@ import torch
 from agent import checkpoint, fly, policy
 from agent.checkpoint import CheckpointError
 from agent.ddpg import DDPG, DDPGConfig
-from agent.policy import ROW_BLOCK, MLPPolicy
+from agent.policy import MLPPolicy
 
 SMALL = dataclasses.replace(DDPGConfig(), actor_hidden=(32, 32), critic_hidden=(32, 32), replay_size=500,
                             batch_size=16)
@@ -85,13 +85,15 @@ def test_mlp_policy_is_the_torch_actor_in_float32(hidden):
 
 def test_mlp_policy_rows_are_the_same_bits_in_any_batch_at_any_place():
     """What makes 1 and N vehicles (or workers) fly the same evaluation: a row's action does not
-    depend on the other rows nor on its place among them."""
-    for hidden in ((64, 64), (400, 300)):
-        agent = DDPG(24, 3, dataclasses.replace(DDPGConfig(), actor_hidden=hidden), seed=1)
+    depend on the other rows nor on its place among them (rows of 15 floats: rows at every
+    alignment)."""
+    for obs_dim, hidden in ((24, (64, 64)), (24, (400, 300)), (15, (50, 30))):
+        agent = DDPG(obs_dim, 3, dataclasses.replace(DDPGConfig(), actor_hidden=hidden), seed=1)
         pilot = MLPPolicy.of(agent.actor)
         rng = np.random.default_rng(0)
-        obs = rng.normal(size=(2 * ROW_BLOCK + 5, 24)).astype(np.float32)
+        obs = rng.normal(size=(37, obs_dim)).astype(np.float32)
         alone = np.concatenate([pilot.act_rows(obs[i:i + 1]) for i in range(len(obs))])
+        assert np.array_equal(pilot.act_rows(obs), alone)
         for _ in range(30):
             pick = rng.permutation(len(obs))[:int(rng.integers(1, len(obs) + 1))]
             assert np.array_equal(pilot.act_rows(obs[pick]), alone[pick])
