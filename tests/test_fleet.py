@@ -426,6 +426,20 @@ def test_agent_fly_prints_the_same_summary_on_one_two_or_spawned_vehicles(pair, 
 
 
 @pytest.mark.integration
+def test_agent_fly_writes_the_same_json_on_eight_spawned_vehicles_as_on_one(pair, tmp_path):
+    """Eight vehicles decide up to eight rows a round: every row must be its own one-row product
+    (agent/policy.py; rows 6-10 of a batched block got other last bits on one CPU)."""
+    one, eight = tmp_path / "one.json", tmp_path / "eight.json"
+    r1 = run_fly("--udp", pair[0].port, "--episodes", 16, "--seed", 4, "--json", one)
+    r8 = run_fly("--spawn", 8, "--spawn-log-dir", tmp_path / "logs", "--episodes", 16, "--seed", 4, "--json", eight)
+    for r in (r1, r8):
+        assert r.returncode == 0, r.stderr
+    assert r1.stdout == r8.stdout
+    assert json.loads(one.read_text()) == json.loads(eight.read_text())
+    assert len(list((tmp_path / "logs").glob("sitl-*.mcap"))) == 8
+
+
+@pytest.mark.integration
 def test_vehicle_options_are_checked(tmp_path):
     r = run_fly("--episodes", 1)
     assert r.returncode == 2 and "--udp PORT, --spawn N or --ray ADDRESS" in r.stderr
