@@ -62,7 +62,6 @@ import math
 import numpy as np
 
 from agent.task import TaskConfig
-from sitl.frames import Euler, body_to_ned
 
 
 def describe(cfg: TaskConfig) -> dict:
@@ -123,41 +122,55 @@ class ObservationBuilder:
         self.running = RunningNorm(self.obs_dim, cfg.obs_running_clip) if cfg.obs_normalization == "running" else None
         self.update_stats = True    # running mode only: False freezes the statistics (evaluation)
 
-    def raw(self, pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
-        """The unscaled features in SI units (float64), in the layout of the module docstring.
+    def raw_rows(self, pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
+        """The unscaled features in SI units (float64) of n vehicles at once (n × obs_dim), in the
+        layout of the module docstring. Each row is the same bits whatever the other rows are
+        (elementwise arithmetic, transcendental functions on whole columns; tests/test_task.py).
 
-        ``euler``: attitude as a sitl.frames.Euler (roll φ, pitch θ, yaw ψ), e.g. ``State.euler``."""
-        phi, theta, psi = (float(a) for a in euler)              # Euler's field order
+        ``pos_ned``, ``vel_ned``, ``rates_PQR``: n × 3; ``euler``: n × 3 as (roll φ, pitch θ, yaw ψ),
+        sitl.frames.Euler's field order; ``target_ned``: 3; ``prev_action``: n × 3, a row of NaN
+        (or None for all) = no previous action (zeros observed)."""
         cfg = self.cfg
-        if cfg.obs_attitude == "rotation":
-            att = [x for row in body_to_ned(Euler(phi=phi, theta=theta, psi=psi)) for x in row]
-        elif cfg.obs_attitude == "sincos":
-            att = [math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), math.sin(psi), math.cos(psi)]
-        else:
-            att = [phi, theta, psi]
-        (x, y, z), (tx, ty, tz) = pos_ned, target_ned
-        e = [x - tx, y - ty, z - tz]               # float64 arithmetic: the bits numpy would give
-        feats = list(e)
+        pos, vel = np.asarray(pos_ned, dtype=np.float64), np.asarray(vel_ned, dtype=np.float64)
+        euler = np.asarray(euler, dtype=np.float64)
+        n = pos.shape[0]
+        e = pos - np.asarray(target_ned, dtype=np.float64)       # relative position
+        cols = [e]
         if cfg.obs_near_field_m > 0:
-            feats += np.tanh(np.array(e) / cfg.obs_near_field_m).tolist()
-        v = [float(c) for c in vel_ned]
+            cols.append(np.tanh(e / cfg.obs_near_field_m))
         if cfg.obs_line_of_sight:
-            ea, va = np.array(e), np.array(v)
-            d = math.sqrt(float(ea @ ea))
-            u = ea / d if d > 0 else np.zeros(3)               # from the target to the vehicle
-            along = float(va @ u)
-            cross = va - along * u
-            feats += [d, -along, math.sqrt(float(cross @ cross))]
-        feats += v
-        feats += att
-        feats += [float(c) for c in rates_PQR]
+            ex, ey, ez = e[:, 0], e[:, 1], e[:, 2]
+            d = np.sqrt(ex * ex + ey * ey + ez * ez)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                u = np.where(d[:, None] > 0, e / d[:, None], 0.0)          # from the target to the vehicle
+            along = vel[:, 0] * u[:, 0] + vel[:, 1] * u[:, 1] + vel[:, 2] * u[:, 2]
+            cross = vel - along[:, None] * u
+            cols.append(np.stack([d, -along, np.sqrt(cross[:, 0] * cross[:, 0] + cross[:, 1] * cross[:, 1]
+                                                     + cross[:, 2] * cross[:, 2])], axis=1))
+        cols.append(vel)
+        # angles as contiguous columns: a transcendental function then runs one loop over them
+        phi, theta, psi = (np.ascontiguousarray(euler[:, k]) for k in range(3))
+        if cfg.obs_attitude == "euler":
+            cols.append(euler)
+        else:
+            sp, cp, st, ct, ss, cs = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta), np.sin(psi), np.cos(psi)
+            if cfg.obs_attitude == "rotation":
+                # R = Rz(ψ) Ry(θ) Rx(φ), body FRD → NED (eq 3.25), row by row: sitl.frames.body_to_ned's terms
+                cols.append(np.stack([ct * cs, sp * st * cs - cp * ss, cp * st * cs + sp * ss,
+                                      ct * ss, sp * st * ss + cp * cs, cp * st * ss - sp * cs,
+                                      -st, sp * ct, cp * ct], axis=1))
+            else:
+                cols.append(np.stack([sp, cp, st, ct, ss, cs], axis=1))
+        cols.append(np.asarray(rates_PQR, dtype=np.float64))
         if cfg.obs_prev_action:
-            feats += [0.0, 0.0, 0.0] if prev_action is None else [float(c) for c in prev_action]
-        return np.array(feats, dtype=np.float64)
+            a = np.zeros((n, 3)) if prev_action is None else np.asarray(prev_action, dtype=np.float64)
+            cols.append(np.where(np.isnan(a), 0.0, a))
+        return np.concatenate(cols, axis=1)
 
-    def build(self, pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
-        """Observation for the networks: ``raw(...)`` scaled per ``obs_normalization``, float32."""
-        x = self.raw(pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action)
+    def build_rows(self, pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
+        """Observations of n vehicles for the networks (n × obs_dim, float32): :meth:`raw_rows`
+        scaled per ``obs_normalization``. ``running`` updates its statistics with the n rows at once."""
+        x = self.raw_rows(pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action)
         mode = self.cfg.obs_normalization
         if mode == "scale01":
             y = (x - self.lo) / self._span
@@ -168,6 +181,15 @@ class ObservationBuilder:
                 self.running.update(x)
             y = self.running.normalize(x)
         return y.astype(np.float32)
+
+    def raw(self, pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
+        """:meth:`raw_rows` of one vehicle (obs_dim,); ``euler`` a sitl.frames.Euler (roll φ, pitch
+        θ, yaw ψ), e.g. ``State.euler``; ``prev_action`` None = none."""
+        return self.raw_rows(*_one_row(pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action))[0]
+
+    def build(self, pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
+        """:meth:`build_rows` of one vehicle (obs_dim,), float32."""
+        return self.build_rows(*_one_row(pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action))[0]
 
     def freeze(self) -> None:
         """Stop updating running statistics (evaluation, flying a trained policy)."""
@@ -182,3 +204,10 @@ class ObservationBuilder:
             raise ValueError(f"observation state has obs_dim {state.get('obs_dim')}, expected {self.obs_dim}")
         if self.running is not None and state.get("running") is not None:
             self.running.load_state_dict(state["running"])
+
+
+def _one_row(pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action):
+    """One vehicle's arguments as the array forms take them (1-row arrays)."""
+    row = lambda v: np.reshape(np.asarray(v, dtype=np.float64), (1, 3))     # noqa: E731
+    return (row(pos_ned), row(vel_ned), row(tuple(euler)), row(rates_PQR), target_ned,
+            None if prev_action is None else row(prev_action))

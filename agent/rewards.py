@@ -72,81 +72,96 @@ cost-to-go of a slow flight, so ending an episode early never pays.
 """
 from __future__ import annotations
 
-import bisect
-import math
-
 import numpy as np
 
-from agent.task import TaskConfig
+from agent.task import REASON_CODE, TaskConfig
 
 _MODEL3_A, _MODEL3_B, _MODEL3_C = 0.0888, -0.9436, 84.923797313630573   # Algorithm 4
 
 
-def time_to_go(distance: float, closing_speed: float, accel: float) -> float:
+def time_to_go(distance, closing_speed, accel: float):
     """t_go = (√(v_c² + 2 a d) − v_c) / a, s: the time to close ``distance`` d (m) from closing speed
     v_c (m/s, > 0 toward the target) at constant acceleration a (m/s²) toward it. It is 0 at the
-    target when closing, 2|v_c|/a when moving away from it (the time to turn back)."""
-    return (math.sqrt(closing_speed * closing_speed + 2.0 * accel * distance) - closing_speed) / accel
+    target when closing, 2|v_c|/a when moving away from it (the time to turn back). Floats or arrays."""
+    return (np.sqrt(closing_speed * closing_speed + 2.0 * accel * distance) - closing_speed) / accel
 
 
-def angle_reward(model: str, cfg: TaskConfig, advance_angle_deg: float) -> float:
-    """Per-step (non-terminal) reward of thesis model 1, 2 or 3 for an advance angle in degrees."""
+def angle_reward_rows(model: str, cfg: TaskConfig, advance_angle_deg) -> np.ndarray:
+    """Per-step (non-terminal) reward of thesis model 1, 2 or 3 for advance angles in degrees (array)."""
+    angle = np.asarray(advance_angle_deg, dtype=np.float64)
     if model == "model1":
-        return float(cfg.model1_step_values[bisect.bisect_right(cfg.model1_step_edges_deg, advance_angle_deg)])
+        values = np.asarray(cfg.model1_step_values, dtype=np.float64)
+        return values[np.searchsorted(np.asarray(cfg.model1_step_edges_deg, dtype=np.float64), angle, side="right")]
     if model == "model2":
-        return 1.0 - advance_angle_deg / 90.0
+        return 1.0 - angle / 90.0
     if model == "model3":
-        return _MODEL3_A * math.tan(math.radians(_MODEL3_B * advance_angle_deg + _MODEL3_C))
+        return _MODEL3_A * np.tan(np.radians(_MODEL3_B * angle + _MODEL3_C))
     raise ValueError(f"no per-step angle reward for model {model!r}")
 
 
+def angle_reward(model: str, cfg: TaskConfig, advance_angle_deg: float) -> float:
+    """:func:`angle_reward_rows` of one angle."""
+    return float(angle_reward_rows(model, cfg, [advance_angle_deg])[0])
+
+
 FAILURES = ("crash", "diverged", "tilted", "lost")
+_FAILURE_CODES = np.array([REASON_CODE[r] for r in FAILURES], dtype=np.int8)
+_SUCCESS, _NONE = REASON_CODE["success"], REASON_CODE[None]
+
+
+def reward_rows(model: str, cfg: TaskConfig, prev_distance, distance, advance_angle_deg, n_steps, dt,
+                reason, action=None, prev_action=None, rates_PQ=None, closing_mps=None) -> np.ndarray:
+    """Rewards of one control step of n vehicles at once (see the module docstring for each model), (n,).
+
+    ``prev_distance``/``distance``: m to the target before/after the step (n,); ``n_steps``: control
+    steps taken so far, this one included; ``dt``: control period, s (scalar or (n,));
+    ``reason``: each step's outcome code from :func:`agent.task.terminal_rows` ("timeout" included;
+    0 if it goes on); ``action``/``prev_action``: the commands (c_T, c_My, c_Mx) of this step and
+    the one before (n × 3; only the progress model's smoothness term reads them; a row of NaN in
+    ``prev_action``, or None, = no previous action); ``rates_PQ``: body roll and pitch rates after
+    the step, rad/s (n × 2; min_time's rate cost); ``closing_mps``: the closing speed toward the
+    target before and after the step, m/s (a pair of (n,); min_time's time-to-go term).
+    """
+    prev_distance = np.asarray(prev_distance, dtype=np.float64)
+    distance = np.asarray(distance, dtype=np.float64)
+    reason = np.asarray(reason)
+    success, failure = reason == _SUCCESS, np.isin(reason, _FAILURE_CODES)
+    if model in ("model1", "model2", "model3"):
+        per_step = angle_reward_rows(model, cfg, advance_angle_deg)
+        won = (cfg.success_reward_constant if model == "model3" else
+               cfg.success_reward_constant / (np.asarray(n_steps) * dt))
+        return np.where(reason == _NONE, per_step, np.where(success, won, -cfg.failure_reward_constant * distance))
+    if model == "progress":
+        r = cfg.progress_gain * (prev_distance - distance) / cfg.radius_m - cfg.time_penalty_per_s * dt
+        if cfg.smoothness_gain and action is not None and prev_action is not None:
+            da = np.asarray(action, dtype=np.float64) - np.asarray(prev_action, dtype=np.float64)
+            cost = cfg.smoothness_gain * (da[:, 0] * da[:, 0] + da[:, 1] * da[:, 1] + da[:, 2] * da[:, 2])
+            r = r - np.where(np.isnan(cost), 0.0, cost)          # no previous action: no smoothness cost
+        return r + np.where(success, cfg.success_bonus, 0.0) - np.where(failure, cfg.failure_penalty, 0.0)
+    if model == "min_time":
+        if rates_PQ is None:
+            P = Q = np.zeros_like(distance)
+        else:
+            rates_PQ = np.asarray(rates_PQ, dtype=np.float64)
+            P, Q = rates_PQ[:, 0], rates_PQ[:, 1]
+        r = cfg.progress_per_m * (prev_distance - distance) - cfg.time_penalty_per_s * dt \
+            - cfg.rate_cost * (P * P + Q * Q) * dt
+        if cfg.time_to_go_gain:
+            a = cfg.time_to_go_accel_mps2
+            before, after = (np.asarray(c, dtype=np.float64) for c in closing_mps)
+            r = r + cfg.time_to_go_gain * (time_to_go(prev_distance, before, a) - time_to_go(distance, after, a))
+        won = cfg.success_bonus + cfg.success_speed_bonus * np.maximum(0.0, (prev_distance - distance) / dt)
+        return r + np.where(success, won, 0.0) - np.where(failure, cfg.failure_penalty, 0.0)
+    raise ValueError(f"unknown reward model {model!r} (expected one of model1, model2, model3, progress, min_time)")
 
 
 def reward(model: str, cfg: TaskConfig, prev_distance: float, distance: float,
            advance_angle_deg: float, n_steps: int, dt: float, terminated_reason: str | None,
            action=None, prev_action=None, rates_PQ=(0.0, 0.0), closing_mps=(0.0, 0.0)) -> float:
-    """Reward of one control step (see the module docstring for each model).
-
-    ``prev_distance``/``distance``: m to the target before/after the step; ``n_steps``: control
-    steps taken so far, this one included; ``dt``: control period, s; ``terminated_reason``: the
-    step's outcome from :func:`agent.task.terminal` ("timeout" included), None if it goes on;
-    ``action``/``prev_action``: the commands (c_T, c_My, c_Mx) of this step and the one before
-    (only the progress model's smoothness term reads them; None = no previous action);
-    ``rates_PQ``: body roll and pitch rates after the step, rad/s (min_time's rate cost);
-    ``closing_mps``: the closing speed toward the target before and after the step, m/s
-    (min_time's time-to-go term).
-    """
-    if model in ("model1", "model2", "model3"):
-        if terminated_reason is None:
-            return angle_reward(model, cfg, advance_angle_deg)
-        if terminated_reason == "success":
-            if model == "model3":
-                return cfg.success_reward_constant
-            return cfg.success_reward_constant / (n_steps * dt)
-        return -cfg.failure_reward_constant * distance
-    if model == "progress":
-        r = (cfg.progress_gain * (prev_distance - distance) / cfg.radius_m
-             - cfg.time_penalty_per_s * dt)
-        if cfg.smoothness_gain and action is not None and prev_action is not None:
-            da = np.asarray(action, dtype=float) - np.asarray(prev_action, dtype=float)
-            r -= cfg.smoothness_gain * float(np.dot(da, da))
-        if terminated_reason == "success":
-            r += cfg.success_bonus
-        elif terminated_reason in FAILURES:
-            r -= cfg.failure_penalty
-        return r
-    if model == "min_time":
-        P, Q = rates_PQ
-        r = cfg.progress_per_m * (prev_distance - distance) - cfg.time_penalty_per_s * dt \
-            - cfg.rate_cost * (P * P + Q * Q) * dt
-        if cfg.time_to_go_gain:
-            a = cfg.time_to_go_accel_mps2
-            r += cfg.time_to_go_gain * (time_to_go(prev_distance, closing_mps[0], a)
-                                        - time_to_go(distance, closing_mps[1], a))
-        if terminated_reason == "success":
-            r += cfg.success_bonus + cfg.success_speed_bonus * max(0.0, (prev_distance - distance) / dt)
-        elif terminated_reason in FAILURES:
-            r -= cfg.failure_penalty
-        return r
-    raise ValueError(f"unknown reward model {model!r} (expected one of model1, model2, model3, progress, min_time)")
+    """:func:`reward_rows` of one vehicle, its outcome ``terminated_reason`` by name ("success",
+    "timeout", ..., or None); ``prev_action`` None = no previous action."""
+    def row(v):
+        return None if v is None else np.reshape(np.asarray(v, dtype=np.float64), (1, -1))
+    return float(reward_rows(model, cfg, [prev_distance], [distance], [advance_angle_deg], n_steps, dt,
+                             [REASON_CODE[terminated_reason]], row(action), row(prev_action), row(rates_PQ),
+                             ([closing_mps[0]], [closing_mps[1]]))[0])

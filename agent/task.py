@@ -3,9 +3,12 @@
 Frames and units: NED world (z = 0 is the ground at home, z < 0 is up), metres, seconds,
 degrees for the advance angle (as the thesis states it, §3.3.3).
 
-Everything here is pure (numpy in, numbers out): the gymnasium env over the MAVLink link calls
-:func:`sample_start` at reset, and :func:`advance_angle_deg` and :func:`terminal` after every
-control step. The reward models live in agent/rewards.py, the observation in agent/observation.py.
+Everything here is pure (numpy in, numbers out): the pilot (agent/stepping.py) calls
+:func:`sample_start` at reset, and :func:`advance_angle_deg_rows` and :func:`terminal_rows` after
+every control step, for all the vehicles that stepped at once (one row each). The per-vehicle
+forms (:func:`advance_angle_deg`, :func:`tilt_deg`, :func:`terminal`) are those on one row: one
+implementation, whose every row is the same bits whatever the other rows are (tests/test_task.py).
+The reward models live in agent/rewards.py, the observation in agent/observation.py.
 """
 from __future__ import annotations
 
@@ -210,57 +213,88 @@ def sample_start(rng: np.random.Generator, target_ned, radius_m: float,
     return np.asarray(target_ned, dtype=float) + offset
 
 
-def advance_angle_deg(vel_ned, pos_ned, target_ned) -> float:
-    """Angle between the velocity and the vector from the vehicle to the target, degrees in [0, 180].
+# Episode outcomes as small integers in the array forms: 0 = none (the episode goes on), else
+# 1 + the index in REASONS; REASON_NAMES maps a code back to its name (None for 0).
+REASON_NAMES = (None,) + REASONS
+REASON_CODE = {name: code for code, name in enumerate(REASON_NAMES)}
+
+
+def advance_angle_deg_rows(vel_ned, pos_ned, target_ned) -> np.ndarray:
+    """Angle between each row's velocity (n × 3, m/s) and the vector from its position (n × 3, m)
+    to the target (3,), degrees in [0, 180] (n,).
 
     At zero velocity (below 1e-9 m/s) the direction of flight is undefined; we return 90°:
     neither toward nor away, the zero of reward models 2 and 3, and not "diverged" (> 90°).
     At the target itself (distance below 1e-9 m) we return 0° (any motion starts there).
     """
-    vx, vy, vz = (float(c) for c in vel_ned)          # scalar math: called every control period
-    (tx, ty, tz), (px, py, pz) = target_ned, pos_ned
-    dx, dy, dz = float(tx - px), float(ty - py), float(tz - pz)
-    speed, dist = math.sqrt(vx * vx + vy * vy + vz * vz), math.sqrt(dx * dx + dy * dy + dz * dz)
-    if dist < 1e-9:
-        return 0.0
-    if speed < 1e-9:
-        return 90.0
-    cos_angle = (vx * dx + vy * dy + vz * dz) / (speed * dist)
-    return math.degrees(math.acos(min(1.0, max(-1.0, cos_angle))))
+    vel, pos = np.asarray(vel_ned, dtype=np.float64), np.asarray(pos_ned, dtype=np.float64)
+    vx, vy, vz = vel[:, 0], vel[:, 1], vel[:, 2]
+    dx, dy, dz = target_ned[0] - pos[:, 0], target_ned[1] - pos[:, 1], target_ned[2] - pos[:, 2]
+    speed, dist = np.sqrt(vx * vx + vy * vy + vz * vz), np.sqrt(dx * dx + dy * dy + dz * dz)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cos_angle = (vx * dx + vy * dy + vz * dz) / (speed * dist)
+    angle = np.degrees(np.arccos(np.minimum(1.0, np.maximum(-1.0, cos_angle))))
+    return np.where(dist < 1e-9, 0.0, np.where(speed < 1e-9, 90.0, angle))
+
+
+def advance_angle_deg(vel_ned, pos_ned, target_ned) -> float:
+    """:func:`advance_angle_deg_rows` of one vehicle."""
+    return float(advance_angle_deg_rows(np.reshape(vel_ned, (1, 3)), np.reshape(pos_ned, (1, 3)),
+                                        np.asarray(target_ned, dtype=np.float64))[0])
+
+
+def tilt_deg_rows(phi, theta) -> np.ndarray:
+    """Angle between the body z axis and the NED down axis, degrees: cos(tilt) = cos φ cos θ (eq 3.26),
+    for arrays of roll ``phi`` and pitch ``theta`` (rad)."""
+    c = np.cos(np.ascontiguousarray(phi, dtype=np.float64)) * np.cos(np.ascontiguousarray(theta, dtype=np.float64))
+    return np.degrees(np.arccos(np.maximum(-1.0, np.minimum(1.0, c))))
 
 
 def tilt_deg(phi: float, theta: float) -> float:
-    """Angle between the body z axis and the NED down axis, degrees: cos(tilt) = cos φ cos θ (eq 3.26)."""
-    return math.degrees(math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta)))))
+    """:func:`tilt_deg_rows` of one vehicle."""
+    return float(tilt_deg_rows([phi], [theta])[0])
 
 
-def terminal(step: int, t_s: float, distance_m: float, advance_angle_deg: float,
-             crashed: bool, cfg: TaskConfig, tilt: float = 0.0) -> tuple[bool, bool, str | None]:
-    """Terminal rules of thesis §3.1 after a control step: ``(terminated, truncated, reason)``.
+def terminal_rows(step, t_s, distance_m, advance_angle_deg, crashed, cfg: TaskConfig,
+                  tilt=0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Terminal rules of thesis §3.1 after a control step, for n vehicles at once (arrays of n, or
+    scalars for all): ``(terminated, truncated, reason code)`` (bool, bool, int8 arrays;
+    :data:`REASON_NAMES`).
 
-    ``step``: control steps taken in this episode (1 after the first); ``t_s``: episode time;
-    ``tilt``: degrees (:func:`tilt_deg`). In priority order: ``crash`` (ground contact too fast,
+    ``step``: control steps taken in each episode (1 after the first); ``t_s``: episode time;
+    ``tilt``: degrees (:func:`tilt_deg_rows`). In priority order: ``crash`` (ground contact too fast,
     reported by the vehicle; terminated, failure), ``success`` (distance <= terminal distance;
     terminated), ``diverged`` (with ``divergence`` on, from step ``divergence_after_steps`` on,
     advance angle > ``divergence_angle_deg``; terminated, failure), and two rules of ours that
     only training turns on (0 = off): ``tilted`` (tilt above ``tilt_limit_deg``) and ``lost``
     (farther than ``max_distance_m``), both terminated failures; then ``timeout`` (t_s >= time
     limit; *truncated*: the state is not terminal, so the learner must keep bootstrapping from
-    it). Otherwise ``(False, False, None)``.
+    it). Otherwise code 0 (None).
     """
-    if crashed:
-        return True, False, "crash"
-    if distance_m <= cfg.terminal_distance_m:
-        return True, False, "success"
-    if cfg.divergence and step >= cfg.divergence_after_steps and advance_angle_deg > cfg.divergence_angle_deg:
-        return True, False, "diverged"
-    if cfg.tilt_limit_deg and tilt > cfg.tilt_limit_deg:
-        return True, False, "tilted"
-    if cfg.max_distance_m and distance_m > cfg.max_distance_m:
-        return True, False, "lost"
-    if t_s >= cfg.time_limit_s - 1e-9:   # float-accumulated episode time: 1500 x 0.02 s may be 29.999...
-        return False, True, "timeout"
-    return False, False, None
+    distance_m = np.asarray(distance_m, dtype=np.float64)
+    n = distance_m.shape
+    rules = [(np.broadcast_to(crashed, n), "crash"), (distance_m <= cfg.terminal_distance_m, "success")]
+    if cfg.divergence:
+        rules.append(((np.asarray(step) >= cfg.divergence_after_steps)
+                      & (np.asarray(advance_angle_deg) > cfg.divergence_angle_deg), "diverged"))
+    if cfg.tilt_limit_deg:
+        rules.append((np.asarray(tilt) > cfg.tilt_limit_deg, "tilted"))
+    if cfg.max_distance_m:
+        rules.append((distance_m > cfg.max_distance_m, "lost"))
+    # float-accumulated episode time: 1500 x 0.02 s may be 29.999...
+    rules.append((np.asarray(t_s) >= cfg.time_limit_s - 1e-9, "timeout"))
+    reason = np.zeros(n, dtype=np.int8)
+    for hit, name in reversed(rules):            # the first rule in priority order writes last
+        reason[np.broadcast_to(hit, n)] = REASON_CODE[name]
+    truncated = reason == REASON_CODE["timeout"]
+    return (reason != 0) & ~truncated, truncated, reason
+
+
+def terminal(step: int, t_s: float, distance_m: float, advance_angle_deg: float,
+             crashed: bool, cfg: TaskConfig, tilt: float = 0.0) -> tuple[bool, bool, str | None]:
+    """:func:`terminal_rows` of one vehicle: ``(terminated, truncated, reason)``, reason a name or None."""
+    terminated, truncated, reason = terminal_rows(step, t_s, [distance_m], advance_angle_deg, crashed, cfg, tilt)
+    return bool(terminated[0]), bool(truncated[0]), REASON_NAMES[reason[0]]
 
 
 class Motion(typing.NamedTuple):

@@ -19,7 +19,7 @@ __all__ = ["encode_coefficients", "encode_actuator_coefficients", "encode_reset"
            "Attitude", "AttitudeQuaternion", "VehicleStatus", "ParamValue", "CommandAck",
            "decode_local_position", "decode_attitude", "decode_attitude_quaternion", "decode_position_target",
            "decode_applied_coefficients", "decode_heartbeat", "decode_param_value", "decode_command_ack",
-           "decode_statustext", "parse_reply", "parse_datagram"]
+           "decode_statustext", "parse_reply", "parse_replies", "parse_datagram"]
 
 
 _M = mavlink2
@@ -212,7 +212,14 @@ _ATTITUDE_QUATERNION_ID = _M.MAVLink_attitude_quaternion_message.id
 
 
 def parse_reply(mav, data: bytes, keep=None) -> list:
-    """The messages of one datagram from the vehicle, for the pilot's lockstep loop.
+    """The messages of one datagram from the vehicle, for the pilot's lockstep loop: those of
+    :func:`parse_replies` without their source system ids."""
+    return [m for _, m in parse_replies(mav, data, keep)]
+
+
+def parse_replies(mav, data: bytes, keep=None) -> list[tuple[int, object]]:
+    """The messages of one datagram from the vehicles on a port, each with its source system id
+    ``(sysid, message)``: the pilot tells the N vehicles of one ``sitl-run --vehicles N`` apart by it.
 
     LOCAL_POSITION_NED and ATTITUDE come back as :class:`LocalPosition` and :class:`Attitude`
     (CRC checked, payload unpacked by one ``struct`` call: what pymavlink's ``parse_buffer`` spends
@@ -227,20 +234,20 @@ def parse_reply(mav, data: bytes, keep=None) -> list:
     i, n = 0, len(data)
     while i < n:
         if data[i] != 0xFD or i + 12 > n or data[i + 2] != 0:      # not MAVLink 2, or signed/flagged
-            return parse_datagram(mav, data)
+            return [(m.get_srcSystem(), m) for m in parse_datagram(mav, data)]
         plen = data[i + 1]
         end = i + 12 + plen
         if end > n:
-            return parse_datagram(mav, data)
+            return [(m.get_srcSystem(), m) for m in parse_datagram(mav, data)]
         msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
         fast = _FAST_REPLY.get(msgid)
         if fast is not None:
             crc_extra, unpacker, make = fast
             if crc_ok(data, i, plen, crc_extra):
-                out.append(make(unpack_payload(data, i, plen, unpacker)))
+                out.append((data[i + 5], make(unpack_payload(data, i, plen, unpacker))))
         elif msgid != _ATTITUDE_QUATERNION_ID and (keep is None or msgid in keep):
             try:
-                out.append(mav.decode(bytearray(data[i:end])))
+                out.append((data[i + 5], mav.decode(bytearray(data[i:end]))))
             except (_M.MAVError, struct.error, ValueError, TypeError, IndexError):
                 pass                                      # unknown id or corrupt: dropped, as parse_buffer does
         i = end
