@@ -74,7 +74,7 @@ def run_episode(env, policy, start=None, motion=None) -> EpisodeResult:
 def episode_result(env, info: dict, ret: float) -> EpisodeResult:
     """The result of the episode ``env`` just ended with ``info``, its return ``ret``."""
     return EpisodeResult(tuple(float(c) for c in env.start), float(info["distance"]), float(info["t"]),
-                         bool(info["success"]), str(info["reason"]), float(info["T_min"]), ret, int(info["steps"]),
+                         bool(info["success"]), str(info["reason"]), float(info.get("T_min", math.nan)), ret, int(info["steps"]),
                          list(env.path) if env.record_path else [])
 
 

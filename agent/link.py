@@ -1,17 +1,25 @@
-"""The pilot's MAVLink link to the vehicle: a lean lockstep client over one UDP socket.
+"""The pilot's MAVLink link to the vehicles: a lean lockstep client over UDP sockets.
 
 Speaks to ``sitl-run`` (DESIGN §3) at ``127.0.0.1:PORT`` or ``HOST:PORT``; every MAVLink field
-is encoded and decoded by ``sitl.wire``. This is the training hot path, so :meth:`Link.step` does
-the least it can: one datagram out, read datagrams until the reply stamped with the new sim time
-is complete, nothing else.
+is encoded and decoded by ``sitl.wire``. Three pieces:
 
-Lockstep protocol (DESIGN §3 "Clock"): a command stamped with the current sim time
-(``time_boot_ms`` of the last state) advances exactly one control period and the vehicle answers
+* :class:`UdpPort`: one socket to one port. The vehicles there are told apart by the source
+  system id of what they send: one ``sitl-run`` (one vehicle), or the N systems of one
+  ``sitl-run --vehicles N`` (DESIGN §3 "Many vehicles in one process");
+* :class:`Link`: one vehicle (one sysid on a port): its parameters, resets, lockstep state;
+* :class:`Links`: N vehicles stepped together, on one port or many (``sitl-run --instance i``
+  at PORT + 10·i): the commands of a round go out as one datagram per port, the replies are taken
+  as they come and handed to each vehicle by its sysid. :meth:`Links.discover` finds them by
+  their HEARTBEATs. This is the training hot path: a round is one datagram out per port and the
+  datagrams of the replies in, nothing else.
+
+Lockstep protocol (DESIGN §3 "Clock"), per vehicle: a command stamped with its current sim time
+(``time_boot_ms`` of its last state) advances exactly one control period and the vehicle answers
 with LOCAL_POSITION_NED + ATTITUDE stamped with the new time; a command with any other stamp
 does not step and the current state comes back. Streams sent meanwhile (stamped with the old
 time, the paused state) are skipped.
 
-Robustness (why each rule is safe):
+Robustness (why each rule is safe), per vehicle:
 
 * a lost command or reply: the same command, with the SAME stamp, is sent again after
   ``reply_timeout_s``. If the vehicle had stepped, the retry is stale for it and it only sends
@@ -23,7 +31,9 @@ Robustness (why each rule is safe):
 """
 from __future__ import annotations
 
+import collections
 import math
+import select
 import socket
 import sys
 import time
@@ -49,7 +59,12 @@ _ID_ATTITUDE = wire.message_id("ATTITUDE")
 _ID_COMMAND_ACK = wire.message_id("COMMAND_ACK")
 _ID_PARAM_VALUE = wire.message_id("PARAM_VALUE")
 _ID_STATUSTEXT = wire.message_id("STATUSTEXT")
-_NOTED = frozenset((_ID_HEARTBEAT, _ID_STATUSTEXT))   # what Link._note reads besides the state, in a step's replies
+# the frames decoded besides the lockstep state (wire.parse_replies' keep): the streams a pilot
+# does not read (GLOBAL_POSITION_INT, SYS_STATUS, ...) are skipped undecoded
+_KEEP = frozenset((_ID_HEARTBEAT, _ID_STATUSTEXT, _ID_COMMAND_ACK, _ID_PARAM_VALUE))
+INSTANCE_PORT_STEP = 10         # sitl-run --instance i binds PORT + 10·i (sitl/cli.py)
+COMMAND_DATAGRAM_BYTES = 65000  # commands of a round to one port: one datagram (~1270 of them) below UDP's 65507
+INBOX = 256                     # messages a vehicle keeps for its waits (acks, parameters, a reset's state)
 
 
 @dataclass(frozen=True)
@@ -143,29 +158,111 @@ class State(NamedTuple):
         return Euler(phi=self.phi, theta=self.theta, psi=self.psi)
 
 
+
+class UdpPort:
+    """One UDP socket to one address; what comes in is handed to the :class:`Link` of its source
+    sysid (the vehicles there are told apart by it). One MAVLink identity (GCS_SYSID/GCS_COMPID,
+    one sequence counter) for everything sent on it."""
+
+    def __init__(self, address: str | int):
+        self.host, self.port = parse_address(address)
+        self.address = f"{self.host}:{self.port}"
+        self.mav = wire.mavlink2.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+        self.mav.robust_parsing = True
+        self.sock: socket.socket | None = None
+        self.links: dict[int, Link] = {}        # sysid -> the Link flying it
+        self.heard: dict[int, float] = {}       # sysid -> time.monotonic() of its latest HEARTBEAT
+        self.completed: list[Link] = []         # links whose step in flight ended (state or error), not yet taken
+
+    def open(self) -> None:
+        if self.sock is not None:
+            return
+        family, _, _, _, sockaddr = socket.getaddrinfo(self.host, self.port, type=socket.SOCK_DGRAM)[0]
+        sock = socket.socket(family, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)   # the replies of many vehicles at once
+        sock.connect(sockaddr)            # one peer: the kernel filters, ICMP errors surface
+        sock.setblocking(False)
+        self.sock = sock
+
+    def close(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None
+
+    def fileno(self) -> int:
+        """The socket's descriptor (for select)."""
+        return self.sock.fileno()
+
+    def send(self, data: bytes) -> None:
+        try:
+            self.sock.send(data)
+        except OSError:          # ECONNREFUSED from an earlier ICMP, a full buffer: a lost datagram; retries cover it
+            pass
+
+    def send_heartbeat(self) -> None:
+        # A companion computer's heartbeat makes us a peer of the vehicles (DESIGN §3 "serves every peer").
+        self.send(wire.encode_heartbeat(self.mav, "companion"))
+
+    def pump(self, timeout_s: float) -> bool:
+        """Wait at most ``timeout_s`` for datagrams and hand out every message of those waiting;
+        False if none came."""
+        sock = self.sock
+        if timeout_s > 0 and not select.select([sock], [], [], timeout_s)[0]:
+            return False
+        got = False
+        for _ in range(256):                     # bounded: a burst of datagrams, then the caller's clock
+            try:
+                data = sock.recv(65535)
+            except BlockingIOError:
+                break
+            except ConnectionRefusedError:       # ICMP port unreachable: nobody listens there (yet)
+                if timeout_s > 0 and not got:
+                    time.sleep(min(timeout_s, 0.05))
+                break
+            got = True
+            self._route(wire.parse_replies(self.mav, data, _KEEP))
+        return got
+
+    def _route(self, msgs) -> None:
+        links, now = self.links, None
+        for sysid, m in msgs:
+            link = links.get(sysid)
+            kind = type(m)
+            if kind is wire.LocalPosition or kind is wire.Attitude:   # wire.parse_replies' fast path
+                if link is not None:
+                    link._take_state(m)
+            elif m.get_msgId() == _ID_HEARTBEAT:
+                if m.get_srcComponent() == wire.MAV_COMP_ID_AUTOPILOT1:
+                    self.heard[sysid] = now = now or time.monotonic()
+                    if link is not None:
+                        link._note(m)
+            elif link is not None:
+                link._take(m)
+
+
 class Link:
-    """Lockstep MAVLink client of one vehicle.
+    """Lockstep MAVLink client of one vehicle: system ``sysid`` (None: the first one heard) at
+    ``address``, on ``udp`` if given (a port shared with other vehicles), else on a socket of its own.
 
     ``reply_timeout_s``: wait for one reply before sending the request again; ``retries``: how
     many times; ``connect_timeout_s``: wait for the first heartbeat. ``log`` receives one-line
     messages for the user (default: stderr).
     """
 
-    def __init__(self, address: str | int, reply_timeout_s: float = 0.25, retries: int = 8,
-                 connect_timeout_s: float = 10.0, log=None):
-        self.host, self.port = parse_address(address)
-        self.address = f"{self.host}:{self.port}"
+    def __init__(self, address: str | int | None = None, reply_timeout_s: float = 0.25, retries: int = 8,
+                 connect_timeout_s: float = 10.0, log=None, sysid: int | None = None, udp: UdpPort | None = None):
+        self.udp = udp if udp is not None else UdpPort(address)
+        self.host, self.port, self.address = self.udp.host, self.udp.port, self.udp.address
+        self.sysid = sysid
         self.reply_timeout_s = reply_timeout_s
         self.retries = retries
         self.connect_timeout_s = connect_timeout_s
         self._log = log or (lambda text: print(f"agent: {text}", file=sys.stderr, flush=True))
-        self._mav = wire.mavlink2.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
-        self._mav.robust_parsing = True
-        self._sock: socket.socket | None = None
-        self._backlog: list = []                 # messages after the one _wait_for returned, same datagram
+        self._inbox: collections.deque = collections.deque(maxlen=INBOX)   # what the waits read, in order
+        self._want_state = False                 # a reset's state is awaited: keep state frames in the inbox
         self.info: VehicleInfo | None = None
         self.params: dict[str, float] = {}       # the parameter values read at connect, by name
-        self.target = (1, wire.MAV_COMP_ID_AUTOPILOT1)
+        self.target = (sysid or 1, wire.MAV_COMP_ID_AUTOPILOT1)
         self.state: State | None = None          # the last lockstep state
         self.armed: bool | None = None           # from the last HEARTBEAT
         self.system_status: int | None = None
@@ -173,38 +270,66 @@ class Link:
         self.flight_end: wire.FlightEvent | None = None   # its end announcement (crash, disarm, ...)
         self.statustexts: list[str] = []         # recent STATUSTEXT texts (bounded)
         self.retried = 0                         # commands sent again after a timeout (counter)
-        self._pending: _PendingStep | None = None   # the step in flight (send_step .. poll_step)
+        self._pending: _PendingStep | None = None   # the step in flight (Links.send_steps .. its end)
+        self._error: LinkError | None = None     # why the step in flight ended without a state
+        self._solo: Links | None = None          # this vehicle alone, for step()
+
+    @property
+    def _mav(self):
+        return self.udp.mav
+
+    @property
+    def name(self) -> str:
+        """Where the vehicle is: ADDRESS, plus its sysid when the port has several."""
+        return self.address if len(self.udp.links) <= 1 else f"{self.address} sysid {self.target[0]}"
 
     # -- connection ----------------------------------------------------------------------------
     def connect(self) -> VehicleInfo:
-        """Open the socket, find the vehicle by its heartbeat, read its parameters; bounded."""
-        self.close()
-        infos = socket.getaddrinfo(self.host, self.port, type=socket.SOCK_DGRAM)
-        family, _, _, _, sockaddr = infos[0]
-        sock = socket.socket(family, socket.SOCK_DGRAM)
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        sock.connect(sockaddr)            # one peer: the kernel filters, ICMP errors surface
-        self._sock = sock
-        deadline = time.monotonic() + self.connect_timeout_s
-        heartbeat = None
-        while heartbeat is None:
+        """Open the socket, find the vehicle by its heartbeat (bounded), read its parameters."""
+        udp = self.udp
+        udp.open()
+        if udp.links.get(self.target[0]) is self:
+            del udp.links[self.target[0]]
+        since = time.monotonic()
+        deadline = since + self.connect_timeout_s
+        while (sysid := self._heard_since(since)) is None:
             if time.monotonic() >= deadline:
-                raise LinkLost(f"no heartbeat from a vehicle at {self.address} within "
+                who = f"vehicle (sysid {self.sysid})" if self.sysid is not None else "vehicle"
+                raise LinkLost(f"no heartbeat from a {who} at {self.address} within "
                                f"{self.connect_timeout_s:g} s (is `sitl-run --lockstep --port {self.port}` running?)")
-            self._send_heartbeat()
-            heartbeat = self._wait_for(lambda m: m.get_msgId() == _ID_HEARTBEAT and m.get_srcComponent() ==
-                                       wire.MAV_COMP_ID_AUTOPILOT1, min(0.5, deadline - time.monotonic()))
-        self.target = (heartbeat.get_srcSystem(), heartbeat.get_srcComponent())
+            udp.send_heartbeat()
+            end = min(deadline, time.monotonic() + 0.5)
+            while self._heard_since(since) is None and (left := end - time.monotonic()) > 0:
+                udp.pump(left)
+        return self.attach(sysid)
+
+    def _heard_since(self, since: float) -> int | None:
+        """The sysid to fly: ours if its HEARTBEAT came after ``since``, or (none chosen) the lowest
+        of those heard since that no other Link on this port flies."""
+        heard, taken = self.udp.heard, self.udp.links
+        if self.sysid is not None:
+            return self.sysid if heard.get(self.sysid, -1.0) >= since else None
+        free = [s for s, t in heard.items() if t >= since and s not in taken]
+        return min(free) if free else None
+
+    def attach(self, sysid: int) -> VehicleInfo:
+        """Fly system ``sysid`` of this port (heard already, :meth:`Links.discover`): read its parameters."""
+        self.udp.open()
+        self.sysid = sysid
+        self.target = (sysid, wire.MAV_COMP_ID_AUTOPILOT1)
+        self.udp.links[sysid] = self
+        self._inbox.clear()
         self.params = values = self.read_params(VEHICLE_PARAMS + SIM_PARAMS)
         if values["SIM_COEF_MODE"] != 1.0:
-            raise LinkError(f"vehicle at {self.address} does not interpret commands as coefficients "
+            raise LinkError(f"vehicle at {self.name} does not interpret commands as coefficients "
                             f"(SIM_COEF_MODE = {values['SIM_COEF_MODE']:g}); set it to 1")
         self.info = VehicleInfo.from_params(values, sysid=self.target[0], compid=self.target[1])
         return self.info
 
     def reconnect(self, wait_s: float = 60.0) -> VehicleInfo:
         """After :class:`LinkLost`: wait (bounded by ``wait_s``) for the vehicle to answer again."""
-        self._log(f"vehicle at {self.address} is not answering; waiting up to {wait_s:g} s for it ...")
+        self._log(f"vehicle at {self.name} is not answering; waiting up to {wait_s:g} s for it ...")
+        self._pending, self._error = None, None
         deadline = time.monotonic() + wait_s
         while True:
             try:
@@ -213,18 +338,21 @@ class Link:
                     info = self.connect()
                 finally:
                     self.connect_timeout_s = saved
-                self._log(f"vehicle at {self.address} is back (sysid {info.sysid})")
+                self._log(f"vehicle at {self.name} is back (sysid {info.sysid})")
                 self.state = None                # the next reset tells where it is
                 return info
             except LinkLost:
                 if time.monotonic() >= deadline:
-                    raise LinkLost(f"vehicle at {self.address} did not come back within {wait_s:g} s") from None
+                    raise LinkLost(f"vehicle at {self.name} did not come back within {wait_s:g} s") from None
 
     def close(self) -> None:
-        self._backlog = []
-        if self._sock is not None:
-            self._sock.close()
-            self._sock = None
+        """Leave the port; its socket closes with the last vehicle on it."""
+        self._inbox.clear()
+        udp = self.udp
+        if udp.links.get(self.target[0]) is self:
+            del udp.links[self.target[0]]
+        if not udp.links:
+            udp.close()
 
     def __enter__(self) -> "Link":
         self.connect()
@@ -240,8 +368,7 @@ class Link:
             missing = [n for n in names if n not in values]
             if not missing:
                 break
-            for n in missing:
-                self._send(wire.encode_param_read(self._mav, n, self.target))
+            self._send(b"".join(wire.encode_param_read(self._mav, n, self.target) for n in missing))
             deadline = time.monotonic() + self.reply_timeout_s * 2
             while any(n not in values for n in missing) and time.monotonic() < deadline:
                 m = self._wait_for(lambda m: m.get_msgId() == _ID_PARAM_VALUE, deadline - time.monotonic())
@@ -250,7 +377,7 @@ class Link:
                     values[p.name] = p.value
         missing = [n for n in names if n not in values]
         if missing:
-            raise LinkLost(f"vehicle at {self.address} did not answer parameter reads: {', '.join(missing)}")
+            raise LinkLost(f"vehicle at {self.name} did not answer parameter reads: {', '.join(missing)}")
         return values
 
     # -- episode control -----------------------------------------------------------------------
@@ -260,13 +387,13 @@ class Link:
         Waits for COMMAND_ACK ACCEPTED, then the new state; CommandDenied if refused.
         """
         previous = self.state
-        start = tuple(start_ned)
-        target = None if target_ned is None else tuple(target_ned)
+        start = tuple(float(c) for c in start_ned)
+        target = None if target_ned is None else tuple(float(c) for c in target_ned)
         state = self._command_then_state(lambda: wire.encode_reset(self._mav, start, yaw, target, self.target),
                                          wire.MAV_CMD_RESET, f"the reset to {start}")
         if previous is not None and state.t_ms < previous.t_ms:
             self.state = None                    # the next reset starts afresh on the new vehicle
-            raise VehicleRestarted(f"vehicle at {self.address} restarted: its sim time went back "
+            raise VehicleRestarted(f"vehicle at {self.name} restarted: its sim time went back "
                                    f"from {previous.t_ms} ms to {state.t_ms} ms")
         self.flight_end = None
         self.state = state
@@ -281,7 +408,7 @@ class Link:
         CommandDenied if refused (a step already ran, or a value out of range). Sending it again
         after a lost answer is safe: the same motion is set again.
         """
-        vel = tuple(vel_ned)
+        vel = tuple(float(v) for v in vel_ned)
         self.state = self._command_then_state(
             lambda: wire.encode_reset_motion(self._mav, vel, phi, theta, P, Q, self.target), wire.MAV_CMD_RESET_MOTION,
             f"the reset motion (velocity {vel}, roll {phi:g}, pitch {theta:g}, rates {P:g}, {Q:g})")
@@ -291,113 +418,60 @@ class Link:
         """Send a state-setting COMMAND_LONG until its ACK comes (bounded by the retries); then the
         state that follows it (same datagram: the new state at once, any stamp). CommandDenied if it
         is refused, LinkLost if the vehicle does not answer."""
-        for _ in range(self.retries + 1):
-            self._send(encode())
-            ack = self._wait_for(lambda m: m.get_msgId() == _ID_COMMAND_ACK and m.command == command,
-                                 self.reply_timeout_s)
-            if ack is None:
-                continue
-            result = wire.decode_command_ack(ack).result
-            if result != wire.Result.ACCEPTED:
-                name = result.name if isinstance(result, wire.Result) else str(result)
-                raise CommandDenied(f"vehicle refused {what}: {name}"
-                                    + (f" ({self.statustexts[-1]})" if self.statustexts else ""))
-            state = self._await_state(-1, self.reply_timeout_s)
-            if state is not None:
-                return state
-        raise LinkLost(f"vehicle at {self.address} did not answer {what} "
+        self._want_state = True
+        try:
+            for _ in range(self.retries + 1):
+                self._send(encode())
+                ack = self._wait_for(lambda m: m.get_msgId() == _ID_COMMAND_ACK and m.command == command,
+                                     self.reply_timeout_s)
+                if ack is None:
+                    continue
+                result = wire.decode_command_ack(ack).result
+                if result != wire.Result.ACCEPTED:
+                    name = result.name if isinstance(result, wire.Result) else str(result)
+                    raise CommandDenied(f"vehicle refused {what}: {name}"
+                                        + (f" ({self.statustexts[-1]})" if self.statustexts else ""))
+                state = self._await_state(self.reply_timeout_s)
+                if state is not None:
+                    return state
+        finally:
+            self._want_state = False
+        raise LinkLost(f"vehicle at {self.name} did not answer {what} "
                        f"({self.retries + 1} tries, {self.reply_timeout_s:g} s each)")
 
     def step(self, c_T: float, c_My: float, c_Mx: float) -> State:
         """Send the coefficients (each in [-1, 1]) stamped with the current sim time; return the
         state one control period later. Retries with the same stamp; never double-steps."""
-        self.send_step(c_T, c_My, c_Mx)
-        while True:
-            state = self.poll_step(self.reply_timeout_s)
-            if state is not None:
-                return state
-
-    # -- the step in two halves (agent/fleet.py flies N vehicles at once with them) ---------------
-    def send_step(self, c_T: float, c_My: float, c_Mx: float) -> None:
-        """The first half of :meth:`step`: send the command; :meth:`poll_step` then gets the reply."""
-        stamp = self.state.t_ms
-        data = wire.encode_coefficients(self._mav, stamp, c_T, c_My, c_Mx, self.target)
-        self._pending = _PendingStep(stamp, data, time.monotonic() + self.reply_timeout_s)
-        self._send(data)
-
-    def poll_step(self, timeout_s: float = 0.0) -> State | None:
-        """The second half of :meth:`step`: the new state if its reply is complete, else None; waits
-        at most ``timeout_s`` for a datagram (0: does not wait). Once ``reply_timeout_s`` has passed
-        the same command (same stamp) is sent again; after ``retries`` of them :class:`LinkLost`
-        (:class:`VehicleDisarmed` if the vehicle said it disarmed)."""
-        p = self._pending
-        wait = max(0.0, min(timeout_s, p.deadline - time.monotonic()))
-        for _ in range(64):                       # bounded: a burst of datagrams, then the clock
-            msgs = self._recv(wait, state=True)
-            if msgs is None:
-                break
-            wait = 0.0
-            state = p.feed(self, msgs)
-            if state is not None:
-                self.state, self._pending = state, None
-                return state
-        if time.monotonic() < p.deadline:
-            return None
-        if self.armed is False and self.flight_end is not None:
-            # disarmed (crash or disarm): the vehicle answers with the unchanged state; say so
-            raise VehicleDisarmed(f"vehicle at {self.address} is disarmed ({self.flight_end.reason}); reset it first")
-        if p.attempts >= self.retries:
-            raise LinkLost(f"vehicle at {self.address} stopped answering lockstep commands "
-                           f"({self.retries + 1} tries, {self.reply_timeout_s:g} s each)")
-        p.attempts += 1
-        self.retried += 1
-        p.deadline = time.monotonic() + self.reply_timeout_s
-        self._send(p.data)
-        return None
-
-    @property
-    def step_deadline(self) -> float:
-        """time.monotonic() at which the pending step's command is due to be sent again."""
-        return self._pending.deadline
-
-    def fileno(self) -> int:
-        """The socket's descriptor (for select)."""
-        return self._sock.fileno()
+        if self._solo is None:
+            self._solo = Links([self])
+        done, failed = self._solo.step([0], [(c_T, c_My, c_Mx)])
+        if failed:
+            raise failed[0]
+        return done[0]
 
     # -- receive -------------------------------------------------------------------------------
     def _send(self, data: bytes) -> None:
-        try:
-            self._sock.send(data)
-        except OSError:          # ECONNREFUSED from an earlier ICMP: nobody listens (yet); retry covers it
-            pass
+        self.udp.send(data)
 
-    def _send_heartbeat(self) -> None:
-        # A companion computer's heartbeat makes us a peer of the vehicle (DESIGN §3 "serves every peer").
-        self._send(wire.encode_heartbeat(self._mav, "companion"))
+    def _take_state(self, m) -> None:
+        """A LOCAL_POSITION_NED or ATTITUDE of this vehicle: to the step in flight, or to a wait."""
+        p = self._pending
+        if p is not None:
+            p.take(self, m)
+        elif self._want_state:
+            self._inbox.append(m)
 
-    def _recv(self, timeout_s: float, state: bool = False):
-        """Messages of one datagram (possibly none); None on timeout. ``state``: the lockstep reply's
-        LOCAL_POSITION_NED and ATTITUDE come as wire.LocalPosition / wire.Attitude (wire.parse_reply),
-        and of the other frames only those :meth:`_note` reads are decoded."""
-        if self._backlog:
-            msgs, self._backlog = self._backlog, []
-            return msgs
-        sock = self._sock
-        sock.settimeout(timeout_s if timeout_s > 0 else 0.0)      # 0: non-blocking
-        try:
-            data = sock.recv(65535)
-        except (socket.timeout, BlockingIOError):
-            return None
-        except ConnectionRefusedError:   # ICMP port unreachable: the vehicle is gone for now
-            if timeout_s > 0:
-                time.sleep(min(timeout_s, 0.05))
-            return []
-        return wire.parse_reply(self._mav, data, _NOTED) if state else wire.parse_datagram(self._mav, data)
+    def _take(self, m) -> None:
+        """Any other message of this vehicle: noted (STATUSTEXT) or kept for a wait (acks, parameters)."""
+        if m.get_msgId() == _ID_STATUSTEXT:
+            self._note(m)
+        elif m.get_msgId() >= 0:
+            self._inbox.append(m)
 
     def _note(self, m) -> None:
         """Book-keeping for messages that are not what we wait for (heartbeat, STATUSTEXT)."""
         mid = m.get_msgId()
-        if mid == _ID_HEARTBEAT and m.get_srcComponent() == wire.MAV_COMP_ID_AUTOPILOT1:
+        if mid == _ID_HEARTBEAT:
             status = wire.decode_heartbeat(m)
             self.armed, self.system_status = status.armed, status.system_status
         elif mid == _ID_STATUSTEXT:
@@ -411,38 +485,249 @@ class Link:
             elif self.flight is None or ev.flight == self.flight:
                 self.flight_end = ev
 
-    def _wait_for(self, predicate, timeout_s: float):
-        """The first message matching ``predicate`` within ``timeout_s``, or None."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
+    def _next(self, deadline: float):
+        """The next message of this vehicle's inbox, reading the port until ``deadline``; None then."""
+        inbox = self._inbox
+        while not inbox:
+            left = deadline - time.monotonic()
+            if left <= 0:
                 return None
-            msgs = self._recv(remaining)
-            if msgs is None:
-                return None
-            for i, m in enumerate(msgs):
-                if m.get_msgId() < 0:               # BAD_DATA
-                    continue
-                self._note(m)
-                if predicate(m):
-                    self._backlog = msgs[i + 1:]    # e.g. the state batched after a reset's ACK
-                    return m
+            self.udp.pump(left)
+        return inbox.popleft()
 
-    def _await_state(self, stamp: int, timeout_s: float) -> State | None:
-        """The state stamped later than ``stamp`` (ms) (:class:`_PendingStep`); None on timeout."""
+    def _wait_for(self, predicate, timeout_s: float):
+        """The first message matching ``predicate`` within ``timeout_s``, or None; the messages of
+        this vehicle before it are dropped, those after it stay for the next wait."""
         deadline = time.monotonic() + timeout_s
-        reply = _PendingStep(stamp, b"", deadline)
+        while (m := self._next(deadline)) is not None:
+            if type(m) is not wire.LocalPosition and type(m) is not wire.Attitude and predicate(m):
+                return m
+        return None
+
+    def _await_state(self, timeout_s: float) -> State | None:
+        """A whole state (both halves of one stamp, any stamp) within ``timeout_s``; None then."""
+        deadline = time.monotonic() + timeout_s
+        reply = _PendingStep(-1, b"", deadline)
+        while (m := self._next(deadline)) is not None:
+            if type(m) is wire.LocalPosition or type(m) is wire.Attitude:
+                state = reply.assemble(m)
+                if state is not None:
+                    return state
+        return None
+
+
+class Links:
+    """N vehicles (:class:`Link`, connected) stepped together, row i = ``links[i]`` (module docstring).
+
+    :meth:`send_steps` sends a command to each row named, all those on one port in one datagram;
+    :meth:`wait_steps` returns the rows whose replies are complete as they come (at least one),
+    sending a command again, with the same stamp, once its ``reply_timeout_s`` has passed.
+    """
+
+    def __init__(self, links: list[Link]):
+        self.links = list(links)
+        self._row = {id(link): i for i, link in enumerate(self.links)}
+        self._waiting: set[int] = set()           # rows with a step in flight
+
+    def __len__(self) -> int:
+        return len(self.links)
+
+    def __getitem__(self, i: int) -> Link:
+        return self.links[i]
+
+    def __iter__(self):
+        return iter(self.links)
+
+    @property
+    def ports(self) -> list[UdpPort]:
+        return list({id(link.udp): link.udp for link in self.links}.values())
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()
+
+    # -- finding the vehicles -------------------------------------------------------------------------
+    @classmethod
+    def discover(cls, udp: str | int, n: int, ports: list | None = None, connect_timeout_s: float = 10.0,
+                 settle_s: float = 0.5, log=None, **link_kw) -> "Links":
+        """The first ``n`` vehicles found by their HEARTBEATs (bounded by ``connect_timeout_s``),
+        connected: those of the port ``udp`` in sysid order (one ``sitl-run --vehicles N``), then,
+        if it has fewer, those at PORT + 10, PORT + 20, ... (``sitl-run --instance i``). ``ports``:
+        the addresses to look at instead (in order). A port's vehicles count once none new has
+        been heard there for ``settle_s`` (a port with all ``n`` at once counts at once).
+        LinkLost names what was found where if fewer than ``n`` answer."""
+        if n < 1:
+            raise ValueError(f"vehicles: must be >= 1, got {n}")
+        if ports is None:
+            host, port = parse_address(udp)
+            if port + INSTANCE_PORT_STEP * (n - 1) > 65535:
+                raise ValueError(f"{n} vehicles from port {port} run past port 65535")
+            ports = [f"{host}:{port + INSTANCE_PORT_STEP * i}" for i in range(n)]
+        found = _find(ports, n, connect_timeout_s, settle_s)
+        links = []
+        try:
+            for udp_port, sysid in found:
+                link = Link(udp=udp_port, connect_timeout_s=connect_timeout_s, log=log, **link_kw)
+                link.attach(sysid)
+                links.append(link)
+        except BaseException:
+            for link in links:
+                link.close()
+            for udp_port, _ in found:
+                udp_port.close()
+            raise
+        return cls(links)
+
+    # -- stepping -------------------------------------------------------------------------------------
+    def send_steps(self, rows, coefficients) -> None:
+        """Command each row of ``rows`` with its (c_T, c_My, c_Mx) of ``coefficients`` (each in
+        [-1, 1]) stamped with its own sim time: one datagram per port. None of them may have a step
+        in flight."""
+        now = time.monotonic()
+        frames: dict[int, list] = {}
+        ports: dict[int, UdpPort] = {}
+        links, waiting = self.links, self._waiting
+        for r, (c_T, c_My, c_Mx) in zip(rows, coefficients):
+            link = links[r]
+            if link._pending is not None:
+                raise RuntimeError(f"vehicle {r} at {link.name} has a step in flight already")
+            udp = link.udp
+            stamp = link.state.t_ms
+            data = wire.encode_coefficients(udp.mav, stamp, c_T, c_My, c_Mx, link.target)
+            link._pending, link._error = _PendingStep(stamp, data, now + link.reply_timeout_s), None
+            frames.setdefault(id(udp), []).append(data)
+            ports[id(udp)] = udp
+            waiting.add(r)
+        for key, udp in ports.items():
+            for datagram in wire.batch(frames[key], COMMAND_DATAGRAM_BYTES):
+                udp.send(datagram)
+
+    def wait_steps(self) -> tuple[dict[int, State], dict[int, LinkError]]:
+        """The rows whose step ended: (row -> new state, row -> the LinkError that ended it:
+        LinkLost after the retries, VehicleDisarmed, VehicleRestarted). At least one, unless no
+        row has a step in flight."""
+        done: dict[int, State] = {}
+        failed: dict[int, LinkError] = {}
+        links, waiting = self.links, self._waiting
+        while waiting:
+            self._collect(done, failed)
+            if done or failed:
+                break
+            now = time.monotonic()
+            again: dict[int, list] = {}
+            ports: dict[int, UdpPort] = {}
+            next_due = math.inf
+            for r in waiting:
+                link = links[r]
+                p = link._pending
+                if now >= p.deadline:
+                    if link.armed is False and link.flight_end is not None:
+                        # disarmed (crash or disarm): the vehicle answers with the unchanged state; say so
+                        failed[r] = VehicleDisarmed(f"vehicle at {link.name} is disarmed "
+                                                    f"({link.flight_end.reason}); reset it first")
+                        continue
+                    if p.attempts >= link.retries:
+                        failed[r] = LinkLost(f"vehicle at {link.name} stopped answering lockstep commands "
+                                             f"({link.retries + 1} tries, {link.reply_timeout_s:g} s each)")
+                        continue
+                    p.attempts += 1
+                    link.retried += 1
+                    p.deadline = now + link.reply_timeout_s
+                    again.setdefault(id(link.udp), []).append(p.data)
+                    ports[id(link.udp)] = link.udp
+                next_due = min(next_due, p.deadline)
+            for key, udp in ports.items():
+                for datagram in wire.batch(again[key], COMMAND_DATAGRAM_BYTES):
+                    udp.send(datagram)
+            if failed:
+                for r in failed:
+                    links[r]._pending = None
+                    waiting.discard(r)
+                break
+            socks = list({id(links[r].udp): links[r].udp for r in waiting}.values())
+            ready = select.select(socks, [], [], max(0.0, next_due - time.monotonic()))[0]
+            for udp in ready:
+                udp.pump(0.0)
+        return done, failed
+
+    def _collect(self, done: dict, failed: dict) -> None:
+        """Take the rows of this group whose steps ended (their ports' ``completed``)."""
+        row_of, waiting = self._row, self._waiting
+        for udp in {id(self.links[r].udp): self.links[r].udp for r in waiting}.values():
+            if not udp.completed:
+                continue
+            keep = []
+            for link in udp.completed:
+                r = row_of.get(id(link))
+                if r is None or r not in waiting:
+                    keep.append(link)            # another group's vehicle on the same port
+                    continue
+                waiting.discard(r)
+                if link._error is not None:
+                    failed[r], link._error = link._error, None
+                else:
+                    done[r] = link.state
+            udp.completed = keep
+
+    def step(self, rows, coefficients) -> tuple[dict[int, State], dict[int, LinkError]]:
+        """:meth:`send_steps` then :meth:`wait_steps` until every row's step ended."""
+        self.send_steps(rows, coefficients)
+        done: dict[int, State] = {}
+        failed: dict[int, LinkError] = {}
+        while self._waiting:
+            d, f = self.wait_steps()
+            done.update(d)
+            failed.update(f)
+        return done, failed
+
+
+def _find(ports: list, n: int, timeout_s: float, settle_s: float) -> list[tuple[UdpPort, int]]:
+    """(port, sysid) of the first ``n`` vehicles heard on ``ports`` (Links.discover), bounded."""
+    udps = [UdpPort(address) for address in ports]
+    for udp in udps:
+        udp.open()
+    t0 = time.monotonic()
+    deadline, last_new, beat = t0 + timeout_s, t0, 0.0
+    known = 0
+
+    def chosen():
+        out = []
+        for udp in udps:
+            out += [(udp, s) for s in sorted(udp.heard)]
+        return out[:n]
+    try:
         while True:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                return None
-            msgs = self._recv(remaining, state=True)
-            if msgs is None:
-                return None
-            state = reply.feed(self, msgs)
-            if state is not None:
-                return state
+            now = time.monotonic()
+            heard = sum(len(udp.heard) for udp in udps)
+            if heard != known:
+                known, last_new = heard, now
+            if len(udps[0].heard) >= n or (heard >= n and now - last_new >= settle_s):
+                break
+            if now >= deadline:
+                said = "; ".join(f"sysid {', '.join(map(str, sorted(u.heard)))} at {u.address}" for u in udps if u.heard)
+                silent = [u.address for u in udps if not u.heard]
+                raise LinkLost(f"found {heard} of {n} vehicle{'s' if n != 1 else ''} within {timeout_s:g} s"
+                               + (f": {said}" if said else "") + (f"; nothing at {', '.join(silent)}" if silent else "")
+                               + f" (start `sitl-run --lockstep --vehicles {n} --port {udps[0].port}`, or "
+                               f"`sitl-run --lockstep --instance i` for each vehicle i)")
+            if now >= beat:
+                for udp in udps:
+                    udp.send_heartbeat()
+                beat = now + 0.5
+            wait = min(beat, deadline, last_new + settle_s if heard >= n else deadline) - time.monotonic()
+            ready = select.select([u for u in udps if u.sock is not None], [], [], max(0.0, wait))[0]
+            for udp in ready:
+                udp.pump(0.0)
+    except BaseException:
+        for udp in udps:
+            udp.close()
+        raise
+    found = chosen()
+    used = {id(udp) for udp, _ in found}
+    for udp in udps:
+        if id(udp) not in used:
+            udp.close()
+    return found
 
 
 class _PendingStep:
@@ -454,32 +739,31 @@ class _PendingStep:
         self.stamp, self.data, self.deadline, self.attempts = stamp, data, deadline, 0
         self.pos = self.att = None
 
-    def feed(self, link: Link, msgs) -> State | None:
-        """Take one datagram's messages; the state once both halves of the same stamp are in.
-        VehicleRestarted if the vehicle's time went back."""
-        stamp = self.stamp
-        for m in msgs:
-            kind = type(m)
-            if kind is wire.LocalPosition or kind is wire.Attitude:   # wire.parse_reply's fast path
-                mid = _ID_LOCAL_POSITION if kind is wire.LocalPosition else _ID_ATTITUDE
-            else:
-                mid = m.get_msgId()
-            if mid == _ID_LOCAL_POSITION:
-                p = m if kind is wire.LocalPosition else wire.decode_local_position(m)
-                if p.t_ms > stamp:
-                    self.pos = p
-                elif p.t_ms < stamp:
-                    link.state = None
-                    raise VehicleRestarted(f"vehicle at {link.address} restarted: its sim time went back "
-                                           f"from {stamp} ms to {p.t_ms} ms")
-            elif mid == _ID_ATTITUDE:
-                a = m if kind is wire.Attitude else wire.decode_attitude(m)
-                if a.t_ms > stamp:
-                    self.att = a
-            elif mid >= 0:
-                link._note(m)
-            pos, att = self.pos, self.att
-            if pos is not None and att is not None and pos.t_ms == att.t_ms:
-                return State(pos.t_ms, pos.x, pos.y, pos.z, pos.x_dot, pos.y_dot, pos.z_dot,
-                             att.theta, att.phi, att.psi, att.P, att.Q, att.R)
+    def assemble(self, m) -> State | None:
+        """Take one LOCAL_POSITION_NED or ATTITUDE stamped later than ours; the state once both
+        halves of the same stamp are in. VehicleRestarted if the vehicle's time went back."""
+        if type(m) is wire.LocalPosition:
+            if m.t_ms > self.stamp:
+                self.pos = m
+            elif m.t_ms < self.stamp:
+                raise VehicleRestarted(f"its sim time went back from {self.stamp} ms to {m.t_ms} ms")
+        elif m.t_ms > self.stamp:
+            self.att = m
+        pos, att = self.pos, self.att
+        if pos is not None and att is not None and pos.t_ms == att.t_ms:
+            return State(pos.t_ms, pos.x, pos.y, pos.z, pos.x_dot, pos.y_dot, pos.z_dot,
+                         att.theta, att.phi, att.psi, att.P, att.Q, att.R)
         return None
+
+    def take(self, link: Link, m) -> None:
+        """:meth:`assemble` for ``link``'s step in flight: its end (state or error) goes to the port's ``completed``."""
+        try:
+            state = self.assemble(m)
+        except VehicleRestarted as e:
+            link.state, link._pending = None, None
+            link._error = VehicleRestarted(f"vehicle at {link.name} restarted: {e}")
+            link.udp.completed.append(link)
+            return
+        if state is not None:
+            link.state, link._pending = state, None
+            link.udp.completed.append(link)

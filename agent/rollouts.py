@@ -136,10 +136,10 @@ def _t_min_by_the_driver(envs):
 
 
 def _fly_episodes(fleet: Fleet, policy, queue, on_result, jobs: dict, t_min) -> list[EpisodeResult]:
-    """Each vehicle is decided for as soon as its last decision's result is in (one batched
-    inference for every vehicle whose result came in the same wait), not in rounds: a vehicle
-    does not wait for the others' replies. The same results: each flight depends only on its
-    start and the policy's rows (batch-invariant), not on which vehicle flies it or when."""
+    """Round by round: every free vehicle takes the next episode of the queue, then one batched
+    inference for all the vehicles flying and one fleet step. The same results on any fleet: each
+    flight depends only on its start and the policy's rows (batch-invariant), not on which
+    vehicle flies it or beside which others."""
     flying: dict[int, list] = {}         # vehicle -> [item, obs, return so far]
     unsolved: dict[int, EpisodeResult] = {}      # ended, its T_min not solved yet
     done: dict[int, EpisodeResult] = {}
@@ -167,11 +167,11 @@ def _fly_episodes(fleet: Fleet, policy, queue, on_result, jobs: dict, t_min) -> 
                 lost(i, item, e)
                 continue
             flying[i] = [item, obs, 0.0]
-        rows = [i for i in sorted(flying) if not fleet.deciding(i)]
-        if rows:
-            actions = policy(np.stack([flying[i][1] for i in rows]), [envs[i] for i in rows])
-            fleet.send(dict(zip(rows, actions)))
-        results, failed = fleet.wait()
+        rows = sorted(flying)
+        if not rows:
+            continue
+        actions = policy(np.stack([flying[i][1] for i in rows]), [envs[i] for i in rows])
+        results, failed = fleet.step(dict(zip(rows, actions)))
         for i, error in failed.items():
             lost(i, flying[i][0], error)
         for i, (obs, r, terminated, truncated, info) in results.items():
@@ -281,7 +281,7 @@ class TrainingRollouts:
         for i, ep in enumerate(self.open):
             if ep is not None and ep.rewards:
                 ep.terminated = False
-                ep.info = dict(self.fleet.envs[i]._info("cut"))
+                ep.info = self.fleet.envs[i].info("cut")
                 out.append(ep)
             self.open[i] = None
         return out

@@ -291,6 +291,14 @@ class SpawnedVehicles:
         self._start(i)
         return True
 
+    def describe(self) -> str:
+        """What was started, for the user: how many, where."""
+        return f"{self.n} sitl-run --lockstep at {', '.join(self.addresses)}"
+
+    def stderr_tails(self) -> str:
+        """The last words of each vehicle that said any (for an error message)."""
+        return "; ".join(f"vehicle {i}: {t}" for i in range(self.n) if (t := self.stderr_tail(i)))
+
     def stderr_tail(self, i: int, lines: int = 3) -> str:
         path = self.stderr_path(i)
         return " | ".join(path.read_text().strip().splitlines()[-lines:]) if path.exists() else ""

@@ -204,6 +204,6 @@ def test_closing_speed_is_the_velocity_toward_the_target(link):
     m = Motion((2.0, -1.0, 0.5), 0.0, 0.0, 0.0, 0.0)
     env.reset(options={"start": (0.0, 10.0, -30.0), "motion": m})     # the target is 10 m west (-y)
     assert env.closing_speed(env.state) == pytest.approx(1.0, abs=1e-3)
-    assert env._closing == pytest.approx(1.0, abs=1e-3)
+    assert env.stepper.closing[env.row] == pytest.approx(1.0, abs=1e-3)      # what the reward reads
     env.reset(options={"start": (0.0, -10.0, -30.0), "motion": m})    # now 10 m east: moving away
     assert env.closing_speed(env.state) == pytest.approx(-1.0, abs=1e-3)

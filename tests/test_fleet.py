@@ -131,37 +131,22 @@ def test_batched_stepping_keeps_each_vehicle_in_lockstep(pair):
         fleet.close()
 
 
-def test_send_and_wait_run_each_vehicle_through_its_decision_on_its_own(pair):
-    """Fleet.send/wait, the halves of step: a decision of K control periods steps each vehicle K
-    periods (its next command sent as its reply comes), wait hands over each decision as it ends,
-    and a vehicle can be decided for again while the other's decision is still under way."""
-    task = load_task_config()
-    fleet = fleet_of([f"127.0.0.1:{v.port}" for v in pair], task, action_repeat=3)
+def test_a_decision_runs_each_vehicle_through_its_periods_and_stops_one_whose_episode_ends(pair):
+    """action_repeat 3: each vehicle steps 3 control periods a decision, except one whose episode
+    ends in between: it stops at that period (success), the other flies its 3."""
+    task = dataclasses.replace(load_task_config(), radius_m=1.0, action_moment_scale=1.0)
+    fleet = fleet_of([f"127.0.0.1:{v.port}" for v in pair], task, action_repeat=3, compute_t_min=False)
     try:
-        for env in fleet.envs:
-            env.reset(options={"start": (3.0, -4.0, -25.0)})
+        target = np.array(task.target_ned)
+        fleet.envs[0].reset(options={"start": target + (0.0, 0.0, -0.503)})    # 3 mm outside the sphere, above
+        fleet.envs[1].reset(options={"start": target + (0.0, 0.9, 0.0)})
         t0 = [env.state.t_ms for env in fleet.envs]
         dt_ms = round(fleet.envs[0].dt * 1000)
-        a = np.array([0.2, 0.0, 0.1])
-        fleet.send({0: a, 1: a})
-        assert fleet.deciding(0) and fleet.deciding(1)
-        got = {}
-        while len(got) < 2:
-            done, failed = fleet.wait()
-            assert done and not failed                       # at least one each time
-            got.update(done)
-        assert not fleet.deciding(0) and not fleet.deciding(1)
-        assert [env.state.t_ms - t for env, t in zip(fleet.envs, t0)] == [3 * dt_ms] * 2
-        assert np.array_equal(got[0][0], got[1][0]) and got[0][1] == got[1][1]
-        fleet.send({0: a})                                   # vehicle 0 alone: 1 waits, unstepped
-        while fleet.deciding(0):
-            fleet.wait()
-        fleet.send({1: a})
-        fleet.send({0: a})                                   # 0 again while 1's decision runs
-        while fleet.deciding(0) or fleet.deciding(1):
-            fleet.wait()
-        assert [env.state.t_ms - t for env, t in zip(fleet.envs, t0)] == [9 * dt_ms, 6 * dt_ms]
-        assert fleet.wait() == ({}, {})                      # nothing under way: nothing to wait for
+        results, failed = fleet.step({0: np.array([-1.0, 0.0, 0.0]), 1: np.zeros(3)})
+        assert not failed
+        assert results[0][2] and results[0][4]["reason"] == "success" and results[0][4]["steps"] == 2
+        assert results[1][4]["steps"] == 3 and not (results[1][2] or results[1][3])
+        assert [env.state.t_ms - t for env, t in zip(fleet.envs, t0)] == [results[0][4]["steps"] * dt_ms, 3 * dt_ms]
     finally:
         fleet.close()
 

@@ -1,0 +1,313 @@
+"""The one stepping path: N vehicles on the task, as arrays (DESIGN §5).
+
+    stepper = Stepper(Links.discover(14550, 16), task)     # sitl-run --lockstep --vehicles 16
+    stepper.reset(i, start, motion=motion)                 # one vehicle's episode begins
+    out = stepper.step(rows, actions)                      # one decision of each row: arrays
+
+Everything that turns an agent decision into vehicle commands and back into what the learner
+sees lives here, once, for every caller: one vehicle (agent/env.py's ``SitlEnv`` is a view of one
+row), the gymnasium vector env (agent/vector_env.py), evaluation and training rollouts
+(agent/rollouts.py over agent/fleet.py) and the Ray workers (agent/ray_workers.py).
+
+A decision: the action (a_T, a_My, a_Mx) of each row, clipped to [−1, 1], becomes the
+coefficients (c_T, c_My, c_Mx) = (a_T, s·a_My, s·a_Mx) with s = ``task.action_moment_scale``
+(1 = the thesis's full moment authority), sent to the vehicle stamped with its current sim time
+(agent/link.py: the commands of a round in one datagram per port); the reply is the state one
+control period later. With ``action_repeat`` K > 1 the pilot decides every K control periods:
+the same command is held, the rules below are applied after each period and the rewards summed.
+Each row's reply is taken as it comes, and a row with periods left gets its next command at once;
+the rows whose replies came together are computed together. Then, as in thesis §3.3 steps 3–6:
+distance and advance angle, terminal rules (agent/task.py), reward (agent/rewards.py) and, once
+the decision is done, the observation (agent/observation.py), each as arrays over the rows.
+Every row is the bits its vehicle gives alone (tests/test_rows.py), so a vehicle's episode does
+not depend on which others flew with it.
+
+Episodes (:meth:`Stepper.reset`): the vehicle is placed (MAV_CMD_USER_1) at the start with the
+yaw given (0 in the thesis, §3.2), at rest and level, and optionally set in motion
+(MAV_CMD_USER_2, reset in motion). :meth:`Stepper.draw_start` draws a start: in evaluation on the
+sphere of radius r around the target (eq 3.1, or uniform: ``task.start_sampling``), in training
+from the task's ``train:`` part (agent.task.sample_training_start: exploring starts, some in
+motion). Training also has its own terminal rules and reward (``TaskConfig.training()``); each
+row is in training or evaluation on its own (``Stepper.training``).
+
+T_min (s): the point-mass time-optimal bound of an episode started at rest, to the nearest
+point of the success sphere (agent/tmin.py), from the vehicle's own parameters read over the link;
+solved when first asked for (:meth:`Stepper.T_min`; ~0.4 s a start), for rows with
+``compute_t_min`` on. Crash: the vehicle cannot go below z = 0; ground contact ends the episode
+as ``crash`` (the vehicle disarms on a hard touchdown and announces it; a soft landing is still a
+failure of this task: the target is well above the ground).
+
+The link's own failures are not outcomes of the task: a row whose vehicle failed in a decision
+comes back in ``Outcome.failed`` (its episode is lost) and the others' results stand.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.link import LinkError, Links, State, VehicleInfo
+from agent.observation import ObservationBuilder
+from agent.rewards import reward_rows
+from agent.task import (AT_REST, REASON_NAMES, Motion, TaskConfig, advance_angle_deg_rows, sample_start,
+                        sample_training_start, terminal_rows, tilt_deg_rows)
+from agent.tmin import sphere_job, t_min
+
+GROUND_Z_M = 0.0       # NED z of the ground at home: z >= this is ground contact
+
+
+@dataclass
+class Outcome:
+    """One decision of the rows ``rows`` (those whose vehicles answered), as arrays in that order."""
+    rows: np.ndarray            # (k,) int: the rows
+    obs: np.ndarray             # (k, obs_dim) float32: the observation after the decision
+    reward: np.ndarray          # (k,) float64: the rewards of its control periods, summed
+    terminated: np.ndarray      # (k,) bool
+    truncated: np.ndarray       # (k,) bool
+    reason: np.ndarray          # (k,) int8: agent.task.REASON_NAMES code of the episode's end (0: goes on)
+    failed: dict                # row -> the LinkError that interrupted it (its episode is lost)
+
+
+def clip_actions(actions) -> np.ndarray:
+    """Actions (a_T, a_My, a_Mx) per row as float64 in [−1, 1], (k, 3)."""
+    return np.minimum(np.maximum(np.asarray(actions, dtype=np.float64).reshape(-1, 3), -1.0), 1.0)
+
+
+def distance_rows(pos, target) -> np.ndarray:
+    """|pos − target| per row, m."""
+    dx, dy, dz = pos[:, 0] - target[0], pos[:, 1] - target[1], pos[:, 2] - target[2]
+    return np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+def closing_speed_rows(pos, vel, target) -> np.ndarray:
+    """The speed of each row toward the target, m/s (negative: moving away; 0 at the target)."""
+    rx, ry, rz = target[0] - pos[:, 0], target[1] - pos[:, 1], target[2] - pos[:, 2]
+    d = np.sqrt(rx * rx + ry * ry + rz * rz)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = (vel[:, 0] * rx + vel[:, 1] * ry + vel[:, 2] * rz) / d
+    return np.where(d > 1e-9, v, 0.0)
+
+
+def state_rows(states) -> np.ndarray:
+    """Link states (agent.link.State) as a (k, 13) float64 array in State's field order."""
+    return np.array(states, dtype=np.float64).reshape(-1, len(State._fields))
+
+
+# columns of state_rows
+_T, _POS, _VEL, _THETA, _PHI, _PSI, _PQ, _RATES = 0, slice(1, 4), slice(4, 7), 7, 8, 9, slice(10, 12), slice(10, 13)
+
+
+class Stepper:
+    """N vehicles (``links``, connected) flying ``task`` (module docstring). Row i is vehicle
+    ``links[i]``; per-row settings (``training``, ``compute_t_min``, ``record_path``) are arrays
+    the callers set."""
+
+    def __init__(self, links: Links, task: TaskConfig, action_repeat: int | None = None, training: bool = False,
+                 compute_t_min: bool = True, record_path: bool = False):
+        action_repeat = task.action_repeat if action_repeat is None else action_repeat
+        if action_repeat < 1:
+            raise ValueError(f"action_repeat: must be >= 1, got {action_repeat}")
+        self.links, self.task, self.n = links, task, len(links)
+        # the pilot decides every action_repeat control periods (the vehicle still steps each one;
+        # terminal rules and rewards are applied at every control step, rewards summed)
+        self.action_repeat = action_repeat
+        self.moment_scale = task.action_moment_scale
+        self.obs_builder = ObservationBuilder(task)
+        self.target = np.asarray(task.target_ned, dtype=np.float64)
+        self._train_rules = task.training()
+        n = self.n
+        self.infos: list[VehicleInfo] = [None] * n
+        self.dt = np.zeros(n)
+        for i in range(n):
+            self.refresh(i)
+        self.training = np.full(n, bool(training))
+        # agent/tmin.py's numerical bound takes ~0.4 s a start: training turns it off for its own
+        # episodes (no T_min there) and on for evaluations
+        self.compute_t_min = np.full(n, bool(compute_t_min))
+        self.record_path = np.full(n, bool(record_path))
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.t0_ms = np.zeros(n, dtype=np.int64)
+        self.distance = np.full(n, math.nan)
+        self.closing = np.zeros(n)                    # m/s toward the target (min_time's time-to-go term)
+        self.prev_action = np.full((n, 3), math.nan)  # NaN: no previous action (the first step)
+        self.start: list = [None] * n
+        self.motion: list[Motion] = [AT_REST] * n
+        self.paths: list[list] = [[] for _ in range(n)]
+        self._T_min: list = [math.nan] * n            # None: to be solved when asked for
+        self._t_min_cache: dict[tuple, float] = {}
+
+    def refresh(self, i: int) -> VehicleInfo:
+        """Take vehicle ``i``'s parameters as its link read them (at connect, after a reconnect);
+        LinkError if it is not a lockstep vehicle."""
+        link = self.links[i]
+        info = link.info
+        if not info.lockstep:
+            raise LinkError(f"vehicle at {link.name} runs in real time; start it with `sitl-run --lockstep`")
+        self.infos[i] = info
+        self.dt[i] = info.control_period_s
+        return info
+
+    # -- the task's settings per row ------------------------------------------------------------------
+    def rules(self, i: int) -> TaskConfig:
+        """The terminal rules, time limit and reward in force for row ``i``: the task's, or training's own."""
+        return self._train_rules if self.training[i] else self.task
+
+    def v_max_mps(self, i: int = 0) -> tuple[float, float, float]:
+        return self.infos[i].v_max_mps
+
+    def t_min_job(self, start, i: int = 0) -> tuple:
+        """The arguments of agent.tmin.t_min for T_min from rest at ``start`` on vehicle ``i``."""
+        v = self.infos[i]
+        return sphere_job(start, self.target, self.task.terminal_distance_m, v.k, v.g_mps2, v.v_max_mps)
+
+    def t_min_for(self, start, i: int = 0) -> float:
+        """T_min (s) from rest at ``start`` to the nearest point of the success sphere (radius the
+        terminal distance around the target): success is declared there, so a bound to the target
+        itself would not bound the completion time. Cached per start (evaluations repeat starts)."""
+        job = self.t_min_job(tuple(float(c) for c in start), i)
+        if job not in self._t_min_cache:
+            self._t_min_cache[job] = t_min(*job)
+        return self._t_min_cache[job]
+
+    def T_min(self, i: int) -> float:
+        """Row ``i``'s episode T_min (s; module docstring), solved when first asked for; NaN if off
+        or the start is in motion (T_min is a bound from rest)."""
+        if self._T_min[i] is None:
+            self._T_min[i] = self.t_min_for(self.start[i], i)
+        return self._T_min[i]
+
+    # -- episodes -----------------------------------------------------------------------------------------
+    def draw_start(self, rng: np.random.Generator, i: int) -> tuple[np.ndarray, Motion]:
+        """A start (NED position, m; Motion) for row ``i`` from ``rng``: training's start distribution
+        if the row is in training, else the evaluation's sphere (at rest)."""
+        if self.training[i]:
+            return sample_training_start(rng, self.task, self.v_max_mps(i))
+        return sample_start(rng, self.target, self.task.radius_m, self.task.start_sampling), AT_REST
+
+    def reset(self, i: int, start, yaw: float = 0.0, motion: Motion | None = None) -> None:
+        """Begin an episode of row ``i`` at ``start`` (NED, m) with ``yaw`` (rad), at rest and level
+        or in ``motion`` (a Motion). LinkError (CommandDenied, LinkLost, ...) from the vehicle."""
+        link = self.links[i]
+        start = np.asarray(start, dtype=np.float64)
+        motion = Motion(*(motion or AT_REST))
+        state = link.reset(tuple(start), float(yaw), tuple(self.target))
+        if not motion.at_rest:
+            state = link.reset_motion(motion.vel_ned, motion.phi, motion.theta, motion.P, motion.Q)
+        self.start[i], self.motion[i] = start, motion
+        self._T_min[i] = None if self.compute_t_min[i] and motion.at_rest else math.nan
+        self.steps[i] = 0
+        self.t0_ms[i] = state.t_ms
+        self.prev_action[i] = math.nan
+        s = state_rows([state])
+        self.distance[i] = distance_rows(s[:, _POS], self.target)[0]
+        self.closing[i] = closing_speed_rows(s[:, _POS], s[:, _VEL], self.target)[0]
+        self.paths[i] = [state.position] if self.record_path[i] else []
+
+    def state(self, i: int) -> State | None:
+        return self.links[i].state
+
+    def t(self, i: int) -> float:
+        """Row ``i``'s episode time, s (sim time since its reset)."""
+        s = self.links[i].state
+        return (s.t_ms - int(self.t0_ms[i])) / 1000.0 if s is not None else 0.0
+
+    def observe(self, rows) -> np.ndarray:
+        """The observations of ``rows`` (k × obs_dim, float32)."""
+        rows = np.asarray(rows, dtype=np.intp)
+        s = state_rows([self.links[i].state for i in rows])
+        return self.obs_builder.build_rows(s[:, _POS], s[:, _VEL], s[:, [_PHI, _THETA, _PSI]], s[:, _RATES],
+                                           self.target, self.prev_action[rows])
+
+    def info(self, i: int, reason: str | int | None) -> dict:
+        """Row ``i``'s gymnasium ``info``: ``reason`` (None, "success", "timeout", "diverged", "crash",
+        "tilted", "lost"; a code is named), ``distance`` (m), ``t`` (s since the reset), ``success``,
+        ``steps`` (control periods); at the episode's end also ``T_min`` (s) where it is defined
+        (``compute_t_min`` on, a start at rest). Plain Python values: no NaN, so two equal episodes
+        give equal infos."""
+        if not isinstance(reason, (str, type(None))):
+            reason = REASON_NAMES[reason]
+        info = {"reason": reason, "distance": float(self.distance[i]), "t": self.t(i),
+                "success": reason == "success", "steps": int(self.steps[i])}
+        if reason is not None and self.compute_t_min[i] and self.motion[i].at_rest and self.start[i] is not None:
+            info["T_min"] = float(self.T_min(i))
+        return info
+
+    # -- a decision ---------------------------------------------------------------------------------------
+    def coefficients(self, a: np.ndarray) -> np.ndarray:
+        """The commands of clipped actions ``a`` (k × 3): (c_T, c_My, c_Mx) = (a_T, s·a_My, s·a_Mx),
+        s the moment scale."""
+        c = a.copy()
+        c[:, 1:] *= self.moment_scale
+        return c
+
+    def step(self, rows, actions) -> Outcome:
+        """One decision of each of ``rows`` (distinct, each with an episode under way) with its
+        row of ``actions`` (k × 3): ``action_repeat`` control periods, fewer if its episode ends."""
+        rows = np.asarray(rows, dtype=np.intp).reshape(-1)
+        k = len(rows)
+        a = clip_actions(actions)
+        c = self.coefficients(a)
+        total = np.zeros(k)
+        terminated, truncated = np.zeros(k, dtype=bool), np.zeros(k, dtype=bool)
+        reason = np.zeros(k, dtype=np.int8)
+        where = {int(r): j for j, r in enumerate(rows)}
+        left = np.full(k, self.action_repeat)
+        failed: dict[int, LinkError] = {}
+        links = self.links
+        links.send_steps(rows.tolist(), c.tolist())
+        while True:
+            done, lost = links.wait_steps()
+            if not done and not lost:
+                break
+            failed.update(lost)
+            if not done:
+                continue
+            js = np.array(sorted(where[r] for r in done), dtype=np.intp)
+            r_, te, tr, re = self._after_period(rows[js], a[js])
+            total[js] += r_
+            terminated[js], truncated[js], reason[js] = te, tr, re
+            left[js] -= 1
+            again = js[~(te | tr) & (left[js] > 0)]
+            if len(again):
+                links.send_steps(rows[again].tolist(), c[again].tolist())
+        ok = np.array([int(r) not in failed for r in rows], dtype=bool)
+        flown = rows[ok]
+        return Outcome(flown, self.observe(flown), total[ok], terminated[ok], truncated[ok], reason[ok], failed)
+
+    def _after_period(self, rows: np.ndarray, a: np.ndarray):
+        """The vehicles' replies to one control period of actions ``a``: (reward, terminated,
+        truncated, reason code) per row."""
+        links, target = self.links, self.target
+        s = state_rows([links[i].state for i in rows])
+        self.steps[rows] += 1
+        pos, vel = s[:, _POS], s[:, _VEL]
+        prev_distance, prev_closing = self.distance[rows], self.closing[rows]
+        d = distance_rows(pos, target)
+        closing = closing_speed_rows(pos, vel, target)
+        angle = advance_angle_deg_rows(vel, pos, target)
+        tilt = tilt_deg_rows(s[:, _PHI], s[:, _THETA])
+        ended = [links[i].flight_end for i in rows]       # set when the vehicle announces a crash/disarm
+        crashed = (pos[:, 2] >= GROUND_Z_M) | np.array([e is not None and e.reason in ("crash", "disarm")
+                                                         for e in ended], dtype=bool)
+        t = (s[:, _T] - self.t0_ms[rows]) / 1000.0
+        steps, dt, prev_action = self.steps[rows], self.dt[rows], self.prev_action[rows]
+        r = np.zeros(len(rows))
+        terminated, truncated = np.zeros(len(rows), dtype=bool), np.zeros(len(rows), dtype=bool)
+        reason = np.zeros(len(rows), dtype=np.int8)
+        training = self.training[rows]
+        for mode in (False, True):                        # evaluation's rows, training's rows
+            m = training == mode
+            if not m.any():
+                continue
+            rules = self._train_rules if mode else self.task
+            if m.all():
+                m = slice(None)
+            te, tr, re = terminal_rows(steps[m], t[m], d[m], angle[m], crashed[m], rules, tilt[m])
+            terminated[m], truncated[m], reason[m] = te, tr, re
+            r[m] = reward_rows(rules.reward_model, rules, prev_distance[m], d[m], angle[m], steps[m], dt[m], re,
+                               a[m], prev_action[m], s[m][:, _PQ], (prev_closing[m], closing[m]))
+        self.distance[rows], self.closing[rows], self.prev_action[rows] = d, closing, a
+        for i in rows[self.record_path[rows]]:
+            self.paths[i].append(links[i].state.position)
+        return r, terminated, truncated, reason
