@@ -3,6 +3,7 @@
     sitl-run                         # UDP 127.0.0.1:14550, real time, recording into logs/
     sitl-run --lockstep              # the pilot's commands drive sim time (training)
     sitl-run --instance 2            # port 14570, sysid 3, its own log file
+    sitl-run --lockstep --vehicles 16   # 16 vehicles (sysids 1..16) on one port, stepped together
     sitl-run --out 192.168.1.20:14550 --bind 0.0.0.0   # also push telemetry to a remote QGroundControl
 
     sitl-run --lockstep --foxglove   # also the live view for Foxglove on ws://127.0.0.1:8765
@@ -21,10 +22,11 @@ import signal
 import socket
 import sys
 import time
+from pathlib import Path
 
 from sitl import config, wire
 from sitl.config import ConfigError
-from sitl.endpoint import Endpoint
+from sitl.endpoint import MAX_VEHICLES, Endpoint
 from sitl.recorder import Recorder, RecorderError, make_run_name
 from sitl.settings import load_sim_settings
 from sitl.launch import FOXGLOVE_PORT, LISTENING, PORT_TAKEN, exit_without_teardown, parse_address
@@ -58,6 +60,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="also stream telemetry to a ground station listening there (repeatable)")
     p.add_argument("--instance", type=int, default=0, metavar="I",
                    help="instance number: port 14550 + 10 I, sysid I + 1, own log file (default 0)")
+    p.add_argument("--vehicles", type=int, default=1, metavar="N",
+                   help="N vehicles in this process on one port, MAVLink systems SYSID..SYSID+N-1, "
+                        "one recording each (default 1)")
+    p.add_argument("--sysid", type=int, metavar="B",
+                   help="MAVLink system id of the first vehicle (default instance + 1)")
     p.add_argument("--lockstep", action="store_true", default=None,
                    help="sim time advances only on control messages (sim.lockstep)")
     p.add_argument("--speedup", type=float, metavar="X", help="real time: sim runs X times the wall clock (sim.speedup)")
@@ -81,16 +88,40 @@ def _log(msg: str) -> None:
     print(f"sitl-run: {msg}", file=sys.stderr, flush=True)
 
 
-def _open_recorder(args, instance: int, sim, config_dict: dict, wall_start_ns: int) -> Recorder | None:
-    """The MCAP recorder of this run (logs/sitl-YYYYMMDD-HHMMSS-i<I>.mcap), or None with --no-record."""
+def _run_names(args, instance: int, sysids: list[int], wall_start_ns: int) -> list[str]:
+    """One recording per vehicle: logs/sitl-YYYYMMDD-HHMMSS-i<I>.mcap for one vehicle; for many,
+    ...-i<I>-s<SYSID>.mcap (three digits, so a fleet's files sort by vehicle), _2, _3 … if taken."""
+    if len(sysids) == 1:
+        return [make_run_name(instance, wall_start_ns, args.log_dir)]
+    base, k = make_run_name(instance, wall_start_ns), 1
+    while True:
+        stem = base if k == 1 else f"{base}_{k}"
+        names = [f"{stem}-s{sysid:03d}" for sysid in sysids]
+        if not any((Path(args.log_dir) / f"{n}{ext}").exists() for n in names for ext in (".mcap", ".mcap.part")):
+            return names
+        k += 1
+
+
+def _open_recorders(args, instance: int, sim, config_dict: dict, sysids: list[int],
+                    wall_start_ns: int) -> list[Recorder | None]:
+    """The MCAP recorder of each vehicle of this run, or Nones with --no-record."""
     if args.no_record:
-        return None
-    run_name = make_run_name(instance, wall_start_ns, args.log_dir)
-    return Recorder(args.log_dir, run_name, config=config_dict, wall_start_ns=wall_start_ns,
-                    origin=sim.origin, instance=instance, run_info=config_dict["run"],
-                    target_radius_m=sim.target_radius_m, rotate_mb=sim.log_rotate_mb,
-                    rotate_minutes=sim.log_rotate_minutes, writer=sim.log_writer,
-                    viz_wall_hz=sim.log_viz_wall_hz if sim.lockstep else None)
+        return [None] * len(sysids)
+    recorders = []
+    try:
+        for i, (sysid, name) in enumerate(zip(sysids, _run_names(args, instance, sysids, wall_start_ns))):
+            run = {**config_dict["run"], "sysid": sysid, "vehicle": i}
+            recorders.append(Recorder(args.log_dir, name, config={**config_dict, "run": run},
+                                      wall_start_ns=wall_start_ns, origin=sim.origin, instance=instance,
+                                      run_info=run, target_radius_m=sim.target_radius_m,
+                                      rotate_mb=sim.log_rotate_mb, rotate_minutes=sim.log_rotate_minutes,
+                                      writer=sim.log_writer,
+                                      viz_wall_hz=sim.log_viz_wall_hz if sim.lockstep else None))
+    except BaseException:
+        for rec in recorders:
+            rec.close()
+        raise
+    return recorders
 
 
 def preload() -> None:
@@ -105,6 +136,13 @@ def main(argv: list[str] | None = None) -> int:
     instance = args.instance
     if not 0 <= instance <= 249:
         return _error(f"--instance: must be in 0..249 (sysid = instance + 1), got {instance}")
+    n = args.vehicles
+    if not 1 <= n <= MAX_VEHICLES:
+        return _error(f"--vehicles: must be in 1..{MAX_VEHICLES}, got {n}")
+    sysid = args.sysid if args.sysid is not None else instance + 1
+    if not 1 <= sysid or sysid + n - 1 > MAX_VEHICLES:
+        return _error(f"--sysid: the vehicles' sysids {sysid}..{sysid + n - 1} must lie in 1..{MAX_VEHICLES}")
+    sysids = list(range(sysid, sysid + n))
     port = args.port if args.port is not None else BASE_PORT + 10 * instance
     if not 0 < port < 65536:
         return _error(f"--port: must be in 1..65535, got {port}")
@@ -134,11 +172,12 @@ def main(argv: list[str] | None = None) -> int:
              + ("" if signing else " and accepts unsigned commands (see --signing-key)"))
 
     config_dict = {"vehicle": config.to_dict(params), "sim": config.to_dict(sim),
-                   "run": {"instance": instance, "sysid": instance + 1, "port": port, "bind": bind_ip,
+                   "run": {"instance": instance, "sysid": sysid, "vehicles": n, "port": port, "bind": bind_ip,
                            "outs": [f"{h}:{p}" for h, p in args.out], "signing": bool(signing),
                            "argv": sys.argv[1:] if argv is None else list(argv)}}
     try:
-        ep = Endpoint(params, sim, bind=(bind_ip, port), outs=args.out, sysid=instance + 1, signing=signing, log=_log)
+        ep = Endpoint(params, sim, bind=(bind_ip, port), outs=args.out, sysid=sysid, vehicles=n, signing=signing,
+                      log=_log)
     except OSError as e:
         print(f"sitl-run: error: {PORT_TAKEN} {bind_ip}:{port}: {e.strerror or e}", file=sys.stderr)
         return 1
@@ -154,13 +193,17 @@ def main(argv: list[str] | None = None) -> int:
             print(f"sitl-run: error: {e}", file=sys.stderr)
             return 1
     try:
-        recorder = _open_recorder(args, instance, sim, config_dict, wall_start_ns)
+        recorders = _open_recorders(args, instance, sim, config_dict, sysids, wall_start_ns)
     except RecorderError as e:
         ep.sock.close()
         if live is not None:
             live.close()
         return _error(f"--log-dir: {e}")
-    ep.rec = recorder if live is None else tee(recorder, live)
+    for node, recorder in zip(ep.nodes, recorders):
+        node.rec = recorder
+    if live is not None:                   # the live view shows the first vehicle
+        ep.nodes[0].rec = tee(recorders[0], live)
+    recorder = recorders[0]
 
     def stop(*_) -> None:
         if not ep.stopping:                # the first signal: a shutdown that hangs ends with the stacks printed
@@ -170,10 +213,12 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, stop)
     faulthandler.register(signal.SIGUSR1, all_threads=True)    # C-level: answers even if the loop is stuck
     mode = "lockstep" if sim.lockstep else f"real time x{sim.speedup:g}"
-    print(f"{LISTENING}{bind_ip}:{port} sysid {instance + 1} {mode}"     # the line launchers wait for
+    ids = f"sysid {sysid}" if n == 1 else f"{n} vehicles, sysids {sysid}..{sysid + n - 1}"
+    print(f"{LISTENING}{bind_ip}:{port} {ids} {mode}"     # the line launchers wait for
           + (f", telemetry out to {', '.join(f'{h}:{p}' for h, p in args.out)}" if args.out else "")
           + (", signing required" if signing else "")
-          + (f", recording into {recorder.path.with_suffix('')}" if recorder is not None else ", not recording")
+          + (f", recording into {recorder.path.with_suffix('')}" + (f" and {n - 1} more" if n > 1 else "")
+             if recorder is not None else ", not recording")
           + (f", live view on {live.server.url}" if live is not None else ""), file=sys.stderr, flush=True)
     try:
         ep.run()

@@ -11,8 +11,14 @@ nose down.
 
 Aerodynamic forces are not modelled (§3.3.1.2): the thesis stands in for drag by capping the
 speed per direction, done here by :func:`limit_speed` after each step. The ground (z = 0) is a
-projection done by the vehicle (sitl/vehicle.py). Plain floats and tuples throughout: one
-derivative costs a few microseconds.
+projection done by the vehicle (sitl/vehicle.py).
+
+One implementation for one vehicle or many: on plain floats (one vehicle: a derivative costs a few
+microseconds) or on numpy arrays of N vehicles (``sitl-run --vehicles N``, the state a sequence
+of 12 arrays). :func:`make_state_derivative` is plain arithmetic plus sin and cos, chosen by the
+number type of the wrench; elementwise IEEE arithmetic gives the same bits either way, and numpy's
+sin/cos are used only where they give math's bits (:func:`array_trig`). The speed limit's branches
+have an array form, :func:`limit_speed_arrays`. numpy is imported only for arrays.
 """
 from __future__ import annotations
 
@@ -29,9 +35,10 @@ _INSIDE = 1.0 - 1e-9       # limit_speed's early exit keeps clear of rounding at
 def make_state_derivative(p, T: float, M_x: float, M_y: float, M_z: float) -> Derivative:
     """f(s) = ds/dt for vehicle ``p`` (a VehicleParams) under a constant wrench.
 
-    ``T`` N (thrust magnitude), ``M_x``, ``M_y``, ``M_z`` N·m (body moments).
+    ``T`` N (thrust magnitude), ``M_x``, ``M_y``, ``M_z`` N·m (body moments): floats for one
+    vehicle, or numpy arrays of N vehicles (then ``f`` takes and returns 12 arrays of N).
     """
-    sin, cos = math.sin, math.cos
+    sin, cos = (math.sin, math.cos) if isinstance(T, (float, int)) else array_trig()
     g = p.g_mps2                                   # m/s^2
     a_T = T / p.mass_kg                            # m/s^2, thrust per unit mass (3.18c, 3.23)
     Ixx, Iyy, Izz = p.Ixx_kgm2, p.Iyy_kgm2, p.Izz_kgm2   # kg·m^2
@@ -64,6 +71,31 @@ def make_state_derivative(p, T: float, M_x: float, M_y: float, M_z: float) -> De
                 P_dot, Q_dot, R_dot]
 
     return f
+
+
+_ARRAY_TRIG = None
+
+
+def array_trig():
+    """(sin, cos) for numpy arrays giving, element for element, the bits of math.sin/math.cos.
+
+    numpy's own ufuncs where they agree with the C library on a probe of angles (as on x86-64
+    without AVX-512, measured); elementwise math otherwise (numpy may use SIMD approximations on
+    other CPUs), so a vehicle's states never depend on how many vehicles stepped with it.
+    """
+    global _ARRAY_TRIG
+    if _ARRAY_TRIG is None:
+        import numpy as np
+        probe = np.concatenate([np.linspace(-7.0, 7.0, 4001), np.geomspace(1e-12, 3.0, 500),
+                                -np.geomspace(1e-12, 3.0, 500)])
+        same = (np.array_equal(np.sin(probe), [math.sin(a) for a in probe])
+                and np.array_equal(np.cos(probe), [math.cos(a) for a in probe]))
+        if same:
+            _ARRAY_TRIG = (np.sin, np.cos)
+        else:
+            m_sin, m_cos = np.frompyfunc(math.sin, 1, 1), np.frompyfunc(math.cos, 1, 1)
+            _ARRAY_TRIG = (lambda a: m_sin(a).astype(float), lambda a: m_cos(a).astype(float))
+    return _ARRAY_TRIG
 
 
 def ned_velocity(s: State) -> tuple[float, float, float]:
@@ -117,4 +149,42 @@ def limit_speed(s: State, v_max_x: float, v_max_y: float, v_max_z: float, h: flo
     s[U] = r11 * xl + r21 * yl + r31 * zl                    # 3.26: (u, v, w) = R^T (x_dot, y_dot, z_dot)
     s[V] = r12 * xl + r22 * yl + r32 * zl
     s[W] = r13 * xl + r23 * yl + r33 * zl
+    return s
+
+
+def limit_speed_arrays(s, v_max_x: float, v_max_y: float, v_max_z: float, h: float):
+    """:func:`limit_speed` on N vehicles at once: ``s`` is 12 arrays of N; returns 12 arrays.
+
+    The same arithmetic, in the same order, as the float form; its two early exits become a mask,
+    so a vehicle inside its limits keeps its state bit for bit and one beyond them gets exactly
+    the float form's clamped state.
+    """
+    import numpy as np
+    sin, cos = array_trig()
+    u, v, w = s[U], s[V], s[W]
+    theta, phi, psi = s[THETA], s[PHI], s[PSI]
+    st, ct = sin(theta), cos(theta)
+    sp, cp = sin(phi), cos(phi)
+    ss, cs = sin(psi), cos(psi)
+    r11, r12, r13 = ct * cs, sp * st * cs - cp * ss, cp * st * cs + sp * ss   # 3.25
+    r21, r22, r23 = ct * ss, sp * st * ss + cp * cs, cp * st * ss - sp * cs
+    r31, r32, r33 = -st, sp * ct, cp * ct
+    x_dot = r11 * u + r12 * v + r13 * w
+    y_dot = r21 * u + r22 * v + r23 * w
+    z_dot = r31 * u + r32 * v + r33 * w
+    xl = np.minimum(np.maximum(x_dot, -v_max_x), v_max_x)
+    yl = np.minimum(np.maximum(y_dot, -v_max_y), v_max_y)
+    zl = np.minimum(np.maximum(z_dot, -v_max_z), v_max_z)
+    over = (xl != x_dot) | (yl != y_dot) | (zl != z_dot)
+    if not over.any():
+        return s
+    s = list(s)
+    half_h = 0.5 * h
+    where = np.where
+    s[X] = where(over, s[X] - (x_dot - xl) * half_h, s[X])       # the excess speed's share of the step
+    s[Y] = where(over, s[Y] - (y_dot - yl) * half_h, s[Y])
+    s[Z] = where(over, s[Z] - (z_dot - zl) * half_h, s[Z])
+    s[U] = where(over, r11 * xl + r21 * yl + r31 * zl, u)           # 3.26: (u, v, w) = R^T (x_dot, y_dot, z_dot)
+    s[V] = where(over, r12 * xl + r22 * yl + r32 * zl, v)
+    s[W] = where(over, r13 * xl + r23 * yl + r33 * zl, w)
     return s

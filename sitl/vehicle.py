@@ -40,9 +40,10 @@ from typing import Literal, NamedTuple
 
 from sitl import config
 from sitl.config import require
-from sitl.dynamics import PHI, PSI, R_, THETA, X, Y, Z, limit_speed, make_state_derivative, ned_velocity
+from sitl.dynamics import (PHI, PSI, R_, THETA, X, Y, Z, limit_speed, limit_speed_arrays, make_state_derivative,
+                           ned_velocity)
 from sitl.frames import Euler, canonical_euler, ned_to_body, rotate
-from sitl.integrators import make_integrator
+from sitl.integrators import make_integrator, rk4_step
 from sitl.mixer import Mix, mix, rotor_wrench
 
 
@@ -339,17 +340,26 @@ class Vehicle:
 
     def step_physics(self) -> None:
         """Advance one physics step of ``physics.physics_dt_s`` under the held command."""
+        if not self._begin_step():
+            return
+        p = self.params
+        s = self._integrator.step(self._f, self._s, self._h)
+        self._end_step(limit_speed(s, p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps, self._h))
+
+    def _begin_step(self) -> bool:
+        """The clock's part of a physics step; False if the vehicle rests on the ground (nothing to integrate)."""
         self._sim_time_us += self._dt_us
         self._motion_settable = False
-        s = self._s
         if self._on_ground:
+            s = self._s
             T = self._wrench[0]
             if T * math.cos(s[THETA]) * math.cos(s[PHI]) <= self.params.weight_N:
-                return                                  # resting: the ground holds it exactly
+                return False                            # resting: the ground holds it exactly
             self._on_ground = False                     # lift-off
-        p = self.params
-        s = self._integrator.step(self._f, s, self._h)
-        s = limit_speed(s, p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps, self._h)
+        return True
+
+    def _end_step(self, s) -> None:
+        """The integrated, speed-limited state ``s`` becomes the state (ground contact first)."""
         if s[Z] >= 0.0:
             s = self._touchdown(s)
         self._s = s
@@ -405,3 +415,33 @@ class Vehicle:
             self._sim_time_us / 1e6, x, y, z, u, v, w, theta, phi, psi, P, Q, R, x_dot, y_dot, z_dot,
             self._omega, c_T, c_My, c_Mx, T, M_x, M_y, M_z,
             self._armed, self._on_ground, self._crashed, self._saturated)
+
+
+def step_control_batch(vehicles: list[Vehicle]) -> None:
+    """One control period of every vehicle in ``vehicles`` (same parameters and physics settings),
+    their integration done together on arrays (DESIGN §3 "Many vehicles in one process").
+
+    Each vehicle ends bit for bit where its own :meth:`Vehicle.step_control` would take it: the same
+    equations (sitl/dynamics.py on arrays, the same operations in the same order), the speed limit's
+    array form, and the per-vehicle rules (resting on the ground, touchdown) as in
+    :meth:`Vehicle.step_physics`. BDF5 keeps a history per vehicle, so it steps them one by one.
+    """
+    if len(vehicles) < 2 or vehicles[0].physics.integrator != "rk4":
+        for v in vehicles:
+            v.step_control()
+        return
+    import numpy as np                  # only a fleet loads numpy (a one-vehicle start stays lean)
+    first = vehicles[0]
+    p, h = first.params, first._h
+    for _ in range(first.physics.physics_substeps):
+        flying = [v for v in vehicles if v._begin_step()]
+        if len(flying) < 2:
+            for v in flying:
+                v._end_step(limit_speed(rk4_step(v._f, v._s, h), p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps, h))
+            continue
+        S = np.array([v._s for v in flying]).T.copy()          # (12, n): one row per state variable
+        T, M_x, M_y, M_z = np.array([v._wrench for v in flying]).T.copy()
+        s = rk4_step(make_state_derivative(p, T, M_x, M_y, M_z), S, h)
+        s = limit_speed_arrays(s, p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps, h)
+        for v, row in zip(flying, np.array(s).T.tolist()):
+            v._end_step(row)

@@ -86,10 +86,10 @@ def bench():
 def test_speedup_scales_sim_time_exactly_and_streams_keep_the_wall_rate(bench):
     b = bench(speedup=4.0)
     b.send(wire.encode_heartbeat(b.mav))
-    t0 = b.ep.vehicle.sim_time_us
+    t0 = b.ep.nodes[0].vehicle.sim_time_us
     b.advance(1.0, turns=100)                     # 1 s of wall clock, in 10 ms turns
     step_us = b.ep.sim.physics.physics_dt_us
-    assert b.ep.vehicle.sim_time_us - t0 == pytest.approx(4_000_000, abs=step_us)   # within one physics step
+    assert b.ep.nodes[0].vehicle.sim_time_us - t0 == pytest.approx(4_000_000, abs=step_us)   # within one physics step
     positions = [m for m in b.received() if m.get_type() == "LOCAL_POSITION_NED"]
     assert 19 <= len(positions) <= 21             # the 20 Hz stream follows the wall clock, not sim time
 
@@ -100,27 +100,27 @@ def test_held_command_then_failsafe_hover_after_exactly_the_timeout(bench):
     b.send(wire.encode_coefficients(b.mav, 0, 0.0, 0.01, -0.01))      # pitch up, roll left: held
     b.received()
     b.advance(0.98, turns=49)
-    assert b.ep.counters.failsafes == 0 and not b.ep.in_failsafe
-    s = b.ep.vehicle.snapshot()
+    assert b.ep.counters.failsafes == 0 and not b.ep.nodes[0].in_failsafe
+    s = b.ep.nodes[0].vehicle.snapshot()
     assert s.theta > 0.01 and s.phi < -0.01                           # the held command acted
     b.advance(0.08, turns=4)                                          # past 1.0 s of sim without a command (checked
                                                                       # before each 20 ms physics step: 1.02 s is the first > 1 s)
-    assert b.ep.counters.failsafes == 1 and b.ep.in_failsafe
+    assert b.ep.counters.failsafes == 1 and b.ep.nodes[0].in_failsafe
     assert any(t.startswith("FAILSAFE: no command for 1 s, hover") for t in b.texts())
     b.advance(3.0, turns=150)                                         # the PD levels it and holds the height
-    s = b.ep.vehicle.snapshot()
+    s = b.ep.nodes[0].vehicle.snapshot()
     assert abs(s.theta) < 0.03 and abs(s.phi) < 0.03 and abs(s.z_dot) < 0.5 and -12.0 < s.z < -8.0
     b.send(wire.encode_coefficients(b.mav, 0, 0.0, 0.0, 0.0))         # a valid command takes over again
-    assert not b.ep.in_failsafe and "control resumed" in b.texts()
+    assert not b.ep.nodes[0].in_failsafe and "control resumed" in b.texts()
 
 
 def test_failsafe_t_min_descends(bench):
     b = bench(failsafe_action="t_min", failsafe_timeout_s=0.5, speedup=2.0)
     b.send(wire.encode_reset(b.mav, (0.0, 0.0, -30.0), 0.0))
     b.advance(0.3, turns=15)                                          # 0.6 s of sim: failsafe at 0.5 s
-    assert b.ep.in_failsafe
+    assert b.ep.nodes[0].in_failsafe
     b.advance(0.3, turns=15)
-    s = b.ep.vehicle.snapshot()
+    s = b.ep.nodes[0].vehicle.snapshot()
     assert s.z_dot > 2.0 and (s.c_T, s.c_My, s.c_Mx) == (-1.0, 0.0, 0.0)
 
 

@@ -155,6 +155,7 @@ class Inbound(NamedTuple):
     target: tuple[int, int] | None   # (target_system, target_component); None if untargeted
     signed: bool                     # carries a good, fresh signature (only with a key)
     changes_state: bool              # needs a signature when signing is required
+    frame: bytes                     # the frame's wire bytes (a vehicle of many records its own frames)
 
 
 class LinkCounters:
@@ -378,14 +379,14 @@ class Receiver:
                 c.frames += 1
                 # control requests (Control, Rejected) all change state
                 out.append(Inbound(entry[0](m), frame[5], frame[6], (m.target_system, m.target_component), good_sig,
-                                   True))
+                                   True, frame))
                 continue
             if entry is None:
                 if not crc_ok(frame, 0, plen, cls.crc_extra):
                     c.malformed += 1
                     continue
                 c.frames += 1
-                out.append(Inbound(Ignored(cls.msgname), frame[5], frame[6], None, good_sig, False))
+                out.append(Inbound(Ignored(cls.msgname), frame[5], frame[6], None, good_sig, False, frame))
                 continue
             try:
                 m = self._mav.decode(bytearray(frame))
@@ -397,5 +398,5 @@ class Receiver:
             c.frames += 1
             target = (m.target_system, m.target_component) if targeted else None
             out.append(Inbound(request, frame[5], frame[6], target, good_sig,
-                               not isinstance(request, _READ_ONLY_REQUESTS)))
+                               not isinstance(request, _READ_ONLY_REQUESTS), frame))
         return out

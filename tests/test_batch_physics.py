@@ -1,0 +1,116 @@
+"""Batched physics (DESIGN §3 "Many vehicles in one process"): N vehicles stepped together on arrays
+end bit for bit where each one's own step takes it, whatever the others do.
+
+Random starts in motion, random commands, and the branches of the step: speed limits, resting on
+the ground, lift-off, soft touchdown and crash.
+"""
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from sitl import dynamics
+from sitl.settings import load_sim_settings
+from sitl.vehicle import PhysicsSettings, Vehicle, load_vehicle_params, step_control_batch
+
+PARAMS = load_vehicle_params()
+
+
+def _random_flight(rng: random.Random, v: Vehicle) -> None:
+    """A reset somewhere (some on the ground), most in motion, some at the speed limits."""
+    p = PARAMS
+    kind = rng.random()
+    if kind < 0.15:                                  # on the ground at rest
+        v.reset((rng.uniform(-5, 5), rng.uniform(-5, 5), 0.0), rng.uniform(-3, 3))
+        return
+    z = -rng.uniform(0.05, 0.6) if kind < 0.35 else -rng.uniform(1, 15)   # some near the ground
+    v.reset((rng.uniform(-10, 10), rng.uniform(-10, 10), z), rng.uniform(-3, 3))
+    if rng.random() < 0.8:
+        edge = rng.random() < 0.3                    # at a speed limit: the clamp's branch
+        vel = tuple((lim if edge and rng.random() < 0.5 else rng.uniform(-lim, lim)) * rng.choice((-1, 1))
+                    for lim in (p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps))
+        if kind < 0.35:
+            vel = (vel[0], vel[1], abs(vel[2]))       # heading down into the ground: touchdowns and crashes
+        v.set_motion(vel, rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2), rng.uniform(-4, 4), rng.uniform(-4, 4))
+
+
+def _command(rng: random.Random) -> tuple[float, float, float]:
+    pick = rng.random()
+    if pick < 0.1:
+        return (1.0, rng.choice((-1.0, 1.0)), rng.choice((-1.0, 1.0)))      # saturating corners
+    return (rng.uniform(-1, 1), rng.uniform(-1, 1) * 0.5, rng.uniform(-1, 1) * 0.5)
+
+
+@pytest.mark.parametrize("substeps", [1, 4])
+def test_batched_vehicles_step_bit_for_bit_as_each_alone(substeps):
+    physics = PhysicsSettings(physics_substeps=substeps)
+    rng = random.Random(1234 + substeps)
+    n = 48
+    batch = [Vehicle(PARAMS, physics) for _ in range(n)]
+    alone = [Vehicle(PARAMS, physics) for _ in range(n)]
+    seen = {"ground": 0, "crash": 0, "limited": 0, "flying": 0}
+    for episode in range(3):
+        for a, b in zip(batch, alone):
+            state = rng.getstate()
+            _random_flight(rng, a)
+            rng.setstate(state)
+            _random_flight(rng, b)
+        for _ in range(60):
+            cmds = [_command(rng) for _ in range(n)]
+            subset = [i for i in range(n) if rng.random() < 0.7]      # not every vehicle steps every round
+            for i in subset:
+                if batch[i].armed:
+                    batch[i].set_command(*cmds[i])
+                    alone[i].set_command(*cmds[i])
+            step_control_batch([batch[i] for i in subset if batch[i].armed])
+            for i in subset:
+                if alone[i].armed:
+                    alone[i].step_control()
+            for a, b in zip(batch, alone):
+                assert a.snapshot() == b.snapshot()
+                assert a._s == b._s or list(a._s) == list(b._s)
+                s = a.snapshot()
+                seen["ground"] += s.on_ground
+                seen["crash"] += s.crashed
+                seen["flying"] += not s.on_ground
+                limits = (PARAMS.v_max_x_mps, PARAMS.v_max_y_mps, PARAMS.v_max_z_mps)
+                seen["limited"] += any(abs(abs(c) - lim) < 1e-9 for c, lim in zip((s.x_dot, s.y_dot, s.z_dot), limits))
+    assert all(seen.values()), seen          # every branch of the step was exercised
+
+
+def test_array_trig_gives_the_bits_of_math():
+    sin, cos = dynamics.array_trig()
+    import numpy as np
+    x = np.random.default_rng(0).uniform(-10, 10, 10000)
+    assert np.array_equal(sin(x), [math.sin(a) for a in x])
+    assert np.array_equal(cos(x), [math.cos(a) for a in x])
+
+
+def test_one_derivative_serves_floats_and_arrays():
+    """make_state_derivative on arrays of N gives, lane for lane, what it gives on floats."""
+    import numpy as np
+    rng = np.random.default_rng(3)
+    n = 16
+    S = rng.uniform(-2, 2, (12, n))
+    W = rng.uniform(0, 20, (4, n))
+    fa = dynamics.make_state_derivative(PARAMS, *W)(S)
+    for j in range(n):
+        ff = dynamics.make_state_derivative(PARAMS, *(float(w) for w in W[:, j]))(list(S[:, j]))
+        assert [float(r[j]) for r in fa] == ff
+
+
+def test_bdf5_vehicles_step_one_by_one_with_the_same_result():
+    sim = load_sim_settings({"sim": {"physics": {"integrator": "bdf5", "physics_substeps": 5}}})
+    a, b = Vehicle(PARAMS, sim.physics), Vehicle(PARAMS, sim.physics)
+    c, d = Vehicle(PARAMS, sim.physics), Vehicle(PARAMS, sim.physics)
+    for v in (a, b, c, d):
+        v.reset((0.0, 0.0, -10.0))
+    for k in range(20):
+        for v in (a, b, c, d):
+            v.set_command(0.3, 0.1 * math.sin(k), -0.05)
+        step_control_batch([a, b])
+        c.step_control()
+        d.step_control()
+    assert a.snapshot() == c.snapshot() and b.snapshot() == d.snapshot()
