@@ -4,9 +4,10 @@ reaches a file (and a heading, when it names an anchor). Pure file reading: no p
 
 Citation forms found (in sitl/ agent/ gcs_tools/ bench/ tests/ docs/, README.md and every *.yaml):
     DESIGN §3                       section 3 exists ("## 3. ..." in docs/design.md)
-    DESIGN §3 "Clock"               ... and "Clock" names a heading inside section 3, or is words of it
-    DESIGN §3 "Reset / teleport", "Clock"   each quoted name, in section 3
-    DESIGN "Reset in motion"        a heading (or words) anywhere in docs/design.md
+    DESIGN §3 "Clock"               ... and "Clock" is the title of a heading inside section 3
+    DESIGN §3 "Reset / teleport", "Clock"   each quoted name, a heading in section 3
+    DESIGN "Reset in motion"        a heading anywhere in docs/design.md
+    DESIGN §3 "serves every peer"   a quotation (it starts in lower case): these words are in section 3
 """
 from __future__ import annotations
 
@@ -68,8 +69,11 @@ def plain(markdown: str) -> str:
 
 
 def resolves(name: str, section: dict) -> bool:
+    """A capitalized name is a subsection's title; a quotation in lower case, words of the section."""
     words = " ".join(name.split())
-    return words.lower() in section["headings"] or words in section["text"]
+    if words[:1].islower():
+        return words in section["text"]
+    return words.lower() in section["headings"]
 
 
 # -- citations -------------------------------------------------------------------------------------
@@ -106,7 +110,8 @@ def unresolved(text: str, sections: dict[int, dict]) -> list[str]:
         for name in names:
             if not resolves(name, scope):
                 where = f"§{section}" if section is not None else "docs/design.md"
-                missing.append(f'line {line}: DESIGN {where} "{name}" (no such subsection or words)')
+                kind = "words" if name[:1].islower() else "subsection"
+                missing.append(f'line {line}: DESIGN {where} "{name}" (no such {kind})')
     return missing
 
 
@@ -143,9 +148,11 @@ def test_design_md_keeps_the_briefs_numbering_and_subsections():
     ('DESIGN "Reset in motion"', []),
     ('DESIGN §2', []),
     ('DESIGN §7', ["line 1: DESIGN §7 (no '## 7.' section)"]),
-    ('x\nDESIGN §2 "Clock"', ['line 2: DESIGN §2 "Clock" (no such subsection or words)']),
+    ('x\nDESIGN §2 "Clock"', ['line 2: DESIGN §2 "Clock" (no such subsection)']),
     ('DESIGN §3 "serves every peer"', []),
-    ('DESIGN "Nowhere at all"', ['line 1: DESIGN docs/design.md "Nowhere at all" (no such subsection or words)']),
+    ('DESIGN §2 "serves every peer"', ['line 1: DESIGN §2 "serves every peer" (no such words)']),
+    ('DESIGN §3 "Serves"', ['line 1: DESIGN §3 "Serves" (no such subsection)']),       # words, not a heading
+    ('DESIGN "Nowhere at all"', ['line 1: DESIGN docs/design.md "Nowhere at all" (no such subsection)']),
     ('DESIGN §5\'s contract', []),
     ('the DESIGN brief', []),
 ])
