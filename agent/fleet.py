@@ -169,7 +169,8 @@ def open_fleet(args, task, log=None, spawned=None, **env_kwargs):
         return Fleet.open(args.udp, args.vehicles, task, log=log, **env_kwargs), None
     if spawned is None:
         from agent.spawn import SpawnedVehicles
-        spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir, config=args.spawn_config).launch()
+        spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir, config=args.spawn_config,
+                                  per_process=args.spawn_processes).launch()
     spawned.wait_ready()                  # SpawnError (a LinkError) if one cannot start
     (log or say)(f"spawned {spawned.describe()} (watch one: gcs-watch --udp {spawned.ports[0]})")
     try:

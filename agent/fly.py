@@ -27,10 +27,12 @@ success, final_distance_m, time_s, T_min_s, time_over_tmin}.
 ``--plot DIR`` writes 3-D trajectory figures like thesis Figs 10–12: ``trajectory-1..3.png``
 (start, target, path of the first three episodes) and ``trajectories.png`` (all of them).
 
-Many vehicles (DESIGN §5): ``--vehicles N`` flies the vehicles at PORT + 10·i (``sitl-run
---lockstep --instance i``) at once; ``--spawn N`` starts N ``sitl-run --lockstep`` on free
-loopback ports itself (recording into ``--spawn-log-dir``) and stops them at exit; ``--ray
-ADDRESS --workers N`` flies on Ray workers, each with its own vehicle (agent/ray_workers.py).
+Many vehicles (DESIGN §5): ``--udp PORT --vehicles N`` flies the first N vehicles found there at
+once: the N systems of one ``sitl-run --lockstep --vehicles N`` on PORT, or those at PORT + 10·i
+(``sitl-run --lockstep --instance i``); ``--spawn N`` starts one ``sitl-run --lockstep --vehicles N``
+on a free loopback port itself (``--spawn-processes``: N ``sitl-run``, one per vehicle; recording
+into ``--spawn-log-dir``) and stops it at exit; ``--ray ADDRESS --workers N`` flies on Ray
+workers, each with its own vehicle (agent/ray_workers.py).
 Each episode's start is drawn by its index, so the per-episode results and the summary are the
 same whatever flies them (agent/rollouts.py); per-episode lines come as episodes end.
 """
@@ -145,7 +147,8 @@ def main(argv: list[str] | None = None) -> int:
         from agent.errors import LinkError
         from agent.spawn import SpawnedVehicles
         try:
-            spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir, config=args.spawn_config).launch()
+            spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir, config=args.spawn_config,
+                                      per_process=args.spawn_processes).launch()
         except LinkError as e:
             print(f"agent-fly: {e}", file=sys.stderr)
             return 1

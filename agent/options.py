@@ -1,4 +1,4 @@
-"""The vehicle options of agent-fly and agent-train (--udp, --vehicles, --spawn, --ray, --workers)
+"""The vehicle options of agent-fly and agent-train (--udp, --vehicles, --spawn, --ray, --workers, ...)
 and their one-line complaints. Imports nothing heavy: agent-fly parses them and starts its
 --spawn vehicles before it imports numpy and the rest, so their start-up overlaps its own."""
 from __future__ import annotations
@@ -10,9 +10,13 @@ def add_vehicle_arguments(p) -> None:
     """Where the vehicles are: --udp (+ --vehicles), --spawn, or --ray with --workers."""
     p.add_argument("--udp", help="vehicle address: PORT or HOST:PORT (sitl-run --lockstep)")
     p.add_argument("--vehicles", type=int, default=1, metavar="N",
-                   help="with --udp: fly N vehicles at once, at PORT + 10 i (sitl-run --lockstep --instance i)")
+                   help="with --udp: fly N vehicles at once: those found on PORT (sitl-run --lockstep --vehicles N), "
+                        "then at PORT + 10 i (sitl-run --lockstep --instance i)")
     p.add_argument("--spawn", type=int, metavar="N",
-                   help="start N sitl-run --lockstep on free loopback ports, fly them, stop them at exit")
+                   help="start sitl-run --lockstep --vehicles N on a free loopback port, fly its N vehicles, "
+                        "stop it at exit")
+    p.add_argument("--spawn-processes", action="store_true",
+                   help="with --spawn: one sitl-run per vehicle instead, each on its own port")
     p.add_argument("--spawn-log-dir", default="logs", metavar="DIR",
                    help="with --spawn: where the spawned vehicles record (default logs/)")
     p.add_argument("--spawn-config", metavar="FILE",
@@ -34,6 +38,8 @@ def vehicle_argument_error(args) -> str | None:
         v = getattr(args, name)
         if v is not None and v < 1:
             return f"--{name}: must be >= 1, got {v}"
+    if getattr(args, "spawn_processes", False) and args.spawn is None:
+        return "--spawn-processes goes with --spawn"
     if getattr(args, "spawn_config", None) is not None:
         if args.spawn is None:
             return "--spawn-config goes with --spawn (a vehicle started by hand takes sitl-run --config itself)"

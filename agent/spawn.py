@@ -1,26 +1,31 @@
 """Vehicles the pilot starts itself (`agent-fly --spawn N`, `agent-train --spawn N`, each Ray worker).
 
-    with SpawnedVehicles(2, log_dir="logs") as vehicles:     # 2 × sitl-run --lockstep, free loopback ports
-        fleet = Fleet.connect(vehicles.addresses, task, revive=vehicles.restart)
+    with SpawnedVehicles(16, log_dir="logs") as vehicles:    # one sitl-run --lockstep --vehicles 16
+        fleet = Fleet.connect(vehicles.addresses, task, n=vehicles.n, revive=vehicles.restart)
         ...
     print(vehicles.report())        # where their recordings went
 
-Each vehicle is ``sitl-run --lockstep --instance i --port P --bind 127.0.0.1`` (sitl.launch's
-command: this environment's ``sitl-run``), P a free UDP port chosen here, plus ``--config FILE``
-when given one (``--spawn-config``: e.g. the vehicle a policy was trained on).
-:meth:`SpawnedVehicles.start` returns once each vehicle says it is listening (a port taken
+By default the N vehicles are one ``sitl-run --lockstep --vehicles N --port P --bind 127.0.0.1``
+(sitl.launch's command: this environment's ``sitl-run``): N MAVLink systems (sysids 1..N) on one
+free loopback port P chosen here, stepped together (DESIGN §3). ``per_process=True`` starts one
+``sitl-run --lockstep --instance i --port P_i`` per vehicle instead, each on its own free port
+(the layout of N machines, or of a comparison). ``--config FILE`` goes to each process when given
+(``--spawn-config``: e.g. the vehicle a policy was trained on).
+
+:meth:`SpawnedVehicles.start` returns once each process says it is listening (a port taken
 between choosing and binding it, by another process's socket, is chosen again), or raises
-:class:`SpawnError` with the vehicle's last words. Its stderr goes to
-``LOG_DIR/sitl-spawned-i<i>-p<P>.log`` (P: two pilots may share a log directory), where it
-names its recording; :meth:`SpawnedVehicles.recordings` reads the names there.
-:meth:`SpawnedVehicles.stop` (also at exit) sends SIGINT, so each finishes its MCAP recording,
-and kills one that does not end within ``stop_timeout_s``.
+:class:`SpawnError` with the process's last words. Its stderr goes to
+``LOG_DIR/sitl-spawned-i<k>-p<P>.log`` (k: the process, P: its port: two pilots may share a log
+directory), where it names its recordings (one per vehicle); :meth:`SpawnedVehicles.recordings`
+reads the names there. :meth:`SpawnedVehicles.restart` starts a process that ended again, with all
+its vehicles (``Fleet``'s ``revive``). :meth:`SpawnedVehicles.stop` (also at exit) sends SIGINT,
+so each finishes its MCAP recordings, and kills one that does not end within ``stop_timeout_s``.
 Only the processes started here are signalled.
 
-With N > 1 on Linux the vehicles are forks of one ``python -m sitl.forks`` (sitl/forks.py: the
-vehicle's modules imported once, not N times beside the pilot's own start); each is still one
-process with its own port, log and recording, signalled and restarted one by one as above. Without
-it (one vehicle, or another OS) each is its own ``sitl-run``.
+With ``per_process`` and N > 1 on Linux the processes are forks of one ``python -m sitl.forks``
+(sitl/forks.py: the vehicle's modules imported once, not N times beside the pilot's own start);
+each is still one process with its own port, log and recording, signalled and restarted one by
+one as above.
 """
 from __future__ import annotations
 
@@ -174,30 +179,39 @@ class _Forked:
 
 
 class SpawnedVehicles:
-    """``n`` sitl-run --lockstep processes on free loopback ports (module docstring)."""
+    """``n`` lockstep vehicles in one sitl-run, or one sitl-run each (``per_process``), on free
+    loopback ports (module docstring). ``ports``: the ports to use instead (one per process)."""
 
     def __init__(self, n: int, log_dir: str | Path = "logs", record: bool = True, stop_timeout_s: float = 10.0,
-                 ports: list[int] | None = None, ready_timeout_s: float = 30.0, config: str | Path | None = None):
+                 ports: list[int] | None = None, ready_timeout_s: float = 30.0, config: str | Path | None = None,
+                 per_process: bool = False):
         if n < 1:
             raise ValueError(f"--spawn: must be >= 1, got {n}")
-        if ports is not None and len(ports) != n:
-            raise ValueError(f"{n} vehicles, {len(ports)} ports")
-        self.n, self.log_dir, self.record = n, Path(log_dir), record
-        self.config = None if config is None else Path(config)     # sitl-run --config FILE for each vehicle
+        self.n, self.per_process = n, per_process
+        self.processes = n if per_process else 1
+        if ports is not None and len(ports) != self.processes:
+            raise ValueError(f"{self.processes} processes, {len(ports)} ports")
+        self.log_dir, self.record = Path(log_dir), record
+        self.config = None if config is None else Path(config)     # sitl-run --config FILE for each process
         self.stop_timeout_s, self.ready_timeout_s = stop_timeout_s, ready_timeout_s
         self._choose_ports = ports is None
-        self.ports: list[int] = list(ports or [])      # none given: free ones, chosen at start()
-        self.procs: list[subprocess.Popen | None] = [None] * n
-        self._log_offsets = [0] * n                    # where each one's latest start begins in its stderr log
-        self._forks: _ForkServer | None = None         # N > 1 on Linux: the vehicles are its forks
+        self.ports: list[int] = list(ports or [])      # one per process; none given: free ones, chosen at start()
+        self.procs: list[subprocess.Popen | None] = [None] * self.processes
+        self._log_offsets = [0] * self.processes       # where each one's latest start begins in its stderr log
+        self._forks: _ForkServer | None = None         # per process, N > 1 on Linux: the processes are its forks
         self._stopped = False
 
     @property
     def addresses(self) -> list[str]:
+        """Where the vehicles listen: one address per process."""
         return [f"127.0.0.1:{p}" for p in self.ports]
 
+    def process_of(self, i: int) -> int:
+        """The process that runs vehicle ``i``."""
+        return i if self.per_process else 0
+
     def start(self) -> "SpawnedVehicles":
-        """Start the vehicles and wait (bounded) until each is listening; SpawnError if one cannot start."""
+        """Start the vehicles and wait (bounded) until each process is listening; SpawnError if one cannot start."""
         return self.launch().wait_ready()
 
     def launch(self) -> "SpawnedVehicles":
@@ -207,25 +221,25 @@ class SpawnedVehicles:
         except OSError as e:
             raise SpawnError(f"cannot keep the spawned vehicles' logs in {self.log_dir}: {e.strerror or e}") from None
         if self._choose_ports:
-            self.ports = self._free_ports(self.n)
+            self.ports = self._free_ports(self.processes)
         atexit.register(self.stop)
-        if self.n > 1 and sys.platform == "linux":
+        if self.processes > 1 and sys.platform == "linux":
             self._forks = _ForkServer(self.stderr_path(0), self._env())
-        for i in range(self.n):
-            self._start(i)
+        for k in range(self.processes):
+            self._start(k)
         return self
 
     def wait_ready(self) -> "SpawnedVehicles":
-        """Wait (bounded) until each launched vehicle is listening; one whose free port was taken
+        """Wait (bounded) until each launched process is listening; one whose free port was taken
         before it bound it starts again on another; SpawnError if one cannot start."""
-        for i in range(self.n):
+        for k in range(self.processes):
             tries = 5 if self._choose_ports else 1
-            while not self._wait_ready(i):            # its port was taken before it bound it
+            while not self._wait_ready(k):            # its port was taken before it bound it
                 tries -= 1
                 if tries == 0:
-                    self._fail(i, "ended")
-                self.ports[i] = self._free_ports(1, taken=self.ports)[0]
-                self._start(i)
+                    self._fail(k, "ended")
+                self.ports[k] = self._free_ports(1, taken=self.ports)[0]
+                self._start(k)
         return self
 
     @staticmethod
@@ -237,42 +251,43 @@ class SpawnedVehicles:
                 ports.append(port)
         return ports
 
-    def _wait_ready(self, i: int) -> bool:
-        """Wait until vehicle ``i`` is listening (True) or ends because its port was taken (False);
+    def _wait_ready(self, k: int) -> bool:
+        """Wait until process ``k`` is listening (True) or ends because its port was taken (False);
         SpawnError if it ends otherwise or says nothing within ``ready_timeout_s``."""
-        said = wait_listening(self.procs[i], lambda: self._latest_log(i), self.ready_timeout_s)
+        said = wait_listening(self.procs[k], lambda: self._latest_log(k), self.ready_timeout_s)
         if said == "ended":
-            self._fail(i, "ended")
+            self._fail(k, "ended")
         if said == "silent":
-            self._fail(i, f"did not say it was listening within {self.ready_timeout_s:g} s")
+            self._fail(k, f"did not say it was listening within {self.ready_timeout_s:g} s")
         return said == "listening"
 
-    def _fail(self, i: int, what: str) -> None:
+    def _fail(self, k: int, what: str) -> None:
         self.stop()
-        raise SpawnError(f"spawned vehicle {i} (port {self.ports[i]}) {what}: {self.stderr_tail(i) or 'no output'}")
+        who = f"spawned vehicle {k}" if self.per_process else f"spawned sitl-run --vehicles {self.n}"
+        raise SpawnError(f"{who} (port {self.ports[k]}) {what}: {self.stderr_tail(k) or 'no output'}")
 
-    def _latest_log(self, i: int) -> str:
+    def _latest_log(self, k: int) -> str:
         try:
-            with open(self.stderr_path(i), "rb") as f:
-                f.seek(self._log_offsets[i])
+            with open(self.stderr_path(k), "rb") as f:
+                f.seek(self._log_offsets[k])
                 return f.read().decode(errors="replace")
         except FileNotFoundError:
             return ""
 
-    def _start(self, i: int) -> None:
-        args = ["--lockstep", "--instance", str(i), "--port", str(self.ports[i]), "--bind", "127.0.0.1",
-                "--log-dir", str(self.log_dir)]
+    def _start(self, k: int) -> None:
+        who = ["--instance", str(k)] if self.per_process else ["--vehicles", str(self.n)]
+        args = ["--lockstep", *who, "--port", str(self.ports[k]), "--bind", "127.0.0.1", "--log-dir", str(self.log_dir)]
         if not self.record:
             args.append("--no-record")
         if self.config is not None:
             args += ["--config", str(self.config)]
-        path = self.stderr_path(i)
-        self._log_offsets[i] = path.stat().st_size if path.exists() else 0
+        path = self.stderr_path(k)
+        self._log_offsets[k] = path.stat().st_size if path.exists() else 0
         if self._forks is not None and self._forks.proc.poll() is None:
-            self.procs[i] = self._forks.fork(args, path)
+            self.procs[k] = self._forks.fork(args, path)
             return
         with open(path, "a") as err:
-            self.procs[i] = subprocess.Popen(sitl_command() + args, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+            self.procs[k] = subprocess.Popen(sitl_command() + args, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                              stderr=err, env=self._env(),
                                              preexec_fn=end_with_parent if sys.platform == "linux" else None)
 
@@ -280,31 +295,36 @@ class SpawnedVehicles:
     def _env() -> dict:
         return dict(os.environ, PYTHONUNBUFFERED="1")
 
-    def stderr_path(self, i: int) -> Path:
-        return self.log_dir / f"sitl-spawned-i{i}-p{self.ports[i]}.log"
+    def stderr_path(self, k: int) -> Path:
+        """Process ``k``'s stderr log."""
+        return self.log_dir / f"sitl-spawned-i{k}-p{self.ports[k]}.log"
 
     def restart(self, i: int) -> bool:
-        """Start vehicle ``i`` again on its port if its process has ended (Fleet's ``revive``); True if it did."""
-        proc = self.procs[i]
+        """Start the process of vehicle ``i`` again on its port if it has ended, with all its
+        vehicles (Fleet's ``revive``); True if it did (False: it runs, another vehicle of it revived it)."""
+        k = self.process_of(i)
+        proc = self.procs[k]
         if proc is None or proc.poll() is None:
             return False
-        self._start(i)
+        self._start(k)
         return True
 
     def describe(self) -> str:
         """What was started, for the user: how many, where."""
+        if not self.per_process:
+            return f"sitl-run --lockstep --vehicles {self.n} at {self.addresses[0]}"
         return f"{self.n} sitl-run --lockstep at {', '.join(self.addresses)}"
 
     def stderr_tails(self) -> str:
-        """The last words of each vehicle that said any (for an error message)."""
-        return "; ".join(f"vehicle {i}: {t}" for i in range(self.n) if (t := self.stderr_tail(i)))
+        """The last words of each process that said any (for an error message)."""
+        return "; ".join(f"process {k}: {t}" for k in range(self.processes) if (t := self.stderr_tail(k)))
 
-    def stderr_tail(self, i: int, lines: int = 3) -> str:
-        path = self.stderr_path(i)
+    def stderr_tail(self, k: int, lines: int = 3) -> str:
+        path = self.stderr_path(k)
         return " | ".join(path.read_text().strip().splitlines()[-lines:]) if path.exists() else ""
 
     def stop(self) -> None:
-        """SIGINT each process started here (each finishes its recording), then wait; SIGKILL one
+        """SIGINT each process started here (each finishes its recordings), then wait; SIGKILL one
         that does not end within ``stop_timeout_s``. Idempotent."""
         if self._stopped:
             return
@@ -323,18 +343,22 @@ class SpawnedVehicles:
             self._forks.close()
 
     def recordings(self) -> list[Path]:
-        """The MCAP recordings these vehicles wrote: each names its file on stderr ("recording into
-        DIR/NAME.mcap", once per start, a restart included); NAME.mcap and its rotated parts NAME.pNNNN.mcap."""
+        """The MCAP recordings these vehicles wrote: each process names its first on stderr
+        ("recording into DIR/NAME.mcap", "... and K more" for the other vehicles of a process:
+        NAME's -s<SYSID> part counts up), once per start, a restart included; each with its rotated
+        parts NAME.pNNNN.mcap."""
         if not self.record:
             return []
         found = []
-        for i in range(self.n):
-            path = self.stderr_path(i)
+        for k in range(self.processes):
+            path = self.stderr_path(k)
             text = path.read_text(errors="replace") if path.exists() else ""
-            for named in re.findall(r"recording into (\S+?\.mcap)(?:,|$)", text, flags=re.M):
+            for named, more in re.findall(r"recording into (\S+?\.mcap)(?: and (\d+) more)?(?:,|$)", text, flags=re.M):
                 base = Path(named).with_suffix("")
-                part = re.compile(re.escape(base.name) + r"(\.p\d{4})?\.mcap")
-                found += [p for p in base.parent.glob(f"{base.name}*.mcap") if part.fullmatch(p.name)]
+                stem = re.sub(r"-s\d{3}$", "", base.name) if more else base.name
+                sysid = r"-s\d{3}" if more else ""
+                part = re.compile(re.escape(stem) + sysid + r"(\.p\d{4})?\.mcap")
+                found += [p for p in base.parent.glob(f"{stem}*.mcap") if part.fullmatch(p.name)]
         return sorted(set(found))
 
     def report(self) -> str:

@@ -1,6 +1,6 @@
 """`agent-train`: the learner (agent/ddpg.py: TD3 by default, DDPG) learning the task over the link to `sitl-run --lockstep`.
 
-    agent-train (--udp PORT|HOST:PORT [--vehicles N] | --spawn N | --ray ADDRESS [--workers N])
+    agent-train (--udp PORT|HOST:PORT [--vehicles N] | --spawn N [--spawn-processes] | --ray ADDRESS [--workers N])
                 [--config FILE] [--preset NAME] [--steps N | --episodes N]
                 [--seed S] [--out DIR] [--resume] [--eval-every N] [--eval-episodes N]
 
@@ -21,8 +21,10 @@ Link trouble is not a task outcome: a lost vehicle is waited for (``--link-wait`
 that restarted under us is used afresh; either way the interrupted episode is discarded (its
 transitions are not stored and it is not counted) and training continues.
 
-Many vehicles (DESIGN §5, agent/rollouts.py): ``--vehicles N`` trains on the vehicles at PORT +
-10·i at once, ``--spawn N`` on N vehicles it starts itself (stopped at exit): one batched actor
+Many vehicles (DESIGN §5, agent/rollouts.py): ``--udp PORT --vehicles N`` trains on the first N
+vehicles found there at once (one ``sitl-run --vehicles N`` on PORT, or ``sitl-run --instance i``
+at PORT + 10·i), ``--spawn N`` on one ``sitl-run --vehicles N`` it starts itself (stopped at exit;
+``--spawn-processes``: one per vehicle): one batched actor
 inference per round, each vehicle its own starts and noise, every episode into the one replay
 buffer with the updates its steps owe (the updates-per-step ratio of one vehicle); a run with a
 fixed N and seed is reproducible. A vehicle that stops answering is waited for briefly (a spawned

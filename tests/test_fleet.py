@@ -277,7 +277,7 @@ def test_two_spawned_vehicles_are_forks_of_one_server_each_with_its_own_port_log
     """--spawn N > 1: one `python -m sitl.forks` imports the vehicle, each vehicle is a fork of it;
     they fly, are killed and restarted, and stop (status 0, their recordings finished) one by one."""
     task = load_task_config()
-    spawned = SpawnedVehicles(2, log_dir=tmp_path).start()
+    spawned = SpawnedVehicles(2, log_dir=tmp_path, per_process=True).start()
     try:
         server = spawned._forks.proc.pid
         pids = [p.pid for p in spawned.procs]
@@ -301,17 +301,19 @@ def test_two_spawned_vehicles_are_forks_of_one_server_each_with_its_own_port_log
 
 
 @pytest.mark.integration
-@pytest.mark.skipif(sys.platform != "linux", reason="the fork server is Linux's")
-def test_a_pilot_killed_outright_takes_its_forked_vehicles_down_with_their_recordings_finished(tmp_path):
+@pytest.mark.skipif(sys.platform != "linux", reason="PR_SET_PDEATHSIG and the fork server are Linux's")
+@pytest.mark.parametrize("per_process", [False, True])
+def test_a_pilot_killed_outright_takes_its_vehicles_down_with_their_recordings_finished(tmp_path, per_process):
+    """One sitl-run --vehicles 2, or two forked ones: all end with the pilot, recordings finished."""
     script = ("import os, signal, sys\n"
               "from agent.spawn import SpawnedVehicles\n"
-              f"s = SpawnedVehicles(2, log_dir={str(tmp_path)!r}).start()\n"
-              "print(s._forks.proc.pid, *[p.pid for p in s.procs], flush=True)\n"
+              f"s = SpawnedVehicles(2, log_dir={str(tmp_path)!r}, per_process={per_process}).start()\n"
+              "print(*([s._forks.proc.pid] if s._forks else []), *[p.pid for p in s.procs], flush=True)\n"
               "os.kill(os.getpid(), signal.SIGKILL)\n")
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
     assert r.returncode == -signal.SIGKILL, r.stderr
     pids = [int(x) for x in r.stdout.split()]
-    assert len(pids) == 3
+    assert len(pids) == (3 if per_process else 1)
     deadline = time.monotonic() + 15
     while any(map(_running, pids)) and time.monotonic() < deadline:
         time.sleep(0.05)
@@ -321,12 +323,12 @@ def test_a_pilot_killed_outright_takes_its_forked_vehicles_down_with_their_recor
 
 
 @pytest.mark.integration
-def test_training_rollouts_go_on_when_a_vehicle_dies(tmp_path):
-    """Training on two spawned vehicles: one is killed; its open episode is discarded (never handed
-    over), the spawner restarts it, and episodes keep coming from both."""
+def test_training_rollouts_go_on_when_the_vehicles_process_dies(tmp_path):
+    """Training on one spawned sitl-run --vehicles 2: its process is killed; both open episodes are
+    discarded (never handed over), the spawner restarts the process, and episodes keep coming from both."""
     task = load_task_config()
     with SpawnedVehicles(2, log_dir=tmp_path, record=False) as spawned:
-        fleet = Fleet.connect(spawned.addresses, task, revive=spawned.restart, reconnect_s=20.0,
+        fleet = Fleet.connect(spawned.addresses, task, n=spawned.n, revive=spawned.restart, reconnect_s=20.0,
                               compute_t_min=False, training=True, log=lambda text: None)
         try:
             for i, env in enumerate(fleet.envs):
@@ -337,7 +339,7 @@ def test_training_rollouts_go_on_when_a_vehicle_dies(tmp_path):
             got = []
             while len(got) < 4:
                 got += rollouts.next_episodes()
-            old_pid = spawned.procs[1].pid
+            old_pid = spawned.procs[0].pid
             os.kill(old_pid, signal.SIGKILL)
             after = []
             while len({ep.vehicle for ep in after}) < 2:
@@ -345,8 +347,8 @@ def test_training_rollouts_go_on_when_a_vehicle_dies(tmp_path):
                 assert len(after) < 200
         finally:
             fleet.close()
-        assert spawned.procs[1].pid != old_pid and fleet.live() == [0, 1]
-    assert [i for i, _ in interrupted] == [1]          # its open episode (or its reset) was lost, no other
+        assert spawned.procs[0].pid != old_pid and fleet.live() == [0, 1]
+    assert sorted(i for i, _ in interrupted) == [0, 1]     # each open episode (or its reset) lost once
     for ep in got + after:                       # every episode handed over is whole: it ended by a rule
         assert ep.info["reason"] in ("success", "timeout", "crash", "tilted", "lost")
         assert len(ep.obs) == len(ep.rewards) == len(ep.next_obs) == ep.info["steps"] // 2 + ep.info["steps"] % 2
@@ -359,7 +361,7 @@ def test_training_with_two_vehicles_is_reproducible(tmp_path):
 
     def run():
         with SpawnedVehicles(2, log_dir=tmp_path, record=False) as spawned:
-            fleet = Fleet.connect(spawned.addresses, task, compute_t_min=False, training=True)
+            fleet = Fleet.connect(spawned.addresses, task, n=spawned.n, compute_t_min=False, training=True)
             try:
                 for i, env in enumerate(fleet.envs):
                     env.reset(seed=vehicle_seed(9, i))
@@ -406,8 +408,31 @@ def test_agent_fly_prints_the_same_summary_on_one_two_or_spawned_vehicles(pair, 
         assert r.returncode == 0, r.stderr
     assert r1.stdout == r2.stdout == r3.stdout
     assert json.loads(js["one"].read_text()) == json.loads(js["two"].read_text()) == json.loads(js["spawn"].read_text())
-    assert "stopped 2 spawned vehicles; recordings:" in r3.stderr and "-i1.mcap" in r3.stderr
+    assert "stopped 2 spawned vehicles; recordings:" in r3.stderr and "-s002.mcap" in r3.stderr
     assert len(list((tmp_path / "logs").glob("sitl-*.mcap"))) == 2     # each finished its recording
+
+
+@pytest.fixture(scope="module")
+def three(sitl_module):
+    """One sitl-run with three vehicles on one port (sysids 1..3)."""
+    return sitl_module("--lockstep", "--no-record", "--vehicles", "3")
+
+
+@pytest.mark.integration
+def test_agent_fly_on_the_vehicles_of_one_port_or_one_process_each_writes_the_json_of_one(pair, three, tmp_path):
+    """--udp P --vehicles 3 flies the three systems of one sitl-run; --spawn 2 --spawn-processes
+    two sitl-run of one vehicle each: the same per-episode results as one vehicle."""
+    js = {name: tmp_path / f"{name}.json" for name in ("one", "three", "processes")}
+    r1 = run_fly("--udp", pair[0].port, "--episodes", 6, "--seed", 4, "--json", js["one"])
+    r3 = run_fly("--udp", three.port, "--vehicles", 3, "--episodes", 6, "--seed", 4, "--json", js["three"])
+    rp = run_fly("--spawn", 2, "--spawn-processes", "--spawn-log-dir", tmp_path / "logs", "--episodes", 6,
+                 "--seed", 4, "--json", js["processes"])
+    for r in (r1, r3, rp):
+        assert r.returncode == 0, r.stderr
+    assert r1.stdout == r3.stdout == rp.stdout
+    assert json.loads(js["one"].read_text()) == json.loads(js["three"].read_text()) == \
+        json.loads(js["processes"].read_text())
+    assert "spawned 2 sitl-run --lockstep at" in rp.stderr and "-i1.mcap" in rp.stderr
 
 
 @pytest.mark.integration

@@ -115,3 +115,91 @@ def test_lockstep_rate(link):
     rate = n / (time.perf_counter() - t0)
     assert rate > 200, f"{rate:.0f} steps/s"
     assert math.isfinite(rate)
+
+
+# -- many vehicles: one port of several systems, or a port each ------------------------------------------
+@pytest.fixture(scope="module")
+def three(sitl_module):
+    """One `sitl-run --vehicles 3`: systems 1..3 on one port."""
+    return sitl_module("--lockstep", "--no-record", "--vehicles", "3")
+
+
+def test_discover_finds_the_systems_of_one_port_on_one_socket(three):
+    from agent.link import Links
+    t0 = time.monotonic()
+    links = Links.discover(three.port, 3)
+    try:
+        assert time.monotonic() - t0 < 3.0               # all three heard at once: no settling wait
+        assert [link.target for link in links] == [(1, 1), (2, 1), (3, 1)]
+        assert len(links.ports) == 1 and all(link.info.lockstep for link in links)
+    finally:
+        links.close()
+    two = Links.discover(three.port, 2)                  # fewer than there are: the lowest sysids
+    try:
+        assert [link.target[0] for link in two] == [1, 2]
+    finally:
+        two.close()
+
+
+def test_links_on_one_port_take_a_vehicle_each_and_step_them_apart(three):
+    """Link(udp=shared) with no sysid takes the lowest one no other Link there flies; a step of one
+    vehicle leaves the others' sim time where it was (each its own lockstep)."""
+    from agent.link import Links, UdpPort
+    udp = UdpPort(three.port)
+    a, b = Link(udp=udp), Link(udp=udp)
+    a.connect()
+    b.connect()
+    try:
+        assert (a.target[0], b.target[0]) == (1, 2) and a.udp is b.udp
+        sa, sb = a.reset((0.0, 0.0, -20.0), 0.0), b.reset((5.0, 0.0, -20.0), 0.0)
+        for _ in range(5):
+            s = a.step(0.0, 0.0, 0.0)
+        assert s.t_ms == sa.t_ms + 5 * DT_MS and b.state.t_ms == sb.t_ms
+        done, failed = Links([a, b]).step([0, 1], [(0.1, 0.0, 0.0), (0.0, 0.0, 0.0)])
+        assert not failed and done[0].t_ms == sa.t_ms + 6 * DT_MS and done[1].t_ms == sb.t_ms + DT_MS
+    finally:
+        a.close()
+        b.close()
+    assert udp.sock is None                              # closed with the last vehicle on it
+
+
+def test_a_round_of_many_vehicles_is_one_datagram(sitl):
+    """The vehicle's own count: 40 rounds of 4 vehicles arrive as about 40 datagrams, 4 commands each."""
+    import re
+    from agent.link import Links
+    vehicle = sitl("--lockstep", "--no-record", "--vehicles", "4")
+    links = Links.discover(vehicle.port, 4)
+    try:
+        for i, link in enumerate(links):
+            link.reset((float(i), 0.0, -20.0), 0.0)
+        for _ in range(40):
+            done, failed = links.step(range(4), [(0.0, 0.0, 0.0)] * 4)
+            assert len(done) == 4 and not failed
+    finally:
+        links.close()
+    vehicle.stop()
+    rx = re.search(r"rx (\d+) datagrams (\d+) frames", vehicle.stderr())
+    datagrams, frames = int(rx.group(1)), int(rx.group(2))
+    # besides the rounds: discovery heartbeats, one datagram of parameter reads and one reset a vehicle
+    assert datagrams <= 40 + 30 and frames >= 4 * 40
+
+
+def test_discover_falls_back_to_the_instance_ports_and_names_what_it_found(sitl):
+    from agent.link import Links
+    from test_fleet import free_port_pair
+    base = free_port_pair()
+    sitl("--lockstep", "--no-record", "--vehicles", "2", port=base)
+    sitl("--lockstep", "--no-record", "--sysid", "7", port=base + 10)
+    links = Links.discover(base, 3, settle_s=0.3)
+    try:                                                  # the port's two, then the one at PORT + 10
+        assert [(link.port, link.target[0]) for link in links] == [(base, 1), (base, 2), (base + 10, 7)]
+        assert len(links.ports) == 2
+    finally:
+        links.close()
+    t0 = time.monotonic()
+    with pytest.raises(LinkLost) as err:
+        Links.discover(base, 4, connect_timeout_s=1.5)
+    assert time.monotonic() - t0 < 4.0
+    text = str(err.value)
+    assert "found 3 of 4 vehicles" in text and f"sysid 1, 2 at 127.0.0.1:{base}" in text
+    assert f"sysid 7 at 127.0.0.1:{base + 10}" in text and f"nothing at 127.0.0.1:{base + 20}" in text
