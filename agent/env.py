@@ -43,8 +43,8 @@ import gymnasium as gym
 import numpy as np
 
 from agent.link import Link, Links, State, VehicleInfo
-from agent.stepping import GROUND_Z_M, Stepper, closing_speed_rows, state_rows  # noqa: F401 (GROUND_Z_M: the env's API)
-from agent.task import TaskConfig
+from agent.stepping import GROUND_Z_M, Stepper, state_rows  # noqa: F401 (GROUND_Z_M: the env's API)
+from agent.task import TaskConfig, approach_rows
 
 
 class SitlEnv(gym.Env):
@@ -159,7 +159,7 @@ class SitlEnv(gym.Env):
     def closing_speed(self, s: State) -> float:
         """The speed of ``s`` toward the target, m/s (negative: moving away; 0 at the target)."""
         rows = state_rows([s])
-        return float(closing_speed_rows(rows[:, 1:4], rows[:, 4:7], self.target)[0])
+        return float(approach_rows(rows[:, 1:4], rows[:, 4:7], self.target)[1])
 
     def info(self, reason: str | None) -> dict:
         """The ``info`` of the episode now, ended for ``reason`` (module docstring)."""

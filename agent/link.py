@@ -520,14 +520,18 @@ class Links:
     """N vehicles (:class:`Link`, connected) stepped together, row i = ``links[i]`` (module docstring).
 
     :meth:`send_steps` sends a command to each row named, all those on one port in one datagram;
-    :meth:`wait_steps` returns the rows whose replies are complete as they come (at least one),
-    sending a command again, with the same stamp, once its ``reply_timeout_s`` has passed.
+    :meth:`wait_steps` returns the rows whose replies are complete, a port's at once (its
+    vehicles were stepped together, and their next commands go out together), the ports as they
+    come (at least one), sending a command again, with the same stamp, once its
+    ``reply_timeout_s`` has passed.
     """
 
     def __init__(self, links: list[Link]):
         self.links = list(links)
         self._row = {id(link): i for i, link in enumerate(self.links)}
         self._waiting: set[int] = set()           # rows with a step in flight
+        self._on_port: dict[int, set] = {}        # id(port) -> its rows with a step in flight
+        self._udp: dict[int, UdpPort] = {}        # id(port) -> port
 
     def __len__(self) -> int:
         return len(self.links)
@@ -598,6 +602,8 @@ class Links:
             frames.setdefault(id(udp), []).append(data)
             ports[id(udp)] = udp
             waiting.add(r)
+            self._on_port.setdefault(id(udp), set()).add(r)
+        self._udp.update(ports)
         for key, udp in ports.items():
             for datagram in wire.batch(frames[key], COMMAND_DATAGRAM_BYTES):
                 udp.send(datagram)
@@ -620,6 +626,8 @@ class Links:
             for r in waiting:
                 link = links[r]
                 p = link._pending
+                if p is None:                     # its reply is in; its port's others are not yet
+                    continue
                 if now >= p.deadline:
                     if link.armed is False and link.flight_end is not None:
                         # disarmed (crash or disarm): the vehicle answers with the unchanged state; say so
@@ -642,32 +650,42 @@ class Links:
             if failed:
                 for r in failed:
                     links[r]._pending = None
-                    waiting.discard(r)
+                    self._settle(r)
                 break
-            socks = list({id(links[r].udp): links[r].udp for r in waiting}.values())
+            socks = [self._udp[key] for key in self._on_port]
             ready = select.select(socks, [], [], max(0.0, next_due - time.monotonic()))[0]
             for udp in ready:
                 udp.pump(0.0)
         return done, failed
 
+    def _settle(self, r: int) -> None:
+        """Row ``r``'s step is over: no longer waited for."""
+        self._waiting.discard(r)
+        key = id(self.links[r].udp)
+        rows = self._on_port.get(key)
+        if rows is not None:
+            rows.discard(r)
+            if not rows:
+                del self._on_port[key]
+
     def _collect(self, done: dict, failed: dict) -> None:
-        """Take the rows of this group whose steps ended (their ports' ``completed``)."""
-        row_of, waiting = self._row, self._waiting
-        for udp in {id(self.links[r].udp): self.links[r].udp for r in waiting}.values():
-            if not udp.completed:
+        """Take the rows of each port whose steps all ended (the port's ``completed``)."""
+        row_of = self._row
+        for key, rows in list(self._on_port.items()):
+            udp = self._udp[key]
+            if len(udp.completed) < len(rows):
                 continue
-            keep = []
-            for link in udp.completed:
-                r = row_of.get(id(link))
-                if r is None or r not in waiting:
-                    keep.append(link)            # another group's vehicle on the same port
-                    continue
-                waiting.discard(r)
+            mine = [link for link in udp.completed if row_of.get(id(link)) in rows]
+            if len(mine) < len(rows):
+                continue                          # the rest of this port's round is still coming
+            udp.completed = [link for link in udp.completed if row_of.get(id(link)) not in rows]
+            for link in mine:
+                r = row_of[id(link)]
+                self._settle(r)
                 if link._error is not None:
                     failed[r], link._error = link._error, None
                 else:
                     done[r] = link.state
-            udp.completed = keep
 
     def step(self, rows, coefficients) -> tuple[dict[int, State], dict[int, LinkError]]:
         """:meth:`send_steps` then :meth:`wait_steps` until every row's step ended."""

@@ -133,39 +133,51 @@ class ObservationBuilder:
         cfg = self.cfg
         pos, vel = np.asarray(pos_ned, dtype=np.float64), np.asarray(vel_ned, dtype=np.float64)
         euler = np.asarray(euler, dtype=np.float64)
-        n = pos.shape[0]
-        e = pos - np.asarray(target_ned, dtype=np.float64)       # relative position
-        cols = [e]
+        out = np.empty((pos.shape[0], self.obs_dim))          # filled block by block, in the layout's order
+        e = out[:, 0:3]
+        np.subtract(pos, target_ned, out=e)                     # relative position
+        k = 3
         if cfg.obs_near_field_m > 0:
-            cols.append(np.tanh(e / cfg.obs_near_field_m))
+            np.tanh(e / cfg.obs_near_field_m, out=out[:, k:k + 3])
+            k += 3
         if cfg.obs_line_of_sight:
-            ex, ey, ez = e[:, 0], e[:, 1], e[:, 2]
-            d = np.sqrt(ex * ex + ey * ey + ez * ez)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                u = np.where(d[:, None] > 0, e / d[:, None], 0.0)          # from the target to the vehicle
-            along = vel[:, 0] * u[:, 0] + vel[:, 1] * u[:, 1] + vel[:, 2] * u[:, 2]
+            d = np.sqrt((e * e).sum(axis=1))
+            u = np.divide(e, d[:, None], out=np.zeros_like(e), where=d[:, None] > 0)   # from the target to the vehicle
+            along = (vel * u).sum(axis=1)
             cross = vel - along[:, None] * u
-            cols.append(np.stack([d, -along, np.sqrt(cross[:, 0] * cross[:, 0] + cross[:, 1] * cross[:, 1]
-                                                     + cross[:, 2] * cross[:, 2])], axis=1))
-        cols.append(vel)
-        # angles as contiguous columns: a transcendental function then runs one loop over them
-        phi, theta, psi = (np.ascontiguousarray(euler[:, k]) for k in range(3))
+            out[:, k], out[:, k + 1], out[:, k + 2] = d, -along, np.sqrt((cross * cross).sum(axis=1))
+            k += 3
+        out[:, k:k + 3] = vel
+        k += 3
         if cfg.obs_attitude == "euler":
-            cols.append(euler)
+            out[:, k:k + 3] = euler
+            k += 3
         else:
-            sp, cp, st, ct, ss, cs = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta), np.sin(psi), np.cos(psi)
+            # one loop of each function over all the angles (contiguous: the same kernel for every row)
+            sin, cos = np.sin(np.ascontiguousarray(euler)), np.cos(np.ascontiguousarray(euler))
+            sp, st, ss = sin[:, 0], sin[:, 1], sin[:, 2]
+            cp, ct, cs = cos[:, 0], cos[:, 1], cos[:, 2]
             if cfg.obs_attitude == "rotation":
                 # R = Rz(ψ) Ry(θ) Rx(φ), body FRD → NED (eq 3.25), row by row: sitl.frames.body_to_ned's terms
-                cols.append(np.stack([ct * cs, sp * st * cs - cp * ss, cp * st * cs + sp * ss,
-                                      ct * ss, sp * st * ss + cp * cs, cp * st * ss - sp * cs,
-                                      -st, sp * ct, cp * ct], axis=1))
+                spst, cpst = sp * st, cp * st
+                R = out[:, k:k + 9]
+                R[:, 0], R[:, 1], R[:, 2] = ct * cs, spst * cs - cp * ss, cpst * cs + sp * ss
+                R[:, 3], R[:, 4], R[:, 5] = ct * ss, spst * ss + cp * cs, cpst * ss - sp * cs
+                R[:, 6], R[:, 7], R[:, 8] = -st, sp * ct, cp * ct
+                k += 9
             else:
-                cols.append(np.stack([sp, cp, st, ct, ss, cs], axis=1))
-        cols.append(np.asarray(rates_PQR, dtype=np.float64))
+                out[:, k:k + 6:2], out[:, k + 1:k + 6:2] = sin, cos          # sin φ, cos φ, sin θ, cos θ, sin ψ, cos ψ
+                k += 6
+        out[:, k:k + 3] = rates_PQR
+        k += 3
         if cfg.obs_prev_action:
-            a = np.zeros((n, 3)) if prev_action is None else np.asarray(prev_action, dtype=np.float64)
-            cols.append(np.where(np.isnan(a), 0.0, a))
-        return np.concatenate(cols, axis=1)
+            a = out[:, k:k + 3]
+            if prev_action is None:
+                a[:] = 0.0
+            else:
+                a[:] = prev_action
+                a[np.isnan(a)] = 0.0
+        return out
 
     def build_rows(self, pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
         """Observations of n vehicles for the networks (n × obs_dim, float32): :meth:`raw_rows`

@@ -105,7 +105,8 @@ def angle_reward(model: str, cfg: TaskConfig, advance_angle_deg: float) -> float
 
 
 FAILURES = ("crash", "diverged", "tilted", "lost")
-_FAILURE_CODES = np.array([REASON_CODE[r] for r in FAILURES], dtype=np.int8)
+_IS_FAILURE = np.zeros(len(REASON_CODE), dtype=bool)      # by reason code
+_IS_FAILURE[[REASON_CODE[r] for r in FAILURES]] = True
 _SUCCESS, _NONE = REASON_CODE["success"], REASON_CODE[None]
 
 
@@ -125,7 +126,7 @@ def reward_rows(model: str, cfg: TaskConfig, prev_distance, distance, advance_an
     prev_distance = np.asarray(prev_distance, dtype=np.float64)
     distance = np.asarray(distance, dtype=np.float64)
     reason = np.asarray(reason)
-    success, failure = reason == _SUCCESS, np.isin(reason, _FAILURE_CODES)
+    success, failure = reason == _SUCCESS, _IS_FAILURE[reason]
     if model in ("model1", "model2", "model3"):
         per_step = angle_reward_rows(model, cfg, advance_angle_deg)
         won = (cfg.success_reward_constant if model == "model3" else
@@ -137,22 +138,35 @@ def reward_rows(model: str, cfg: TaskConfig, prev_distance, distance, advance_an
             da = np.asarray(action, dtype=np.float64) - np.asarray(prev_action, dtype=np.float64)
             cost = cfg.smoothness_gain * (da[:, 0] * da[:, 0] + da[:, 1] * da[:, 1] + da[:, 2] * da[:, 2])
             r = r - np.where(np.isnan(cost), 0.0, cost)          # no previous action: no smoothness cost
-        return r + np.where(success, cfg.success_bonus, 0.0) - np.where(failure, cfg.failure_penalty, 0.0)
+        return _ends(r, success, failure, cfg.success_bonus, cfg.failure_penalty)
     if model == "min_time":
         if rates_PQ is None:
             P = Q = np.zeros_like(distance)
         else:
             rates_PQ = np.asarray(rates_PQ, dtype=np.float64)
             P, Q = rates_PQ[:, 0], rates_PQ[:, 1]
-        r = cfg.progress_per_m * (prev_distance - distance) - cfg.time_penalty_per_s * dt \
-            - cfg.rate_cost * (P * P + Q * Q) * dt
+        r = cfg.progress_per_m * (prev_distance - distance) - cfg.time_penalty_per_s * dt
+        if cfg.rate_cost:
+            r = r - cfg.rate_cost * (P * P + Q * Q) * dt
         if cfg.time_to_go_gain:
             a = cfg.time_to_go_accel_mps2
             before, after = (np.asarray(c, dtype=np.float64) for c in closing_mps)
             r = r + cfg.time_to_go_gain * (time_to_go(prev_distance, before, a) - time_to_go(distance, after, a))
-        won = cfg.success_bonus + cfg.success_speed_bonus * np.maximum(0.0, (prev_distance - distance) / dt)
-        return r + np.where(success, won, 0.0) - np.where(failure, cfg.failure_penalty, 0.0)
+        won = cfg.success_bonus
+        if cfg.success_speed_bonus and np.count_nonzero(success):
+            won = won + cfg.success_speed_bonus * np.maximum(0.0, (prev_distance - distance) / dt)
+        return _ends(r, success, failure, won, cfg.failure_penalty)
     raise ValueError(f"unknown reward model {model!r} (expected one of model1, model2, model3, progress, min_time)")
+
+
+def _ends(r, success, failure, bonus, penalty) -> np.ndarray:
+    """``r`` plus ``bonus`` where the step succeeded, minus ``penalty`` where it failed (only there)."""
+    r = np.array(r, dtype=np.float64)            # its own copy, written in place
+    if np.count_nonzero(success):
+        np.add(r, bonus, out=r, where=success)
+    if np.count_nonzero(failure):
+        np.subtract(r, penalty, out=r, where=failure)
+    return r
 
 
 def reward(model: str, cfg: TaskConfig, prev_distance: float, distance: float,

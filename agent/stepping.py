@@ -50,7 +50,7 @@ import numpy as np
 from agent.link import LinkError, Links, State, VehicleInfo
 from agent.observation import ObservationBuilder
 from agent.rewards import reward_rows
-from agent.task import (AT_REST, REASON_NAMES, Motion, TaskConfig, advance_angle_deg_rows, sample_start,
+from agent.task import (AT_REST, REASON_NAMES, Motion, TaskConfig, approach_rows, sample_start,
                         sample_training_start, terminal_rows, tilt_deg_rows)
 from agent.tmin import sphere_job, t_min
 
@@ -72,21 +72,6 @@ class Outcome:
 def clip_actions(actions) -> np.ndarray:
     """Actions (a_T, a_My, a_Mx) per row as float64 in [−1, 1], (k, 3)."""
     return np.minimum(np.maximum(np.asarray(actions, dtype=np.float64).reshape(-1, 3), -1.0), 1.0)
-
-
-def distance_rows(pos, target) -> np.ndarray:
-    """|pos − target| per row, m."""
-    dx, dy, dz = pos[:, 0] - target[0], pos[:, 1] - target[1], pos[:, 2] - target[2]
-    return np.sqrt(dx * dx + dy * dy + dz * dz)
-
-
-def closing_speed_rows(pos, vel, target) -> np.ndarray:
-    """The speed of each row toward the target, m/s (negative: moving away; 0 at the target)."""
-    rx, ry, rz = target[0] - pos[:, 0], target[1] - pos[:, 1], target[2] - pos[:, 2]
-    d = np.sqrt(rx * rx + ry * ry + rz * rz)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        v = (vel[:, 0] * rx + vel[:, 1] * ry + vel[:, 2] * rz) / d
-    return np.where(d > 1e-9, v, 0.0)
 
 
 def state_rows(states) -> np.ndarray:
@@ -200,8 +185,8 @@ class Stepper:
         self.t0_ms[i] = state.t_ms
         self.prev_action[i] = math.nan
         s = state_rows([state])
-        self.distance[i] = distance_rows(s[:, _POS], self.target)[0]
-        self.closing[i] = closing_speed_rows(s[:, _POS], s[:, _VEL], self.target)[0]
+        d, closing, _ = approach_rows(s[:, _POS], s[:, _VEL], self.target)
+        self.distance[i], self.closing[i] = d[0], closing[0]
         self.paths[i] = [state.position] if self.record_path[i] else []
 
     def state(self, i: int) -> State | None:
@@ -283,31 +268,31 @@ class Stepper:
         self.steps[rows] += 1
         pos, vel = s[:, _POS], s[:, _VEL]
         prev_distance, prev_closing = self.distance[rows], self.closing[rows]
-        d = distance_rows(pos, target)
-        closing = closing_speed_rows(pos, vel, target)
-        angle = advance_angle_deg_rows(vel, pos, target)
+        d, closing, angle = approach_rows(pos, vel, target)
         tilt = tilt_deg_rows(s[:, _PHI], s[:, _THETA])
         ended = [links[i].flight_end for i in rows]       # set when the vehicle announces a crash/disarm
         crashed = (pos[:, 2] >= GROUND_Z_M) | np.array([e is not None and e.reason in ("crash", "disarm")
                                                          for e in ended], dtype=bool)
         t = (s[:, _T] - self.t0_ms[rows]) / 1000.0
         steps, dt, prev_action = self.steps[rows], self.dt[rows], self.prev_action[rows]
-        r = np.zeros(len(rows))
-        terminated, truncated = np.zeros(len(rows), dtype=bool), np.zeros(len(rows), dtype=bool)
-        reason = np.zeros(len(rows), dtype=np.int8)
         training = self.training[rows]
-        for mode in (False, True):                        # evaluation's rows, training's rows
-            m = training == mode
-            if not m.any():
-                continue
-            rules = self._train_rules if mode else self.task
-            if m.all():
-                m = slice(None)
-            te, tr, re = terminal_rows(steps[m], t[m], d[m], angle[m], crashed[m], rules, tilt[m])
-            terminated[m], truncated[m], reason[m] = te, tr, re
-            r[m] = reward_rows(rules.reward_model, rules, prev_distance[m], d[m], angle[m], steps[m], dt[m], re,
-                               a[m], prev_action[m], s[m][:, _PQ], (prev_closing[m], closing[m]))
+        n_training = np.count_nonzero(training)
+        if n_training in (0, len(rows)):                  # one mode for all (the usual case)
+            rules = self._train_rules if n_training else self.task
+            terminated, truncated, reason = terminal_rows(steps, t, d, angle, crashed, rules, tilt)
+            r = reward_rows(rules.reward_model, rules, prev_distance, d, angle, steps, dt, reason, a, prev_action,
+                            s[:, _PQ], (prev_closing, closing))
+        else:                                             # evaluation's rows and training's rows
+            r = np.zeros(len(rows))
+            terminated, truncated = np.zeros(len(rows), dtype=bool), np.zeros(len(rows), dtype=bool)
+            reason = np.zeros(len(rows), dtype=np.int8)
+            for m, rules in ((~training, self.task), (training, self._train_rules)):
+                te, tr, re = terminal_rows(steps[m], t[m], d[m], angle[m], crashed[m], rules, tilt[m])
+                terminated[m], truncated[m], reason[m] = te, tr, re
+                r[m] = reward_rows(rules.reward_model, rules, prev_distance[m], d[m], angle[m], steps[m], dt[m], re,
+                                   a[m], prev_action[m], s[m][:, _PQ], (prev_closing[m], closing[m]))
         self.distance[rows], self.closing[rows], self.prev_action[rows] = d, closing, a
-        for i in rows[self.record_path[rows]]:
-            self.paths[i].append(links[i].state.position)
+        if np.count_nonzero(self.record_path):
+            for i in rows[self.record_path[rows]]:
+                self.paths[i].append(links[i].state.position)
         return r, terminated, truncated, reason

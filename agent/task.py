@@ -4,7 +4,7 @@ Frames and units: NED world (z = 0 is the ground at home, z < 0 is up), metres, 
 degrees for the advance angle (as the thesis states it, §3.3.3).
 
 Everything here is pure (numpy in, numbers out): the pilot (agent/stepping.py) calls
-:func:`sample_start` at reset, and :func:`advance_angle_deg_rows` and :func:`terminal_rows` after
+:func:`sample_start` at reset, and :func:`approach_rows` and :func:`terminal_rows` after
 every control step, for all the vehicles that stepped at once (one row each). The per-vehicle
 forms (:func:`advance_angle_deg`, :func:`tilt_deg`, :func:`terminal`) are those on one row: one
 implementation, whose every row is the same bits whatever the other rows are (tests/test_task.py).
@@ -219,22 +219,39 @@ REASON_NAMES = (None,) + REASONS
 REASON_CODE = {name: code for code, name in enumerate(REASON_NAMES)}
 
 
-def advance_angle_deg_rows(vel_ned, pos_ned, target_ned) -> np.ndarray:
-    """Angle between each row's velocity (n × 3, m/s) and the vector from its position (n × 3, m)
-    to the target (3,), degrees in [0, 180] (n,).
+def approach_rows(pos_ned, vel_ned, target_ned) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The approach of each row to the target: (distance (m), closing speed (m/s, > 0 toward the
+    target, 0 at it), advance angle (degrees in [0, 180])), each (n,), from positions and
+    velocities (n × 3, NED) and the target (3,).
 
-    At zero velocity (below 1e-9 m/s) the direction of flight is undefined; we return 90°:
+    The advance angle is the angle between the velocity and the vector from the vehicle to the
+    target. At zero velocity (below 1e-9 m/s) the direction of flight is undefined; we return 90°:
     neither toward nor away, the zero of reward models 2 and 3, and not "diverged" (> 90°).
     At the target itself (distance below 1e-9 m) we return 0° (any motion starts there).
     """
-    vel, pos = np.asarray(vel_ned, dtype=np.float64), np.asarray(pos_ned, dtype=np.float64)
-    vx, vy, vz = vel[:, 0], vel[:, 1], vel[:, 2]
-    dx, dy, dz = target_ned[0] - pos[:, 0], target_ned[1] - pos[:, 1], target_ned[2] - pos[:, 2]
-    speed, dist = np.sqrt(vx * vx + vy * vy + vz * vz), np.sqrt(dx * dx + dy * dy + dz * dz)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cos_angle = (vx * dx + vy * dy + vz * dz) / (speed * dist)
+    pos, vel = np.asarray(pos_ned, dtype=np.float64), np.asarray(vel_ned, dtype=np.float64)
+    e = np.asarray(target_ned, dtype=np.float64) - pos          # from the vehicle to the target
+    # sums of three products, left to right (a row's reduction of 3 adds in order)
+    dist = np.sqrt((e * e).sum(axis=1))
+    speed = np.sqrt((vel * vel).sum(axis=1))
+    dot = (vel * e).sum(axis=1)
+    near, still = dist < 1e-9, speed < 1e-9
+    denominator = speed * dist
+    odd = np.count_nonzero(near) or np.count_nonzero(still)    # (count_nonzero: the cheap any)
+    if odd:                                      # the usual rows have neither: no masks to apply
+        closing = np.divide(dot, dist, out=np.zeros_like(dot), where=~near)
+        cos_angle = np.divide(dot, denominator, out=np.zeros_like(dot), where=denominator > 0)
+    else:
+        closing, cos_angle = dot / dist, dot / denominator
     angle = np.degrees(np.arccos(np.minimum(1.0, np.maximum(-1.0, cos_angle))))
-    return np.where(dist < 1e-9, 0.0, np.where(speed < 1e-9, 90.0, angle))
+    if odd:
+        angle = np.where(near, 0.0, np.where(still, 90.0, angle))
+    return dist, closing, angle
+
+
+def advance_angle_deg_rows(vel_ned, pos_ned, target_ned) -> np.ndarray:
+    """The advance angle of each row, degrees in [0, 180] (:func:`approach_rows`)."""
+    return approach_rows(pos_ned, vel_ned, target_ned)[2]
 
 
 def advance_angle_deg(vel_ned, pos_ned, target_ned) -> float:
@@ -272,20 +289,20 @@ def terminal_rows(step, t_s, distance_m, advance_angle_deg, crashed, cfg: TaskCo
     it). Otherwise code 0 (None).
     """
     distance_m = np.asarray(distance_m, dtype=np.float64)
-    n = distance_m.shape
-    rules = [(np.broadcast_to(crashed, n), "crash"), (distance_m <= cfg.terminal_distance_m, "success")]
+    # float-accumulated episode time: 1500 x 0.02 s may be 29.999...
+    rules = [(np.asarray(t_s) >= cfg.time_limit_s - 1e-9, "timeout")]
+    if cfg.max_distance_m:
+        rules.append((distance_m > cfg.max_distance_m, "lost"))
+    if cfg.tilt_limit_deg:
+        rules.append((np.asarray(tilt) > cfg.tilt_limit_deg, "tilted"))
     if cfg.divergence:
         rules.append(((np.asarray(step) >= cfg.divergence_after_steps)
                       & (np.asarray(advance_angle_deg) > cfg.divergence_angle_deg), "diverged"))
-    if cfg.tilt_limit_deg:
-        rules.append((np.asarray(tilt) > cfg.tilt_limit_deg, "tilted"))
-    if cfg.max_distance_m:
-        rules.append((distance_m > cfg.max_distance_m, "lost"))
-    # float-accumulated episode time: 1500 x 0.02 s may be 29.999...
-    rules.append((np.asarray(t_s) >= cfg.time_limit_s - 1e-9, "timeout"))
-    reason = np.zeros(n, dtype=np.int8)
-    for hit, name in reversed(rules):            # the first rule in priority order writes last
-        reason[np.broadcast_to(hit, n)] = REASON_CODE[name]
+    rules += [(distance_m <= cfg.terminal_distance_m, "success"), (np.asarray(crashed, dtype=bool), "crash")]
+    reason = np.zeros(distance_m.shape, dtype=np.int8)
+    for hit, name in rules:                      # lowest priority first: a higher rule writes over it
+        if np.count_nonzero(hit):
+            reason = np.where(hit, np.int8(REASON_CODE[name]), reason)
     truncated = reason == REASON_CODE["timeout"]
     return (reason != 0) & ~truncated, truncated, reason
 
