@@ -159,7 +159,7 @@ class SitlEnv(gym.Env):
     def closing_speed(self, s: State) -> float:
         """The speed of ``s`` toward the target, m/s (negative: moving away; 0 at the target)."""
         rows = state_rows([s])
-        return float(approach_rows(rows[:, 1:4], rows[:, 4:7], self.target)[1])
+        return float(approach_rows(rows[:, 1:4], rows[:, 4:7], self.target)[1][0])
 
     def info(self, reason: str | None) -> dict:
         """The ``info`` of the episode now, ended for ``reason`` (module docstring)."""
