@@ -137,6 +137,8 @@ class VehicleVectorEnv(gym.vector.VectorEnv):
                 self._begin(i)
             self._obs[ended] = self.stepper.observe(ended)
         info.update(self._infos(np.arange(n), np.where(terminated | truncated, 0, reason).astype(np.int8)))
+        if failed:                                    # beside final_info's: the mask a learner skips rows by
+            info["interrupted"], info["_interrupted"] = info["final_info"]["interrupted"], info["final_info"]["_interrupted"]
         return self._obs.copy(), reward, terminated, truncated, info
 
     def close_extras(self, **kwargs) -> None:

@@ -190,3 +190,33 @@ def test_a_vehicle_of_many_flies_bit_for_bit_as_one_alone(three, alone):
             assert [s[1:] for s in own] == [s[1:] for s in together[i]]
     finally:
         link.close()
+
+
+def test_a_killed_vehicle_process_comes_back_as_interrupted_episodes_and_the_env_goes_on(tmp_path):
+    """One spawned sitl-run --vehicles 2, killed mid-episode: that step returns both rows truncated
+    with info["interrupted"] (reward 0, final_obs their last observation), the spawner restarted
+    the process, and the next episodes run on it."""
+    import os
+    import signal
+
+    from agent.fleet import Fleet
+    from agent.spawn import SpawnedVehicles
+    with SpawnedVehicles(2, log_dir=tmp_path, record=False) as spawned:
+        fleet = Fleet.connect(spawned.addresses, load_task_config(), n=2, revive=spawned.restart, reconnect_s=20.0,
+                              reply_timeout_s=0.1, training=True, compute_t_min=False, log=lambda text: None)
+        envs = VehicleVectorEnv(fleet)
+        try:
+            obs, _ = envs.reset(seed=3)
+            for _ in range(3):
+                obs, *_ = envs.step(np.zeros((2, 3)))
+            old = spawned.procs[0].pid
+            os.kill(old, signal.SIGKILL)
+            nxt, reward, terminated, truncated, info = envs.step(np.zeros((2, 3)))
+            assert truncated.all() and not terminated.any() and (reward == 0).all()
+            assert info["_interrupted"].all() and all("stopped answering" in text for text in info["final_info"]["interrupted"])
+            assert all(np.array_equal(info["final_obs"][i], obs[i]) for i in range(2))
+            assert spawned.procs[0].pid != old and (info["steps"] == 0).all()       # a new episode each, restarted
+            nxt, reward, terminated, truncated, info = envs.step(np.zeros((2, 3)))
+            assert "interrupted" not in info and (info["steps"] == envs.envs[0].action_repeat).all()
+        finally:
+            envs.close()
