@@ -2,10 +2,12 @@
 
 Evaluation (:func:`fly_episodes`): each episode is drawn from the seed by its *index* before any
 flies (agent/evaluate.py), handed to whichever vehicle is free, and its result filed under that
-index. The pilot is deterministic at evaluation (no noise, :meth:`agent.policy.MLPPolicy.act_rows`
-gives each row the same bits in any batch) and a lockstep vehicle is deterministic given its start and
-its commands, so the per-episode results, and the summary, are the same with 1, 2 or N vehicles
-(or Ray workers, agent/ray_workers.py). An episode whose vehicle failed is flown again from the
+index; round by round, one batched inference for every vehicle flying and one fleet step (the
+one stepping path, agent/stepping.py). The pilot is deterministic at evaluation (no noise,
+:meth:`agent.policy.MLPPolicy.act_rows` gives each row the same bits in any batch, as the task's
+arrays do), and a lockstep vehicle is deterministic given its start and its commands, in one
+process or among many (DESIGN §3), so the per-episode results, and the summary, are the same with
+1, 2 or N vehicles, on one port or many (or Ray workers, agent/ray_workers.py). An episode whose vehicle failed is flown again from the
 start on another (or the same, recovered) vehicle: the same start gives the same flight.
 
 Training (:class:`TrainingRollouts`): round by round, one batched actor inference for every
