@@ -532,6 +532,7 @@ class Links:
         self._waiting: set[int] = set()           # rows with a step in flight
         self._on_port: dict[int, set] = {}        # id(port) -> its rows with a step in flight
         self._udp: dict[int, UdpPort] = {}        # id(port) -> port
+        self._due = math.inf                      # the earliest deadline of a step in flight (or earlier)
 
     def __len__(self) -> int:
         return len(self.links)
@@ -599,6 +600,7 @@ class Links:
             stamp = link.state.t_ms
             data = wire.encode_coefficients(udp.mav, stamp, c_T, c_My, c_Mx, link.target)
             link._pending, link._error = _PendingStep(stamp, data, now + link.reply_timeout_s), None
+            self._due = min(self._due, now + link.reply_timeout_s)
             frames.setdefault(id(udp), []).append(data)
             ports[id(udp)] = udp
             waiting.add(r)
@@ -614,49 +616,55 @@ class Links:
         row has a step in flight."""
         done: dict[int, State] = {}
         failed: dict[int, LinkError] = {}
-        links, waiting = self.links, self._waiting
+        waiting = self._waiting
         while waiting:
             self._collect(done, failed)
             if done or failed:
                 break
-            now = time.monotonic()
-            again: dict[int, list] = {}
-            ports: dict[int, UdpPort] = {}
-            next_due = math.inf
-            for r in waiting:
-                link = links[r]
-                p = link._pending
-                if p is None:                     # its reply is in; its port's others are not yet
-                    continue
-                if now >= p.deadline:
-                    if link.armed is False and link.flight_end is not None:
-                        # disarmed (crash or disarm): the vehicle answers with the unchanged state; say so
-                        failed[r] = VehicleDisarmed(f"vehicle at {link.name} is disarmed "
-                                                    f"({link.flight_end.reason}); reset it first")
-                        continue
-                    if p.attempts >= link.retries:
-                        failed[r] = LinkLost(f"vehicle at {link.name} stopped answering lockstep commands "
-                                             f"({link.retries + 1} tries, {link.reply_timeout_s:g} s each)")
-                        continue
-                    p.attempts += 1
-                    link.retried += 1
-                    p.deadline = now + link.reply_timeout_s
-                    again.setdefault(id(link.udp), []).append(p.data)
-                    ports[id(link.udp)] = link.udp
-                next_due = min(next_due, p.deadline)
-            for key, udp in ports.items():
-                for datagram in wire.batch(again[key], COMMAND_DATAGRAM_BYTES):
-                    udp.send(datagram)
-            if failed:
-                for r in failed:
-                    links[r]._pending = None
-                    self._settle(r)
-                break
+            if time.monotonic() >= self._due:
+                self._resend_due(failed)
+                if failed:
+                    break
             socks = [self._udp[key] for key in self._on_port]
-            ready = select.select(socks, [], [], max(0.0, next_due - time.monotonic()))[0]
+            ready = select.select(socks, [], [], max(0.0, self._due - time.monotonic()))[0]
             for udp in ready:
                 udp.pump(0.0)
         return done, failed
+
+    def _resend_due(self, failed: dict) -> None:
+        """Send the commands whose reply is overdue again (same stamp: never a double step), or
+        fail their rows once the retries are used (VehicleDisarmed if the vehicle said it
+        disarmed); ``_due`` becomes the next deadline."""
+        links, now = self.links, time.monotonic()
+        again: dict[int, list] = {}
+        next_due = math.inf
+        for r in self._waiting:
+            link = links[r]
+            p = link._pending
+            if p is None:                     # its reply is in; its port's others are not yet
+                continue
+            if now >= p.deadline:
+                if link.armed is False and link.flight_end is not None:
+                    # disarmed (crash or disarm): the vehicle answers with the unchanged state; say so
+                    failed[r] = VehicleDisarmed(f"vehicle at {link.name} is disarmed "
+                                                f"({link.flight_end.reason}); reset it first")
+                    continue
+                if p.attempts >= link.retries:
+                    failed[r] = LinkLost(f"vehicle at {link.name} stopped answering lockstep commands "
+                                         f"({link.retries + 1} tries, {link.reply_timeout_s:g} s each)")
+                    continue
+                p.attempts += 1
+                link.retried += 1
+                p.deadline = now + link.reply_timeout_s
+                again.setdefault(id(link.udp), []).append(p.data)
+            next_due = min(next_due, p.deadline)
+        for key, frames in again.items():
+            for datagram in wire.batch(frames, COMMAND_DATAGRAM_BYTES):
+                self._udp[key].send(datagram)
+        for r in failed:
+            links[r]._pending = None
+            self._settle(r)
+        self._due = next_due
 
     def _settle(self, r: int) -> None:
         """Row ``r``'s step is over: no longer waited for."""

@@ -61,6 +61,7 @@ import math
 
 import numpy as np
 
+from agent.rowmath import ARRAYS, FLOATS
 from agent.task import TaskConfig
 
 
@@ -122,67 +123,57 @@ class ObservationBuilder:
         self.running = RunningNorm(self.obs_dim, cfg.obs_running_clip) if cfg.obs_normalization == "running" else None
         self.update_stats = True    # running mode only: False freezes the statistics (evaluation)
 
-    def raw_rows(self, pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
-        """The unscaled features in SI units (float64) of n vehicles at once (n × obs_dim), in the
-        layout of the module docstring. Each row is the same bits whatever the other rows are
-        (elementwise arithmetic, transcendental functions on whole columns; tests/test_task.py).
-
-        ``pos_ned``, ``vel_ned``, ``rates_PQR``: n × 3; ``euler``: n × 3 as (roll φ, pitch θ, yaw ψ),
-        sitl.frames.Euler's field order; ``target_ned``: 3; ``prev_action``: n × 3, a row of NaN
-        (or None for all) = no previous action (zeros observed)."""
+    def features(self, ops, x, y, z, vx, vy, vz, phi, theta, psi, P, Q, R, target_ned, prev_action=None) -> list:
+        """The unscaled features in SI units, in the layout of the module docstring, of one vehicle
+        (floats, ``ops`` agent.rowmath.FLOATS) or of n (arrays of n, ARRAYS): NED position and
+        velocity components, roll φ, pitch θ, yaw ψ (rad), body rates (rad/s), the target (3
+        floats), the previous action's three components (NaN or None: none, zeros observed)."""
         cfg = self.cfg
-        pos, vel = np.asarray(pos_ned, dtype=np.float64), np.asarray(vel_ned, dtype=np.float64)
-        euler = np.asarray(euler, dtype=np.float64)
-        out = np.empty((pos.shape[0], self.obs_dim))          # filled block by block, in the layout's order
-        e = out[:, 0:3]
-        np.subtract(pos, target_ned, out=e)                     # relative position
-        k = 3
+        tx, ty, tz = target_ned
+        ex, ey, ez = x - tx, y - ty, z - tz                  # relative position
+        f = [ex, ey, ez]
         if cfg.obs_near_field_m > 0:
-            np.tanh(e / cfg.obs_near_field_m, out=out[:, k:k + 3])
-            k += 3
+            f += [ops.tanh(ex / cfg.obs_near_field_m), ops.tanh(ey / cfg.obs_near_field_m),
+                  ops.tanh(ez / cfg.obs_near_field_m)]
         if cfg.obs_line_of_sight:
-            d = np.sqrt((e * e).sum(axis=1))
-            u = np.divide(e, d[:, None], out=np.zeros_like(e), where=d[:, None] > 0)   # from the target to the vehicle
-            along = (vel * u).sum(axis=1)
-            cross = vel - along[:, None] * u
-            out[:, k], out[:, k + 1], out[:, k + 2] = d, -along, np.sqrt((cross * cross).sum(axis=1))
-            k += 3
-        out[:, k:k + 3] = vel
-        k += 3
+            d = ops.sqrt(ex * ex + ey * ey + ez * ez)
+            ux, uy, uz = (ops.divide_where(c, d, d > 0) for c in (ex, ey, ez))   # from the target to the vehicle
+            along = vx * ux + vy * uy + vz * uz
+            cx, cy, cz = vx - along * ux, vy - along * uy, vz - along * uz
+            f += [d, -along, ops.sqrt(cx * cx + cy * cy + cz * cz)]
+        f += [vx, vy, vz]
         if cfg.obs_attitude == "euler":
-            out[:, k:k + 3] = euler
-            k += 3
+            f += [phi, theta, psi]
         else:
-            # one loop of each function over all the angles (contiguous: the same kernel for every row)
-            sin, cos = np.sin(np.ascontiguousarray(euler)), np.cos(np.ascontiguousarray(euler))
-            sp, st, ss = sin[:, 0], sin[:, 1], sin[:, 2]
-            cp, ct, cs = cos[:, 0], cos[:, 1], cos[:, 2]
+            sp, cp, st, ct, ss, cs = ops.sin(phi), ops.cos(phi), ops.sin(theta), ops.cos(theta), ops.sin(psi), ops.cos(psi)
             if cfg.obs_attitude == "rotation":
                 # R = Rz(ψ) Ry(θ) Rx(φ), body FRD → NED (eq 3.25), row by row: sitl.frames.body_to_ned's terms
                 spst, cpst = sp * st, cp * st
-                R = out[:, k:k + 9]
-                R[:, 0], R[:, 1], R[:, 2] = ct * cs, spst * cs - cp * ss, cpst * cs + sp * ss
-                R[:, 3], R[:, 4], R[:, 5] = ct * ss, spst * ss + cp * cs, cpst * ss - sp * cs
-                R[:, 6], R[:, 7], R[:, 8] = -st, sp * ct, cp * ct
-                k += 9
+                f += [ct * cs, spst * cs - cp * ss, cpst * cs + sp * ss,
+                      ct * ss, spst * ss + cp * cs, cpst * ss - sp * cs,
+                      -st, sp * ct, cp * ct]
             else:
-                out[:, k:k + 6:2], out[:, k + 1:k + 6:2] = sin, cos          # sin φ, cos φ, sin θ, cos θ, sin ψ, cos ψ
-                k += 6
-        out[:, k:k + 3] = rates_PQR
-        k += 3
+                f += [sp, cp, st, ct, ss, cs]
+        f += [P, Q, R]
         if cfg.obs_prev_action:
-            a = out[:, k:k + 3]
-            if prev_action is None:
-                a[:] = 0.0
-            else:
-                a[:] = prev_action
-                a[np.isnan(a)] = 0.0
-        return out
+            f += [0.0] * 3 if prev_action is None else [ops.where(a != a, 0.0, a) for a in prev_action]
+        return f
 
-    def build_rows(self, pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
-        """Observations of n vehicles for the networks (n × obs_dim, float32): :meth:`raw_rows`
-        scaled per ``obs_normalization``. ``running`` updates its statistics with the n rows at once."""
-        x = self.raw_rows(pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action)
+    def raw_rows(self, pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
+        """:meth:`features` of n vehicles at once (n × obs_dim, float64): ``pos_ned``, ``vel_ned``,
+        ``rates_PQR`` n × 3; ``euler`` n × 3 as (roll φ, pitch θ, yaw ψ), sitl.frames.Euler's field
+        order; ``target_ned`` 3; ``prev_action`` n × 3, a row of NaN (or None for all) = none."""
+        # one contiguous array per component: each function then runs one loop over the vehicles
+        columns = np.ascontiguousarray(np.concatenate([np.asarray(m, dtype=np.float64).T for m in
+                                                       (pos_ned, vel_ned, euler, rates_PQR)]))
+        n = columns.shape[1]
+        prev = np.zeros((3, n)) if prev_action is None else np.asarray(prev_action, dtype=np.float64).T
+        f = self.features(ARRAYS, *columns, [float(c) for c in target_ned], tuple(prev))
+        return np.ascontiguousarray(np.array(f, dtype=np.float64).T)
+
+    def scale(self, x: np.ndarray) -> np.ndarray:
+        """Raw features (n × obs_dim) scaled per ``obs_normalization``, float32; ``running`` updates
+        its statistics with the n rows at once."""
         mode = self.cfg.obs_normalization
         if mode == "scale01":
             y = (x - self.lo) / self._span
@@ -194,14 +185,26 @@ class ObservationBuilder:
             y = self.running.normalize(x)
         return y.astype(np.float32)
 
+    def build_rows(self, pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
+        """Observations of n vehicles for the networks (n × obs_dim, float32): :meth:`raw_rows`, scaled."""
+        return self.scale(self.raw_rows(pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action))
+
+    def build_one(self, x, y, z, vx, vy, vz, phi, theta, psi, P, Q, R, target_ned, prev_action=None) -> np.ndarray:
+        """One vehicle's observation from floats (:meth:`features` on FLOATS), as a 1 × obs_dim row:
+        the bits of its row in :meth:`build_rows`, without numpy's per-call cost."""
+        return self.scale(np.array([self.features(FLOATS, x, y, z, vx, vy, vz, phi, theta, psi, P, Q, R,
+                                                  target_ned, prev_action)], dtype=np.float64))
+
     def raw(self, pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
-        """:meth:`raw_rows` of one vehicle (obs_dim,); ``euler`` a sitl.frames.Euler (roll φ, pitch
-        θ, yaw ψ), e.g. ``State.euler``; ``prev_action`` None = none."""
-        return self.raw_rows(*_one_row(pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action))[0]
+        """:meth:`features` of one vehicle (obs_dim,), float64; ``euler`` a sitl.frames.Euler (roll φ,
+        pitch θ, yaw ψ), e.g. ``State.euler``; ``prev_action`` None = none."""
+        return np.array(self.features(FLOATS, *_floats(pos_ned, vel_ned, euler, rates_PQR), _floats(target_ned),
+                                      None if prev_action is None else _floats(prev_action)), dtype=np.float64)
 
     def build(self, pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action=None) -> np.ndarray:
-        """:meth:`build_rows` of one vehicle (obs_dim,), float32."""
-        return self.build_rows(*_one_row(pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action))[0]
+        """One vehicle's observation (obs_dim,), float32 (:meth:`build_one`)."""
+        return self.build_one(*_floats(pos_ned, vel_ned, euler, rates_PQR), _floats(target_ned),
+                              None if prev_action is None else _floats(prev_action))[0]
 
     def freeze(self) -> None:
         """Stop updating running statistics (evaluation, flying a trained policy)."""
@@ -218,8 +221,6 @@ class ObservationBuilder:
             self.running.load_state_dict(state["running"])
 
 
-def _one_row(pos_ned, vel_ned, euler, rates_PQR, target_ned, prev_action):
-    """One vehicle's arguments as the array forms take them (1-row arrays)."""
-    row = lambda v: np.reshape(np.asarray(v, dtype=np.float64), (1, 3))     # noqa: E731
-    return (row(pos_ned), row(vel_ned), row(tuple(euler)), row(rates_PQR), target_ned,
-            None if prev_action is None else row(prev_action))
+def _floats(*vectors) -> list[float]:
+    """The components of 3-vectors (sequences or arrays) as one list of Python floats."""
+    return [float(c) for v in vectors for c in v]

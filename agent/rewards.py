@@ -74,34 +74,41 @@ from __future__ import annotations
 
 import numpy as np
 
+from agent.rowmath import ARRAYS, FLOATS, ops_for
 from agent.task import REASON_CODE, TaskConfig
 
 _MODEL3_A, _MODEL3_B, _MODEL3_C = 0.0888, -0.9436, 84.923797313630573   # Algorithm 4
 
 
-def time_to_go(distance, closing_speed, accel: float):
+def time_to_go(distance, closing_speed, accel: float, ops=None):
     """t_go = (√(v_c² + 2 a d) − v_c) / a, s: the time to close ``distance`` d (m) from closing speed
     v_c (m/s, > 0 toward the target) at constant acceleration a (m/s²) toward it. It is 0 at the
     target when closing, 2|v_c|/a when moving away from it (the time to turn back). Floats or arrays."""
-    return (np.sqrt(closing_speed * closing_speed + 2.0 * accel * distance) - closing_speed) / accel
+    ops = ops or ops_for(distance)
+    return (ops.sqrt(closing_speed * closing_speed + 2.0 * accel * distance) - closing_speed) / accel
 
 
-def angle_reward_rows(model: str, cfg: TaskConfig, advance_angle_deg) -> np.ndarray:
-    """Per-step (non-terminal) reward of thesis model 1, 2 or 3 for advance angles in degrees (array)."""
-    angle = np.asarray(advance_angle_deg, dtype=np.float64)
+def angle_reward_of(ops, model: str, cfg: TaskConfig, advance_angle_deg):
+    """Per-step (non-terminal) reward of thesis model 1, 2 or 3 for an advance angle in degrees
+    (a float, or an array: ``ops``, agent.rowmath)."""
     if model == "model1":
-        values = np.asarray(cfg.model1_step_values, dtype=np.float64)
-        return values[np.searchsorted(np.asarray(cfg.model1_step_edges_deg, dtype=np.float64), angle, side="right")]
+        values = cfg.model1_step_values if ops is FLOATS else np.asarray(cfg.model1_step_values, dtype=np.float64)
+        return values[ops.step_index(cfg.model1_step_edges_deg, advance_angle_deg)]
     if model == "model2":
-        return 1.0 - angle / 90.0
+        return 1.0 - advance_angle_deg / 90.0
     if model == "model3":
-        return _MODEL3_A * np.tan(np.radians(_MODEL3_B * angle + _MODEL3_C))
+        return _MODEL3_A * ops.tan(ops.radians(_MODEL3_B * advance_angle_deg + _MODEL3_C))
     raise ValueError(f"no per-step angle reward for model {model!r}")
 
 
 def angle_reward(model: str, cfg: TaskConfig, advance_angle_deg: float) -> float:
-    """:func:`angle_reward_rows` of one angle."""
-    return float(angle_reward_rows(model, cfg, [advance_angle_deg])[0])
+    """:func:`angle_reward_of` one angle."""
+    return float(angle_reward_of(FLOATS, model, cfg, float(advance_angle_deg)))
+
+
+def angle_reward_rows(model: str, cfg: TaskConfig, advance_angle_deg) -> np.ndarray:
+    """:func:`angle_reward_of` an array of angles."""
+    return angle_reward_of(ARRAYS, model, cfg, np.asarray(advance_angle_deg, dtype=np.float64))
 
 
 FAILURES = ("crash", "diverged", "tilted", "lost")
@@ -110,72 +117,76 @@ _IS_FAILURE[[REASON_CODE[r] for r in FAILURES]] = True
 _SUCCESS, _NONE = REASON_CODE["success"], REASON_CODE[None]
 
 
-def reward_rows(model: str, cfg: TaskConfig, prev_distance, distance, advance_angle_deg, n_steps, dt,
-                reason, action=None, prev_action=None, rates_PQ=None, closing_mps=None) -> np.ndarray:
-    """Rewards of one control step of n vehicles at once (see the module docstring for each model), (n,).
+def reward_of(ops, model: str, cfg: TaskConfig, prev_distance, distance, advance_angle_deg, n_steps, dt, reason,
+              action=None, prev_action=None, rates_PQ=None, closing_mps=None):
+    """Reward of one control step (see the module docstring for each model) of one vehicle
+    (floats, ``ops`` agent.rowmath.FLOATS) or of n at once (arrays of n, ARRAYS).
 
-    ``prev_distance``/``distance``: m to the target before/after the step (n,); ``n_steps``: control
-    steps taken so far, this one included; ``dt``: control period, s (scalar or (n,));
-    ``reason``: each step's outcome code from :func:`agent.task.terminal_rows` ("timeout" included;
-    0 if it goes on); ``action``/``prev_action``: the commands (c_T, c_My, c_Mx) of this step and
-    the one before (n × 3; only the progress model's smoothness term reads them; a row of NaN in
+    ``prev_distance``/``distance``: m to the target before/after the step; ``n_steps``: control
+    steps taken so far, this one included; ``dt``: control period, s; ``reason``: the step's
+    outcome code from :func:`agent.task.terminal_codes` ("timeout" included; 0 if it goes on);
+    ``action``/``prev_action``: the commands (c_T, c_My, c_Mx) of this step and the one before, as
+    their three components (only the progress model's smoothness term reads them; NaN in
     ``prev_action``, or None, = no previous action); ``rates_PQ``: body roll and pitch rates after
-    the step, rad/s (n × 2; min_time's rate cost); ``closing_mps``: the closing speed toward the
-    target before and after the step, m/s (a pair of (n,); min_time's time-to-go term).
+    the step, rad/s (min_time's rate cost); ``closing_mps``: the closing speed toward the target
+    before and after the step, m/s (min_time's time-to-go term).
     """
-    prev_distance = np.asarray(prev_distance, dtype=np.float64)
-    distance = np.asarray(distance, dtype=np.float64)
-    reason = np.asarray(reason)
     success, failure = reason == _SUCCESS, _IS_FAILURE[reason]
     if model in ("model1", "model2", "model3"):
-        per_step = angle_reward_rows(model, cfg, advance_angle_deg)
+        per_step = angle_reward_of(ops, model, cfg, advance_angle_deg)
         won = (cfg.success_reward_constant if model == "model3" else
-               cfg.success_reward_constant / (np.asarray(n_steps) * dt))
-        return np.where(reason == _NONE, per_step, np.where(success, won, -cfg.failure_reward_constant * distance))
+               cfg.success_reward_constant / (n_steps * dt))
+        return ops.where(reason == _NONE, per_step, ops.where(success, won, -cfg.failure_reward_constant * distance))
     if model == "progress":
         r = cfg.progress_gain * (prev_distance - distance) / cfg.radius_m - cfg.time_penalty_per_s * dt
         if cfg.smoothness_gain and action is not None and prev_action is not None:
-            da = np.asarray(action, dtype=np.float64) - np.asarray(prev_action, dtype=np.float64)
-            cost = cfg.smoothness_gain * (da[:, 0] * da[:, 0] + da[:, 1] * da[:, 1] + da[:, 2] * da[:, 2])
-            r = r - np.where(np.isnan(cost), 0.0, cost)          # no previous action: no smoothness cost
-        return _ends(r, success, failure, cfg.success_bonus, cfg.failure_penalty)
+            d0, d1, d2 = (a - b for a, b in zip(action, prev_action))
+            cost = cfg.smoothness_gain * (d0 * d0 + d1 * d1 + d2 * d2)
+            r = r - ops.where(cost != cost, 0.0, cost)         # NaN: no previous action, no smoothness cost
+        return _ends(ops, r, success, failure, cfg.success_bonus, cfg.failure_penalty)
     if model == "min_time":
-        if rates_PQ is None:
-            P = Q = np.zeros_like(distance)
-        else:
-            rates_PQ = np.asarray(rates_PQ, dtype=np.float64)
-            P, Q = rates_PQ[:, 0], rates_PQ[:, 1]
         r = cfg.progress_per_m * (prev_distance - distance) - cfg.time_penalty_per_s * dt
-        if cfg.rate_cost:
+        if cfg.rate_cost and rates_PQ is not None:
+            P, Q = rates_PQ
             r = r - cfg.rate_cost * (P * P + Q * Q) * dt
         if cfg.time_to_go_gain:
             a = cfg.time_to_go_accel_mps2
-            before, after = (np.asarray(c, dtype=np.float64) for c in closing_mps)
-            r = r + cfg.time_to_go_gain * (time_to_go(prev_distance, before, a) - time_to_go(distance, after, a))
+            before, after = closing_mps
+            r = r + cfg.time_to_go_gain * (time_to_go(prev_distance, before, a, ops)
+                                           - time_to_go(distance, after, a, ops))
         won = cfg.success_bonus
-        if cfg.success_speed_bonus and np.count_nonzero(success):
-            won = won + cfg.success_speed_bonus * np.maximum(0.0, (prev_distance - distance) / dt)
-        return _ends(r, success, failure, won, cfg.failure_penalty)
+        if cfg.success_speed_bonus and ops.any(success):
+            won = won + cfg.success_speed_bonus * ops.maximum(0.0, (prev_distance - distance) / dt)
+        return _ends(ops, r, success, failure, won, cfg.failure_penalty)
     raise ValueError(f"unknown reward model {model!r} (expected one of model1, model2, model3, progress, min_time)")
 
 
-def _ends(r, success, failure, bonus, penalty) -> np.ndarray:
+def _ends(ops, r, success, failure, bonus, penalty):
     """``r`` plus ``bonus`` where the step succeeded, minus ``penalty`` where it failed (only there)."""
-    r = np.array(r, dtype=np.float64)            # its own copy, written in place
-    if np.count_nonzero(success):
-        np.add(r, bonus, out=r, where=success)
-    if np.count_nonzero(failure):
-        np.subtract(r, penalty, out=r, where=failure)
-    return r
+    return ops.add_where(ops.add_where(r, bonus, success), -penalty, failure)
+
+
+def reward_rows(model: str, cfg: TaskConfig, prev_distance, distance, advance_angle_deg, n_steps, dt,
+                reason, action=None, prev_action=None, rates_PQ=None, closing_mps=None) -> np.ndarray:
+    """:func:`reward_of` n vehicles (arrays of n; ``action``/``prev_action`` n × 3 with a row of NaN
+    for none, ``rates_PQ`` n × 2, ``closing_mps`` a pair of (n,)), (n,)."""
+    def cols(m, k):
+        return None if m is None else tuple(np.asarray(m, dtype=np.float64)[:, j] for j in range(k))
+    r = reward_of(ARRAYS, model, cfg, np.asarray(prev_distance, dtype=np.float64),
+                  np.asarray(distance, dtype=np.float64), np.asarray(advance_angle_deg, dtype=np.float64),
+                  np.asarray(n_steps), dt, np.asarray(reason), cols(action, 3), cols(prev_action, 3),
+                  cols(rates_PQ, 2), None if closing_mps is None else tuple(np.asarray(c, dtype=np.float64)
+                                                                             for c in closing_mps))
+    return np.asarray(r, dtype=np.float64)
 
 
 def reward(model: str, cfg: TaskConfig, prev_distance: float, distance: float,
            advance_angle_deg: float, n_steps: int, dt: float, terminated_reason: str | None,
            action=None, prev_action=None, rates_PQ=(0.0, 0.0), closing_mps=(0.0, 0.0)) -> float:
-    """:func:`reward_rows` of one vehicle, its outcome ``terminated_reason`` by name ("success",
+    """:func:`reward_of` one vehicle, its outcome ``terminated_reason`` by name ("success",
     "timeout", ..., or None); ``prev_action`` None = no previous action."""
-    def row(v):
-        return None if v is None else np.reshape(np.asarray(v, dtype=np.float64), (1, -1))
-    return float(reward_rows(model, cfg, [prev_distance], [distance], [advance_angle_deg], n_steps, dt,
-                             [REASON_CODE[terminated_reason]], row(action), row(prev_action), row(rates_PQ),
-                             ([closing_mps[0]], [closing_mps[1]]))[0])
+    def comps(v):
+        return None if v is None else tuple(float(c) for c in v)
+    return float(reward_of(FLOATS, model, cfg, float(prev_distance), float(distance), float(advance_angle_deg),
+                           int(n_steps), float(dt), REASON_CODE[terminated_reason], comps(action), comps(prev_action),
+                           comps(rates_PQ), comps(closing_mps)))

@@ -49,9 +49,10 @@ import numpy as np
 
 from agent.link import LinkError, Links, State, VehicleInfo
 from agent.observation import ObservationBuilder
-from agent.rewards import reward_rows
-from agent.task import (AT_REST, REASON_NAMES, Motion, TaskConfig, approach_rows, sample_start,
-                        sample_training_start, terminal_rows, tilt_deg_rows)
+from agent.rewards import reward_of, reward_rows
+from agent.rowmath import FLOATS
+from agent.task import (AT_REST, REASON_NAMES, Motion, TaskConfig, approach, approach_rows, sample_start,
+                        sample_training_start, terminal_codes, terminal_rows, tilt, tilt_deg_rows)
 from agent.tmin import sphere_job, t_min
 
 GROUND_Z_M = 0.0       # NED z of the ground at home: z >= this is ground contact
@@ -100,6 +101,7 @@ class Stepper:
         self.moment_scale = task.action_moment_scale
         self.obs_builder = ObservationBuilder(task)
         self.target = np.asarray(task.target_ned, dtype=np.float64)
+        self._target = tuple(float(c) for c in task.target_ned)
         self._train_rules = task.training()
         n = self.n
         self.infos: list[VehicleInfo] = [None] * n
@@ -200,6 +202,11 @@ class Stepper:
     def observe(self, rows) -> np.ndarray:
         """The observations of ``rows`` (k × obs_dim, float32)."""
         rows = np.asarray(rows, dtype=np.intp)
+        if len(rows) == 1:                            # one vehicle: on floats, the same bits (agent/rowmath.py)
+            i = int(rows[0])
+            s = self.links[i].state
+            return self.obs_builder.build_one(s.x, s.y, s.z, s.x_dot, s.y_dot, s.z_dot, s.phi, s.theta, s.psi,
+                                              s.P, s.Q, s.R, self._target, tuple(self.prev_action[i].tolist()))
         s = state_rows([self.links[i].state for i in rows])
         return self.obs_builder.build_rows(s[:, _POS], s[:, _VEL], s[:, [_PHI, _THETA, _PSI]], s[:, _RATES],
                                            self.target, self.prev_action[rows])
@@ -230,17 +237,19 @@ class Stepper:
         """One decision of each of ``rows`` (distinct, each with an episode under way) with its
         row of ``actions`` (k × 3): ``action_repeat`` control periods, fewer if its episode ends."""
         rows = np.asarray(rows, dtype=np.intp).reshape(-1)
-        k = len(rows)
+        row_list = rows.tolist()
+        k = len(row_list)
         a = clip_actions(actions)
-        c = self.coefficients(a)
-        total = np.zeros(k)
-        terminated, truncated = np.zeros(k, dtype=bool), np.zeros(k, dtype=bool)
-        reason = np.zeros(k, dtype=np.int8)
-        where = {int(r): j for j, r in enumerate(rows)}
-        left = np.full(k, self.action_repeat)
+        commands = self.coefficients(a).tolist()
+        # per-row bookkeeping in Python lists: a decision is a handful of rows, numpy's per-call
+        # cost would be most of it
+        total, reason = [0.0] * k, [0] * k
+        terminated, truncated = [False] * k, [False] * k
+        where = {r: j for j, r in enumerate(row_list)}
+        left = [self.action_repeat] * k
         failed: dict[int, LinkError] = {}
         links = self.links
-        links.send_steps(rows.tolist(), c.tolist())
+        links.send_steps(row_list, commands)
         while True:
             done, lost = links.wait_steps()
             if not done and not lost:
@@ -248,21 +257,29 @@ class Stepper:
             failed.update(lost)
             if not done:
                 continue
-            js = np.array(sorted(where[r] for r in done), dtype=np.intp)
+            js = sorted(where[r] for r in done)
             r_, te, tr, re = self._after_period(rows[js], a[js])
-            total[js] += r_
-            terminated[js], truncated[js], reason[js] = te, tr, re
-            left[js] -= 1
-            again = js[~(te | tr) & (left[js] > 0)]
-            if len(again):
-                links.send_steps(rows[again].tolist(), c[again].tolist())
-        ok = np.array([int(r) not in failed for r in rows], dtype=bool)
+            again = []
+            for j, r1, e1, e2, c1 in zip(js, r_.tolist(), te.tolist(), tr.tolist(), re.tolist()):
+                total[j] += r1
+                terminated[j], truncated[j], reason[j] = e1, e2, c1
+                left[j] -= 1
+                if not (e1 or e2) and left[j]:
+                    again.append(j)
+            if again:
+                links.send_steps([row_list[j] for j in again], [commands[j] for j in again])
+        ok = [j for j, r in enumerate(row_list) if r not in failed]
         flown = rows[ok]
-        return Outcome(flown, self.observe(flown), total[ok], terminated[ok], truncated[ok], reason[ok], failed)
+        return Outcome(flown, self.observe(flown), np.array([total[j] for j in ok]),
+                       np.array([terminated[j] for j in ok], dtype=bool), np.array([truncated[j] for j in ok], dtype=bool),
+                       np.array([reason[j] for j in ok], dtype=np.int8), failed)
 
     def _after_period(self, rows: np.ndarray, a: np.ndarray):
         """The vehicles' replies to one control period of actions ``a``: (reward, terminated,
-        truncated, reason code) per row."""
+        truncated, reason code) per row. One row is computed on floats, several on arrays: the
+        same formulas (agent/rowmath.py), the same bits."""
+        if len(rows) == 1:
+            return self._after_period_one(int(rows[0]), a[0])
         links, target = self.links, self.target
         s = state_rows([links[i].state for i in rows])
         self.steps[rows] += 1
@@ -296,3 +313,24 @@ class Stepper:
             for i in rows[self.record_path[rows]]:
                 self.paths[i].append(links[i].state.position)
         return r, terminated, truncated, reason
+
+    def _after_period_one(self, i: int, a: np.ndarray):
+        """:meth:`_after_period` of row ``i`` alone, on floats (a few microseconds, not numpy's per-call cost)."""
+        link = self.links[i]
+        s = link.state
+        self.steps[i] += 1
+        step = int(self.steps[i])
+        prev_distance, prev_closing = float(self.distance[i]), float(self.closing[i])
+        d, closing, angle = approach(FLOATS, s.x, s.y, s.z, s.x_dot, s.y_dot, s.z_dot, self._target)
+        end = link.flight_end                              # set when the vehicle announces a crash/disarm
+        crashed = s.z >= GROUND_Z_M or (end is not None and end.reason in ("crash", "disarm"))
+        rules = self.rules(i)
+        terminated, truncated, reason = terminal_codes(FLOATS, step, (s.t_ms - int(self.t0_ms[i])) / 1000.0, d, angle,
+                                                       crashed, rules, tilt(FLOATS, s.phi, s.theta))
+        action = tuple(a.tolist())
+        r = reward_of(FLOATS, rules.reward_model, rules, prev_distance, d, angle, step, float(self.dt[i]), reason,
+                      action, tuple(self.prev_action[i].tolist()), (s.P, s.Q), (prev_closing, closing))
+        self.distance[i], self.closing[i], self.prev_action[i] = d, closing, action
+        if self.record_path[i]:
+            self.paths[i].append(s.position)
+        return (np.array([r]), np.array([terminated]), np.array([truncated]), np.array([reason], dtype=np.int8))

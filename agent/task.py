@@ -4,10 +4,11 @@ Frames and units: NED world (z = 0 is the ground at home, z < 0 is up), metres, 
 degrees for the advance angle (as the thesis states it, §3.3.3).
 
 Everything here is pure (numpy in, numbers out): the pilot (agent/stepping.py) calls
-:func:`sample_start` at reset, and :func:`approach_rows` and :func:`terminal_rows` after
-every control step, for all the vehicles that stepped at once (one row each). The per-vehicle
-forms (:func:`advance_angle_deg`, :func:`tilt_deg`, :func:`terminal`) are those on one row: one
-implementation, whose every row is the same bits whatever the other rows are (tests/test_task.py).
+:func:`sample_start` at reset, and :func:`approach` and :func:`terminal_codes` after every
+control step. Each formula is written once over agent/rowmath.py's numbers: one vehicle's floats
+(the per-vehicle forms :func:`advance_angle_deg`, :func:`tilt_deg`, :func:`terminal`) or the arrays
+of all the vehicles that stepped at once (the ``_rows`` forms), each row the same bits as that
+vehicle alone (tests/test_rows.py).
 The reward models live in agent/rewards.py, the observation in agent/observation.py.
 """
 from __future__ import annotations
@@ -20,6 +21,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from agent.rowmath import ARRAYS, FLOATS
 from sitl import config
 from sitl.config import require
 
@@ -219,67 +221,68 @@ REASON_NAMES = (None,) + REASONS
 REASON_CODE = {name: code for code, name in enumerate(REASON_NAMES)}
 
 
-def approach_rows(pos_ned, vel_ned, target_ned) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The approach of each row to the target: (distance (m), closing speed (m/s, > 0 toward the
-    target, 0 at it), advance angle (degrees in [0, 180])), each (n,), from positions and
-    velocities (n × 3, NED) and the target (3,).
+def approach(ops, px, py, pz, vx, vy, vz, target_ned):
+    """The approach to the target of one vehicle (floats, ``ops`` agent.rowmath.FLOATS) or of n
+    (arrays of n, ARRAYS) from the NED position and velocity components: (distance (m), closing
+    speed (m/s, > 0 toward the target, 0 at it), advance angle (degrees in [0, 180])).
 
     The advance angle is the angle between the velocity and the vector from the vehicle to the
     target. At zero velocity (below 1e-9 m/s) the direction of flight is undefined; we return 90°:
     neither toward nor away, the zero of reward models 2 and 3, and not "diverged" (> 90°).
     At the target itself (distance below 1e-9 m) we return 0° (any motion starts there).
     """
-    pos, vel = np.asarray(pos_ned, dtype=np.float64), np.asarray(vel_ned, dtype=np.float64)
-    e = np.asarray(target_ned, dtype=np.float64) - pos          # from the vehicle to the target
-    # sums of three products, left to right (a row's reduction of 3 adds in order)
-    dist = np.sqrt((e * e).sum(axis=1))
-    speed = np.sqrt((vel * vel).sum(axis=1))
-    dot = (vel * e).sum(axis=1)
+    tx, ty, tz = target_ned
+    ex, ey, ez = tx - px, ty - py, tz - pz               # from the vehicle to the target
+    dist = ops.sqrt(ex * ex + ey * ey + ez * ez)
+    speed = ops.sqrt(vx * vx + vy * vy + vz * vz)
+    dot = vx * ex + vy * ey + vz * ez
     near, still = dist < 1e-9, speed < 1e-9
+    closing = ops.divide_where(dot, dist, dist > 1e-9)
     denominator = speed * dist
-    odd = np.count_nonzero(near) or np.count_nonzero(still)    # (count_nonzero: the cheap any)
-    if odd:                                      # the usual rows have neither: no masks to apply
-        closing = np.divide(dot, dist, out=np.zeros_like(dot), where=~near)
-        cos_angle = np.divide(dot, denominator, out=np.zeros_like(dot), where=denominator > 0)
-    else:
-        closing, cos_angle = dot / dist, dot / denominator
-    angle = np.degrees(np.arccos(np.minimum(1.0, np.maximum(-1.0, cos_angle))))
-    if odd:
-        angle = np.where(near, 0.0, np.where(still, 90.0, angle))
-    return dist, closing, angle
+    angle = ops.degrees(ops.acos_clipped(ops.divide_where(dot, denominator, denominator > 0)))
+    return dist, closing, ops.where(near, 0.0, ops.where(still, 90.0, angle))
+
+
+def approach_rows(pos_ned, vel_ned, target_ned) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`approach` of n vehicles from positions and velocities (n × 3, NED) and the target (3,)."""
+    pos, vel = np.asarray(pos_ned, dtype=np.float64), np.asarray(vel_ned, dtype=np.float64)
+    return approach(ARRAYS, pos[:, 0], pos[:, 1], pos[:, 2], vel[:, 0], vel[:, 1], vel[:, 2],
+                    [float(c) for c in target_ned])
 
 
 def advance_angle_deg_rows(vel_ned, pos_ned, target_ned) -> np.ndarray:
-    """The advance angle of each row, degrees in [0, 180] (:func:`approach_rows`)."""
+    """The advance angle of each row, degrees in [0, 180] (:func:`approach`)."""
     return approach_rows(pos_ned, vel_ned, target_ned)[2]
 
 
 def advance_angle_deg(vel_ned, pos_ned, target_ned) -> float:
-    """:func:`advance_angle_deg_rows` of one vehicle."""
-    return float(advance_angle_deg_rows(np.reshape(vel_ned, (1, 3)), np.reshape(pos_ned, (1, 3)),
-                                        np.asarray(target_ned, dtype=np.float64))[0])
+    """The advance angle of one vehicle, degrees in [0, 180] (:func:`approach`)."""
+    (px, py, pz), (vx, vy, vz) = (float(c) for c in pos_ned), (float(c) for c in vel_ned)
+    return approach(FLOATS, px, py, pz, vx, vy, vz, [float(c) for c in target_ned])[2]
+
+
+def tilt(ops, phi, theta):
+    """Angle between the body z axis and the NED down axis, degrees: cos(tilt) = cos φ cos θ (eq 3.26),
+    of roll ``phi`` and pitch ``theta`` (rad): floats or arrays (``ops``, :func:`approach`)."""
+    return ops.degrees(ops.acos_clipped(ops.cos(phi) * ops.cos(theta)))
 
 
 def tilt_deg_rows(phi, theta) -> np.ndarray:
-    """Angle between the body z axis and the NED down axis, degrees: cos(tilt) = cos φ cos θ (eq 3.26),
-    for arrays of roll ``phi`` and pitch ``theta`` (rad)."""
-    c = np.cos(np.ascontiguousarray(phi, dtype=np.float64)) * np.cos(np.ascontiguousarray(theta, dtype=np.float64))
-    return np.degrees(np.arccos(np.maximum(-1.0, np.minimum(1.0, c))))
+    """:func:`tilt` of arrays."""
+    return tilt(ARRAYS, np.asarray(phi, dtype=np.float64), np.asarray(theta, dtype=np.float64))
 
 
 def tilt_deg(phi: float, theta: float) -> float:
-    """:func:`tilt_deg_rows` of one vehicle."""
-    return float(tilt_deg_rows([phi], [theta])[0])
+    """:func:`tilt` of one vehicle."""
+    return tilt(FLOATS, float(phi), float(theta))
 
 
-def terminal_rows(step, t_s, distance_m, advance_angle_deg, crashed, cfg: TaskConfig,
-                  tilt=0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Terminal rules of thesis §3.1 after a control step, for n vehicles at once (arrays of n, or
-    scalars for all): ``(terminated, truncated, reason code)`` (bool, bool, int8 arrays;
-    :data:`REASON_NAMES`).
+def terminal_codes(ops, step, t_s, distance_m, advance_angle_deg, crashed, cfg: TaskConfig, tilt_deg=0.0):
+    """Terminal rules of thesis §3.1 after a control step: ``(terminated, truncated, reason code)``
+    (:data:`REASON_NAMES`) of one vehicle (floats, ``ops`` FLOATS) or of n (arrays, ARRAYS).
 
-    ``step``: control steps taken in each episode (1 after the first); ``t_s``: episode time;
-    ``tilt``: degrees (:func:`tilt_deg_rows`). In priority order: ``crash`` (ground contact too fast,
+    ``step``: control steps taken in the episode (1 after the first); ``t_s``: episode time;
+    ``tilt_deg``: degrees (:func:`tilt`). In priority order: ``crash`` (ground contact too fast,
     reported by the vehicle; terminated, failure), ``success`` (distance <= terminal distance;
     terminated), ``diverged`` (with ``divergence`` on, from step ``divergence_after_steps`` on,
     advance angle > ``divergence_angle_deg``; terminated, failure), and two rules of ours that
@@ -288,30 +291,36 @@ def terminal_rows(step, t_s, distance_m, advance_angle_deg, crashed, cfg: TaskCo
     limit; *truncated*: the state is not terminal, so the learner must keep bootstrapping from
     it). Otherwise code 0 (None).
     """
-    distance_m = np.asarray(distance_m, dtype=np.float64)
-    # float-accumulated episode time: 1500 x 0.02 s may be 29.999...
-    rules = [(np.asarray(t_s) >= cfg.time_limit_s - 1e-9, "timeout")]
+    c = REASON_CODE
+    # lowest priority first: a higher rule writes over it; float-accumulated episode time:
+    # 1500 x 0.02 s may be 29.999...
+    reason = ops.where(t_s >= cfg.time_limit_s - 1e-9, c["timeout"], 0)
     if cfg.max_distance_m:
-        rules.append((distance_m > cfg.max_distance_m, "lost"))
+        reason = ops.where(distance_m > cfg.max_distance_m, c["lost"], reason)
     if cfg.tilt_limit_deg:
-        rules.append((np.asarray(tilt) > cfg.tilt_limit_deg, "tilted"))
+        reason = ops.where(tilt_deg > cfg.tilt_limit_deg, c["tilted"], reason)
     if cfg.divergence:
-        rules.append(((np.asarray(step) >= cfg.divergence_after_steps)
-                      & (np.asarray(advance_angle_deg) > cfg.divergence_angle_deg), "diverged"))
-    rules += [(distance_m <= cfg.terminal_distance_m, "success"), (np.asarray(crashed, dtype=bool), "crash")]
-    reason = np.zeros(distance_m.shape, dtype=np.int8)
-    for hit, name in rules:                      # lowest priority first: a higher rule writes over it
-        if np.count_nonzero(hit):
-            reason = np.where(hit, np.int8(REASON_CODE[name]), reason)
-    truncated = reason == REASON_CODE["timeout"]
-    return (reason != 0) & ~truncated, truncated, reason
+        reason = ops.where((step >= cfg.divergence_after_steps) & (advance_angle_deg > cfg.divergence_angle_deg),
+                           c["diverged"], reason)
+    reason = ops.code(ops.where(crashed, c["crash"], ops.where(distance_m <= cfg.terminal_distance_m,
+                                                               c["success"], reason)))
+    return (reason != 0) & (reason != c["timeout"]), reason == c["timeout"], reason
+
+
+def terminal_rows(step, t_s, distance_m, advance_angle_deg, crashed, cfg: TaskConfig,
+                  tilt=0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`terminal_codes` of n vehicles (arrays of n, or scalars for all): bool, bool, int8 arrays."""
+    distance_m = np.asarray(distance_m, dtype=np.float64)
+    return terminal_codes(ARRAYS, np.asarray(step), np.asarray(t_s), distance_m, np.asarray(advance_angle_deg),
+                          np.asarray(crashed, dtype=bool), cfg, np.asarray(tilt))
 
 
 def terminal(step: int, t_s: float, distance_m: float, advance_angle_deg: float,
              crashed: bool, cfg: TaskConfig, tilt: float = 0.0) -> tuple[bool, bool, str | None]:
-    """:func:`terminal_rows` of one vehicle: ``(terminated, truncated, reason)``, reason a name or None."""
-    terminated, truncated, reason = terminal_rows(step, t_s, [distance_m], advance_angle_deg, crashed, cfg, tilt)
-    return bool(terminated[0]), bool(truncated[0]), REASON_NAMES[reason[0]]
+    """:func:`terminal_codes` of one vehicle: ``(terminated, truncated, reason)``, reason a name or None."""
+    terminated, truncated, reason = terminal_codes(FLOATS, int(step), float(t_s), float(distance_m),
+                                                   float(advance_angle_deg), bool(crashed), cfg, float(tilt))
+    return bool(terminated), bool(truncated), REASON_NAMES[reason]
 
 
 class Motion(typing.NamedTuple):
