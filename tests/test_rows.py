@@ -113,3 +113,15 @@ def test_reward_rows_are_each_vehicles_own_bits(model):
         got = reward_rows(model, cfg, prev_d[rows], d[rows], angle[rows], steps[rows], 0.02, codes[rows],
                           action[rows], prev[rows], rates[rows], (closing[0][rows], closing[1][rows]))
         assert np.array_equal(got, alone[rows])
+
+
+def test_array_functions_fall_back_to_maths_own_where_numpy_gives_other_bits():
+    """agent.rowmath: a numpy function that disagrees with math's on the probe is replaced by math's,
+    element by element, so one vehicle (floats) and many (arrays) keep the same bits on any CPU."""
+    import math
+
+    from agent.rowmath import _PROBE, _agreeing
+    x = np.random.default_rng(1).uniform(-5.0, 5.0, 200)
+    off = _agreeing(lambda v: np.nextafter(np.sin(v), np.inf), math.sin, _PROBE)    # one ulp off everywhere
+    got = off(x)
+    assert got.dtype == np.float64 and np.array_equal(got, [math.sin(v) for v in x])
