@@ -164,3 +164,12 @@ def ned_to_geodetic(origin: tuple[float, float, float], x: float, y: float, z: f
     lat = lat0 + math.degrees(x / R_EARTH_M)
     lon = lon0 + math.degrees(y / (R_EARTH_M * math.cos(math.radians(lat0))))
     return lat, lon, alt0 - z
+
+
+def geodetic_to_ned(origin: tuple[float, float, float], lat: float, lon: float, alt: float) -> tuple[float, float, float]:
+    """NED point (x, y, z) m of (lat deg, lon deg, alt m AMSL) relative to origin (lat, lon, alt);
+    the inverse of :func:`ned_to_geodetic`."""
+    lat0, lon0, alt0 = origin
+    x = math.radians(lat - lat0) * R_EARTH_M
+    y = math.radians(lon - lon0) * R_EARTH_M * math.cos(math.radians(lat0))
+    return x, y, alt0 - alt

@@ -44,3 +44,33 @@ vehicle:
   v_max_x_mps: 12.0
   v_max_y_mps: 12.0
   v_max_z_mps: 3.0
+
+# Onboard controllers (sitl/control.py: the cascade position -> velocity -> attitude -> body rates ->
+# coefficients, flown by the autopilot modes). Derivations in sitl/control.py's docstring; step
+# responses measured on this vehicle in tests/test_control.py (20 ms control period).
+control:
+  rate_k_per_s: 25.0         # P_{k+1} - P_sp = (1 - k dt)(P_k - P_sp): the error halves every 20 ms period
+  rate_max_rad_s: 3.0        # body-rate setpoints at most this (full moment slews 34 rad/s^2 on the Iris)
+  attitude_k_per_s: 6.0      # <= rate_k / 4: damping ~1 (no overshoot); natural frequency sqrt(25 x 6) = 12 rad/s
+  tilt_max_deg: 35.0         # PX4 MPC_TILTMAX_AIR default 45; 35 leaves T_max/(m g cos 35) = 1.57 of climb margin
+  velocity_k_xy_per_s: 2.0   # horizontal: 6x below the attitude loop's natural frequency
+  velocity_k_z_per_s: 4.0    # vertical acts through the thrust, which is instant (ideal motors)
+  position_k_xy_per_s: 1.0   # PX4 MPC_XY_P 0.95; damping 1/2 sqrt(k_v / k_p) = 0.71
+  position_k_z_per_s: 1.0    # PX4 MPC_Z_P 1.0
+
+# The autopilot modes' settings (sitl/modes.py), PARAM_SET-able under their PX4 names with PX4's
+# meanings (--identity px4). PX4 defaults (src/modules/*/..._params.c) unless said otherwise.
+autopilot:
+  takeoff_alt_m: 2.5          # MIS_TAKEOFF_ALT
+  cruise_speed_mps: 5.0       # MPC_XY_CRUISE
+  climb_speed_mps: 3.0        # MPC_Z_V_AUTO_UP (= the vehicle's v_max_z_mps)
+  descent_speed_mps: 1.5      # MPC_Z_V_AUTO_DN (below the crash speed, 2 m/s)
+  takeoff_speed_mps: 1.5      # MPC_TKO_SPEED
+  land_speed_mps: 0.7         # MPC_LAND_SPEED
+  land_slow_alt_m: 5.0        # MPC_LAND_ALT2
+  rtl_return_alt_m: 60.0      # RTL_RETURN_ALT
+  acceptance_radius_m: 2.0    # NAV_ACC_RAD (ours; PX4's generic default, 10 m, is sized for fixed wings)
+  alt_acceptance_m: 0.8       # NAV_MC_ALT_RAD
+  offboard_loss_s: 1.0        # COM_OF_LOSS_T
+  offboard_loss_action: hold  # COM_OBL_RC_ACT 5 (Hold); land = 4 (PX4's default, 0 = Position mode, is a mode this vehicle lacks)
+  disarm_land_s: 2.0          # COM_DISARM_LAND
