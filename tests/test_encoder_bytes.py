@@ -22,6 +22,10 @@ SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | 
 CONTROL = M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
 
 
+ITEM = wire.MissionItem(2, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 1, 1, 0.5, 2.0, 0.0, math.nan,
+                        47.397832, 8.545681, 12.5, 0)
+
+
 def ftp_nak_payload() -> list[int]:
     p = [0] * 251
     p[0], p[1] = 42, 0                      # seq + 1
@@ -106,6 +110,21 @@ CASES = {
                                                        mission_type=0)),
     "message_interval": (lambda e: e.message_interval(30, 50_000),
                          lambda m: m.message_interval_encode(message_id=30, interval_us=50_000)),
+    "mission_request_int": (lambda e: e.mission_request_int(4, 1, (255, 190)),
+                            lambda m: m.mission_request_int_encode(target_system=255, target_component=190, seq=4,
+                                                                   mission_type=1)),
+    "mission_ack": (lambda e: e.mission_ack(wire.MissionResult.INVALID_PARAM7, 0, (255, 190)),
+                    lambda m: m.mission_ack_encode(target_system=255, target_component=190,
+                                                   type=M.MAV_MISSION_INVALID_PARAM7, mission_type=0)),
+    "mission_item_int": (lambda e: e.mission_item_int(ITEM, (255, 190)),
+                         lambda m: m.mission_item_int_encode(
+                             target_system=255, target_component=190, seq=2, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                             command=M.MAV_CMD_NAV_WAYPOINT, current=1, autocontinue=1, param1=0.5, param2=2.0,
+                             param3=0.0, param4=math.nan, x=473978320, y=85456810, z=12.5, mission_type=0)),
+    "mission_current": (lambda e: e.mission_current(2, 3, wire.MissionState.ACTIVE, True),
+                        lambda m: m.mission_current_encode(seq=2, total=3, mission_state=M.MISSION_STATE_ACTIVE,
+                                                           mission_mode=1)),
+    "mission_item_reached": (lambda e: e.mission_item_reached(2), lambda m: m.mission_item_reached_encode(seq=2)),
     "statustext": (lambda e: e.statustext(wire.Severity.WARNING, "short text")[0],
                    lambda m: m.statustext_encode(severity=M.MAV_SEVERITY_WARNING, text=b"short text", id=0,
                                                  chunk_seq=0)),
@@ -126,6 +145,46 @@ def test_encoder_bytes_equal_pymavlink(name):
         frame = ours(enc)
         mav.seq = seq
         assert frame == reference(mav).pack(mav), name
+
+
+# The autopilot face's variants of the streamed and answered messages (--identity px4)
+VARIANTS = {
+    "heartbeat px4": (lambda e: e.heartbeat(False, 0x03040000, wire.SystemStatus.STANDBY, wire.AUTOPILOT_PX4),
+                      lambda m: m.heartbeat_encode(type=M.MAV_TYPE_QUADROTOR, autopilot=M.MAV_AUTOPILOT_PX4,
+                                                   base_mode=M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                                   custom_mode=0x03040000, system_status=M.MAV_STATE_STANDBY,
+                                                   mavlink_version=3)),
+    "autopilot_version px4": (lambda e: e.autopilot_version(0x000100FF, 7, wire.CAPABILITIES_PX4),
+                              lambda m: m.autopilot_version_encode(
+                                  capabilities=wire.CAPABILITIES_PX4, flight_sw_version=0x000100FF,
+                                  middleware_sw_version=0, os_sw_version=0, board_version=0,
+                                  flight_custom_version=[0] * 8, middleware_custom_version=[0] * 8,
+                                  os_custom_version=[0] * 8, vendor_id=0, product_id=0, uid=7, uid2=[0] * 18)),
+    "extended_sys_state landing": (lambda e: e.extended_sys_state(False, wire.LandedState.LANDING),
+                                   lambda m: m.extended_sys_state_encode(vtol_state=M.MAV_VTOL_STATE_UNDEFINED,
+                                                                         landed_state=M.MAV_LANDED_STATE_LANDING)),
+    "home_position moved": (lambda e: e.home_position(T_US, ORIGIN, (10.0, -20.0, 0.0)),
+                            lambda m: m.home_position_encode(
+                                latitude=round(frames.ned_to_geodetic(ORIGIN, 10.0, -20.0, 0.0)[0] * 1e7),
+                                longitude=round(frames.ned_to_geodetic(ORIGIN, 10.0, -20.0, 0.0)[1] * 1e7),
+                                altitude=488000, x=10.0, y=-20.0, z=0, q=[1, 0, 0, 0], approach_x=0, approach_y=0,
+                                approach_z=0, time_usec=T_US)),
+    "position_target velocity": (lambda e: e.position_target(T_US, None, (0.0, 1.5, -0.5)),
+                                 lambda m: m.position_target_local_ned_encode(
+                                     time_boot_ms=123456, coordinate_frame=M.MAV_FRAME_LOCAL_NED,
+                                     type_mask=0b110111000111, x=0, y=0, z=0, vx=0.0, vy=1.5, vz=-0.5, afx=0, afy=0,
+                                     afz=0, yaw=0, yaw_rate=0)),
+    "mission_count 3": (lambda e: e.mission_count(2, (255, 190), 3),
+                        lambda m: m.mission_count_encode(target_system=255, target_component=190, count=3,
+                                                         mission_type=2)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_autopilot_variants_equal_pymavlink(name):
+    ours, reference = VARIANTS[name]
+    enc, mav = wire.Encoder(SYSID, COMPID), M.MAVLink(None, SYSID, COMPID)
+    assert ours(enc) == reference(mav).pack(mav), name
 
 
 def test_long_statustext_chunks_equal_pymavlink():

@@ -10,6 +10,8 @@ One module per role; every name is also importable from ``sitl.wire`` itself
 * :mod:`~sitl.wire.encoder` — the vehicle's outbound frames (:class:`Encoder`, :class:`Framer`,
   :func:`strip_signatures` for recordings);
 * :mod:`~sitl.wire.receiver` — the vehicle's inbound side (:class:`Receiver` -> SI requests);
+* :mod:`~sitl.wire.navigation` — the autopilot face's inbound requests (modes, navigation
+  commands, missions, standard setpoints), decoded by a ``Receiver(autopilot=True)``;
 * :mod:`~sitl.wire.flight_events` — the STATUSTEXT grammar of flight boundaries;
 * :mod:`~sitl.wire.client` — the pilot's and the tools' commands and decoders.
 
@@ -21,6 +23,7 @@ from sitl.wire.protocol import *  # noqa: F401,F403
 from sitl.wire.signing import *  # noqa: F401,F403
 from sitl.wire.encoder import *  # noqa: F401,F403
 from sitl.wire.receiver import *  # noqa: F401,F403
+from sitl.wire.navigation import *  # noqa: F401,F403
 from sitl.wire.flight_events import *  # noqa: F401,F403
 from sitl.wire.client import *  # noqa: F401,F403
 

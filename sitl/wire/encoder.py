@@ -12,14 +12,17 @@ import struct
 from typing import TYPE_CHECKING
 
 from sitl.frames import Euler, ned_to_geodetic, quaternion_from_euler
-from sitl.wire.protocol import (CAPABILITIES, CRC, MAV_COMP_ID_AUTOPILOT1, SIGNATURE_LEN, STATUSTEXT_LEN,
-                                Result, Severity, SystemStatus, crc16, frame_v2, mavlink2, time_boot_ms)
+from sitl.wire.navigation import GLOBAL_FRAMES, LOCAL_FRAMES
+from sitl.wire.protocol import (AUTOPILOT_GENERIC, CAPABILITIES, CRC, MAV_COMP_ID_AUTOPILOT1, SIGNATURE_LEN,
+                                STATUSTEXT_LEN, LandedState, MissionResult, MissionState, Result, Severity,
+                                SystemStatus, crc16, frame_v2, mavlink2, time_boot_ms)
 from sitl.wire.signing import Signing
 
 __all__ = ["Framer", "Encoder", "strip_signatures"]
 
 
 if TYPE_CHECKING:
+    from sitl.wire.navigation import MissionItem
     from sitl.wire.receiver import FtpRequest
 
 # POSITION_TARGET_LOCAL_NED.type_mask: position only (velocity, acceleration, yaw, yaw rate ignored)
@@ -66,10 +69,11 @@ class Encoder:
         self._statustext_id = 0
 
     # -- streamed state ------------------------------------------------------------------------
-    def heartbeat(self, armed: bool, custom_mode: int, status: SystemStatus) -> bytes:
+    def heartbeat(self, armed: bool, custom_mode: int, status: SystemStatus, autopilot: int = AUTOPILOT_GENERIC) -> bytes:
+        """``autopilot``: AUTOPILOT_GENERIC or AUTOPILOT_PX4 (then ``custom_mode`` is PX4's encoding)."""
         base_mode = _M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (_M.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
         return self._frame(_M.MAVLink_heartbeat_message, custom_mode, _M.MAV_TYPE_QUADROTOR,
-                           _M.MAV_AUTOPILOT_GENERIC, base_mode, int(status), 3)
+                           autopilot, base_mode, int(status), 3)
 
     def local_position(self, t_us: int, s) -> bytes:
         return self._frame(_M.MAVLink_local_position_ned_message, time_boot_ms(t_us),
@@ -93,10 +97,21 @@ class Encoder:
                            int(round(-s.z * 1000)),
                            _clamp_i16(s.x_dot * 100), _clamp_i16(s.y_dot * 100), _clamp_i16(s.z_dot * 100), hdg)
 
-    def position_target(self, t_us: int, target_ned: tuple[float, float, float]) -> bytes:
+    def position_target(self, t_us: int, target_ned: tuple[float, float, float] | None,
+                        velocity_ned: tuple[float, float, float] | None = None) -> bytes:
+        """The current target: a position (m, NED), a velocity (m/s, NED), or both (the mask says which)."""
         mask = _POSITION_ONLY
+        if velocity_ned is not None:
+            mask &= ~(_M.POSITION_TARGET_TYPEMASK_VX_IGNORE | _M.POSITION_TARGET_TYPEMASK_VY_IGNORE
+                      | _M.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+        else:
+            velocity_ned = (0.0, 0.0, 0.0)
+        if target_ned is None:
+            mask |= (_M.POSITION_TARGET_TYPEMASK_X_IGNORE | _M.POSITION_TARGET_TYPEMASK_Y_IGNORE
+                     | _M.POSITION_TARGET_TYPEMASK_Z_IGNORE)
+            target_ned = (0.0, 0.0, 0.0)
         return self._frame(_M.MAVLink_position_target_local_ned_message, time_boot_ms(t_us),
-                           target_ned[0], target_ned[1], target_ned[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                           target_ned[0], target_ned[1], target_ned[2], *velocity_ned, 0.0, 0.0, 0.0,
                            0.0, 0.0, mask, _M.MAV_FRAME_LOCAL_NED)
 
     def actuator_target(self, t_us: int, c_T: float, c_My: float, c_Mx: float) -> bytes:
@@ -130,14 +145,19 @@ class Encoder:
                            0xFFFF, -1, min(drop_rate_cpercent, 10000), min(errors_comm, 0xFFFF),
                            sat[0], sat[1], sat[2], sat[3], -1, 0, 0, 0)
 
-    def home_position(self, t_us: int, origin: tuple[float, float, float]) -> bytes:
-        lat, lon, alt = origin
+    def home_position(self, t_us: int, origin: tuple[float, float, float],
+                      home_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> bytes:
+        """Home at NED point ``home_ned`` (m) of the frame whose origin is ``origin`` (lat, lon deg, alt m AMSL)."""
+        lat, lon, alt = ned_to_geodetic(origin, *home_ned)
         return self._frame(_M.MAVLink_home_position_message, int(round(lat * 1e7)), int(round(lon * 1e7)),
-                           int(round(alt * 1000)), 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, t_us)
+                           int(round(alt * 1000)), home_ned[0], home_ned[1], home_ned[2], 1.0, 0.0, 0.0, 0.0,
+                           0.0, 0.0, 0.0, t_us)
 
-    def extended_sys_state(self, on_ground: bool) -> bytes:
-        landed = _M.MAV_LANDED_STATE_ON_GROUND if on_ground else _M.MAV_LANDED_STATE_IN_AIR
-        return self._frame(_M.MAVLink_extended_sys_state_message, _M.MAV_VTOL_STATE_UNDEFINED, landed)
+    def extended_sys_state(self, on_ground: bool, landed: LandedState | None = None) -> bytes:
+        """Landed state ``landed``; without it ON_GROUND or IN_AIR from ``on_ground``."""
+        if landed is None:
+            landed = LandedState.ON_GROUND if on_ground else LandedState.IN_AIR
+        return self._frame(_M.MAVLink_extended_sys_state_message, _M.MAV_VTOL_STATE_UNDEFINED, int(landed))
 
     def system_time(self, unix_us: int, t_us: int) -> bytes:
         return self._frame(_M.MAVLink_system_time_message, unix_us, time_boot_ms(t_us))
@@ -146,9 +166,10 @@ class Encoder:
     def command_ack(self, command: int, result: Result, target: tuple[int, int]) -> bytes:
         return self._frame(_M.MAVLink_command_ack_message, command, int(result), 0, 0, target[0], target[1])
 
-    def autopilot_version(self, sw_version: int, uid: int) -> bytes:
+    def autopilot_version(self, sw_version: int, uid: int, capabilities: int = CAPABILITIES) -> bytes:
+        """Our own version and capabilities; vendor and product ids 0: a simulation, no board (USB ids)."""
         zeros8 = (0,) * 8
-        return self._frame(_M.MAVLink_autopilot_version_message, CAPABILITIES, uid, sw_version, 0, 0, 0, 0, 0,
+        return self._frame(_M.MAVLink_autopilot_version_message, capabilities, uid, sw_version, 0, 0, 0, 0, 0,
                            *zeros8, *zeros8, *zeros8, *((0,) * 18))
 
     def param_value(self, name: str, value: float, index: int, count: int) -> bytes:
@@ -170,8 +191,30 @@ class Encoder:
                          request.opcode, 0, 0, 0, error)    # opcode 129 = NAK, size 1, data[0] = error
         return self._frame(_M.MAVLink_file_transfer_protocol_message, 0, target[0], target[1], *payload)
 
-    def mission_count(self, mission_type: int, target: tuple[int, int]) -> bytes:
-        return self._frame(_M.MAVLink_mission_count_message, 0, target[0], target[1], mission_type)
+    def mission_count(self, mission_type: int, target: tuple[int, int], count: int = 0) -> bytes:
+        return self._frame(_M.MAVLink_mission_count_message, count, target[0], target[1], mission_type)
+
+    # -- the mission protocol (vehicle side) -----------------------------------------------------
+    def mission_request_int(self, seq: int, mission_type: int, target: tuple[int, int]) -> bytes:
+        return self._frame(_M.MAVLink_mission_request_int_message, seq, target[0], target[1], mission_type)
+
+    def mission_ack(self, result: MissionResult, mission_type: int, target: tuple[int, int]) -> bytes:
+        return self._frame(_M.MAVLink_mission_ack_message, target[0], target[1], int(result), mission_type)
+
+    def mission_item_int(self, item: "MissionItem", target: tuple[int, int]) -> bytes:
+        """An item of a download, back in MAVLink units (deg -> 1e-7 deg, local m -> 1e-4 m)."""
+        f = item.frame
+        scale = 1e7 if f in GLOBAL_FRAMES else (1e4 if f in LOCAL_FRAMES else 1.0)
+        return self._frame(_M.MAVLink_mission_item_int_message, item.param1, item.param2, item.param3, item.param4,
+                           int(round(item.x * scale)), int(round(item.y * scale)), item.z, item.seq, item.command,
+                           target[0], target[1], f, item.current, item.autocontinue, item.mission_type)
+
+    def mission_current(self, seq: int, total: int, state: MissionState, in_mission_mode: bool) -> bytes:
+        """MISSION_CURRENT: the active item ``seq`` of ``total``; mission_mode 1 in MISSION, else 2."""
+        return self._frame(_M.MAVLink_mission_current_message, seq, total, int(state), 1 if in_mission_mode else 2)
+
+    def mission_item_reached(self, seq: int) -> bytes:
+        return self._frame(_M.MAVLink_mission_item_reached_message, seq)
 
     def message_interval(self, msgid: int, interval_us: int) -> bytes:
         return self._frame(_M.MAVLink_message_interval_message, interval_us, msgid)

@@ -19,7 +19,8 @@ __all__ = ["MAV_COMP_ID_AUTOPILOT1", "MAV_CMD_RESET", "MAV_CMD_RESET_MOTION", "C
            "STATUSTEXT_LEN", "MAX_DATAGRAM", "CMD_ARM_DISARM", "CMD_DO_SET_MODE", "CMD_SET_MESSAGE_INTERVAL",
            "CMD_GET_MESSAGE_INTERVAL", "CMD_REQUEST_MESSAGE", "CMD_REQUEST_AUTOPILOT_CAPABILITIES",
            "CMD_GET_HOME_POSITION", "FORCE_ARM_MAGIC", "CAPABILITIES", "SIGNING_EPOCH_S", "SIGNATURE_LEN",
-           "V2_HEADER", "CRC", "Result", "Severity", "SystemStatus", "enum_name", "message_id",
+           "V2_HEADER", "CRC", "Result", "Severity", "SystemStatus", "MissionResult", "MissionType", "MissionState",
+           "LandedState", "AUTOPILOT_GENERIC", "AUTOPILOT_PX4", "CAPABILITIES_PX4", "enum_name", "message_id",
            "message_name", "batch", "frame_v2", "crc_ok", "unpack_payload", "time_boot_ms", "text_field",
            "mavlink2"]
 
@@ -56,6 +57,15 @@ CAPABILITIES = (mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)
 
+# --identity px4 also does the mission protocol (items as MISSION_ITEM_INT; fence and rally lists
+# stored and served), COMMAND_INT and the standard offboard setpoints
+CAPABILITIES_PX4 = (CAPABILITIES | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                    | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+                    | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                    | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+AUTOPILOT_GENERIC = mavlink2.MAV_AUTOPILOT_GENERIC   # 0: HEARTBEAT.autopilot of --identity generic
+AUTOPILOT_PX4 = mavlink2.MAV_AUTOPILOT_PX4           # 12: --identity px4
+
 SIGNING_EPOCH_S = 1420070400      # 2015-01-01T00:00:00Z; signing timestamps count 10 µs from it
 SIGNATURE_LEN = 13                # link_id(1) + timestamp(6) + signature(6)
 V2_HEADER = struct.Struct("<BBBBBBBHB")
@@ -74,6 +84,18 @@ Severity = _enum("Severity", "MAV_SEVERITY_", ("EMERGENCY", "ALERT", "CRITICAL",
                                                "INFO", "DEBUG"))
 # MAV_STATE values used in HEARTBEAT.system_status
 SystemStatus = _enum("SystemStatus", "MAV_STATE_", ("STANDBY", "ACTIVE", "CRITICAL", "EMERGENCY"))
+# MAV_MISSION_RESULT values used in MISSION_ACK
+MissionResult = _enum("MissionResult", "MAV_MISSION_", (
+    "ACCEPTED", "ERROR", "UNSUPPORTED_FRAME", "UNSUPPORTED", "NO_SPACE", "INVALID", "INVALID_PARAM1",
+    "INVALID_PARAM2", "INVALID_PARAM3", "INVALID_PARAM4", "INVALID_PARAM5_X", "INVALID_PARAM6_Y",
+    "INVALID_PARAM7", "INVALID_SEQUENCE", "DENIED", "OPERATION_CANCELLED"))
+# MAV_MISSION_TYPE
+MissionType = _enum("MissionType", "MAV_MISSION_TYPE_", ("MISSION", "FENCE", "RALLY", "ALL"))
+# MISSION_STATE (MISSION_CURRENT.mission_state)
+MissionState = _enum("MissionState", "MISSION_STATE_", ("UNKNOWN", "NO_MISSION", "NOT_STARTED", "ACTIVE",
+                                                        "PAUSED", "COMPLETE"))
+# MAV_LANDED_STATE (EXTENDED_SYS_STATE.landed_state)
+LandedState = _enum("LandedState", "MAV_LANDED_STATE_", ("ON_GROUND", "IN_AIR", "TAKEOFF", "LANDING"))
 
 
 def enum_name(enum_type: str, value: int) -> str:

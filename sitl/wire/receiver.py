@@ -19,6 +19,7 @@ from sitl.wire.protocol import (CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_GET_HOME_PO
                                 COEFFICIENT_TYPE_MASK, FORCE_ARM_MAGIC, MAV_CMD_RESET, MAV_CMD_RESET_MOTION,
                                 SIGNATURE_LEN, crc_ok, mavlink2, text_field, time_boot_ms,
                                 unpack_payload)
+from sitl.wire import navigation
 from sitl.wire.signing import Signing
 
 __all__ = ["CARRIER_ATTITUDE_TARGET", "CARRIER_ACTUATOR_CONTROL", "Control", "Rejected", "Reset",
@@ -82,9 +83,12 @@ class Arm(NamedTuple):
 
 
 class SetMode(NamedTuple):
+    """DO_SET_MODE: param1 base mode, param2 the custom mode (generic identity) or PX4's main mode,
+    param3 PX4's sub mode."""
     command: int
     base_mode: int
     custom_mode: int | None          # None: not a finite uint32
+    sub_mode: int | None             # None: not a finite uint8
 
 
 class MessageInterval(NamedTuple):
@@ -178,17 +182,26 @@ def _finite_in(v: float, lo: float, hi: float) -> bool:
     return math.isfinite(v) and lo <= v <= hi
 
 
-def _decode_attitude_target(m) -> Control | Rejected:
-    if m.type_mask != COEFFICIENT_TYPE_MASK:
-        return Rejected("type_mask", f"must be {COEFFICIENT_TYPE_MASK} (coefficients), got {m.type_mask}")
-    if not _finite_in(m.thrust, 0.0, 1.0):
-        return Rejected("thrust", f"must be finite in [0, 1], got {m.thrust!r}")
-    if not _finite_in(m.body_pitch_rate, -1.0, 1.0):
-        return Rejected("body_pitch_rate", f"c_My must be finite in [-1, 1], got {m.body_pitch_rate!r}")
-    if not _finite_in(m.body_roll_rate, -1.0, 1.0):
-        return Rejected("body_roll_rate", f"c_Mx must be finite in [-1, 1], got {m.body_roll_rate!r}")
-    return Control(m.time_boot_ms, 2.0 * m.thrust - 1.0, m.body_pitch_rate, m.body_roll_rate,
-                   CARRIER_ATTITUDE_TARGET)
+def _attitude_target_decoder(other):
+    """SET_ATTITUDE_TARGET's decoder: type_mask 132 the coefficients, any other mask ``other(m)``.
+    (A closure, so that the coefficients' path, the lockstep hot path, is the same code and cost
+    for both identities.)"""
+    def decode(m) -> Control | Rejected:
+        if m.type_mask != COEFFICIENT_TYPE_MASK:
+            return other(m)
+        if not _finite_in(m.thrust, 0.0, 1.0):
+            return Rejected("thrust", f"must be finite in [0, 1], got {m.thrust!r}")
+        if not _finite_in(m.body_pitch_rate, -1.0, 1.0):
+            return Rejected("body_pitch_rate", f"c_My must be finite in [-1, 1], got {m.body_pitch_rate!r}")
+        if not _finite_in(m.body_roll_rate, -1.0, 1.0):
+            return Rejected("body_roll_rate", f"c_Mx must be finite in [-1, 1], got {m.body_roll_rate!r}")
+        return Control(m.time_boot_ms, 2.0 * m.thrust - 1.0, m.body_pitch_rate, m.body_roll_rate,
+                       CARRIER_ATTITUDE_TARGET)
+    return decode
+
+
+_decode_attitude_target = _attitude_target_decoder(
+    lambda m: Rejected("type_mask", f"must be {COEFFICIENT_TYPE_MASK} (coefficients), got {m.type_mask}"))
 
 
 def _decode_actuator_target(m) -> Control | Rejected:
@@ -232,7 +245,8 @@ def _decode_command(m, is_int: bool):
     if cmd == CMD_ARM_DISARM:
         return Arm(cmd, p1 == 1.0, p2 == FORCE_ARM_MAGIC)
     if cmd == CMD_DO_SET_MODE:
-        return SetMode(cmd, int(p1) if _as_uint(p1, 256) is not None else 0, _as_uint(p2, 2 ** 32))
+        return SetMode(cmd, int(p1) if _as_uint(p1, 256) is not None else 0, _as_uint(p2, 2 ** 32),
+                       _as_uint(m.param3, 256))
     if cmd == CMD_SET_MESSAGE_INTERVAL:
         iv = int(p2) if math.isfinite(p2) and -1 <= p2 < 2 ** 31 else -2      # -2: invalid
         return MessageInterval(cmd, _msgid(p1), iv)
@@ -247,10 +261,17 @@ def _decode_command(m, is_int: bool):
     return OtherCommand(cmd)
 
 
+def _decode_autopilot_command(m, is_int: bool):
+    """The autopilot identity's commands: the navigation commands, else as the generic identity."""
+    request = navigation.decode_navigation_command(m, is_int)
+    return _decode_command(m, is_int) if request is None else request
+
+
 # Requests that change nothing of the vehicle (allowed unsigned when signing is required);
 # SET_MESSAGE_INTERVAL only changes what the requesting peer itself receives.
 _READ_ONLY_REQUESTS = (RequestMessage, GetMessageInterval, MessageInterval, OtherCommand, ParamList,
-                       ParamRead, Timesync, FtpRequest, MissionList, Ignored)
+                       ParamRead, Timesync, FtpRequest, MissionList, Ignored, navigation.MissionRequest,
+                       navigation.MissionAck)
 
 # msgid -> (decoder(msg) -> request, has target fields)
 _DECODERS = {
@@ -271,6 +292,15 @@ _DECODERS = {
                            "send coefficients"), True),
 }
 
+# --identity px4: the navigation commands, the mission protocol, SET_MODE and the standard setpoints
+_AUTOPILOT_DECODERS = {
+    **_DECODERS,
+    **navigation.NAVIGATION_DECODERS,
+    _M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: (_attitude_target_decoder(navigation.decode_attitude_setpoint), True),
+    _M.MAVLINK_MSG_ID_COMMAND_LONG: (lambda m: _decode_autopilot_command(m, False), True),
+    _M.MAVLINK_MSG_ID_COMMAND_INT: (lambda m: _decode_autopilot_command(m, True), True),
+}
+
 
 class _AttitudeTargetFields(NamedTuple):
     """SET_ATTITUDE_TARGET's fields in wire order (one struct unpack), by pymavlink's names (q in four)."""
@@ -286,6 +316,10 @@ class _AttitudeTargetFields(NamedTuple):
     target_system: int
     target_component: int
     type_mask: int
+
+    @property
+    def q(self) -> tuple[float, float, float, float]:
+        return self[1:5]
 
 
 class _ActuatorTargetFields(NamedTuple):
@@ -324,14 +358,16 @@ class Receiver:
     Drops (and counts in :attr:`counters`) garbage, truncated or corrupted frames, MAVLink 1
     frames, unknown message ids and, with a key, frames whose signature is bad or replayed.
     ``fast`` (default) unpacks control messages directly (``_FAST_UNPACK``); False decodes every
-    message with pymavlink (the reference the fast path is tested against).
+    message with pymavlink (the reference the fast path is tested against). ``autopilot`` (the px4
+    identity) also decodes the autopilot face's messages (sitl/wire/navigation.py).
     """
 
-    def __init__(self, signing: Signing | None = None, fast: bool = True):
+    def __init__(self, signing: Signing | None = None, fast: bool = True, autopilot: bool = False):
         self.signing = signing
         self.counters = LinkCounters()
         self._mav = mavlink2.MAVLink(None)      # decoder only: no key, signatures checked here
         self._fast = _FAST_UNPACK if fast else {}
+        self._decoders = _AUTOPILOT_DECODERS if autopilot else _DECODERS
 
     def receive(self, data: bytes) -> list[Inbound]:
         c = self.counters
@@ -368,7 +404,7 @@ class Receiver:
                 if not good_sig:
                     c.bad_signature += 1
                     continue
-            entry = _DECODERS.get(msgid)
+            entry = self._decoders.get(msgid)
             fast = self._fast.get(msgid)
             if fast is not None:                     # control: a request from one struct call
                 if not crc_ok(frame, 0, plen, cls.crc_extra):
@@ -395,7 +431,8 @@ class Receiver:
             decoder, targeted = entry
             request = decoder(m)
             c.frames += 1
-            target = (m.target_system, m.target_component) if targeted else None
+            target = ((m.target_system, m.target_component) if targeted is True
+                      else (m.target_system, 0) if targeted else None)   # "system": SET_MODE names no component
             out.append(Inbound(request, frame[5], frame[6], target, good_sig,
                                not isinstance(request, _READ_ONLY_REQUESTS)))
         return out
