@@ -30,12 +30,14 @@ from sitl.endpoint import MAX_VEHICLES, Endpoint
 from sitl.recorder import Recorder, RecorderError, make_run_name
 from sitl.settings import load_sim_settings
 from sitl.launch import FOXGLOVE_PORT, LISTENING, PORT_TAKEN, exit_without_teardown, parse_address
+from sitl.control import load_control_gains
+from sitl.modes import load_autopilot_settings
 from sitl.vehicle import load_vehicle_params
 
 BASE_PORT = 14550
 STOP_DEADLINE_S = 8.0      # SIGINT/SIGTERM to exit at most (before a launcher's SIGKILL, 10 s, loses the stacks)
 EXIT_HANDLERS_S = 2.0      # the atexit handlers' share of it, once the recording is closed
-SECTIONS = ("vehicle", "sim")
+SECTIONS = ("vehicle", "control", "autopilot", "sim")
 
 
 def _host_port(text: str) -> tuple[str, int]:
@@ -68,7 +70,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--lockstep", action="store_true", default=None,
                    help="sim time advances only on control messages (sim.lockstep)")
     p.add_argument("--speedup", type=float, metavar="X", help="real time: sim runs X times the wall clock (sim.speedup)")
-    p.add_argument("--config", metavar="FILE", help="YAML file with sections vehicle: and sim: overriding the defaults")
+    p.add_argument("--identity", choices=("px4", "generic"), default="px4",
+                   help="px4 (default): HEARTBEAT autopilot PX4 with its custom modes, the onboard controllers' "
+                        "flight modes, missions and offboard setpoints (QGroundControl, MAVSDK); generic: "
+                        "autopilot GENERIC, the coefficients only")
+    p.add_argument("--config", metavar="FILE",
+                   help="YAML file with sections vehicle:, control:, autopilot: and sim: overriding the defaults")
     p.add_argument("--log-dir", default="logs", help="directory of the MCAP recordings (default logs/)")
     p.add_argument("--no-record", action="store_true", help="do not record")
     p.add_argument("--foxglove", nargs="?", type=int, const=FOXGLOVE_PORT, metavar="PORT",
@@ -128,6 +135,8 @@ def preload() -> None:
     """Read now what every vehicle's start reads the same way (the shipped vehicle and sim files):
     the fork server (sitl/forks.py) calls it once, so its vehicles start without it."""
     load_vehicle_params()
+    load_control_gains()
+    load_autopilot_settings()
     load_sim_settings()
 
 
@@ -154,6 +163,7 @@ def main(argv: list[str] | None = None) -> int:
             user = config.read_yaml(args.config)
             config.check_sections(user, SECTIONS, args.config)
         params = load_vehicle_params(user)
+        gains, autopilot = load_control_gains(user), load_autopilot_settings(user)
         sim = load_sim_settings(user, {"lockstep": args.lockstep, "speedup": args.speedup})
     except ConfigError as e:
         return _error(str(e))
@@ -171,13 +181,16 @@ def main(argv: list[str] | None = None) -> int:
         _log(f"WARNING: binding {bind_ip}: the vehicle is reachable from the network"
              + ("" if signing else " and accepts unsigned commands (see --signing-key)"))
 
-    config_dict = {"vehicle": config.to_dict(params), "sim": config.to_dict(sim),
+    px4 = args.identity == "px4"
+    config_dict = {"vehicle": config.to_dict(params),
+                   **({"control": config.to_dict(gains), "autopilot": config.to_dict(autopilot)} if px4 else {}),
+                   "sim": config.to_dict(sim),
                    "run": {"instance": instance, "sysid": sysid, "vehicles": n, "port": port, "bind": bind_ip,
                            "outs": [f"{h}:{p}" for h, p in args.out], "signing": bool(signing),
-                           "argv": sys.argv[1:] if argv is None else list(argv)}}
+                           "identity": args.identity, "argv": sys.argv[1:] if argv is None else list(argv)}}
     try:
         ep = Endpoint(params, sim, bind=(bind_ip, port), outs=args.out, sysid=sysid, vehicles=n, signing=signing,
-                      log=_log)
+                      log=_log, identity=args.identity, gains=gains, autopilot=autopilot)
     except OSError as e:
         print(f"sitl-run: error: {PORT_TAKEN} {bind_ip}:{port}: {e.strerror or e}", file=sys.stderr)
         return 1

@@ -31,7 +31,9 @@ import time
 from typing import Callable
 
 from sitl import wire
-from sitl.commands import HANDLERS, STREAM_FRAMES, refuse_unsigned
+from sitl.commands import HANDLERS, STREAM_FRAMES, mission_tick, on_setpoint, refuse_unsigned
+from sitl.control import ControlGains, load_control_gains
+from sitl.modes import AutopilotSettings, load_autopilot_settings
 from sitl.node import Channel, VehicleNode
 from sitl.settings import SimSettings
 from sitl.streams import StreamDefaults
@@ -71,14 +73,14 @@ class Counters:
             setattr(self, name, 0)
 
 
-def fleet_stream_defaults(sim: SimSettings, vehicles: int) -> StreamDefaults:
+def fleet_stream_defaults(sim: SimSettings, vehicles: int, autopilot: bool = False) -> StreamDefaults:
     """The streams' default rates: sim.yaml's for one vehicle; for N > 1 the telemetry rate divided
     among the vehicles (a fleet streams to a peer about what one vehicle does), at least 1 Hz each.
     A peer raises any vehicle's rates with SET_MESSAGE_INTERVAL addressed to it."""
     if vehicles == 1:
-        return StreamDefaults(sim.stream_rate_hz, sim.status_rate_hz)
+        return StreamDefaults(sim.stream_rate_hz, sim.status_rate_hz, autopilot)
     fast = max(FLEET_STREAM_MIN_HZ, sim.stream_rate_hz / vehicles)
-    return StreamDefaults(fast, min(sim.status_rate_hz, fast))
+    return StreamDefaults(fast, min(sim.status_rate_hz, fast), autopilot)
 
 
 class Endpoint:
@@ -89,22 +91,31 @@ class Endpoint:
     ``nodes[i].rec`` before ``run()``: sitl-run binds the socket first, so a busy port leaves no
     recording behind. ``clock`` is the wall clock (s, monotonic) of the real-time mode, the
     streams and the peer timeouts; tests inject a fake one and drive the loop with :meth:`serve_once`.
+    ``identity`` "px4" (sitl-run's default) or "generic" (sitl/node.py); the px4 identity's
+    controller gains and mode settings are ``gains`` and ``autopilot`` (vehicle.yaml's by default).
     """
 
     def __init__(self, params: VehicleParams, sim: SimSettings, *, bind=("127.0.0.1", 14550), outs=(),
                  sysid: int = 1, vehicles: int = 1, signing: wire.Signing | None = None,
-                 log: Callable[[str], None] = print, clock: Callable[[], float] = time.monotonic):
+                 log: Callable[[str], None] = print, clock: Callable[[], float] = time.monotonic,
+                 identity: str = "px4", gains: ControlGains | None = None,
+                 autopilot: AutopilotSettings | None = None):
         if not 1 <= vehicles <= MAX_VEHICLES or not 1 <= sysid or sysid + vehicles - 1 > MAX_VEHICLES:
             raise ValueError(f"vehicles {vehicles} from sysid {sysid}: sysids must stay in 1..{MAX_VEHICLES}")
         self.sim = sim
         self.clock = clock                      # wall clock, s (monotonic): real time, streams, peers
         self.signing = signing
         self.log = log
-        self.receiver = wire.Receiver(signing)
+        if identity not in ("px4", "generic"):
+            raise ValueError(f"identity: must be 'px4' or 'generic', got {identity!r}")
+        self.identity = identity
+        px4 = identity == "px4"
+        self.receiver = wire.Receiver(signing, autopilot=px4)
         self.counters = Counters()
         self.lockstep = sim.lockstep
-        defaults = fleet_stream_defaults(sim, vehicles)
-        self.nodes = [VehicleNode(self, i, sysid + i, params, sim, defaults) for i in range(vehicles)]
+        defaults = fleet_stream_defaults(sim, vehicles, px4)
+        face = ((gains or load_control_gains(), autopilot or load_autopilot_settings()) if px4 else None)
+        self.nodes = [VehicleNode(self, i, sysid + i, params, sim, defaults, autopilot=face) for i in range(vehicles)]
         self._by_sysid = {n.sysid: n for n in self.nodes}
         self._single = vehicles == 1
         self._dt_us = sim.physics.physics_dt_us
@@ -304,7 +315,8 @@ class Endpoint:
                 self.counters.other_target += 1
                 continue
             req = ib.request
-            is_control = type(req) is wire.Control or type(req) is wire.Rejected
+            setpoint = type(req) is wire.PositionTarget or type(req) is wire.AttitudeTarget
+            is_control = type(req) is wire.Control or type(req) is wire.Rejected or setpoint
             if is_control and not single and tgt[0] == 0:
                 self.counters.other_target += 1          # a control message must name one vehicle of many
                 continue
@@ -313,6 +325,11 @@ class Endpoint:
                 for node in targets:
                     refuse_unsigned(node, ib, peer.channels[node.index])
                 continue
+            if setpoint:                                 # px4's standard setpoints (the generic receiver rejects them)
+                node = targets[0]
+                ib = on_setpoint(node, ib, peer.channels[node.index])
+                if ib is None:
+                    continue                             # flown (real time); lockstep: refused as a control message
             if is_control:
                 node = targets[0]
                 self._on_control(node, ib, peer.channels[node.index])
@@ -367,6 +384,9 @@ class Endpoint:
                 node.send(ch, node.state_frames(ch.enc))
             return
         node.controller = ch.peer
+        ap = node.ap
+        if ap is not None and (not self.lockstep or not ap.flies_coefficients):
+            node.coefficients_applied()                  # OFFBOARD under the coefficients, from any mode
         if self.lockstep:
             if node in self._stepping:                   # a second command of this vehicle: the first one steps first
                 self._step_pending()
@@ -503,3 +523,5 @@ class Endpoint:
         for node in self.nodes:
             if node.rec is not None:
                 node.rec.poll()
+            if node.store is not None:
+                mission_tick(node, now)

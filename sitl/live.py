@@ -107,6 +107,9 @@ class LiveView:
     def log(self, t_us: int, level: str | int, text: str) -> None:
         self._rec.log(t_us, level, text)
 
+    def mode(self, t_us: int, flight: int, mode: str, reason: str) -> None:
+        self._rec.mode(t_us, flight, mode, reason)
+
     def mavlink_in(self, t_us: int, datagram: bytes, peer=None) -> None:
         """Raw MAVLink is recorded, not served live."""
 
@@ -148,6 +151,10 @@ class _Tee:
     def log(self, *args, **kwargs) -> None:
         self.recorder.log(*args, **kwargs)
         self.live.log(*args, **kwargs)
+
+    def mode(self, *args, **kwargs) -> None:
+        self.recorder.mode(*args, **kwargs)
+        self.live.mode(*args, **kwargs)
 
     def close(self):
         try:

@@ -67,6 +67,11 @@ class Mode(enum.Enum):
     def custom_mode(self) -> int:
         return custom_mode_of(*self.value)
 
+    @property
+    def px4_name(self) -> str:
+        """PX4's name of the mode (what MAVSDK and QGroundControl show: Hold is AUTO.LOITER)."""
+        return "OFFBOARD" if self is Mode.OFFBOARD else ("AUTO.LOITER" if self is Mode.HOLD else f"AUTO.{self.name}")
+
 
 def mode_of(main: int | None, sub: int | None) -> Mode | None:
     """The Mode of PX4 (main, sub), or None if this vehicle lacks it (POSCTL, ALTCTL, MANUAL, ...)."""
@@ -355,6 +360,12 @@ class Autopilot:
         return out
 
     # -- what the node shows ----------------------------------------------------------------------
+    @property
+    def flies_coefficients(self) -> bool:
+        """OFFBOARD under the coefficients: the node holds the last coefficient command (and its
+        failsafe, SIM_FS_*, watches that stream) as the generic vehicle does."""
+        return self.mode is Mode.OFFBOARD and self._offboard_kind == "coefficients"
+
     def landed_state(self, s) -> LandedState:
         if s.on_ground:
             return LandedState.ON_GROUND

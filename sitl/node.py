@@ -8,15 +8,24 @@ N nodes behind one endpoint (DESIGN §3 "Many vehicles in one process").
 
 Everything a node sends goes through a :class:`Channel`: what one peer has with one vehicle
 (an encoder with its own sequence numbers, the stream schedule, the parameter-list queue).
+
+Identity (``--identity``): ``generic`` is the vehicle of before, one way to fly (the coefficients);
+``px4`` adds the autopilot face (DESIGN §3 "Standard autopilot face"): an :class:`sitl.modes.Autopilot`
+whose mode flies the onboard cascade every control period in real time, a mission store
+(sitl/mission.py), the PX4 parameters, PX4's HEARTBEAT identity and custom modes.
 """
 from __future__ import annotations
 
 import collections
+import dataclasses
 from typing import TYPE_CHECKING, Callable
 
 from sitl import wire
+from sitl.control import ControlGains
 from sitl.failsafe import Failsafe
 from sitl.flights import Flights
+from sitl.mission import ItemLimits, MissionStore
+from sitl.modes import Autopilot, AutopilotSettings, Mode
 from sitl.params import Parameters
 from sitl.settings import LiveSettings, SimSettings
 from sitl.streams import StreamDefaults, Streams
@@ -51,7 +60,8 @@ class VehicleNode:
     """One vehicle: MAVLink system ``sysid`` (compid 1), index ``index`` among the endpoint's nodes."""
 
     def __init__(self, ep: "Endpoint", index: int, sysid: int, params: VehicleParams, sim: SimSettings,
-                 stream_defaults: StreamDefaults, recorder=None):
+                 stream_defaults: StreamDefaults, recorder=None,
+                 autopilot: tuple[ControlGains, AutopilotSettings] | None = None):
         self.ep = ep
         self.index = index
         self.sysid = sysid
@@ -60,12 +70,23 @@ class VehicleNode:
         self.sim = sim
         self.live = LiveSettings.from_settings(sim)
         self.vehicle = Vehicle(params, sim.physics)
-        self.parameters = Parameters(params, sim, self.live)
+        self.ap: Autopilot | None = None        # --identity px4: the modes; None: generic
+        self.store: MissionStore | None = None
+        ap_settings = None
+        if autopilot is not None:
+            gains, settings = autopilot
+            ap_settings = dataclasses.replace(settings)        # PARAM_SET changes this copy
+            self.store = MissionStore(ItemLimits(sim.origin, sim.reset_range_m,
+                                                 min(params.v_max_x_mps, params.v_max_y_mps)))
+            self.ap = Autopilot(params, gains, ap_settings, sim.physics.control_period_us / 1e6, sim.origin,
+                                self.store, sim.reset_range_m)
+        self.autopilot_type = wire.AUTOPILOT_GENERIC if autopilot is None else wire.AUTOPILOT_PX4
+        self.parameters = Parameters(params, sim, self.live, ap_settings)
         self.failsafe = Failsafe(params)
         self.flights = Flights(sim.target_ned_m)
         self.rec = recorder
         self.stream_defaults = stream_defaults
-        self.custom_mode = 0
+        self.custom_mode = 0 if self.ap is None else self.ap.mode.custom_mode
         self.in_failsafe = False
         self.controller: Peer | None = None     # sender of the last accepted control message
         self.ctrl_us = sim.physics.control_period_us
@@ -121,7 +142,7 @@ class VehicleNode:
         """HEARTBEAT to every peer at once (after arm, disarm, reset, crash, mode change)."""
         s = self.state()
         status = self.system_status()
-        self.broadcast(lambda e: [e.heartbeat(s.armed, self.custom_mode, status)])
+        self.broadcast(lambda e: [e.heartbeat(s.armed, self.custom_mode, status, self.autopilot_type)])
 
     def state_frames(self, enc: wire.Encoder) -> list:
         """LOCAL_POSITION_NED, ATTITUDE, ATTITUDE_QUATERNION of the current state (lockstep reply)."""
@@ -151,9 +172,80 @@ class VehicleNode:
     def sys_status(self, enc: wire.Encoder, s) -> bytes:
         c, rc = self.ep.counters, self.ep.receiver.counters
         stabilizing = self.in_failsafe and self.live.failsafe_action == "hover"
-        return enc.sys_status(s.armed, s.crashed, stabilizing, self.ep.load_permille, self.ep.drop_rate,
-                              rc.dropped, (rc.malformed, rc.mavlink1 + rc.unknown_id, c.rejected,
-                                           rc.bad_signature + c.unsigned_refused))
+        positioning = None if self.ap is None else self.ap_flying(s)
+        return enc.sys_status(s.armed, s.crashed, stabilizing or bool(positioning), self.ep.load_permille,
+                              self.ep.drop_rate, rc.dropped, (rc.malformed, rc.mavlink1 + rc.unknown_id, c.rejected,
+                                                              rc.bad_signature + c.unsigned_refused), positioning)
+
+    # -- the autopilot face (--identity px4) ------------------------------------------------------
+
+    def ap_flying(self, s) -> bool:
+        """A mode flies the onboard cascade now (not the coefficients, not disarmed)."""
+        return s.armed and not self.ap.flies_coefficients
+
+    def landed_state(self, s) -> wire.LandedState | None:
+        return None if self.ap is None else self.ap.landed_state(s)
+
+    def home_ned(self) -> tuple[float, float, float]:
+        return (0.0, 0.0, 0.0) if self.ap is None else self.ap.home
+
+    def position_target(self, enc: wire.Encoder, t_us: int, s) -> bytes:
+        """The current target: the mode's while one flies, else the flights' (training) target."""
+        ap = self.ap
+        if ap is None or not self.ap_flying(s):
+            return enc.position_target(t_us, self.flights.target_ned)
+        pos, vel = ap.target()
+        return enc.position_target(t_us, pos, vel)
+
+    def mission_current(self, enc: wire.Encoder) -> bytes:
+        ap, store = self.ap, self.store
+        return enc.mission_current(store.current, len(store.mission), ap.mission_state(), ap.mode == Mode.MISSION)
+
+    def autopilot_events(self) -> None:
+        """Act on what the modes did: announce and record mode changes, mission progress, a landing's disarm."""
+        for ev in self.ap.events():
+            kind = ev.kind
+            if kind == "mode":
+                self._mode_changed(ev.value, ev.text)
+            elif kind == "current":
+                self.broadcast(lambda e: [self.mission_current(e)])
+            elif kind == "reached":
+                seq = ev.value
+                self.broadcast(lambda e: [e.mission_item_reached(seq)])
+                self.say(wire.Severity.INFO, f"mission item {seq} reached")
+            elif kind == "disarm":
+                self.vehicle.disarm()
+                self.changed()
+                self.ap.on_disarm(self.state())
+                if self.flights.active:
+                    self.flight_end("landed")
+                self.heartbeat_now()
+            elif kind == "warning":
+                self.ep.counters.failsafes += 1
+                self.say(wire.Severity.WARNING, ev.text)
+
+    def _mode_changed(self, mode: Mode, reason: str) -> None:
+        self.custom_mode = mode.custom_mode
+        if self.in_failsafe and not self.ap.flies_coefficients:
+            self.exit_failsafe(None)                 # the coefficients' failsafe hover gives way to the mode
+        self.say(wire.Severity.INFO, f"mode {mode.px4_name}: {reason}")
+        if self.rec is not None:
+            self.rec.mode(self.vehicle.sim_time_us, self.flights.number, mode.px4_name, reason)
+        self.heartbeat_now()
+
+    def coefficients_applied(self) -> None:
+        """A coefficient command was applied: OFFBOARD under the coefficients (from any mode)."""
+        self.ap.coefficients(self.state(), self.vehicle.sim_time_us / 1e6)
+        self.autopilot_events()
+
+    def _autopilot_tick(self) -> None:
+        """At a control period's start (real time): the mode's command for the period."""
+        v = self.vehicle
+        cmd = self.ap.command(self.state(), v.sim_time_us / 1e6)
+        if cmd is not None and v.armed:
+            v.set_command(*cmd)
+            self.changed()
+        self.autopilot_events()
 
     # -- flights -------------------------------------------------------------------------------
 
@@ -221,9 +313,13 @@ class VehicleNode:
     # -- real time -----------------------------------------------------------------------------
 
     def step_real_time(self) -> None:
-        """One physics step in real time: failsafe first, then the step and its bookkeeping."""
+        """One physics step in real time: the mode's command (px4) or the coefficients' failsafe
+        first, then the step and its bookkeeping."""
         v = self.vehicle
-        if v.armed:
+        ap = self.ap
+        if ap is not None and v.sim_time_us % self.ctrl_us == 0:
+            self._autopilot_tick()
+        if v.armed and (ap is None or ap.flies_coefficients):
             self._failsafe_tick(v)
         v.step_physics()
         self._snap = None

@@ -5,6 +5,10 @@ only (they are set with ``--config`` before start-up, so a run's physics never c
 recording); the live sim settings (sitl.settings.LiveSettings) may be set with PARAM_SET.
 Every value is a float32 on the wire (MAV_PARAM_TYPE_REAL32), whole numbers included, so all
 clients decode them alike whatever the autopilot type.
+
+With ``--identity px4`` the table goes on with the PX4 parameters the modes read
+(sitl.modes.PX4_PARAMS: MIS_TAKEOFF_ALT, MPC_XY_CRUISE, RTL_RETURN_ALT, NAV_ACC_RAD, COM_OF_LOSS_T,
+…), under PX4's names with PX4's meanings, each PARAM_SET-able within its range.
 """
 from __future__ import annotations
 
@@ -12,6 +16,7 @@ import math
 import struct
 from typing import Callable, NamedTuple
 
+from sitl.modes import PX4_PARAMS, AutopilotSettings, param_value, set_param
 from sitl.settings import MAX_SPEEDUP, LiveSettings, SimSettings
 from sitl.vehicle import VehicleParams
 
@@ -42,7 +47,8 @@ class Param(NamedTuple):
 class Parameters:
     """Indexable parameter table (param_index = position, param_count = len)."""
 
-    def __init__(self, vehicle: VehicleParams, sim: SimSettings, live: LiveSettings):
+    def __init__(self, vehicle: VehicleParams, sim: SimSettings, live: LiveSettings,
+                 autopilot: AutopilotSettings | None = None):
         self.live = live
         ro = [Param(name, (lambda f=field: float(getattr(vehicle, f))), None) for name, field in VEHICLE_PARAMS]
         ph = sim.physics
@@ -61,6 +67,9 @@ class Parameters:
             Param("SIM_FS_ACTION", lambda: float(FAILSAFE_ACTIONS.index(live.failsafe_action)), self._set_fs_action),
             Param("SIM_TGT_RADIUS", lambda: live.target_radius_m, self._set_radius),
         ]
+        if autopilot is not None:
+            rw += [Param(name, (lambda f=field: param_value(autopilot, f)),
+                         (lambda v, n=name, f=field: set_param(autopilot, n, f, v))) for name, field in PX4_PARAMS]
         self._params = ro + rw
         self._index = {p.name: i for i, p in enumerate(self._params)}
 

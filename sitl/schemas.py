@@ -121,7 +121,7 @@ FLIGHT_SCHEMA = {
     "description": "flight boundaries and outcome; positions NED [m], angles [rad], times sim [s]",
     "type": "object",
     "properties": {
-        "event": {"type": "string", "enum": ["start", "target", "end"]},
+        "event": {"type": "string", "enum": ["start", "target", "end", "mode", "split"]},
         "flight": {"type": "integer"}, "t_s": _num("sim time [s]"),
         "start_ned": _array({"type": "number"}, "start position N, E, D [m]"),
         "yaw_rad": _num("start yaw ψ [rad]"),
@@ -129,7 +129,8 @@ FLIGHT_SCHEMA = {
         "roll_rad": _num("start roll φ [rad]"), "pitch_rad": _num("start pitch θ [rad]"),
         "rates_frd": _array({"type": "number"}, "start body rates P, Q, R [rad/s], FRD"),
         "target_ned": _array({"type": "number"}, "target position N, E, D [m]"),
-        "reason": {"type": "string", "description": "why the flight ended"},
+        "reason": {"type": "string", "description": "why the flight ended, or why the mode changed"},
+        "mode": {"type": "string", "description": "the new flight mode, PX4's name (mode events, --identity px4)"},
         "duration_s": _num("sim time since the start [s]"),
         "final_distance_m": _num("distance to the target at the end [m]"),
         "min_distance_m": _num("closest approach to the target [m]"),

@@ -14,17 +14,19 @@ HEARTBEAT_INTERVAL_US = 1_000_000
 FAST = ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
         "POSITION_TARGET_LOCAL_NED", "ACTUATOR_CONTROL_TARGET")
 SLOW = ("SYS_STATUS", "HOME_POSITION", "EXTENDED_SYS_STATE", "SYSTEM_TIME")
-STREAMED = ("HEARTBEAT",) + FAST + SLOW
+AUTOPILOT_SLOW = ("MISSION_CURRENT",)     # --identity px4 also streams these at the status rate (as PX4)
 DISABLED = -1
 
 
 class StreamDefaults:
-    """Default interval (µs) of each streamed message."""
+    """Default interval (µs) of each streamed message (``autopilot``: the px4 identity's streams too)."""
 
-    def __init__(self, stream_rate_hz: float, status_rate_hz: float):
+    def __init__(self, stream_rate_hz: float, status_rate_hz: float, autopilot: bool = False):
         fast = max(MIN_INTERVAL_US, int(round(1e6 / stream_rate_hz)))
         slow = max(MIN_INTERVAL_US, int(round(1e6 / status_rate_hz)))
-        self.interval_us = {"HEARTBEAT": HEARTBEAT_INTERVAL_US, **{n: fast for n in FAST}, **{n: slow for n in SLOW}}
+        slow_names = SLOW + (AUTOPILOT_SLOW if autopilot else ())
+        self.interval_us = {"HEARTBEAT": HEARTBEAT_INTERVAL_US, **{n: fast for n in FAST},
+                            **{n: slow for n in slow_names}}
 
 
 class Streams:

@@ -57,11 +57,13 @@ def climb_and_drift(n=150):
 # -- MAVProxy ---------------------------------------------------------------------------------
 
 def n_params() -> int:
+    """The default (px4) identity's parameter table: the vehicle's and the PX4 ones."""
+    from sitl.modes import load_autopilot_settings
     from sitl.params import Parameters
     from sitl.settings import LiveSettings, load_sim_settings
     from sitl.vehicle import load_vehicle_params
     sim = load_sim_settings()
-    return len(Parameters(load_vehicle_params(), sim, LiveSettings.from_settings(sim)))
+    return len(Parameters(load_vehicle_params(), sim, LiveSettings.from_settings(sim), load_autopilot_settings()))
 
 
 def test_mavproxy_sees_vehicle_armed_state_and_position(sitl, tmp_path):

@@ -33,8 +33,10 @@ def shipped(name: str) -> dict:
 
 @pytest.fixture(scope="module")
 def vehicle(sitl_module):
-    """One real-time sitl-run shared by the read-mostly tests of this module."""
-    return sitl_module("--no-record")
+    """One real-time sitl-run shared by the read-mostly tests of this module: the generic identity,
+    the vehicle as it was before the autopilot face (the px4 identity's counterparts of these
+    tests are in tests/test_autopilot_link.py)."""
+    return sitl_module("--no-record", "--identity", "generic")
 
 
 @pytest.fixture

@@ -529,6 +529,16 @@ class Recorder:
         except OSError as e:
             self._fail(e)
 
+    def mode(self, t_us: int, flight: int, mode: str, reason: str) -> None:
+        """The flight mode changed (--identity px4): /flight mode event (PX4's name, e.g. AUTO.LOITER)."""
+        if not self._live:
+            return
+        try:
+            self._w.add(self._ch_flight, self._t0 + t_us * 1000, _dumps({
+                "event": "mode", "flight": int(flight), "t_s": t_us / 1e6, "mode": str(mode), "reason": str(reason)}))
+        except OSError as e:
+            self._fail(e)
+
     def log(self, t_us: int, level: str | int, text: str) -> None:
         """A foxglove.Log line; ``level`` is debug/info/warning/error/fatal or its Foxglove number 1–5."""
         if not self._live:

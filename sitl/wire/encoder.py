@@ -120,7 +120,8 @@ class Encoder:
                            c_Mx, c_My, 0.0, (c_T + 1.0) / 2.0, 0.0, 0.0, 0.0, 0.0, 0)
 
     def sys_status(self, armed: bool, crashed: bool, stabilizing: bool, load_permille: int,
-                   drop_rate_cpercent: int, errors_comm: int, errors: tuple[int, int, int, int]) -> bytes:
+                   drop_rate_cpercent: int, errors_comm: int, errors: tuple[int, int, int, int],
+                   positioning: bool | None = None) -> bytes:
         """SYS_STATUS with truthful sensor bits and the receiver's drop/error counters.
 
         Present, enabled and healthy: gyro, accel, mag and GPS (ideal sensors: the sim's ground
@@ -130,15 +131,24 @@ class Encoder:
         flies. No battery, barometer, RC or geofence is simulated, so none is present; the
         geofence health bit is set all the same (no fence, so no breach: MAVProxy reads a clear
         GEOFENCE health bit as "fence breach" even when no fence is present).
+        ``positioning`` (the px4 identity; None: generic): XY position control is present, and
+        enabled, with attitude and altitude control, while a mode flies the onboard cascade
+        (then ``stabilizing`` is true too).
         """
         sensors = (_M.MAV_SYS_STATUS_SENSOR_3D_GYRO | _M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                    | _M.MAV_SYS_STATUS_SENSOR_3D_MAG | _M.MAV_SYS_STATUS_SENSOR_GPS
                    | _M.MAV_SYS_STATUS_SENSOR_EXTERNAL_GROUND_TRUTH)
         prearm, motors = _M.MAV_SYS_STATUS_PREARM_CHECK, _M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
         control = _M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | _M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-        present = sensors | prearm | motors | control
+        if positioning is not None:
+            xy = _M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            present_control = control | xy
+            control = present_control if positioning else control
+        else:
+            present_control = control
+        present = sensors | prearm | motors | present_control
         enabled = sensors | prearm | (motors if armed else 0) | (control if stabilizing else 0)
-        health = sensors | control | _M.MAV_SYS_STATUS_GEOFENCE | (0 if crashed else prearm | motors)
+        health = sensors | present_control | _M.MAV_SYS_STATUS_GEOFENCE | (0 if crashed else prearm | motors)
         sat = [min(int(e), 0xFFFF) for e in errors]
         # voltage UINT16_MAX, current -1, remaining -1: there is no battery model.
         return self._frame(_M.MAVLink_sys_status_message, present, enabled, health, min(load_permille, 1000),
