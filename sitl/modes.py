@@ -17,7 +17,9 @@ Modes (each flies the cascade toward a point or along a speed):
 * **RTL** climbs to RTL_RETURN_ALT (if lower), flies home at MPC_XY_CRUISE, lands as LAND does.
 * **MISSION** flies the uploaded items from the current one (sitl/mission.py lists what is
   flown), with MISSION_CURRENT and MISSION_ITEM_REACHED events, then HOLD (or RTL for an RTL
-  item, or disarmed after a LAND item). Started on the ground it first climbs vertically.
+  item, or disarmed after a LAND item). A waypoint is reached within NAV_ACC_RAD (the item's
+  acceptance radius if it has one) and NAV_MC_ALT_RAD, then held its hold time; the last one
+  only once the vehicle has stopped there. Started on the ground it first climbs vertically.
 * **OFFBOARD** follows the last setpoint: the three coefficients (the node holds them as it always
   did: :meth:`Autopilot.command` returns None), or a standard setpoint (position, velocity,
   acceleration, attitude + thrust, body rates + thrust). A standard setpoint older than
@@ -175,6 +177,8 @@ class Event(NamedTuple):
 
 
 _IDLE = (-1.0, 0.0, 0.0)
+STOPPED_MPS = 0.3            # the last mission waypoint is reached only this slow (horizontally)
+_FLOWN_TO = frozenset((NAV_WAYPOINT, NAV_LOITER_TIME, NAV_TAKEOFF, NAV_LAND))   # items with a point to fly to
 
 
 class Autopilot:
@@ -571,6 +575,8 @@ class Autopilot:
         up = st.takeoff_speed_mps if cmd == NAV_TAKEOFF else None
         near = (math.hypot(target[0] - s.x, target[1] - s.y) <= radius
                 and abs(target[2] - s.z) <= st.alt_acceptance_m)
+        if near and not any(it.command in _FLOWN_TO for it in items[self.store.current + 1:]):
+            near = math.hypot(s.x_dot, s.y_dot) <= STOPPED_MPS     # the mission ends stopped there, as PX4's
         if near or self._wait_until is not None:
             wait = item.param1 if cmd in (NAV_WAYPOINT, NAV_LOITER_TIME) and math.isfinite(item.param1) else 0.0
             return self._hold_then_next(s, t, wait, target, up)

@@ -235,6 +235,20 @@ def test_mission_of_three_waypoints_reports_each_and_ends_in_hold():
     assert math.dist((sim.s.x, sim.s.y, sim.s.z), (0.0, 0.0, -5.0)) < 0.1
 
 
+def test_a_mission_ends_stopped_at_its_last_waypoint_even_with_do_items_after_it():
+    sim = Sim()
+    sim.takeoff(5.0)
+    speed = item(2, None, None, 0.0, M.MAV_CMD_DO_CHANGE_SPEED, frame=M.MAV_FRAME_MISSION, param1=1, param2=5.0)
+    load_mission(sim, [item(0, 15, 0, param2=3.0), item(1, 15, 15, param2=3.0), speed])   # as MAVSDK uploads them
+    sim.ap.set_mode(Mode.MISSION, sim.s, sim.t)
+    assert sim.run(40.0, until=lambda s: sim.ap.mode == Mode.HOLD)
+    reached = {e.value: t for t, e in sim.events if e.kind == "reached"}
+    at = {round(t, 2): s for t, s, _, _ in sim.log}
+    assert list(reached) == [0, 1, 2]
+    assert math.hypot(at[reached[0]].x_dot, at[reached[0]].y_dot) > 2.0            # flew through the first
+    assert math.hypot(at[reached[1]].x_dot, at[reached[1]].y_dot) <= 0.3            # stopped at the last
+
+
 def test_mission_waypoint_hold_time_speed_item_and_rtl_item():
     sim = Sim(rtl_return_alt_m=6.0)
     sim.takeoff(5.0)
