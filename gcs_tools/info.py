@@ -5,8 +5,8 @@
     log-info runs/train-20250101-120000.mcap       # a training log (episodes, evaluations)
 
 For a flight recording: the run (start time, instance, command line), the sim-time span, every
-flight (start, target, duration, outcome, final and closest distance), the topics with message
-counts, and the configuration sections. For a training log: episodes, success rate, final
+flight (start, target, duration, outcome, final and closest distance), the flight-mode changes
+(px4 identity), the topics with message counts, and the configuration sections. For a training log: episodes, success rate, final
 distance and return at the start and end of training, evaluations. A file cut short
 (``kill -9``, or a ``.mcap.part`` still being written) is reported as TRUNCATED with what
 survived up to its last complete chunk.
@@ -25,6 +25,7 @@ from gcs_tools.recording import Recording, runs_in
 from sitl.logfile import LogFileError
 
 MOVING_AVERAGE = 100       # episodes in the training-log averages (thesis §4)
+MODE_LINES = 40            # mode changes listed (the count covers them all)
 
 
 def _utc(ns: int | None) -> str:
@@ -101,6 +102,12 @@ def _flights(rec: Recording, lines: list[str], verbose: bool) -> None:
     ended = [f for f in fl if f.end_t_s is not None]
     reached = sum(1 for f in ended if f.reached)
     add(f"  flights: {len(fl)}   ended: {len(ended)}   reached target: {reached}")
+    modes = [m.value for m in rec.messages(["/flight"]) if m.value.get("event") == "mode"]
+    if modes:
+        add(f"  mode changes: {len(modes)}   last: {modes[-1]['mode']}")
+        if verbose:
+            for e in modes[:MODE_LINES]:
+                add(f"    {e['t_s']:>11.2f} s  flight {e['flight']:>3}  {e['mode']:<12} {e['reason']}")
     if not fl or not verbose:
         return
     add(f"    {'#':>4} {'start t [s]':>11} {'start NED [m]':>24} {'target NED [m]':>24} {'duration [s]':>12}"

@@ -10,6 +10,9 @@ wall-clock receive time and keeps, in SI units (via `sitl.wire` decoders):
   (POSITION_TARGET_LOCAL_NED) and applied coefficients (ACTUATOR_CONTROL_TARGET);
 * flights: the vehicle's STATUSTEXT flight announcements (`sitl.wire.parse_flight_event`) counted
   by outcome, and the last few other STATUSTEXT lines;
+* autopilot (a px4-identity vehicle): the flight mode by name (HEARTBEAT), the landed state
+  (EXTENDED_SYS_STATE), the mission's current item, count and state (MISSION_CURRENT) and the last
+  item reached (MISSION_ITEM_REACHED);
 * packets: frames received per message type with rates, and loss per sender from gaps in the
   MAVLink sequence numbers.
 
@@ -24,6 +27,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl import wire
+from sitl.modes import mode_of_custom
 
 RATE_WINDOW_S = 5.0        # message rates: frames received in the last 5 s of wall clock
 SPEED_WINDOW_S = 3.0       # sim speed: sim-time advance over the last 3 s of wall clock
@@ -94,6 +98,9 @@ class Telemetry:
         self.attitude: wire.Attitude | None = None
         self.target_ned: tuple[float, float, float] | None = None
         self.coefficients: tuple[float, float, float] | None = None   # (c_T, c_My, c_Mx)
+        self.landed_state: int | None = None                         # MAV_LANDED_STATE
+        self.mission: tuple[int, int, int] | None = None             # (current seq, total, MISSION_STATE)
+        self.item_reached: int | None = None
         self.sim_time_ms: int | None = None
         self._sim_samples: collections.deque[tuple[float, int]] = collections.deque()
         self.flights = FlightTally()
@@ -151,6 +158,12 @@ class Telemetry:
             self.target_ned = wire.decode_position_target(m)
         elif name == "ACTUATOR_CONTROL_TARGET":
             self.coefficients = wire.decode_applied_coefficients(m)
+        elif name == "EXTENDED_SYS_STATE":
+            self.landed_state = m.landed_state
+        elif name == "MISSION_CURRENT":
+            self.mission = (m.seq, m.total, m.mission_state)
+        elif name == "MISSION_ITEM_REACHED":
+            self.item_reached = m.seq
         elif name == "STATUSTEXT":
             text = wire.decode_statustext(m)
             ev = wire.parse_flight_event(text)
@@ -167,6 +180,16 @@ class Telemetry:
             self._sim_samples.popleft()
 
     # -- derived values ------------------------------------------------------------------------
+    def mode_name(self) -> str | None:
+        """The flight mode: PX4's name for a PX4 autopilot, else the custom mode's number."""
+        st = self.status
+        if st is None:
+            return None
+        if st.autopilot == mavlink2.MAV_AUTOPILOT_PX4:
+            mode = mode_of_custom(st.custom_mode)
+            return mode.px4_name if mode is not None else f"0x{st.custom_mode:08x}"
+        return f"custom {st.custom_mode}"
+
     def heartbeat_age(self, now: float) -> float | None:
         return None if self.last_heartbeat is None else now - self.last_heartbeat
 

@@ -80,6 +80,13 @@ def render(t: Telemetry, now: float, source: str, width: int = 80) -> list[str]:
     sim = "-" if t.sim_time_ms is None else f"{t.sim_time_ms / 1000:.2f} s"
     add(f"armed: {armed:<8}  state: {state:<9}  sim time: {sim:<11}  sim speed: "
         f"{'-' if speed is None else f'{speed:.2f}x wall'}")
+    landed = "-" if t.landed_state is None else wire.enum_name("MAV_LANDED_STATE", t.landed_state)
+    mission = "-"
+    if t.mission is not None:
+        seq, total, mstate = t.mission
+        mission = (f"item {seq} of {total} {wire.enum_name('MISSION_STATE', mstate)}"
+                   + ("" if t.item_reached is None else f", reached {t.item_reached}"))
+    add(f"mode: {t.mode_name() or '-'}  landed: {landed}  mission: {mission}")
     add("")
     p, a = t.position, t.attitude
     if p is not None:

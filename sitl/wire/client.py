@@ -141,10 +141,12 @@ class AttitudeQuaternion(NamedTuple):
 
 
 class VehicleStatus(NamedTuple):
-    """HEARTBEAT: armed flag and MAV_STATE (CRITICAL/EMERGENCY after a crash, until reset)."""
+    """HEARTBEAT: armed flag and MAV_STATE (CRITICAL/EMERGENCY after a crash, until reset), the
+    custom mode and the MAV_AUTOPILOT (PX4's custom modes: sitl.modes.mode_of_custom)."""
     armed: bool
     system_status: int
     custom_mode: int
+    autopilot: int = 0
 
 
 class ParamValue(NamedTuple):
@@ -182,7 +184,8 @@ def decode_applied_coefficients(m) -> tuple[float, float, float]:
 
 
 def decode_heartbeat(m) -> VehicleStatus:
-    return VehicleStatus(bool(m.base_mode & _M.MAV_MODE_FLAG_SAFETY_ARMED), m.system_status, m.custom_mode)
+    return VehicleStatus(bool(m.base_mode & _M.MAV_MODE_FLAG_SAFETY_ARMED), m.system_status, m.custom_mode,
+                         m.autopilot)
 
 
 def decode_param_value(m) -> ParamValue:
