@@ -151,3 +151,22 @@ def test_telemetry_counts_sequence_gaps_and_measures_sim_speed():
     assert tel.sim_speed() == pytest.approx(3.0)
     assert tel.position.x == 1.0 and tel.sim_time_ms == 39 * 150
     assert tel.rate("LOCAL_POSITION_NED", now=2.0) == pytest.approx(36 / 2.0)
+
+
+def test_the_screen_shows_a_px4_vehicles_mode_landed_state_and_mission():
+    from gcs_tools.telemetry import Telemetry
+    from gcs_tools.watch import render
+
+    enc = wire.Encoder(1)
+    tel = Telemetry()
+    tel.on_datagram(enc.heartbeat(True, 0x04040000, wire.SystemStatus.ACTIVE, wire.AUTOPILOT_PX4)
+                    + enc.extended_sys_state(False, wire.LandedState.IN_AIR)
+                    + enc.mission_current(1, 3, wire.MissionState.ACTIVE, True) + enc.mission_item_reached(0), now=0.0)
+    screen = render(tel, 0.5, "udp 127.0.0.1:14550")
+    line = next(ln for ln in screen if ln.startswith("mode:"))
+    assert line == "mode: AUTO.MISSION  landed: IN_AIR  mission: item 1 of 3 ACTIVE, reached 0"
+    assert all(len(ln) <= 80 for ln in screen)
+    generic = Telemetry()
+    generic.on_datagram(enc.heartbeat(False, 0, wire.SystemStatus.STANDBY), now=0.0)
+    assert next(ln for ln in render(generic, 0.1, "x") if ln.startswith("mode:")) == \
+        "mode: custom 0  landed: -  mission: -"
