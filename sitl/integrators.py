@@ -51,7 +51,10 @@ EXTRAPOLATE = {1: (1.0,), 2: (2.0, -1.0), 3: (3.0, -3.0, 1.0), 4: (4.0, -6.0, 4.
 def _axpy(y: State, c: float, k: State) -> list:
     """y + c·k element-wise: an RK4 stage's state. Written out for the vehicle's 12 states (the hot
     path: the generic comprehension costs as much as a derivative evaluation there), bit for bit
-    the same sums as the comprehension used for any other length."""
+    the same sums as the comprehension used for any other length; on a stacked numpy state (12 rows
+    of N vehicles, sitl.vehicle.step_control_batch) one array operation, element for element the same."""
+    if hasattr(y, "ndim"):
+        return y + c * k
     if len(y) != 12:
         return [a + c * b for a, b in zip(y, k)]
     y0, y1, y2, y3, y4, y5, y6, y7, y8, y9, y10, y11 = y
@@ -63,6 +66,8 @@ def _axpy(y: State, c: float, k: State) -> list:
 def _rk4_sum(y: State, h6: float, k1: State, k2: State, k3: State, k4: State) -> list:
     """y + h/6 (k1 + 2 k2 + 2 k3 + k4) element-wise, as ``a + h6 * (b1 + 2.0 * (b2 + b3) + b4)``;
     written out for the 12 states like :func:`_axpy` (bit for bit the comprehension's sums)."""
+    if hasattr(y, "ndim"):
+        return y + h6 * (k1 + 2.0 * (k2 + k3) + k4)
     if len(y) != 12:
         return [a + h6 * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4)]
     y0, y1, y2, y3, y4, y5, y6, y7, y8, y9, y10, y11 = y

@@ -125,8 +125,7 @@ class VehicleNode:
 
     def state_frames(self, enc: wire.Encoder) -> list:
         """LOCAL_POSITION_NED, ATTITUDE, ATTITUDE_QUATERNION of the current state (lockstep reply)."""
-        t, s = self.vehicle.sim_time_us, self.state()
-        return [enc.local_position(t, s), enc.attitude(t, s), enc.attitude_quaternion(t, s)]
+        return enc.state_frames(self.vehicle.sim_time_us, self.state())
 
     # -- state ---------------------------------------------------------------------------------
 

@@ -334,7 +334,7 @@ class Vehicle:
             # f jumps here; a multistep formula across the jump would be only first-order accurate
             self._integrator.reset()
             self._wrench = wrench
-            self._f = make_state_derivative(self.params, *wrench)
+            self._f = None              # made when a step of this vehicle alone needs it (a batch makes its own)
 
     # -- time --------------------------------------------------------------------------------
 
@@ -343,8 +343,14 @@ class Vehicle:
         if not self._begin_step():
             return
         p = self.params
-        s = self._integrator.step(self._f, self._s, self._h)
+        s = self._integrator.step(self._derivative(), self._s, self._h)
         self._end_step(limit_speed(s, p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps, self._h))
+
+    def _derivative(self):
+        f = self._f
+        if f is None:
+            f = self._f = make_state_derivative(self.params, *self._wrench)
+        return f
 
     def _begin_step(self) -> bool:
         """The clock's part of a physics step; False if the vehicle rests on the ground (nothing to integrate)."""
@@ -437,11 +443,13 @@ def step_control_batch(vehicles: list[Vehicle]) -> None:
         flying = [v for v in vehicles if v._begin_step()]
         if len(flying) < 2:
             for v in flying:
-                v._end_step(limit_speed(rk4_step(v._f, v._s, h), p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps, h))
+                v._end_step(limit_speed(rk4_step(v._derivative(), v._s, h), p.v_max_x_mps, p.v_max_y_mps,
+                                        p.v_max_z_mps, h))
             continue
         S = np.array([v._s for v in flying]).T.copy()          # (12, n): one row per state variable
         T, M_x, M_y, M_z = np.array([v._wrench for v in flying]).T.copy()
-        s = rk4_step(make_state_derivative(p, T, M_x, M_y, M_z), S, h)
+        f = make_state_derivative(p, T, M_x, M_y, M_z)
+        s = rk4_step(lambda y: np.array(f(y)), S, h)          # the stages on the stacked (12, n) state
         s = limit_speed_arrays(s, p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps, h)
         for v, row in zip(flying, np.array(s).T.tolist()):
             v._end_step(row)

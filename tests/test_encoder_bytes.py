@@ -114,7 +114,14 @@ CASES = {
 
 def test_every_encoder_method_is_covered():
     methods = {n for n in vars(wire.Encoder) if not n.startswith("_")}
-    assert methods == set(CASES)
+    assert methods == set(CASES) | {"state_frames"}      # state_frames: the three below, in one call
+
+
+def test_state_frames_are_the_three_state_messages_in_turn():
+    one, three = wire.Encoder(SYSID, COMPID), wire.Encoder(SYSID, COMPID)
+    for _ in range(2):
+        assert one.state_frames(T_US, S) == [three.local_position(T_US, S), three.attitude(T_US, S),
+                                             three.attitude_quaternion(T_US, S)]
 
 
 @pytest.mark.parametrize("name", sorted(CASES))

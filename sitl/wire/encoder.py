@@ -80,6 +80,17 @@ class Encoder:
         return self._frame(_M.MAVLink_attitude_message, time_boot_ms(t_us),
                            s.phi, s.theta, s.psi, s.P, s.Q, s.R)
 
+    def state_frames(self, t_us: int, s) -> list[bytes]:
+        """LOCAL_POSITION_NED, ATTITUDE, ATTITUDE_QUATERNION of state ``s`` at ``t_us``: a lockstep
+        reply, the same bytes as the three methods in turn (one call: a fleet frames 3 N a batch)."""
+        t = time_boot_ms(t_us)
+        frame = self._frame
+        P, Q, R = s.P, s.Q, s.R
+        w, x, y, z = quaternion_from_euler(Euler(phi=s.phi, theta=s.theta, psi=s.psi))   # FRD -> NED attitude
+        return [frame(_M.MAVLink_local_position_ned_message, t, s.x, s.y, s.z, s.x_dot, s.y_dot, s.z_dot),
+                frame(_M.MAVLink_attitude_message, t, s.phi, s.theta, s.psi, P, Q, R),
+                frame(_M.MAVLink_attitude_quaternion_message, t, w, x, y, z, P, Q, R, 0.0, 0.0, 0.0, 0.0)]
+
     def attitude_quaternion(self, t_us: int, s) -> bytes:
         w, x, y, z = quaternion_from_euler(Euler(phi=s.phi, theta=s.theta, psi=s.psi))   # FRD -> NED attitude
         return self._frame(_M.MAVLink_attitude_quaternion_message, time_boot_ms(t_us),
