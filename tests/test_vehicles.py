@@ -171,3 +171,75 @@ def test_every_vehicle_is_a_whole_vehicle(sitl):
     assert [n[-10:] for n in names] == ["-s007.mcap", "-s008.mcap", "-s009.mcap"]
     flights = LogFile(next(fleet.log_dir.glob("*-s009.mcap"))).flights()
     assert len(flights) == 1
+
+
+MAVSDK_WATCH = r"""
+import json, sys, time
+from mavsdk import Mavsdk, Configuration, ComponentType
+from mavsdk.plugins.telemetry import Telemetry
+port, want, n, seconds = (int(a) for a in sys.argv[1:5])
+m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+m.add_any_connection(f"udpout://127.0.0.1:{port}")
+end = time.monotonic() + 20
+while len(m.get_systems()) < n and time.monotonic() < end:
+    time.sleep(0.1)
+system = next((s for s in m.get_systems() if s.get_system_id() == want), None)
+if system is None:
+    print(json.dumps({"error": f"systems {[s.get_system_id() for s in m.get_systems()]}"})); sys.exit(1)
+tel = Telemetry(system)
+seen = []
+tel.subscribe_position_velocity_ned(lambda v, ud=None: seen.append([v.position.north_m, v.position.east_m,
+                                                                    v.position.down_m]))
+print(json.dumps({"systems": sorted(s.get_system_id() for s in m.get_systems())}), flush=True)
+time.sleep(seconds)
+print(json.dumps({"pvn": seen}), flush=True)
+"""
+
+
+def test_mavsdk_and_mavproxy_watch_one_vehicle_of_a_fleet(sitl, tmp_path):
+    """MAVSDK picks system 3 of four and MAVProxy --target-system 3 follows it while a pilot flies it."""
+    import json
+    import shutil
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+    fleet = sitl("--lockstep", "--vehicles", "4", "--no-record")
+    script = tmp_path / "watch.py"
+    script.write_text(MAVSDK_WATCH)
+    client = subprocess.Popen([sys.executable, str(script), str(fleet.port), "3", "4", "4"], stdout=subprocess.PIPE,
+                              stderr=subprocess.DEVNULL, text=True)
+    mavproxy = shutil.which("mavproxy.py") or str(Path(sys.executable).with_name("mavproxy.py"))
+    out = open(tmp_path / "mavproxy.out", "w")
+    proxy = subprocess.Popen([sys.executable, mavproxy, f"--master=udpout:127.0.0.1:{fleet.port}", "--no-state",
+                              "--target-system=3"], stdin=subprocess.PIPE, stdout=out, stderr=subprocess.STDOUT,
+                             text=True, cwd=tmp_path)
+    try:
+        assert json.loads(client.stdout.readline()) == {"systems": [1, 2, 3, 4]}
+        link = fleet.link()
+        link.send(wire.encode_reset(link.mav, (4.0, -2.0, -8.0), 0.0, target=(3, 1)))
+        t = link.wait("LOCAL_POSITION_NED", 3.0, lambda m: m.get_srcSystem() == 3).time_boot_ms
+        for _ in range(60):                                   # climb for 1.2 s, paced so the streams see it
+            link.send(wire.encode_coefficients(link.mav, t, 0.3, 0.0, 0.0, target=(3, 1)))
+            lp = link.wait("LOCAL_POSITION_NED", 3.0, lambda m: m.get_srcSystem() == 3 and m.time_boot_ms == t + 20)
+            t = lp.time_boot_ms
+            time.sleep(0.02)
+        result = json.loads(client.stdout.readline())
+        assert client.wait(20) == 0
+        assert result["pvn"][-1] == pytest.approx([lp.x, lp.y, lp.z], abs=1e-4)      # vehicle 3's paused state
+        time.sleep(1.5)
+        proxy.stdin.write("status LOCAL_POSITION_NED\n")
+        proxy.stdin.flush()
+        text = lambda: (tmp_path / "mavproxy.out").read_text()
+        end = time.monotonic() + 15
+        while "LOCAL_POSITION_NED {" not in text() and time.monotonic() < end:
+            time.sleep(0.2)
+        import re
+        pos = re.findall(r"LOCAL_POSITION_NED \{time_boot_ms : (\d+), x : (\S+), y : (\S+), z : (\S+),", text())
+        assert pos and [float(p) for p in pos[-1][1:]] == pytest.approx([lp.x, lp.y, lp.z], abs=1e-4), text()[-2000:]
+    finally:
+        for p in (client, proxy):
+            if p.poll() is None:
+                p.kill()
+                p.wait(5)
+        out.close()
