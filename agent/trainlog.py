@@ -1,7 +1,7 @@
 """The training log as MCAP, beside the checkpoints (one file per `agent-train` invocation).
 
 JSON channels (message encoding ``json``, schema encoding ``jsonschema``), so Foxglove's Plot and
-Raw Message panels and our own readers (``sitl.logfile``) open it like a flight recording:
+Raw Message panels and our own readers (``sitl.recorder.reader``) open it like a flight recording:
 
 | Topic | One message per | Fields |
 |---|---|---|

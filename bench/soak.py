@@ -19,7 +19,7 @@ Everything runs on 127.0.0.1; every process is started here and stopped here (SI
 Every ``--sample-every`` seconds it prints one row: RSS of the vehicle, watcher and pilot
 (/proc/PID/status VmRSS), pilot steps/s, the vehicle's CPU time per step (/proc/PID/stat), the
 watcher's received MAVLink frames/s, the recording's size, the load average. At the end the flood stops, the pilot takes one more step (so the vehicle has read every flood
-datagram), the vehicle gets SIGINT and the recording is read back with ``sitl.logfile``.
+datagram), the vehicle gets SIGINT and the recording is read back with ``sitl.recorder.reader``.
 
 Checks (exit status 1 if any fails): the recording is finished (every rotated part finished and
 indexed on its own, each flight split by a rotation named in both files) and, read as one set, holds one
@@ -56,7 +56,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from agent.link import Link, VehicleDisarmed
 from sitl.launch import free_udp_port
-from sitl.logfile import LogSet, join_split_flights, run_files, run_name_of
+from sitl.recorder.reader import LogSet, join_split_flights, run_files, run_name_of
 
 REPO = Path(__file__).resolve().parents[1]
 START_TIMEOUT_S = 30.0            # imports on a busy 2-core machine take seconds

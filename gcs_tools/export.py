@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from gcs_tools.recording import FlightWindow, Recording, file_stem
-from sitl.logfile import LogFileError
+from sitl.recorder.reader import LogFileError
 
 
 def write_csv(rows, path: Path) -> int:

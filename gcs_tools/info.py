@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 from gcs_tools.recording import Recording, runs_in
-from sitl.logfile import LogFileError
+from sitl.recorder.reader import LogFileError
 
 MOVING_AVERAGE = 100       # episodes in the training-log averages (thesis §4)
 

@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 
 from gcs_tools.curves import draw_learning_curves  # noqa: E402
 from gcs_tools.recording import FlightWindow, Recording, file_stem  # noqa: E402
-from sitl.logfile import LogFileError  # noqa: E402
+from sitl.recorder.reader import LogFileError  # noqa: E402
 
 DPI = 110
 

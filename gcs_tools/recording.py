@@ -1,6 +1,6 @@
 """A recording as the ground tools use it: its kind, its flights as log-time windows, state rows.
 
-Reading (finished or truncated files, decoded messages, metadata, flights) is `sitl.logfile`'s
+Reading (finished or truncated files, decoded messages, metadata, flights) is `sitl.recorder.reader`'s
 job; this module adds what the tools share on top of it:
 
 * the **kind** of file: a flight recording of ``sitl-run`` (``/vehicle/state``, ``/flight``,
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator
 
-from sitl.logfile import Flight, LogMessage, LogSet, open_recording, run_name_of
+from sitl.recorder.reader import Flight, LogMessage, LogSet, open_recording, run_name_of
 
 FLIGHT_TOPICS = ("/vehicle/state", "/flight", "/mavlink/out")
 TRAINING_TOPICS = ("/train/episode",)
@@ -50,7 +50,7 @@ class FlightWindow:
 
 
 class Recording:
-    """A `sitl.logfile.LogFile` with the tools' view of it (see the module docstring)."""
+    """A `sitl.recorder.reader.LogFile` with the tools' view of it (see the module docstring)."""
 
     def __init__(self, path: str | Path | list):
         """``path``: a file (read with the other parts of its rotated run, if any), or a list of the

@@ -7,7 +7,7 @@ A recording whose ``sitl-run`` was killed (``kill -9``, out of memory, power los
 ``NAME.mcap.part`` without index or footer: our own tools read it linearly, but Foxglove and
 other MCAP readers want a finished file. This copies every readable record (schemas, channels,
 messages of every complete chunk, metadata, attachments) into ``OUT`` (default: the name without
-``.part``, or ``NAME.recovered.mcap``) and finishes it (`sitl.logfile.recover`). An existing
+``.part``, or ``NAME.recovered.mcap``) and finishes it (`sitl.recorder.reader.recover`). An existing
 output is never overwritten. Exit status 0: the source was complete; 3: the source was
 truncated and what survived was saved; 1/2: nothing could be saved / bad arguments.
 """
@@ -17,7 +17,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from sitl.logfile import LogFileError, recover
+from sitl.recorder.reader import LogFileError, recover
 
 
 def default_output(src: Path) -> Path:

@@ -54,7 +54,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs_tools.recording import FlightWindow, Recording
 from sitl.live import DEFAULT_PORT, LiveServer, LiveViewError
-from sitl.logfile import LogFileError
+from sitl.recorder.reader import LogFileError
 from sitl import wire
 
 HEARTBEAT_KEEP_S = 1.5       # wall clock between heartbeats seen by the ground station, at most

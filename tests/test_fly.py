@@ -14,7 +14,7 @@ from agent.ddpg import DDPG, DDPGConfig
 from agent.observation import ObservationBuilder
 from agent.task import load_task_config
 from sitl import config
-from sitl.logfile import LogFile
+from sitl.recorder.reader import LogFile
 
 SUMMARY_KEYS = {"episodes", "success_rate", "final_distance_m", "completion_time_s", "time_over_tmin", "scenario",
                 "policy", "per_episode"}

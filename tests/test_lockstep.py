@@ -308,7 +308,7 @@ def test_streams_in_lockstep_show_the_paused_state(pilot):
 
 
 def test_recording_keeps_every_step_and_one_message_per_datagram(sitl):
-    from sitl.logfile import LogFile
+    from sitl.recorder.reader import LogFile
     v = sitl("--lockstep")                                             # recording on
     pilot = Pilot(v.link())
     pilot.reset((0.0, 0.0, -10.0))
@@ -337,7 +337,7 @@ def test_recording_keeps_every_step_and_one_message_per_datagram(sitl):
 def test_recording_in_lockstep_keeps_every_state_with_the_viz_bounded_by_the_wall_clock(sitl):
     """sim.log_viz_wall_hz (50): at full lockstep speed /tf and /vehicle/pose come at most 50 times per
     second of wall clock, not once per step; /vehicle/state keeps every step."""
-    from sitl.logfile import LogFile
+    from sitl.recorder.reader import LogFile
     v = sitl("--lockstep")                                             # recording on
     pilot = Pilot(v.link())
     pilot.reset((0.0, 0.0, -10.0))

@@ -21,8 +21,8 @@ from mcap.records import Chunk, Footer, Message, MessageIndex
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from sitl import frames
-from sitl.logfile import LogFile, recover
 from sitl.recorder import STATE_SCHEMA, Recorder, RecorderError, make_run_name
+from sitl.recorder.reader import LogFile, recover
 from sitl.vehicle import PhysicsSettings, Vehicle, load_vehicle_params
 
 WALL0 = 1_765_000_000_123_456_789          # ns since the epoch: 2025-12-06 05:46:40.123 UTC

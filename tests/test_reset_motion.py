@@ -9,8 +9,8 @@ import pytest
 
 from agent.link import CommandDenied, Link
 from sitl import wire
-from sitl.logfile import LogFile
 from sitl.params import float32
+from sitl.recorder.reader import LogFile
 from sitl.frames import Euler, quaternion_from_euler
 from sitl.vehicle import PhysicsSettings, Vehicle, load_vehicle_params
 

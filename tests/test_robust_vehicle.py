@@ -13,7 +13,7 @@ import time
 import pytest
 
 from sitl import wire
-from sitl.logfile import LogFile
+from sitl.recorder.reader import LogFile
 from pymavlink.dialects.v10 import common as mavlink1
 from pymavlink.dialects.v20 import common as mavlink2
 

@@ -1,5 +1,5 @@
 """Recording rotation (issue 10 §2): a new file every N MB or minutes, each finished and indexed on its own,
-flights split across files said so in both, the set read back in order (sitl.logfile, log-info, log-replay)."""
+flights split across files said so in both, the set read back in order (sitl.recorder.reader, log-info, log-replay)."""
 from __future__ import annotations
 
 import subprocess
@@ -11,8 +11,8 @@ import pytest
 from mcap.reader import make_reader
 
 from sitl import wire
-from sitl.logfile import LogFile, LogSet, open_recording, run_files, run_name_of
 from sitl.recorder import Recorder
+from sitl.recorder.reader import LogFile, LogSet, open_recording, run_files, run_name_of
 
 BIN = Path(sys.executable).parent
 WALL0 = 1_800_000_000_000_000_000

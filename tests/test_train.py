@@ -19,7 +19,7 @@ import torch
 
 from agent import train
 from agent.ddpg import DDPG
-from sitl.logfile import LogFile
+from sitl.recorder.reader import LogFile
 
 TINY = ("task:\n  reward_model: progress\n"
         "agent:\n  actor_hidden: [32, 32]\n  critic_hidden: [32, 32]\n  warmup_steps: 300\n"

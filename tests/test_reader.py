@@ -11,8 +11,8 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import Writer
 
-from sitl.logfile import LogFile, LogFileError, recover
 from sitl.recorder import Recorder
+from sitl.recorder.reader import LogFile, LogFileError, recover
 
 WALL0 = 1_765_000_000 * 10**9
 STEP_US = 20_000
