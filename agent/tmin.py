@@ -57,6 +57,7 @@ import os
 import select
 import signal
 import struct
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -200,50 +201,44 @@ def _solve_block_tridiagonal(D, O, R):
     return Z
 
 
-def _t_min_numeric(deltas, k, g, vmax, n, rtol) -> np.ndarray:
-    """Minimum times for N-piece controls, one convex program (module docstring) per row of
-    ``deltas`` (B x 3), by a barrier method, all rows side by side (:func:`t_min_many`).
+class _Program:
+    """The convex program of one group of starts (same k, g, speed limits, N) in the unknowns of
+    :func:`_t_min_numeric`: the node velocities over T, Y (B x N x 3), and σ (B). Its methods work on
+    any stack of problems, each row on its own (the same bits alone or in any batch)."""
 
-    Unknowns per problem: the node velocities over T, Y_k = V(t_{k+1}) / T (k < N), and σ; the
-    piece accelerations are w_k = N (Y_k − Y_{k−1}) (Y_{−1} = 0) and the end position over T²
-    is the trapezoid (1/N)(Σ_{k<N−1} Y_k + ½ Y_{N−1}). In these unknowns the barrier's Hessian is
-    block-tridiagonal (the thrust ball couples neighbouring nodes, the speed box is diagonal),
-    so a Newton step costs O(N) instead of the O(N³) of a dense solve.
-    """
-    deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
-    B = len(deltas)
-    r = np.sqrt(deltas[:, 0] ** 2 + deltas[:, 1] ** 2 + deltas[:, 2] ** 2)
-    d_hat = deltas / r[:, None]
-    box = np.isfinite(vmax)
-    on = box.astype(float)
-    c2 = np.where(box, vmax, 1.0) ** 2
-    R2 = (k * g) ** 2
-    gz = np.array([0.0, 0.0, g])
-    eye = np.eye(3)
-    a = np.full(n, 1.0 / n)                               # end position over T² = Σ_k a_k Y_k (trapezoid)
-    a[-1] = 0.5 / n
-    m = n + n * int(box.sum())                            # number of inequality constraints
-    nodes = (np.arange(n) + 1.0) / n
+    def __init__(self, k: float, g: float, vmax: np.ndarray, n: int):
+        self.k, self.g, self.vmax, self.n = k, g, vmax, n
+        self.box = box = np.isfinite(vmax)                # axes with a speed limit
+        self.on = box.astype(float)
+        self.c2 = np.where(box, vmax, 1.0) ** 2
+        self.R2 = (k * g) ** 2
+        self.gz = np.array([0.0, 0.0, g])
+        self.eye = np.eye(3)
+        self.a = np.full(n, 1.0 / n)                      # end position over T² = Σ_k a_k Y_k (trapezoid)
+        self.a[-1] = 0.5 / n
+        self.m = n + n * int(box.sum())                   # number of inequality constraints
 
-    def slacks(Y, sigma):
+    def slacks(self, Y, sigma):
         """X_k = w_k − g ẑ, the thrust ball's slack q_k = R² − ‖X_k‖², the speed box's
         v_max_i² σ − Y_ki² (1 on an axis without a limit)."""
-        X = n * np.diff(Y, axis=1, prepend=0.0) - gz
-        q = R2 - (X[..., 0] ** 2 + X[..., 1] ** 2 + X[..., 2] ** 2)
-        return X, q, np.where(box, c2 * sigma[:, None, None] - Y ** 2, 1.0)
+        X = self.n * np.diff(Y, axis=1, prepend=0.0) - self.gz
+        q = self.R2 - (X[..., 0] ** 2 + X[..., 1] ** 2 + X[..., 2] ** 2)
+        return X, q, np.where(self.box, self.c2 * sigma[:, None, None] - Y ** 2, 1.0)
 
-    def barrier(Y, sigma):
+    def barrier(self, Y, sigma):
         """φ per problem: −Σ log(R² − ‖w_k − g ẑ‖²) − Σ log(v_max_i² σ − Y_ki²); inf outside."""
-        _, q, sv = slacks(Y, sigma)
+        _, q, sv = self.slacks(Y, sigma)
         inside = np.all(q > 0, axis=1) & np.all(sv > 0, axis=(1, 2))
         with np.errstate(invalid="ignore", divide="ignore"):
-            phi = -np.log(q).sum(axis=1) - np.log(sv).reshape(len(Y), 3 * n).sum(axis=1)
+            phi = -np.log(q).sum(axis=1) - np.log(sv).reshape(len(Y), 3 * self.n).sum(axis=1)
         return np.where(inside, phi, math.inf)
 
-    def newton_step(Y, sigma, t, delta):
-        """Newton step (dY, dσ) of −tσ + φ on the equality Σ a_k Y_k = σ Δ, and its decrement λ²."""
+    def derivatives(self, Y, sigma, t):
+        """Gradient and Hessian of −tσ + φ: ∇_Y, ∂/∂σ, the Hessian's diagonal blocks D_k and blocks
+        O_k at (k, k+1) in Y, its σ column h = ∂²φ/∂Y∂σ and ∂²φ/∂σ²."""
+        n, on, c2, eye = self.n, self.on, self.c2, self.eye
         b = len(Y)
-        X, q, sv = slacks(Y, sigma)
+        X, q, sv = self.slacks(Y, sigma)
         gX = 2.0 * X / q[..., None]                         # ∂(−log q_k)/∂X_k
         gX_next = np.concatenate([gX[:, 1:], np.zeros((b, 1, 3))], axis=1)
         gY = n * (gX - gX_next) + on * 2.0 * Y / sv
@@ -254,11 +249,19 @@ def _t_min_numeric(deltas, k, g, vmax, n, rtol) -> np.ndarray:
         O = -n * n * G[:, 1:]                               # block (k, k+1): ∂²/∂Y_k∂Y_{k+1}
         h = on * (-2.0 * Y * c2 / sv ** 2)                  # ∂²φ/∂Y∂σ
         h_ss = (on * c2 ** 2 / sv ** 2).reshape(b, 3 * n).sum(axis=1)
+        return gY, g_sigma, D, O, h, h_ss
+
+    def newton_step(self, Y, sigma, t, delta):
+        """Newton step (dY, dσ) of −tσ + φ on the equality Σ a_k Y_k = σ Δ, and its decrement λ²:
+        the block-tridiagonal part by cyclic reduction, then the 4x4 Schur complement in (dσ, ν)."""
+        n, a = self.n, self.a
+        b = len(Y)
+        gY, g_sigma, D, O, h, h_ss = self.derivatives(Y, sigma, t)
         # Right-hand sides: −∇_Y, the σ column, and the three equality columns a_k e_i.
         rhs = np.zeros((b, n, 3, 5))
         rhs[..., 0] = -gY
         rhs[..., 1] = h
-        rhs[..., 2:] = a[None, :, None, None] * eye
+        rhs[..., 2:] = a[None, :, None, None] * self.eye
         Z = _solve_block_tridiagonal(D, O, rhs)
         # The remaining 4x4 system in (dσ, ν): the σ row and the equality rows, dY = Z0 − Z1 dσ − Z_{2+i} ν_i.
         hZ = (h[..., None] * Z).reshape(b, -1, 5).sum(axis=1)            # hᵀ Z_j
@@ -277,57 +280,108 @@ def _t_min_numeric(deltas, k, g, vmax, n, rtol) -> np.ndarray:
         lam2 = -((gY * dY).reshape(b, 3 * n).sum(axis=1) + g_sigma * d_sigma)
         return dY, d_sigma, lam2
 
-    # Strictly feasible start: a slow straight flight, constant w = 2 r σ0 d̂ for a long T0.
+
+@dataclass
+class _Iterate:
+    """Where the barrier method stands, one row per problem: the unknowns Y and σ, the barrier
+    stage's weight t, the objective F = −tσ + φ there, the Newton steps of this stage, and whether
+    the problem is still being solved."""
+    Y: np.ndarray
+    sigma: np.ndarray
+    t: np.ndarray
+    F: np.ndarray
+    newton: np.ndarray
+    live: np.ndarray
+
+
+def _feasible_start(prog: _Program, deltas: np.ndarray) -> _Iterate:
+    """Strictly feasible start: a slow straight flight, constant w = 2 r σ0 d̂ for a long T0 (above
+    the hover-limited and speed-limited times, doubled until inside), as the first barrier stage t = 1/σ0."""
+    vmax, box, k, g = prog.vmax, prog.box, prog.k, prog.g
+    r = np.sqrt(deltas[:, 0] ** 2 + deltas[:, 1] ** 2 + deltas[:, 2] ** 2)
+    d_hat = deltas / r[:, None]
+    nodes = (np.arange(prog.n) + 1.0) / prog.n
     T0 = 2.0 * np.maximum(np.sqrt(4.0 * r / ((k - 1.0) * g)),
                           2.0 * r * np.max(np.abs(d_hat[:, box]) / vmax[box], axis=1))
     while True:
         sigma = 1.0 / T0 ** 2
         Y = nodes[None, :, None] * (2.0 * sigma[:, None] * deltas)[:, None, :]
-        bad = barrier(Y, sigma) == math.inf
+        bad = prog.barrier(Y, sigma) == math.inf
         if not bad.any():
             break
         T0 = np.where(bad, 2.0 * T0, T0)
     t = 1.0 / sigma
-    F = -t * sigma + barrier(Y, sigma)
-    newton = np.zeros(B, dtype=int)
-    live = np.ones(B, dtype=bool)
-    while live.any():
-        i = np.flatnonzero(live)
-        dY, d_sigma, lam2 = newton_step(Y[i], sigma[i], t[i], deltas[i])
-        # Centred when λ²/2 (the centring objective's suboptimality) < 1e-6: σ is then off its central
-        # point by ~1e-6 / t, negligible beside the stopping gap m / t (1e-9 took ~20 % more steps for
-        # T the same to 5e-11 relative).
-        centred = (lam2 / 2 < 1e-6) | (newton[i] >= 100)
-        # Backtracking (stay feasible, Armijo) for the problems still centring.
-        s = i[~centred]
-        alpha = np.ones(len(s))
-        todo = np.ones(len(s), dtype=bool)
-        F_new = np.empty(len(s))
-        dYs, dss, l2s = dY[~centred], d_sigma[~centred], lam2[~centred]
-        while todo.any():
-            j = np.flatnonzero(todo)
-            sj = s[j]
-            f = -t[sj] * (sigma[sj] + alpha[j] * dss[j]) + barrier(Y[sj] + alpha[j, None, None] * dYs[j],
-                                                                   sigma[sj] + alpha[j] * dss[j])
-            ok = (f <= F[sj] - 0.25 * alpha[j] * l2s[j]) | (alpha[j] <= 1e-12)
-            F_new[j[ok]] = f[ok]
-            todo[j[ok]] = False
-            alpha[j[~ok]] *= 0.5
-        stuck = alpha <= 1e-12                            # no descent left: centred as far as it goes
-        go = ~stuck
-        Y[s[go]] += alpha[go, None, None] * dYs[go]
-        sigma[s[go]] += alpha[go] * dss[go]
-        F[s[go]] = F_new[go]
-        newton[s[go]] += 1
-        # Centred problems: done when σ is within rtol/2 of optimal (T within rtol/4), else the next stage.
-        c = np.concatenate([i[centred], s[stuck]])
-        finished = m / t[c] < 0.5 * rtol * sigma[c]
-        live[c[finished]] = False
-        nxt = c[~finished]
-        t[nxt] *= 50.0
-        F[nxt] = -t[nxt] * sigma[nxt] + barrier(Y[nxt], sigma[nxt])
-        newton[nxt] = 0
-    return 1.0 / np.sqrt(sigma)
+    B = len(deltas)
+    return _Iterate(Y, sigma, t, -t * sigma + prog.barrier(Y, sigma), np.zeros(B, dtype=int), np.ones(B, dtype=bool))
+
+
+def _line_search(prog: _Program, it: _Iterate, s, dY, d_sigma, lam2):
+    """Backtracking for problems ``s`` along their steps: halve α from 1 until the point is feasible
+    and F drops by ¼ α λ² (Armijo), or α ≤ 1e-12. Returns α and F at the accepted points."""
+    alpha = np.ones(len(s))
+    todo = np.ones(len(s), dtype=bool)
+    F_new = np.empty(len(s))
+    t, sigma, Y, F = it.t, it.sigma, it.Y, it.F
+    while todo.any():
+        j = np.flatnonzero(todo)
+        sj = s[j]
+        f = -t[sj] * (sigma[sj] + alpha[j] * d_sigma[j]) + prog.barrier(Y[sj] + alpha[j, None, None] * dY[j],
+                                                                        sigma[sj] + alpha[j] * d_sigma[j])
+        ok = (f <= F[sj] - 0.25 * alpha[j] * lam2[j]) | (alpha[j] <= 1e-12)
+        F_new[j[ok]] = f[ok]
+        todo[j[ok]] = False
+        alpha[j[~ok]] *= 0.5
+    return alpha, F_new
+
+
+def _newton_round(prog: _Program, it: _Iterate, deltas: np.ndarray) -> np.ndarray:
+    """One damped Newton step of every live problem not yet centred in its stage; returns the
+    problems that are centred (λ²/2 < 1e-6, 100 steps, or no descent left)."""
+    i = np.flatnonzero(it.live)
+    dY, d_sigma, lam2 = prog.newton_step(it.Y[i], it.sigma[i], it.t[i], deltas[i])
+    # Centred when λ²/2 (the centring objective's suboptimality) < 1e-6: σ is then off its central
+    # point by ~1e-6 / t, negligible beside the stopping gap m / t (1e-9 took ~20 % more steps for
+    # T the same to 5e-11 relative).
+    centred = (lam2 / 2 < 1e-6) | (it.newton[i] >= 100)
+    s = i[~centred]
+    dYs, dss = dY[~centred], d_sigma[~centred]
+    alpha, F_new = _line_search(prog, it, s, dYs, dss, lam2[~centred])
+    stuck = alpha <= 1e-12                            # no descent left: centred as far as it goes
+    go = ~stuck
+    it.Y[s[go]] += alpha[go, None, None] * dYs[go]
+    it.sigma[s[go]] += alpha[go] * dss[go]
+    it.F[s[go]] = F_new[go]
+    it.newton[s[go]] += 1
+    return np.concatenate([i[centred], s[stuck]])
+
+
+def _next_stage(prog: _Program, it: _Iterate, c: np.ndarray, rtol: float) -> None:
+    """Centred problems ``c``: done when the duality gap m/t puts σ within rtol/2 of optimal (T
+    within rtol/4), else on to the next barrier stage (t × 50, F there, Newton count reset)."""
+    finished = prog.m / it.t[c] < 0.5 * rtol * it.sigma[c]
+    it.live[c[finished]] = False
+    nxt = c[~finished]
+    it.t[nxt] *= 50.0
+    it.F[nxt] = -it.t[nxt] * it.sigma[nxt] + prog.barrier(it.Y[nxt], it.sigma[nxt])
+    it.newton[nxt] = 0
+
+
+def _t_min_numeric(deltas, k, g, vmax, n, rtol) -> np.ndarray:
+    """Minimum times for N-piece controls, one convex program (module docstring) per row of
+    ``deltas`` (B x 3), by a barrier method, all rows side by side (:func:`t_min_many`).
+
+    Unknowns per problem: the node velocities over T, Y_k = V(t_{k+1}) / T (k < N), and σ; the
+    piece accelerations are w_k = N (Y_k − Y_{k−1}) (Y_{−1} = 0) and the end position over T²
+    is the trapezoid (1/N)(Σ_{k<N−1} Y_k + ½ Y_{N−1}). In these unknowns the barrier's Hessian is
+    block-tridiagonal (the thrust ball couples neighbouring nodes, the speed box is diagonal),
+    so a Newton step costs O(N) instead of the O(N³) of a dense solve.
+    """
+    deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
+    prog = _Program(k, g, vmax, n)
+    it = _feasible_start(prog, deltas)
+    while it.live.any():
+        _next_stage(prog, it, _newton_round(prog, it, deltas), rtol)
+    return 1.0 / np.sqrt(it.sigma)
 
 
 class Ahead:
