@@ -8,15 +8,23 @@ Table 1 (thesis §4): min, max, mean and standard deviation of the final distanc
 over all episodes, and of the completion time over the successful ones; plus the success rate
 and the completion time over T_min (the point-mass time-optimal bound, agent/tmin.py) over the
 successful ones. Standard deviations are sample standard deviations (n − 1); one value gives 0.
+
+Where the time goes (:func:`elevation_bands`): T/T_min in equal bands of the target's elevation
+seen from the start, and, where the fastest flight the vehicle itself flies from a start is known
+(``bench/optimal_flight.py --json``: open-loop flights searched on the full dynamics and replayed on
+the vehicle's code, :func:`read_optima`), the vehicle's own T_opt/T_min and the pilot's T/T_opt.
 """
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from agent.task import AT_REST, TaskConfig, sample_motion, sample_start
+from sitl.config import ConfigError
 
 HELDOUT_STREAM = 0x5EED_E7A1   # seeds the held-out starts apart from the training starts
 MOTION_STREAM = 0x0A71_0E      # seeds the motions of the "motion" scenario
@@ -24,6 +32,8 @@ MOTION_STREAM = 0x0A71_0E      # seeds the motions of the "motion" scenario
 # of the sphere in motion, velocity per axis ~ N(0, (1 m/s)²) inside the speed limits, roll and
 # pitch ~ U(±0.35 rad = ±20°), roll and pitch rates ~ U(±1 rad/s).
 MOTION_SCENARIO = {"velocity_std_mps": 1.0, "tilt_max_rad": 0.35, "rate_max_rad_s": 1.0}
+ELEVATION_BANDS = 6            # equal bands of the target's elevation over [−90°, 90°]: 30° each
+OPTIMA_KIND = "quadsitl.optimal_flights"   # the "kind" of bench/optimal_flight.py's --json files
 
 
 @dataclass
@@ -154,3 +164,108 @@ def format_table(summary: dict, results: list[EpisodeResult] | None = None, titl
     lines.append(f"Completion time / T_min (successful episodes): mean {_fmt(tm['mean'], 2)}, "
                  f"max {_fmt(tm['max'], 2)}")
     return "\n".join(lines)
+
+
+# -- where the time goes: by elevation, against the vehicle's own fastest flights ----------------
+
+@dataclass(frozen=True)
+class Optima:
+    """The fastest known flight of the vehicle from each start at rest (s, by start NED; only
+    starts with a flight found), and what they were searched under (shown beside them)."""
+    T_opt_s: dict[tuple[float, float, float], float]
+    note: str
+
+
+def _mean(values) -> float | None:
+    return float(np.mean(values)) if values else None
+
+
+def _band(rows: list[dict], edges: tuple[float, float], optima: Optima | None) -> dict:
+    """One band's figures over ``rows`` (per_episode rows, module docstring)."""
+    ok = [r for r in rows if r["success"] and r["time_over_tmin"] is not None]
+    opt = optima.T_opt_s if optima is not None else {}
+    known = [(r, opt[tuple(r["start_ned"])]) for r in rows if tuple(r["start_ned"]) in opt]
+    return {"elevation_deg": list(edges), "episodes": len(rows), "successes": sum(bool(r["success"]) for r in rows),
+            "time_over_tmin": _mean([r["time_over_tmin"] for r in ok]),
+            "optimal_known": len(known),
+            "optimal_over_tmin": _mean([t / r["T_min_s"] for r, t in known if r["T_min_s"]]),
+            "time_over_optimal": _mean([r["time_s"] / t for r, t in known if r["success"]])}
+
+
+def elevation_bands(rows: list[dict], bins: int = ELEVATION_BANDS, optima: Optima | None = None) -> dict:
+    """``agent-fly --json``'s ``by_elevation``, from its ``per_episode`` rows: the episodes in ``bins``
+    equal bands of the target's elevation from −90° (straight below the start) to +90° (above),
+    and all of them. Each band: episodes, successes, mean T/T_min of the successful ones; where
+    ``optima`` knows the start, how many (``optimal_known``), the vehicle's own mean T_opt/T_min
+    over them and the pilot's mean T/T_opt over those it flew successfully (null where none)."""
+    if bins < 1:
+        raise ValueError(f"bins must be >= 1, got {bins}")
+    width = 180.0 / bins
+    members: list[list[dict]] = [[] for _ in range(bins)]
+    for r in rows:
+        members[min(bins - 1, int((r["elevation_deg"] + 90.0) // width))].append(r)
+    return {"bands": [_band(m, (-90 + k * width, -90 + (k + 1) * width), optima) for k, m in enumerate(members)],
+            "all": _band(list(rows), (-90.0, 90.0), optima),
+            "optimal": None if optima is None else optima.note}
+
+
+def format_bands(by_elevation: dict) -> str:
+    """The printed form of :func:`elevation_bands`: a column per band and one for all episodes."""
+    cols = by_elevation["bands"] + [by_elevation["all"]]
+    heads = [f"{b['elevation_deg'][0]:g}…{b['elevation_deg'][1]:g}" for b in by_elevation["bands"]] + ["all"]
+    width = max(9, *(len(h) + 2 for h in heads))
+
+    def line(label: str, values) -> str:
+        return f"{label:<26}" + "".join(f"{v:>{width}}" for v in values)
+    lines = ["By elevation of the target seen from the start (deg; −90: straight below, +90: straight above):",
+             line("", heads),
+             line("successes / episodes", [f"{b['successes']}/{b['episodes']}" for b in cols]),
+             line("T / T_min (successful)", [_fmt(b["time_over_tmin"], 2) for b in cols])]
+    if by_elevation.get("optimal") is not None:
+        lines += [line("starts with T_opt known", [str(b["optimal_known"]) for b in cols]),
+                  line("  T_opt / T_min (vehicle)", [_fmt(b["optimal_over_tmin"], 2) for b in cols]),
+                  line("  T / T_opt (successful)", [_fmt(b["time_over_optimal"], 2) for b in cols]),
+                  f"T_opt: {by_elevation['optimal']}"]
+    return "\n".join(lines)
+
+
+def optima_json(task: TaskConfig, starts, T_min_s, T_opt_s, *, moment_scale: float, action_repeat: int,
+                control_period_s: float, command: str) -> dict:
+    """What ``bench/optimal_flight.py --json`` writes: the task it searched for, under which
+    decisions, and per start its T_min and the replayed flight's time (null: none found)."""
+    fin = lambda v: float(v) if math.isfinite(v) else None       # noqa: E731
+    return {"kind": OPTIMA_KIND, "command": command, "target_ned": list(task.target_ned),
+            "terminal_distance_m": task.terminal_distance_m, "moment_scale": moment_scale,
+            "action_repeat": action_repeat, "control_period_s": control_period_s,
+            "starts": [{"start_ned": [float(c) for c in st], "T_min_s": fin(tm), "T_opt_s": fin(to)}
+                       for st, tm, to in zip(starts, T_min_s, T_opt_s)]}
+
+
+def read_optima(paths, task: TaskConfig, scenario: str = "thesis") -> Optima:
+    """The fastest known flights from ``bench/optimal_flight.py --json`` files (of several, the
+    fastest per start); ConfigError unless each searched for this task's target and terminal
+    distance, or when the flights start in motion (the optima are from rest)."""
+    if scenario != "thesis":
+        raise ConfigError(f"--optimal: the fastest known flights start at rest; scenario {scenario!r} does not")
+    best: dict[tuple[float, float, float], float] = {}
+    searched = set()
+    for path in paths:
+        try:
+            data = json.loads(Path(path).read_text())
+            if data.get("kind") != OPTIMA_KIND:
+                raise ValueError(f"not a bench/optimal_flight.py --json file (kind {data.get('kind')!r})")
+            if (list(data["target_ned"]) != list(task.target_ned)
+                    or data["terminal_distance_m"] != task.terminal_distance_m):
+                raise ValueError(f"searched for target {data['target_ned']} within {data['terminal_distance_m']} m, "
+                                 f"this evaluation flies to {list(task.target_ned)} within {task.terminal_distance_m} m")
+            for row in data["starts"]:
+                if row["T_opt_s"] is not None:
+                    key = tuple(float(c) for c in row["start_ned"])
+                    best[key] = min(best.get(key, math.inf), float(row["T_opt_s"]))
+            searched.add(f"moment scale {data['moment_scale']:g}, a decision every {data['action_repeat']} "
+                         f"x {1000 * data['control_period_s']:g} ms")
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+            raise ConfigError(f"--optimal {path}: {type(e).__name__}: {e}") from None
+    note = (f"the fastest open-loop flight found on the full dynamics (bench/optimal_flight.py, "
+            f"{'; '.join(sorted(searched))}), replayed on the vehicle's code; {len(best)} starts known")
+    return Optima(best, note)

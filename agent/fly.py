@@ -2,7 +2,7 @@
 
     agent-fly (--udp PORT [--vehicles N] | --spawn N | --ray ADDRESS [--workers N])
               [--policy PATH] [--pilot ddpg|pd] [--episodes N] [--seed S]
-              [--scenario thesis|motion] [--json PATH] [--plot DIR] [--config FILE]
+              [--scenario thesis|motion] [--json PATH] [--plot DIR] [--config FILE] [--optimal FILE ...]
 
 ``--pilot ddpg`` (default) flies a checkpoint written by agent-train (``--policy``; without it the
 shipped default policy, agent/policies/default.pt) with the task settings it was trained on;
@@ -23,7 +23,10 @@ completion_time_s {min, max, mean, std} (successful episodes; null if none), tim
 {algorithm, preset, env_steps, demonstrations, observation}: what flew (``--pilot pd``:
 algorithm "pd", demonstrations 0, observation null); and per_episode, a row per episode in
 episode order {index, start_ned, elevation_deg (of the target seen from the start), reason,
-success, final_distance_m, time_s, T_min_s, time_over_tmin}.
+success, final_distance_m, time_s, T_min_s, time_over_tmin}; and by_elevation, printed beside
+Table 1 too (agent.evaluate.elevation_bands): T/T_min by the target's elevation, and with
+``--optimal FILE`` (``bench/optimal_flight.py --json FILE``, the search costs minutes a start) the
+slack against the fastest flight the vehicle itself is known to fly from each start.
 ``--plot DIR`` writes 3-D trajectory figures like thesis Figs 10–12: ``trajectory-1..3.png``
 (start, target, path of the first three episodes) and ``trajectories.png`` (all of them).
 
@@ -76,6 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="PATH", help="write the summary as JSON")
     p.add_argument("--plot", metavar="DIR", help="write 3-D trajectory figures (thesis Figs 10-12)")
     p.add_argument("--config", metavar="FILE", help="YAML with a 'task:' section changing the scenario")
+    p.add_argument("--optimal", metavar="FILE", action="append",
+                   help="bench/optimal_flight.py --json output: T/T_opt by elevation where known (repeatable)")
     return p
 
 
@@ -168,6 +173,7 @@ def _main(args, spawned) -> int:
             user = config.read_yaml(args.config)
             config.check_sections(user, ("task",), args.config)
         task, loaded, title, extra = load_pilot(args, user)
+        optima = evaluate.read_optima(args.optimal, task, args.scenario) if args.optimal else None
     except ConfigError as e:
         print(f"agent-fly: {e}", file=sys.stderr)
         return 2
@@ -194,6 +200,8 @@ def _main(args, spawned) -> int:
     summary["policy"] = policy_facts(loaded, task, extra)
     print(evaluate.format_table(summary, results, title=f"Pilot: {title}"))
     summary["per_episode"] = evaluate.episode_rows(results, task)
+    summary["by_elevation"] = evaluate.elevation_bands(summary["per_episode"], optima=optima)
+    print(evaluate.format_bands(summary["by_elevation"]))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(summary, indent=2) + "\n")

@@ -16,15 +16,18 @@ torch, so the final distance to the target after N periods has a gradient in the
 each start a bisection on N: "can the vehicle be inside the sphere after N periods?" is answered
 by minimising that distance (L-BFGS from the last feasible sequence). All starts side by side.
 
-    python bench/optimal_flight.py [--episodes 100] [--seed 2026] [--moment-scale 0.5]
+    python bench/optimal_flight.py [--episodes 100] [--seed 2026] [--moment-scale 0.5] [--json PATH]
 
 The starts are agent-fly's (``agent-fly --episodes E --seed S`` flies the same ones), so the
-table compares with docs/learning.md's rows for those starts. Not a timed benchmark.
+table compares with docs/learning.md's rows for those starts, and ``--json PATH`` writes each
+start's flight time for ``agent-fly --optimal PATH`` (T/T_opt by elevation). Not a timed benchmark.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import shlex
 import sys
 from pathlib import Path
 
@@ -190,6 +193,7 @@ def main(argv=None) -> int:
                     help="only the starts whose target is within DEG of the horizontal (the slow ones)")
     ap.add_argument("--bisections", type=int, default=7)
     ap.add_argument("--iters", type=int, default=60, help="L-BFGS iterations per bisection step (25 stops short: docs/learning.md)")
+    ap.add_argument("--json", metavar="PATH", help="write each start's flight time (for agent-fly --optimal PATH)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
 
@@ -276,6 +280,10 @@ def main(argv=None) -> int:
         print(f"near-horizontal (|elevation| < 30 deg, {int(flat.sum())}): T/T_min {np.mean(ratio[flat]):.3f}, "
               f"peak tilt {np.median(prof[flat, 0]):.0f} deg, peak speed {np.median(prof[flat, 1]):.1f} m/s, "
               f"entering the sphere at {np.median(prof[flat, 2]):.1f} m/s (medians)")
+    if args.json:
+        Path(args.json).write_text(json.dumps(evaluate.optima_json(
+            task, starts, T_min, T_fly, moment_scale=scale, action_repeat=repeat, control_period_s=h,
+            command=shlex.join(["python", *sys.argv])), indent=1) + "\n")
     return 0
 
 

@@ -17,7 +17,7 @@ from sitl import config
 from sitl.recorder.reader import LogFile
 
 SUMMARY_KEYS = {"episodes", "success_rate", "final_distance_m", "completion_time_s", "time_over_tmin", "scenario",
-                "policy", "per_episode"}
+                "policy", "per_episode", "by_elevation"}
 
 
 def run_fly(*args, timeout=180):
