@@ -12,7 +12,7 @@ import random
 import pytest
 
 from sitl import wire
-from sitl.logfile import LogFile
+from sitl.recorder.reader import LogFile
 
 pytestmark = pytest.mark.integration
 
