@@ -291,7 +291,7 @@ class Recorder:
         if not self._live:
             return
         try:
-            self._w.add(self._ch_flight, self._t0 + t_us * 1000, _dumps({
+            self._w.add(self._ch.flight, self._t0 + t_us * 1000, _dumps({
                 "event": "mode", "flight": int(flight), "t_s": t_us / 1e6, "mode": str(mode), "reason": str(reason)}))
         except OSError as e:
             self._fail(e)
