@@ -288,6 +288,10 @@ def test_goto_by_command_int_and_command_long_change_speed_and_land(sitl):
     assert heartbeat(link).custom_mode == HOLD
     tgt = link.wait("POSITION_TARGET_LOCAL_NED", 1.0)
     assert (tgt.x, tgt.y, tgt.z) == pytest.approx((10.0, 0.0, -5.0), abs=0.02)     # 1e-7 deg on the wire
+    control = (M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+               | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION)
+    st = link.wait("SYS_STATUS", 2.0)
+    assert st.onboard_control_sensors_enabled & control == control == st.onboard_control_sensors_health & control
     # DO_CHANGE_SPEED 2 m/s, then COMMAND_LONG DO_REPOSITION (lat/lon/alt in params 5-7, relative altitude unset)
     assert cmd(link, M.MAV_CMD_DO_CHANGE_SPEED, 1, 2.0, -1) == R.ACCEPTED
     lat, lon, _ = frames.ned_to_geodetic(ORIGIN, 10.0, 8.0, 0.0)
