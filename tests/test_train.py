@@ -108,7 +108,7 @@ def test_agent_fly_flies_the_checkpoint_with_the_exact_json_schema(trained, vehi
     assert "Aggregate function" in r.stdout and "Standard deviation" in r.stdout
     s = json.loads(js.read_text())
     assert set(s) == {"episodes", "success_rate", "final_distance_m", "completion_time_s", "time_over_tmin", "scenario",
-                      "policy", "per_episode"}
+                      "policy", "per_episode", "by_elevation"}
     assert [row["index"] for row in s["per_episode"]] == [0, 1, 2]
     assert set(s["final_distance_m"]) == set(s["completion_time_s"]) == {"min", "max", "mean", "std"}
     assert set(s["time_over_tmin"]) == {"mean", "max"}
