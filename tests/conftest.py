@@ -1,10 +1,19 @@
-"""Shared fixtures: free UDP ports, real ``sitl-run`` processes and a small pymavlink UDP client.
+"""Shared fixtures: the test tiers, free ports, real ``sitl-run`` processes, other commands, and one
+pymavlink UDP client (:class:`MavClient`).
 
     def test_x(sitl):
         vehicle = sitl("--lockstep")            # a real sitl-run on a free port, temp log dir
-        link = vehicle.link()                   # a pymavlink client socket, already heard a HEARTBEAT
-        link.send(wire.encode_reset(link.mav, (0, 0, -10), 0.0))
-        ack = link.wait("COMMAND_ACK")
+        client = vehicle.link()                 # a MavClient that has already heard a HEARTBEAT
+        client.send(wire.encode_reset(client.mav, (0, 0, -10), 0.0))
+        ack = client.wait("COMMAND_ACK")
+
+Tiers: a test that starts a process or opens an internet socket is an integration test, and is
+marked ``integration`` at collection because it uses a fixture made with :func:`integration_fixture`
+(here: ``sitl``, ``sitl_module``, ``processes``, ``processes_module``, ``run_fly``, ``free_port``,
+``taken_tcp_port``, ``mav_client``; a test module may make its own), or because it is
+marked so itself. ``make test-fast`` (``-m "not integration"``) leaves those out, and every other
+test runs under a guard that fails it if it opens an AF_INET/AF_INET6 socket or starts a process
+anyway, so none slips into the fast tier.
 
 Every wait is bounded; every process a test starts is stopped (SIGINT, then SIGKILL) at teardown.
 """
@@ -15,6 +24,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -24,11 +34,105 @@ from sitl import wire  # first: sets MAVLINK20 before pymavlink is imported anyw
 from pymavlink.dialects.v20 import common as mavlink2
 from sitl.launch import free_udp_port, sitl_command, wait_listening  # noqa: F401  (free_udp_port re-exported for the tests)
 
+BIN = Path(sys.executable).parent          # this venv's console scripts (sitl-run, gcs-watch, log-info, ...)
 START_TIMEOUT_S = 20.0          # imports on a busy 2-core machine take a few seconds
 
 
-class Link:
-    """A pymavlink client on its own UDP socket, talking to one vehicle address.
+# -- test tiers ----------------------------------------------------------------------------------
+# `pytest -m "not integration"` (make test-fast) is the edit-test loop: pure functions and in-process
+# objects that need no network. A test is an integration test when it starts a process or opens an
+# internet socket; which it does is known from the fixtures it uses (their whole closure), so the
+# tier follows from the code, and the guard below catches a test that does either without saying so.
+
+def integration_fixture(function=None, **kwargs):
+    """``pytest.fixture`` for a fixture that starts processes or opens internet sockets: every test
+    that uses it, directly or through other fixtures, is marked ``integration``."""
+    def make(f):
+        f.integration = True
+        return pytest.fixture(f, **kwargs)
+    return make(function) if function is not None else make
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        defs = getattr(item, "_fixtureinfo", None)
+        if defs is not None and any(getattr(ds[-1].func, "integration", False)     # [-1]: the one in force
+                                    for ds in defs.name2fixturedefs.values()):
+            item.add_marker(pytest.mark.integration)
+
+
+_INTERNET = (socket.AF_INET, socket.AF_INET6)
+_SPAWNERS = ("fork", "forkpty", "posix_spawn", "posix_spawnp", "system")   # os.* (subprocess: fork_exec)
+
+
+@pytest.fixture(autouse=True)
+def _no_process_or_socket_outside_the_integration_tier(request, monkeypatch):
+    """In a test not marked ``integration``: creating an AF_INET/AF_INET6 socket or starting a process
+    (subprocess, multiprocessing, os.fork/posix_spawn/system) fails the test, and nothing is started.
+    Threads that were running before the test began (a module fixture's, a library's) are left alone;
+    the test's own threads are checked too, and what they tried fails the test once its call returns
+    (an exception in a thread alone would only be a warning)."""
+    if request.node.get_closest_marker("integration"):
+        yield
+        return
+    import _posixsubprocess
+    earlier = set(threading.enumerate()) - {threading.main_thread()}
+    tried: list[str] = []
+    request.node._tried_in_threads = tried          # read by pytest_runtest_call below
+
+    def refuse(what: str) -> bool:
+        if threading.current_thread() in earlier:
+            return False
+        if threading.current_thread() is not threading.main_thread():
+            tried.append(what)
+        pytest.fail(f"{request.node.nodeid} {what}: it belongs in the integration tier. Use a fixture made "
+                    f"with conftest.integration_fixture (sitl, processes, free_port, mav_client, ...) "
+                    f"or mark the test integration", pytrace=False)
+
+    socket_init = socket.socket.__init__
+
+    def guarded_socket_init(self, family=-1, type=-1, proto=-1, fileno=None):
+        if fileno is None and (socket.AF_INET if family == -1 else family) in _INTERNET:
+            refuse(f"opens a socket ({socket.AddressFamily(socket.AF_INET if family == -1 else family).name})")
+        socket_init(self, family, type, proto, fileno)
+
+    def guarded(name, original):
+        def call(*args, **kwargs):
+            refuse(f"starts a process ({name})")
+            return original(*args, **kwargs)
+        return call
+
+    monkeypatch.setattr(socket.socket, "__init__", guarded_socket_init)
+    monkeypatch.setattr(_posixsubprocess, "fork_exec", guarded("fork_exec", _posixsubprocess.fork_exec))
+    if getattr(subprocess, "_fork_exec", None) is not None:              # subprocess's own reference to it
+        monkeypatch.setattr(subprocess, "_fork_exec", guarded("subprocess", subprocess._fork_exec))
+    for name in _SPAWNERS:
+        if hasattr(os, name):
+            monkeypatch.setattr(os, name, guarded(f"os.{name}", getattr(os, name)))
+    yield
+    if tried:                                        # tried by a thread after the test's call returned
+        pytest.fail(_thread_tried(request.node.nodeid, tried), pytrace=False)
+
+
+def _thread_tried(nodeid: str, tried: list[str]) -> str:
+    return f"{nodeid}: a thread it started {'; '.join(tried)}: it belongs in the integration tier"
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_call(item):
+    """Fails the call of a test whose threads opened a socket or started a process (see the guard)."""
+    result = yield
+    tried = getattr(item, "_tried_in_threads", None)
+    if tried:
+        message = _thread_tried(item.nodeid, tried)
+        tried.clear()
+        pytest.fail(message, pytrace=False)
+    return result
+
+
+class MavClient:
+    """The tests' MAVLink client: a pymavlink parser on its own UDP socket, talking to one vehicle address
+    (the pilot's own client is agent.link.Link; this one sends and checks raw frames).
 
     ``mav`` is a pymavlink ``MAVLink`` object (sysid 255, compid 190 by default) for the
     ``sitl.wire`` client encoders; received datagrams are parsed frame by frame.
@@ -52,18 +156,29 @@ class Link:
         """A GCS HEARTBEAT: makes the vehicle serve this socket."""
         self.send(self.mav.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(self.mav))
 
+    def _datagram(self, timeout: float) -> list | None:
+        """Messages of the next datagram (BAD_DATA left out); None if none came within ``timeout`` s."""
+        self.sock.settimeout(timeout)
+        try:
+            data, _ = self.sock.recvfrom(65535)
+        except (socket.timeout, BlockingIOError):
+            return None
+        msgs = wire.parse_datagram(self.mav, data)             # datagrams are parsed one by one
+        return [m for m in msgs if m.get_type() != "BAD_DATA"]
+
     def recv(self, timeout: float = 0.1) -> list:
         """Messages of the next datagram (or the backlog), [] after ``timeout`` seconds."""
         if self._backlog:
             out, self._backlog = self._backlog, []
             return out
-        self.sock.settimeout(max(timeout, 1e-4))
-        try:
-            data, _ = self.sock.recvfrom(65535)
-        except (socket.timeout, BlockingIOError):
-            return []
-        msgs = wire.parse_datagram(self.mav, data)             # datagrams are parsed one by one
-        return [m for m in msgs if m.get_type() != "BAD_DATA"]
+        return self._datagram(max(timeout, 1e-4)) or []
+
+    def queued(self) -> list:
+        """The backlog and every datagram already received, without waiting."""
+        out, self._backlog = self._backlog, []
+        while (msgs := self._datagram(0.0)) is not None:
+            out += msgs
+        return out
 
     def collect(self, seconds: float) -> list:
         """Every message received during ``seconds``."""
@@ -108,11 +223,11 @@ class SitlProcess:
         self.log_dir = log_dir
         self.out_path = out_path
         self.err_path = err_path
-        self._links: list[Link] = []
+        self._links: list[MavClient] = []
 
-    def link(self, sysid: int = 255, compid: int = 190, wait: bool = True) -> Link:
+    def link(self, sysid: int = 255, compid: int = 190, wait: bool = True) -> MavClient:
         """A new client socket; with ``wait``, it has sent a HEARTBEAT and heard the vehicle's."""
-        link = Link(self.port, sysid=sysid, compid=compid)
+        link = MavClient(self.port, sysid=sysid, compid=compid)
         self._links.append(link)
         if wait:
             end = time.monotonic() + START_TIMEOUT_S
@@ -201,7 +316,7 @@ class SitlLauncher:
             p.stop()
 
 
-@pytest.fixture
+@integration_fixture
 def sitl(tmp_path):
     """Factory: ``sitl(*args, port=None, wait=True)`` starts a real sitl-run (free port, temp log dir).
 
@@ -213,22 +328,12 @@ def sitl(tmp_path):
     launcher.stop_all()
 
 
-@pytest.fixture(scope="module")
+@integration_fixture(scope="module")
 def sitl_module(tmp_path_factory):
     """Like ``sitl``, shared by the tests of one module (processes stop after the module)."""
     launcher = SitlLauncher(tmp_path_factory.mktemp("sitl"))
     yield launcher
     launcher.stop_all()
-
-
-# -- test tiers ----------------------------------------------------------------------------------
-# `pytest -m "not integration"` (make test-fast) is the edit-test loop: pure functions, in-process
-# vehicles and endpoints. Tests that start processes (sitl-run, MAVProxy, MAVSDK, the CLIs, a soak,
-# a training run) are marked `integration`; CI runs everything.
-_PROCESS_FIXTURES = {"sitl", "sitl_module", "vehicle", "link"}
-_INTEGRATION_MODULES = {"test_clients", "test_fly", "test_gcs_logs", "test_gcs_replay", "test_gcs_watch",
-                        "test_import_directions", "test_robust_pilot", "test_soak", "test_train", "test_env",
-                        "test_ddpg_demos"}
 
 
 @pytest.fixture
@@ -253,8 +358,101 @@ def damaged_checkpoints(tmp_path):
     return good, [truncated, garbage, tmp_path / "missing.pt"], other
 
 
-def pytest_collection_modifyitems(config, items):
-    for item in items:
-        module = item.module.__name__.rpartition(".")[2]
-        if module in _INTEGRATION_MODULES or _PROCESS_FIXTURES & set(getattr(item, "fixturenames", ())):
-            item.add_marker(pytest.mark.integration)
+
+
+class Processes:
+    """Commands a test runs: :meth:`run` waits for one (bounded), :meth:`start` returns a running one;
+    whatever is still running at teardown is killed."""
+
+    def __init__(self):
+        self.started: list[subprocess.Popen] = []
+
+    def run(self, *argv, timeout: float = 60.0, **kwargs) -> subprocess.CompletedProcess:
+        """``argv`` (each item str()-ed) to its end within ``timeout`` s; output captured as text unless
+        ``stdout``/``stderr`` say otherwise."""
+        if "stdout" not in kwargs and "stderr" not in kwargs:
+            kwargs["capture_output"] = True
+        kwargs.setdefault("text", True)
+        kwargs.setdefault("env", dict(os.environ, PYTHONUNBUFFERED="1"))
+        return subprocess.run([str(a) for a in argv], timeout=timeout, **kwargs)
+
+    def module(self, name: str, *args, timeout: float = 240.0, **kwargs) -> subprocess.CompletedProcess:
+        """``python -m name args`` (agent.fly, agent.train, ...)."""
+        return self.run(sys.executable, "-m", name, *args, timeout=timeout, **kwargs)
+
+    def tool(self, name: str, *args, timeout: float = 60.0, **kwargs) -> subprocess.CompletedProcess:
+        """The installed console script ``name`` (log-info, log-replay, gcs-watch, ...)."""
+        return self.run(BIN / name, *args, timeout=timeout, **kwargs)
+
+    def start(self, *argv, **kwargs) -> subprocess.Popen:
+        kwargs.setdefault("env", dict(os.environ, PYTHONUNBUFFERED="1"))
+        proc = subprocess.Popen([str(a) for a in argv], **kwargs)
+        self.started.append(proc)
+        return proc
+
+    def stop_all(self) -> None:
+        for proc in self.started:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait(10)
+
+
+@integration_fixture
+def processes():
+    """:class:`Processes` of one test."""
+    p = Processes()
+    yield p
+    p.stop_all()
+
+
+@integration_fixture(scope="module")
+def processes_module():
+    """:class:`Processes` shared by the tests of one module (for module fixtures)."""
+    p = Processes()
+    yield p
+    p.stop_all()
+
+
+def free_tcp_port() -> int:
+    """A TCP port on 127.0.0.1 that is free now (for a live view's WebSocket server)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@integration_fixture(scope="session")
+def free_port():
+    """``free_port()``: a UDP port on 127.0.0.1 free now; ``free_port("tcp")``: a TCP one."""
+    def pick(kind: str = "udp") -> int:
+        if kind not in ("udp", "tcp"):
+            raise ValueError(f"kind must be 'udp' or 'tcp', got {kind!r}")
+        return free_udp_port() if kind == "udp" else free_tcp_port()
+    return pick
+
+
+@integration_fixture
+def taken_tcp_port():
+    """A TCP port on 127.0.0.1 that a listening socket holds for the test (a busy live-view port)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as blocker:
+        blocker.bind(("127.0.0.1", 0))
+        blocker.listen()
+        yield blocker.getsockname()[1]
+
+
+@integration_fixture
+def mav_client():
+    """``mav_client(port, sysid=255, compid=190)``: a :class:`MavClient` to 127.0.0.1:port, closed at teardown."""
+    made: list[MavClient] = []
+
+    def make(port: int, sysid: int = 255, compid: int = 190) -> MavClient:
+        made.append(MavClient(port, sysid=sysid, compid=compid))
+        return made[-1]
+    yield make
+    for c in made:
+        c.close()
+
+
+@integration_fixture
+def run_fly(processes):
+    """``run_fly(*args, timeout=240)``: ``agent-fly args`` (python -m agent.fly) run to its end."""
+    return lambda *args, timeout=240.0: processes.module("agent.fly", *args, timeout=timeout)

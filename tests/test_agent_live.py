@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import socket
 import subprocess
 import sys
 
 import pytest
 
 from agent.live import MAX_POSES, TrainingLiveView
+from conftest import integration_fixture
 from foxglove_client import FoxgloveClient
 from sitl.live import LiveViewError
 
@@ -24,19 +23,14 @@ TINY = ("task:\n  reward_model: progress\n"
         "  batch_size: 32\n  update_every: 4\n")
 
 
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def episode(n: int, success: bool, ret: float, d: float) -> dict:
     return {"episode": n, "step": 100 * n, "return": ret, "final_distance_m": d, "t_s": 2.0, "reason":
             "success" if success else "timeout", "success": success, "T_min_s": 1.5, "steps_per_s": 400.0}
 
 
-@pytest.fixture
+@integration_fixture
 def view():
+    """The training live view, serving on a free TCP port."""
     v = TrainingLiveView(port=0)
     yield v
     v.close()
@@ -92,25 +86,19 @@ def test_a_busy_port_is_a_one_line_error(view):
     assert str(e.value).count("\n") == 0 and f"ws://127.0.0.1:{view.server.port}" in str(e.value)
 
 
-def test_agent_train_foxglove_serves_its_topics_while_training(sitl, tmp_path):
+def test_agent_train_foxglove_serves_its_topics_while_training(sitl, processes, free_port, tmp_path):
     vehicle = sitl("--lockstep", "--no-record")
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(TINY)
-    port = free_tcp_port()
-    proc = subprocess.Popen([sys.executable, "-m", "agent.train", "--udp", str(vehicle.port), "--config", str(cfg),
-                             "--episodes", "40", "--eval-every", "500", "--eval-episodes", "1", "--seed", "3",
-                             "--out", str(tmp_path / "run"), "--foxglove", str(port)],
-                            stderr=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
-    try:
-        with FoxgloveClient(f"ws://127.0.0.1:{port}", timeout=60) as c:    # up once agent-train has started
-            advertised = c.wait_for_topics(TOPICS, timeout=30)
-            c.subscribe(TOPICS)
-            got = c.collect(120)                                 # until agent-train ends and closes the server
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+    port = free_port("tcp")
+    proc = processes.start(sys.executable, "-m", "agent.train", "--udp", vehicle.port, "--config", cfg,
+                           "--episodes", 40, "--eval-every", 500, "--eval-episodes", 1, "--seed", 3,
+                           "--out", tmp_path / "run", "--foxglove", port, stderr=subprocess.PIPE, text=True)
+    with FoxgloveClient(f"ws://127.0.0.1:{port}", timeout=60) as c:    # up once agent-train has started
+        advertised = c.wait_for_topics(TOPICS, timeout=30)
+        c.subscribe(TOPICS)
+        got = c.collect(120)                                 # until agent-train ends and closes the server
+    _, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
     assert {t: a["schemaName"] for t, a in advertised.items()} == SCHEMAS
     episodes = by_topic(got, "/train/episode")
@@ -121,12 +109,8 @@ def test_agent_train_foxglove_serves_its_topics_while_training(sitl, tmp_path):
     assert evals and evals[0]["step"] >= 500 and evals[-1]["step"] <= episodes[-1]["step"]
 
 
-def test_agent_train_on_a_busy_foxglove_port_is_a_one_line_error(tmp_path):
-    with socket.socket() as blocker:
-        blocker.bind(("127.0.0.1", 0))
-        blocker.listen()
-        port = blocker.getsockname()[1]
-        r = subprocess.run([sys.executable, "-m", "agent.train", "--udp", "1", "--out", str(tmp_path / "run"),
-                            "--foxglove", str(port)], capture_output=True, text=True, timeout=120)
+def test_agent_train_on_a_busy_foxglove_port_is_a_one_line_error(processes, taken_tcp_port, tmp_path):
+    port = taken_tcp_port
+    r = processes.module("agent.train", "--udp", 1, "--out", tmp_path / "run", "--foxglove", port)
     assert r.returncode == 1
     assert r.stderr.strip().count("\n") == 0 and f"cannot serve Foxglove on ws://127.0.0.1:{port}" in r.stderr, r.stderr

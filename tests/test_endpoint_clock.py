@@ -4,13 +4,10 @@ only its clock is injected, so the results do not depend on the host's load (one
 stays in tests/test_endpoint_realtime.py)."""
 from __future__ import annotations
 
-import socket
-
 import pytest
 
 from sitl import wire
 from sitl.endpoint import Endpoint
-from sitl.launch import free_udp_port
 from sitl.settings import load_sim_settings
 from sitl.vehicle import load_vehicle_params
 
@@ -26,20 +23,17 @@ class FakeClock:
 
 
 class Bench:
-    """An in-process Endpoint on a fake clock and a client socket talking to it."""
+    """An in-process Endpoint on a fake clock (bound to ``port``) and a MavClient (from ``mav_client``) talking to it."""
 
-    def __init__(self, **sim):
+    def __init__(self, port: int, mav_client, **sim):
         self.clock = FakeClock()
         settings = load_sim_settings({"sim": sim} if sim else None)
-        self.ep = Endpoint(PARAMS, settings, bind=("127.0.0.1", free_udp_port()), clock=self.clock,
-                           log=lambda text: None)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.0)
-        self.mav = wire.mavlink2.MAVLink(None, 255, 190)
+        self.ep = Endpoint(PARAMS, settings, bind=("127.0.0.1", port), clock=self.clock, log=lambda text: None)
+        self.client = mav_client(port)
+        self.mav = self.client.mav
 
     def send(self, data: bytes) -> None:
-        self.sock.sendto(data, self.ep.address)
+        self.client.send(data)
         for _ in range(50):                      # the datagram is on loopback: served within a few turns
             self.ep.serve_once(0.01)
             if self.ep.receiver.counters.datagrams and not self._pending():
@@ -55,28 +49,21 @@ class Bench:
             self.ep.serve_once(0.0)
 
     def received(self) -> list:
-        out = []
-        while True:
-            try:
-                data = self.sock.recv(65535)
-            except BlockingIOError:
-                return out
-            out += [m for m in wire.parse_datagram(self.mav, data) if m.get_type() != "BAD_DATA"]
+        return self.client.queued()
 
     def texts(self) -> list[str]:
         return [wire.decode_statustext(m) for m in self.received() if m.get_type() == "STATUSTEXT"]
 
     def close(self) -> None:
-        self.sock.close()
         self.ep.close()
 
 
 @pytest.fixture
-def bench():
+def bench(free_port, mav_client):
     made = []
 
     def make(**sim):
-        made.append(Bench(**sim))
+        made.append(Bench(free_port(), mav_client, **sim))
         return made[-1]
     yield make
     for b in made:
@@ -124,13 +111,13 @@ def test_failsafe_t_min_descends(bench):
     assert s.z_dot > 2.0 and (s.c_T, s.c_My, s.c_Mx) == (-1.0, 0.0, 0.0)
 
 
-def test_a_stop_from_a_signal_handler_ends_the_wait_at_once():
+def test_a_stop_from_a_signal_handler_ends_the_wait_at_once(free_port):
     """sitl-run stops from its SIGINT handler: an interrupted poll is retried with the rest of its
     timeout (PEP 475), so stop() must wake the loop, not only set a flag."""
     import signal
     import time
 
-    ep = Endpoint(PARAMS, load_sim_settings({"sim": {"lockstep": True}}), bind=("127.0.0.1", free_udp_port()),
+    ep = Endpoint(PARAMS, load_sim_settings({"sim": {"lockstep": True}}), bind=("127.0.0.1", free_port()),
                   log=lambda text: None)
     old = signal.signal(signal.SIGALRM, lambda *_: ep.stop())
     try:

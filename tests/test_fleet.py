@@ -395,25 +395,15 @@ def test_training_with_two_vehicles_is_reproducible(tmp_path):
 
 
 # -- the command line --------------------------------------------------------------------------------
-def run_fly(*args, timeout=240):
-    return subprocess.run([sys.executable, "-m", "agent.fly", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, env=dict(os.environ, PYTHONUNBUFFERED="1"))
-
-
-def test_agent_fly_prints_the_same_summary_on_one_two_or_spawned_vehicles(pair, tmp_path):
+def test_agent_fly_prints_the_same_summary_on_one_two_or_spawned_vehicles(pair, tmp_path, run_fly, processes):
     base = pair[0].port
     js = {name: tmp_path / f"{name}.json" for name in ("one", "two", "spawn")}
     r1 = run_fly("--udp", base, "--episodes", 6, "--seed", 4, "--json", js["one"])
     # a ground tool watches vehicle 1 while the pilot flies both: it is heard, the pilot is undisturbed
-    watch = subprocess.Popen([sys.executable, "-m", "gcs_tools.watch", "--udp", str(base + 10), "--once",
-                              "--duration", "4"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        r2 = run_fly("--udp", base, "--vehicles", 2, "--episodes", 6, "--seed", 4, "--json", js["two"])
-        watched, _ = watch.communicate(timeout=60)
-    finally:
-        if watch.poll() is None:
-            watch.kill()
-            watch.wait(5)
+    watch = processes.start(sys.executable, "-m", "gcs_tools.watch", "--udp", base + 10, "--once", "--duration", 4,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    r2 = run_fly("--udp", base, "--vehicles", 2, "--episodes", 6, "--seed", 4, "--json", js["two"])
+    watched, _ = watch.communicate(timeout=60)
     assert watch.returncode == 0 and watched.strip()
     r3 = run_fly("--spawn", 2, "--spawn-log-dir", tmp_path / "logs", "--episodes", 6, "--seed", 4,
                  "--json", js["spawn"])
@@ -425,8 +415,7 @@ def test_agent_fly_prints_the_same_summary_on_one_two_or_spawned_vehicles(pair, 
     assert len(list((tmp_path / "logs").glob("sitl-*.mcap"))) == 2     # each finished its recording
 
 
-@pytest.mark.integration
-def test_agent_fly_writes_the_same_json_on_eight_spawned_vehicles_as_on_one(pair, tmp_path):
+def test_agent_fly_writes_the_same_json_on_eight_spawned_vehicles_as_on_one(pair, tmp_path, run_fly):
     """Eight vehicles decide up to eight rows a round: every row must be its own one-row product
     (agent/policy.py; rows 6-10 of a batched block got other last bits on one CPU)."""
     one, eight = tmp_path / "one.json", tmp_path / "eight.json"
@@ -439,8 +428,7 @@ def test_agent_fly_writes_the_same_json_on_eight_spawned_vehicles_as_on_one(pair
     assert len(list((tmp_path / "logs").glob("sitl-*.mcap"))) == 8
 
 
-@pytest.mark.integration
-def test_vehicle_options_are_checked(tmp_path):
+def test_vehicle_options_are_checked(tmp_path, run_fly):
     r = run_fly("--episodes", 1)
     assert r.returncode == 2 and "--udp PORT, --spawn N or --ray ADDRESS" in r.stderr
     r = run_fly("--spawn", 2, "--vehicles", 2)
@@ -453,22 +441,17 @@ def test_vehicle_options_are_checked(tmp_path):
     assert r.returncode == 2 and "--spawn-config: no such file" in r.stderr
 
 
-@pytest.mark.integration
-def test_spawned_vehicles_take_a_sim_config_and_a_bad_one_is_their_last_words(tmp_path):
+def test_spawned_vehicles_take_a_sim_config_and_a_bad_one_is_their_last_words(tmp_path, mav_client):
     """--spawn-config: each spawned sitl-run gets --config FILE (here the 2 x 10 ms physics the
     shipped policy was trained on, read back as the SIM_SUBSTEPS parameter); a file sitl-run
     refuses ends the start with sitl-run's own one-line reason."""
-    from conftest import Link
     from sitl import wire
     good = tmp_path / "two.yaml"
     good.write_text("sim:\n  physics:\n    physics_substeps: 2\n")
     with SpawnedVehicles(1, log_dir=tmp_path, record=False, config=good) as spawned:
-        link = Link(spawned.ports[0])
-        try:
-            link.send(wire.encode_param_read(link.mav, "SIM_SUBSTEPS"))
-            assert link.wait("PARAM_VALUE", 5.0).param_value == 2.0
-        finally:
-            link.close()
+        client = mav_client(spawned.ports[0])
+        client.send(wire.encode_param_read(client.mav, "SIM_SUBSTEPS"))
+        assert client.wait("PARAM_VALUE", 5.0).param_value == 2.0
     bad = tmp_path / "bad.yaml"
     bad.write_text("sim:\n  physics:\n    physics_substeps: 3\n")     # 20 ms / 3 is not whole µs
     with pytest.raises(SpawnError, match="physics_substeps"):

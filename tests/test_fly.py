@@ -3,8 +3,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import subprocess
 import sys
 
 import pytest
@@ -18,11 +16,6 @@ from sitl.logfile import LogFile
 
 SUMMARY_KEYS = {"episodes", "success_rate", "final_distance_m", "completion_time_s", "time_over_tmin", "scenario",
                 "policy", "per_episode"}
-
-
-def run_fly(*args, timeout=180):
-    return subprocess.run([sys.executable, "-m", "agent.fly", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, env=dict(os.environ, PYTHONUNBUFFERED="1"))
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +35,7 @@ def untrained_policy(tmp_path):
     return path
 
 
-def test_fly_writes_table_json_and_trajectory_figures(vehicle, untrained_policy, tmp_path):
+def test_fly_writes_table_json_and_trajectory_figures(vehicle, untrained_policy, tmp_path, run_fly):
     js, plots = tmp_path / "out" / "s.json", tmp_path / "plots"
     r = run_fly("--udp", vehicle.port, "--policy", untrained_policy, "--episodes", 3, "--seed", 5,
                 "--json", js, "--plot", plots)
@@ -66,7 +59,7 @@ def test_fly_writes_table_json_and_trajectory_figures(vehicle, untrained_policy,
     assert json.loads(js.read_text()) == s and r2.returncode == 0
 
 
-def test_fly_target_actor_flies_the_polyak_average(vehicle, tmp_path):
+def test_fly_target_actor_flies_the_polyak_average(vehicle, tmp_path, run_fly):
     """fly_target_actor: agent-fly flies μ' (the target actor), not μ: the same summary as a
     checkpoint whose actor holds μ' itself, another than the actor's own."""
     import torch
@@ -95,7 +88,7 @@ def test_fly_target_actor_flies_the_polyak_average(vehicle, tmp_path):
     assert flag_on != summary(checkpoint("actor.pt", False, False))
 
 
-def test_scenario_keys_can_change_but_not_what_the_policy_sees(vehicle, untrained_policy, tmp_path):
+def test_scenario_keys_can_change_but_not_what_the_policy_sees(vehicle, untrained_policy, tmp_path, run_fly):
     cfg = tmp_path / "scn.yaml"
     cfg.write_text("task:\n  radius_m: 4.0\n  time_limit_s: 5.0\n")
     js = tmp_path / "s.json"
@@ -108,25 +101,24 @@ def test_scenario_keys_can_change_but_not_what_the_policy_sees(vehicle, untraine
     assert r.returncode == 2 and "task.obs_pos_bound_m" in r.stderr
 
 
-def test_flying_a_policy_never_imports_torch(vehicle, tmp_path):
+def test_flying_a_policy_never_imports_torch(vehicle, tmp_path, processes):
     """agent-fly reads the checkpoint and flies its actor in numpy (agent/policy.py): torch's
     import (seconds on a small machine) is not part of flying."""
     js = tmp_path / "s.json"
     code = ("import sys; from agent import fly; rc = fly.main(sys.argv[1:]); "
             "print('torch imported:', 'torch' in sys.modules); sys.exit(rc)")
-    r = subprocess.run([sys.executable, "-c", code, "--udp", str(vehicle.port), "--episodes", "2", "--json", str(js)],
-                       capture_output=True, text=True, timeout=120)
+    r = processes.run(sys.executable, "-c", code, "--udp", vehicle.port, "--episodes", 2, "--json", js, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "torch imported: False" in r.stdout
     assert json.loads(js.read_text())["policy"]["algorithm"] == "td3"
 
 
-def test_missing_policy_is_a_clear_error(vehicle, tmp_path):
+def test_missing_policy_is_a_clear_error(vehicle, tmp_path, run_fly):
     r = run_fly("--udp", vehicle.port, "--policy", tmp_path / "nope.pt")
     assert r.returncode == 1 and "nope.pt" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_pd_baseline_flies_the_same_evaluation(vehicle, tmp_path):
+def test_pd_baseline_flies_the_same_evaluation(vehicle, tmp_path, run_fly):
     js = tmp_path / "pd.json"
     r = run_fly("--udp", vehicle.port, "--pilot", "pd", "--episodes", 5, "--json", js)
     assert r.returncode == 0, r.stderr
@@ -137,7 +129,7 @@ def test_pd_baseline_flies_the_same_evaluation(vehicle, tmp_path):
                            "observation": None}
 
 
-def test_motion_scenario_starts_each_flight_in_motion_and_says_so(vehicle, tmp_path):
+def test_motion_scenario_starts_each_flight_in_motion_and_says_so(vehicle, tmp_path, run_fly):
     js = tmp_path / "motion.json"
     r = run_fly("--udp", vehicle.port, "--pilot", "pd", "--episodes", 4, "--scenario", "motion", "--json", js)
     assert r.returncode == 0, r.stderr
@@ -152,7 +144,7 @@ def test_motion_scenario_starts_each_flight_in_motion_and_says_so(vehicle, tmp_p
     assert json.loads(js0.read_text())["final_distance_m"] != s["final_distance_m"]
 
 
-def test_a_checkpoint_from_before_the_train_part_flies_as_it_was_trained(vehicle, tmp_path):
+def test_a_checkpoint_from_before_the_train_part_flies_as_it_was_trained(vehicle, tmp_path, run_fly):
     """Checkpoints written before this task layout lack its new keys: they fly with the values
     they were trained with (full moments, no near-field copy), not with today's defaults."""
     old_task = dataclasses.replace(load_task_config(), obs_attitude="sincos", obs_prev_action=False,
@@ -173,7 +165,7 @@ def test_a_checkpoint_from_before_the_train_part_flies_as_it_was_trained(vehicle
 
 
 @pytest.mark.skipif(not fly.default_policy_path().exists(), reason="no shipped policy yet")
-def test_the_shipped_policy_reaches_the_target(vehicle, tmp_path):
+def test_the_shipped_policy_reaches_the_target(vehicle, tmp_path, run_fly):
     js = tmp_path / "default.json"
     # 30 starts: the card's policy succeeds on ~98 % of starts, so 10 would fail one seed in ~50
     r = run_fly("--udp", vehicle.port, "--episodes", 30, "--seed", 11, "--json", js)
@@ -182,10 +174,9 @@ def test_the_shipped_policy_reaches_the_target(vehicle, tmp_path):
     assert s["success_rate"] >= 0.9 and s["completion_time_s"]["mean"] < 13.8     # the thesis's mean: 13.8 s
 
 
-def test_demo_flies_and_leaves_a_finished_recording(tmp_path):
+def test_demo_flies_and_leaves_a_finished_recording(tmp_path, processes):
     logs = tmp_path / "logs"
-    r = subprocess.run([sys.executable, "-m", "agent.demo", "--episodes", "2", "--log-dir", str(logs)],
-                       capture_output=True, text=True, timeout=180)
+    r = processes.module("agent.demo", "--episodes", 2, "--log-dir", logs, timeout=180)
     assert r.returncode == 0, r.stderr
     assert "Aggregate function" in r.stdout and "recording" in r.stdout
     mcaps = list(logs.glob("*.mcap"))

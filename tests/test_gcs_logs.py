@@ -12,8 +12,6 @@ import math
 import os
 import shutil
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -22,15 +20,10 @@ from mcap.reader import make_reader
 
 from sitl import wire
 
-BIN = Path(sys.executable).parent
 TARGETS = [(4.0, 2.0, -12.0), (-3.0, 5.0, -8.0), (0.0, -4.0, -11.0)]
 STARTS = [(0.0, 0.0, -10.0), (1.0, 1.0, -9.0), (-2.0, 0.0, -10.0)]
 STEPS = 60                       # control steps per flight (1.2 s of sim time)
 COMMAND = (0.12, -0.03, 0.02)    # (c_T, c_My, c_Mx)
-
-
-def tool(name: str, *args: str, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([str(BIN / name), *map(str, args)], capture_output=True, text=True, timeout=timeout)
 
 
 def fly(link, start, target, steps) -> list:
@@ -69,9 +62,9 @@ def mcap_states(path: Path) -> list[dict]:
         return [json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/vehicle/state"])]
 
 
-def test_info_shows_flights_topics_and_config(flown):
+def test_info_shows_flights_topics_and_config(flown, processes):
     path, _ = flown
-    r = tool("log-info", path)
+    r = processes.tool("log-info", path)
     assert r.returncode == 0, r.stderr
     out = r.stdout
     assert "flight recording" in out and "finished" in out and "TRUNCATED" not in out
@@ -91,9 +84,9 @@ def test_info_shows_flights_topics_and_config(flown):
     assert "config:" in out and "vehicle:" in out and "mass_kg" in out
 
 
-def test_export_csv_matches_the_recorded_state(flown, tmp_path):
+def test_export_csv_matches_the_recorded_state(flown, tmp_path, processes):
     path, replies = flown
-    r = tool("log-export", path, "--csv", tmp_path)
+    r = processes.tool("log-export", path, "--csv", tmp_path)
     assert r.returncode == 0, r.stderr
     states = mcap_states(path)
     for n in (1, 2, 3):
@@ -119,19 +112,19 @@ def test_export_csv_matches_the_recorded_state(flown, tmp_path):
         assert matched >= STEPS - 1
 
 
-def test_plots_of_a_real_flight(flown, tmp_path):
+def test_plots_of_a_real_flight(flown, tmp_path, processes):
     path, _ = flown
-    r = tool("log-plot", path, "--flight", "2", "--out", tmp_path)
+    r = processes.tool("log-plot", path, "--flight", "2", "--out", tmp_path)
     assert r.returncode == 0, r.stderr
     pngs = sorted(tmp_path.glob("*.png"))
     assert [p.name.split("-flight2-")[1] for p in pngs] == ["timeseries.png", "trajectory.png"]
     for p in pngs:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert p.stat().st_size > 30_000
-    assert tool("log-plot", path, "--flight", "9", "--out", tmp_path).returncode == 2
+    assert processes.tool("log-plot", path, "--flight", "9", "--out", tmp_path).returncode == 2
 
 
-def test_training_log_is_recognised_and_plotted(tmp_path):
+def test_training_log_is_recognised_and_plotted(tmp_path, processes):
     from agent.trainlog import TrainLog
 
     log = TrainLog(tmp_path, {"agent": {"preset": "test"}}, name="train-test")
@@ -144,17 +137,17 @@ def test_training_log_is_recognised_and_plotted(tmp_path):
                            mean_return=-d, final_distance_m={"min": d, "max": d, "mean": d, "std": 0.0},
                            completion_time_s=None, time_over_tmin_mean=None)
     log.close()
-    r = tool("log-info", log.path)
+    r = processes.tool("log-info", log.path)
     assert r.returncode == 0, r.stderr
     assert "training recording" in r.stdout and "episodes: 250" in r.stdout
     assert "last 100 episodes" in r.stdout
-    r = tool("log-plot", log.path, "--out", tmp_path / "figs")
+    r = processes.tool("log-plot", log.path, "--out", tmp_path / "figs")
     assert r.returncode == 0, r.stderr
     png = tmp_path / "figs" / "train-test-learning.png"
     assert png.stat().st_size > 30_000
 
 
-def test_truncated_by_kill9_info_and_recover(sitl, tmp_path):
+def test_truncated_by_kill9_info_and_recover(sitl, tmp_path, processes):
     vehicle = sitl("--lockstep")
     link = vehicle.link()
     fly(link, STARTS[0], TARGETS[0], STEPS)
@@ -165,7 +158,7 @@ def test_truncated_by_kill9_info_and_recover(sitl, tmp_path):
     vehicle.proc.wait(5)
     part = only_file(vehicle.log_dir, ".mcap.part")
 
-    r = tool("log-info", part)
+    r = processes.tool("log-info", part)
     assert r.returncode == 0, r.stderr
     assert "TRUNCATED" in r.stdout
     rows = [ln.split() for ln in r.stdout.splitlines() if ln.strip()[:1].isdigit() and "(" in ln]
@@ -175,7 +168,7 @@ def test_truncated_by_kill9_info_and_recover(sitl, tmp_path):
     assert rows[1][-1] == "reset" or "truncated" in " ".join(rows[1])
 
     out = tmp_path / "saved.mcap"
-    r = tool("log-recover", part, "-o", out)
+    r = processes.tool("log-recover", part, "-o", out)
     assert r.returncode == 3, r.stdout + r.stderr       # saved, but the source was truncated
     with open(out, "rb") as f:
         reader = make_reader(f)
@@ -186,14 +179,14 @@ def test_truncated_by_kill9_info_and_recover(sitl, tmp_path):
         assert {m.name for m in reader.iter_metadata()} >= {"config", "run"}
     assert n_state >= 2 * STEPS
     assert [f["flight"] for f in flights if f["event"] == "start"][:2] == [1, 2]
-    assert tool("log-recover", part, "-o", out).returncode == 2      # never overwrites
+    assert processes.tool("log-recover", part, "-o", out).returncode == 2      # never overwrites
 
     # a directory: one summary per file, oldest first
     both = tmp_path / "both"
     both.mkdir()
     shutil.copy(out, both / "b-later.mcap")
     shutil.copy(part, both / "a-truncated.mcap.part")
-    r = tool("log-info", both)
+    r = processes.tool("log-info", both)
     assert r.returncode == 0, r.stderr
     assert r.stdout.count("flight recording") == 2
 

@@ -21,11 +21,10 @@ from mcap.reader import make_reader
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from conftest import free_udp_port
+from conftest import BIN, free_udp_port
 from foxglove_client import FoxgloveClient
 from sitl import wire
 
-BIN = Path(sys.executable).parent
 STEPS = 100                       # 2.0 s of sim time at the 20 ms control period
 
 
@@ -227,13 +226,9 @@ def test_foxglove_replay_streams_the_recorded_flight_at_its_pace(recording, tmp_
     assert states[-1][1] - states[0][1] == pytest.approx(span, rel=0.2)
 
 
-def test_foxglove_replay_on_a_busy_port_is_a_one_line_error(recording):
+def test_foxglove_replay_on_a_busy_port_is_a_one_line_error(recording, processes, taken_tcp_port):
     path, _ = recording
-    with socket.socket() as blocker:
-        blocker.bind(("127.0.0.1", 0))
-        blocker.listen()
-        port = blocker.getsockname()[1]
-        r = subprocess.run([str(BIN / "log-replay"), str(path), "--foxglove", str(port)],
-                           capture_output=True, text=True, timeout=60)
+    port = taken_tcp_port
+    r = processes.tool("log-replay", path, "--foxglove", port)
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and f"cannot serve Foxglove on ws://127.0.0.1:{port}" in r.stderr, r.stderr

@@ -11,17 +11,14 @@ import select
 import signal
 import struct
 import subprocess
-import sys
 import termios
 import time
-from pathlib import Path
 
 import pytest
 
-from conftest import free_udp_port
+from conftest import BIN
 from sitl import wire
 
-BIN = Path(sys.executable).parent
 START, TARGET = (3.0, 4.0, -10.0), (0.0, 0.0, -12.0)
 STEPS = 40
 
@@ -117,18 +114,16 @@ def test_live_screen_follows_the_flight_without_disturbing_the_pilot(sitl):
     assert "rejected 0" in err and re.search(r"peer 127\.0\.0\.1:\d+ joined \(sysid 255, compid 190\)", err), err
 
 
-def test_once_prints_a_snapshot_for_scripts(sitl):
+def test_once_prints_a_snapshot_for_scripts(sitl, processes):
     vehicle = sitl()
-    r = subprocess.run([str(BIN / "gcs-watch"), "--udp", f"127.0.0.1:{vehicle.port}", "--once", "--duration", "1.5"],
-                       capture_output=True, text=True, timeout=30)
+    r = processes.tool("gcs-watch", "--udp", f"127.0.0.1:{vehicle.port}", "--once", "--duration", 1.5, timeout=30)
     assert r.returncode == 0, r.stderr
     assert "link: OK" in r.stdout and "armed: disarmed" in r.stdout and "\x1b[" not in r.stdout
     assert re.search(r"HEARTBEAT\s+\d+\s+[\d.]+/s", r.stdout)
 
 
-def test_once_without_a_vehicle_says_so():
-    r = subprocess.run([str(BIN / "gcs-watch"), "--listen", f"127.0.0.1:{free_udp_port()}", "--once", "--duration", "0.5"],
-                       capture_output=True, text=True, timeout=30)
+def test_once_without_a_vehicle_says_so(processes, free_port):
+    r = processes.tool("gcs-watch", "--listen", f"127.0.0.1:{free_port()}", "--once", "--duration", 0.5, timeout=30)
     assert r.returncode == 1 and "WAITING for a vehicle heartbeat" in r.stdout
 
 

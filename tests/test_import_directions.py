@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import ast
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -54,22 +53,30 @@ def test_the_pilot_imports_only_shared_helpers_of_the_vehicle():
     assert not bad
 
 
-def loaded_after_importing(modules: list[str]) -> set[str]:
-    code = ("import importlib, json, sys\n"
-            f"for m in {modules!r}: importlib.import_module(m)\n"
-            "print(json.dumps(sorted(sys.modules)))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
-    assert out.returncode == 0, out.stderr
-    return set(json.loads(out.stdout))
+@pytest.fixture
+def loaded_after_importing(processes):
+    """``loaded_after_importing(modules)``: every module a fresh interpreter holds after importing ``modules``."""
+    def run(modules: list[str]) -> set[str]:
+        code = ("import importlib, json, sys\n"
+                f"for m in {modules!r}: importlib.import_module(m)\n"
+                "print(json.dumps(sorted(sys.modules)))")
+        out = processes.run(sys.executable, "-c", code, timeout=120, cwd=ROOT)
+        assert out.returncode == 0, out.stderr
+        return set(json.loads(out.stdout))
+    return run
 
 
-def test_ground_tools_load_no_learning_code():
-    tools = [f"gcs_tools.{p.stem}" for p in (ROOT / "gcs_tools").glob("*.py") if p.stem != "__init__"]
-    loaded = loaded_after_importing(tools)
+def modules_of(package: str) -> list[str]:
+    """Every module of ``package``, subpackages' too (agent.learner.x as well as agent.fly)."""
+    return [".".join(p.relative_to(ROOT).with_suffix("").parts) for p in sorted((ROOT / package).rglob("*.py"))
+            if p.stem != "__init__"]
+
+
+def test_ground_tools_load_no_learning_code(loaded_after_importing):
+    loaded = loaded_after_importing(modules_of("gcs_tools"))
     assert not {m for m in loaded if under(m, ("agent", "torch"))}
 
 
-def test_the_pilot_loads_none_of_the_vehicle_internals():
-    pilot = [f"agent.{p.stem}" for p in (ROOT / "agent").glob("*.py") if p.stem not in ("__init__",)]
-    loaded = loaded_after_importing(pilot)
+def test_the_pilot_loads_none_of_the_vehicle_internals(loaded_after_importing):
+    loaded = loaded_after_importing(modules_of("agent"))
     assert not {m for m in loaded if under(m, VEHICLE_INTERNALS)}

@@ -95,9 +95,8 @@ def test_disarmed_vehicle_is_reported_after_a_crash(link):
     assert link.step(0.0, 0.0, 0.0).t_ms == s.t_ms + DT_MS
 
 
-def test_no_vehicle_is_a_bounded_clear_error():
-    from conftest import free_udp_port
-    lk = Link(free_udp_port(), connect_timeout_s=0.6)
+def test_no_vehicle_is_a_bounded_clear_error(free_port):
+    lk = Link(free_port(), connect_timeout_s=0.6)
     t0 = time.monotonic()
     with pytest.raises(LinkLost, match="no heartbeat"):
         lk.connect()

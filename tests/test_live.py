@@ -8,15 +8,13 @@ from __future__ import annotations
 
 import json
 import re
-import socket
-import subprocess
 import time
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
 
-from conftest import free_udp_port, sitl_command
+from conftest import sitl_command
 from foxglove_client import FoxgloveClient
 from sitl import wire
 
@@ -185,17 +183,9 @@ def test_a_stalled_client_does_not_slow_the_vehicle(sitl):
     assert ratio > 0.6, (alone, stalled)
 
 
-def test_busy_port_is_a_one_line_error_and_leaves_no_recording(tmp_path):
-    blocker = socket.socket()
-    blocker.bind(("127.0.0.1", 0))
-    blocker.listen()
-    port = blocker.getsockname()[1]
-    try:
-        r = subprocess.run(sitl_command() + ["--port", str(free_udp_port()), "--log-dir", str(tmp_path / "logs"),
-                                             "--foxglove", str(port)],
-                           capture_output=True, text=True, timeout=60)
-    finally:
-        blocker.close()
+def test_busy_port_is_a_one_line_error_and_leaves_no_recording(processes, free_port, taken_tcp_port, tmp_path):
+    port = taken_tcp_port
+    r = processes.run(*sitl_command(), "--port", free_port(), "--log-dir", tmp_path / "logs", "--foxglove", port)
     assert r.returncode == 1
     assert r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr, r.stderr
     assert f"cannot serve Foxglove on ws://127.0.0.1:{port}" in r.stderr

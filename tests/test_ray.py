@@ -7,8 +7,6 @@ Results must equal a local run's, a killed worker must be replaced, and without 
 """
 from __future__ import annotations
 
-import os
-import subprocess
 import sys
 
 import numpy as np
@@ -17,31 +15,26 @@ import pytest
 from agent import evaluate, fly
 from agent.fleet import Fleet
 from agent.rollouts import actor_policy, fly_episodes
+from conftest import integration_fixture
 
-pytestmark = pytest.mark.integration
-
-FLY = "import sys; sys.modules['ray'] = None; from agent.{m} import main; sys.exit(main({argv!r}))"
-
-
-def run_without_ray(module: str, argv: list[str]):
-    """The CLI in a Python where ``import ray`` fails, as without the extra."""
-    return subprocess.run([sys.executable, "-c", FLY.format(m=module, argv=argv)], capture_output=True, text=True,
-                          timeout=120, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+# the CLI in a Python where ``import ray`` fails, as without the extra
+WITHOUT_RAY = "import sys; sys.modules['ray'] = None; from agent.{m} import main; sys.exit(main({argv!r}))"
 
 
 @pytest.mark.parametrize("module,argv", [
     ("fly", ["--ray", "local", "--workers", "2", "--episodes", "2"]),
     ("train", ["--ray", "local", "--workers", "2", "--steps", "10"]),
 ])
-def test_ray_without_the_extra_is_one_clear_line(module, argv, tmp_path):
-    r = run_without_ray(module, argv + (["--out", str(tmp_path)] if module == "train" else []))
+def test_ray_without_the_extra_is_one_clear_line(module, argv, tmp_path, processes):
+    argv = argv + (["--out", str(tmp_path)] if module == "train" else [])
+    r = processes.run(sys.executable, "-c", WITHOUT_RAY.format(m=module, argv=argv), timeout=120)
     assert r.returncode == 1, r.stderr
     lines = [line for line in r.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and "pip install" in lines[0] and "[ray]" in lines[0], r.stderr
     assert "Traceback" not in r.stderr
 
 
-@pytest.fixture(scope="module")
+@integration_fixture(scope="module")
 def cluster():
     ray = pytest.importorskip("ray")
     from ray.cluster_utils import Cluster

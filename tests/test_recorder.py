@@ -479,7 +479,7 @@ CHILD_PRELUDE = textwrap.dedent("""
 """).format(fields=FIELDS)
 
 
-def test_write_failure_mid_run_stops_recording_not_the_vehicle(tmp_path):
+def test_write_failure_mid_run_stops_recording_not_the_vehicle(tmp_path, processes):
     # RLIMIT_FSIZE: the kernel refuses writes past 256 KiB with EFBIG (SIGXFSZ ignored), as a full disk would.
     child = CHILD_PRELUDE + textwrap.dedent("""
         import resource, signal
@@ -499,7 +499,7 @@ def test_write_failure_mid_run_stops_recording_not_the_vehicle(tmp_path):
     """)
     script = tmp_path / "child.py"
     script.write_text(child)
-    out = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, timeout=60)
+    out = processes.run(sys.executable, script, tmp_path)
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout)
     assert result["steps"] == 20000 and result["failed_at"] is not None     # the loop ran to its end
@@ -511,7 +511,7 @@ def test_write_failure_mid_run_stops_recording_not_the_vehicle(tmp_path):
     assert os.path.getsize(result["path"]) <= 256 * 1024
 
 
-def test_disk_full_at_start_is_a_clear_error(tmp_path):
+def test_disk_full_at_start_is_a_clear_error(tmp_path, processes):
     child = textwrap.dedent("""
         import resource, signal, sys
         from sitl.recorder import Recorder, RecorderError
@@ -524,13 +524,13 @@ def test_disk_full_at_start_is_a_clear_error(tmp_path):
     """)
     script = tmp_path / "child.py"
     script.write_text(child)
-    out = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, timeout=60)
+    out = processes.run(sys.executable, script, tmp_path)
     assert out.returncode == 0, out.stderr
     assert "cannot record to" in out.stdout and "tiny.mcap.part" in out.stdout and "File too large" in out.stdout
     assert not (tmp_path / "tiny.mcap.part").exists()
 
 
-def test_kill_9_loses_at_most_the_flush_period_and_recovers(tmp_path):
+def test_kill_9_loses_at_most_the_flush_period_and_recovers(tmp_path, processes):
     child = CHILD_PRELUDE + textwrap.dedent("""
         rec = Recorder(sys.argv[1], "killed", {"sim": {"x": 1}}, 1_765_000_000 * 10**9, flush_period_s=0.5)
         rec.flight_start(0, 1, (0, 0, -10), 0.0, (5, 5, -12))
@@ -545,7 +545,7 @@ def test_kill_9_loses_at_most_the_flush_period_and_recovers(tmp_path):
     """)
     script = tmp_path / "child.py"
     script.write_text(child)
-    proc = subprocess.Popen([sys.executable, str(script), str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    proc = processes.start(sys.executable, script, tmp_path, stdout=subprocess.PIPE, text=True)
     progress = []
     try:
         deadline = time.monotonic() + 30

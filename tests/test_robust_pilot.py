@@ -16,7 +16,6 @@ import time
 import pytest
 
 from agent.link import Link, LinkLost, VehicleRestarted
-from conftest import free_udp_port
 from sitl import wire
 
 DT_MS = 20
@@ -161,8 +160,8 @@ def test_a_silent_vehicle_raises_link_lost_then_reconnects(sitl, relay_factory):
     link.close()
 
 
-def test_reconnect_gives_up_after_its_bound():
-    link = Link(free_udp_port(), reply_timeout_s=0.1, log=lambda text: None)
+def test_reconnect_gives_up_after_its_bound(free_port):
+    link = Link(free_port(), reply_timeout_s=0.1, log=lambda text: None)
     with pytest.raises(LinkLost, match="did not come back"):
         link.reconnect(wait_s=1.0)
 

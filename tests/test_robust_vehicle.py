@@ -251,11 +251,9 @@ def test_sigusr1_prints_every_threads_stack_and_the_vehicle_flies_on(sitl):
     assert v.stop() == 0
 
 
-@pytest.mark.integration                 # starts a Python process
-def test_exit_handlers_that_hang_do_not_keep_a_process_alive():
+def test_exit_handlers_that_hang_do_not_keep_a_process_alive(processes):
     """sitl.launch.exit_without_teardown with a bound (sitl-run's exit): a handler that never
     returns is left behind with a warning, the status is kept; handlers that return all run."""
-    import subprocess
     import sys
 
     script = ("import atexit, sys, time\n"
@@ -265,7 +263,7 @@ def test_exit_handlers_that_hang_do_not_keep_a_process_alive():
               "exit_without_teardown(7, 1.0)\n")
     for mode in ("hang", "quick"):
         t0 = time.monotonic()
-        r = subprocess.run([sys.executable, "-c", script, mode], capture_output=True, text=True, timeout=30)
+        r = processes.run(sys.executable, "-c", script, mode, timeout=30)
         took = time.monotonic() - t0
         assert r.returncode == 7, r
         if mode == "hang":
@@ -275,8 +273,7 @@ def test_exit_handlers_that_hang_do_not_keep_a_process_alive():
             assert "quick ran" in r.stdout and r.stderr == "", r
 
 
-@pytest.mark.integration                 # starts a Python process
-def test_the_fork_server_answers_a_bad_request_with_an_error_and_ends_with_its_input(tmp_path):
+def test_the_fork_server_answers_a_bad_request_with_an_error_and_ends_with_its_input(tmp_path, processes, free_port):
     """sitl/forks.py (what --spawn N uses): a line it cannot read gets {"error": ...}; a bad sitl-run
     command line forks a vehicle that ends with status 2 and says why in its log; a good one runs
     until the server's input ends, then is stopped (SIGTERM: status 0, recording finished)."""
@@ -284,22 +281,17 @@ def test_the_fork_server_answers_a_bad_request_with_an_error_and_ends_with_its_i
     import subprocess
     import sys
 
-    from sitl.launch import free_udp_port
-
     bad, good = tmp_path / "bad.log", tmp_path / "good.log"
-    server = subprocess.Popen([sys.executable, "-m", "sitl.forks"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True)
-    try:
-        server.stdin.write("not json\n" + json.dumps({"argv": ["--port", "-5"], "stderr": str(bad)}) + "\n"
-                           + json.dumps({"argv": ["--lockstep", "--port", str(free_udp_port()), "--log-dir", str(tmp_path)],
-                                         "stderr": str(good)}) + "\n")
-        server.stdin.flush()
-        end = time.monotonic() + 30
-        while "sitl-run: udp" not in (good.read_text() if good.exists() else "") and time.monotonic() < end:
-            time.sleep(0.02)
-        out, err = server.communicate(timeout=30)      # its input ends: the running vehicle is stopped
-    finally:
-        server.kill()
+    server = processes.start(sys.executable, "-m", "sitl.forks", stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    server.stdin.write("not json\n" + json.dumps({"argv": ["--port", "-5"], "stderr": str(bad)}) + "\n"
+                       + json.dumps({"argv": ["--lockstep", "--port", str(free_port()), "--log-dir", str(tmp_path)],
+                                     "stderr": str(good)}) + "\n")
+    server.stdin.flush()
+    end = time.monotonic() + 30
+    while "sitl-run: udp" not in (good.read_text() if good.exists() else "") and time.monotonic() < end:
+        time.sleep(0.02)
+    out, err = server.communicate(timeout=30)      # its input ends: the running vehicle is stopped
     said = [json.loads(line) for line in out.splitlines()]
     assert server.returncode == 0 and err == "", (out, err)
     assert "bad request 'not json'" in said[0]["error"]

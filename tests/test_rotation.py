@@ -3,18 +3,17 @@ flights split across files said so in both, the set read back in order (sitl.log
 from __future__ import annotations
 
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
 
+from conftest import BIN
 from sitl import wire
 from sitl.logfile import LogFile, LogSet, open_recording, run_files, run_name_of
 from sitl.recorder import Recorder
 
-BIN = Path(sys.executable).parent
 WALL0 = 1_800_000_000_000_000_000
 STEP_US = 20_000
 

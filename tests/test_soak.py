@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -62,11 +61,10 @@ def test_too_few_samples_is_no_verdict():
 
 
 @pytest.mark.timeout(90)
-def test_short_soak_loses_nothing_leaks_nothing_never_stalls(tmp_path):
+def test_short_soak_loses_nothing_leaks_nothing_never_stalls(processes, tmp_path):
     out = tmp_path / "soak.json"
-    proc = subprocess.run([sys.executable, str(SOAK_PATH), "--duration", "6", "--sample-every", "1", "--warmup", "1",
-                           "--flood-rate", "200", "--max-rss-growth-mb", "5", "--json", str(out)],
-                          capture_output=True, text=True, timeout=80)
+    proc = processes.run(sys.executable, SOAK_PATH, "--duration", 6, "--sample-every", 1, "--warmup", 1,
+                         "--flood-rate", 200, "--max-rss-growth-mb", 5, "--json", out, timeout=80)
     assert proc.returncode in (0, 1) and out.exists(), proc.stdout + proc.stderr     # 1: a check failed
     r = json.loads(out.read_text())
     bad = [c for c in r["checks"] if not c["ok"] and c["name"] not in RATE_CHECKS]

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import integration_fixture
 from agent.tmin import Ahead, _solve_block_tridiagonal, _t_min_numeric, t_min, t_min_many, t_min_unlimited
 
 G = 9.81
@@ -126,10 +127,23 @@ def test_far_horizontal_target_beats_any_constant_direction_and_matches_brute_fo
     assert T_bf < level                     # itself faster than any constant direction
 
 
-def test_ahead_gives_the_same_bits_as_a_call_here_and_none_for_what_it_was_not_given():
-    # agent.tmin.Ahead (agent-fly's evaluations: T_min computed in a forked helper while flying)
+@integration_fixture
+def ahead():
+    """``ahead(jobs)``: an agent.tmin.Ahead (agent-fly's evaluations: T_min computed in a forked helper
+    while flying), closed at teardown if the test did not close it."""
+    made = []
+
+    def make(jobs):
+        made.append(Ahead(jobs))
+        return made[-1]
+    yield make
+    for a in made:
+        a.close()
+
+
+def test_ahead_gives_the_same_bits_as_a_call_here_and_none_for_what_it_was_not_given(ahead):
     jobs = iris_jobs(sphere_starts(np.random.default_rng(3), 4))
-    ahead = Ahead(jobs)
+    ahead = ahead(jobs)
     try:
         for job in reversed(jobs):                       # any order: it reads on up to the one asked for
             assert ahead.get(job) == t_min(*job)         # exactly (same code, same inputs)
@@ -139,9 +153,9 @@ def test_ahead_gives_the_same_bits_as_a_call_here_and_none_for_what_it_was_not_g
     assert ahead.get(jobs[0]) == t_min(*jobs[0])         # kept after the helper is gone
 
 
-def test_ahead_without_waiting_answers_none_until_the_helper_has_sent_a_value():
+def test_ahead_without_waiting_answers_none_until_the_helper_has_sent_a_value(ahead):
     jobs = iris_jobs(sphere_starts(np.random.default_rng(4), 3))
-    ahead = Ahead(jobs)
+    ahead = ahead(jobs)
     try:
         first = ahead.get(jobs[-1], wait=False)            # asked at once: the helper has just started
         assert first is None or first == t_min(*jobs[-1])
@@ -151,9 +165,9 @@ def test_ahead_without_waiting_answers_none_until_the_helper_has_sent_a_value():
         ahead.close()
 
 
-def test_ahead_without_its_helper_answers_none():
+def test_ahead_without_its_helper_answers_none(ahead):
     job = ((10.0, 0.0, -30.0), tuple(TARGET), K_IRIS, G, VMAX_IRIS)
-    ahead = Ahead([job])
+    ahead = ahead([job])
     ahead.close()                                        # gone before it said anything
     assert ahead.get(job) in (None, t_min(*job))
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -26,25 +25,20 @@ TINY = ("task:\n  reward_model: progress\n"
         "  batch_size: 64\n  update_every: 1\n")
 
 
-def run_train(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "agent.train", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, env=dict(os.environ, PYTHONUNBUFFERED="1"))
-
-
 @pytest.fixture(scope="module")
 def vehicle(sitl_module):
     return sitl_module("--lockstep", "--no-record")
 
 
 @pytest.fixture(scope="module")
-def trained(vehicle, tmp_path_factory):
+def trained(vehicle, tmp_path_factory, processes_module):
     """A 2,000-step run (3 PD demonstration episodes first) with evaluations: folder, config, result."""
     d = tmp_path_factory.mktemp("train")
     cfg = d / "tiny.yaml"
     cfg.write_text(TINY)
     out = d / "run"
-    r = run_train("--udp", vehicle.port, "--config", cfg, "--steps", 2000, "--seed", 7, "--out", out,
-                  "--eval-every", 500, "--eval-episodes", 2, "--demo-episodes", 3)
+    r = processes_module.module("agent.train", "--udp", vehicle.port, "--config", cfg, "--steps", 2000, "--seed", 7,
+                                "--out", out, "--eval-every", 500, "--eval-episodes", 2, "--demo-episodes", 3)
     assert r.returncode == 0, r.stderr
     return out, cfg, r
 
@@ -98,12 +92,10 @@ def test_training_reduces_the_critic_loss(trained):
     assert after < 0.5 * before, (before, after)
 
 
-def test_agent_fly_flies_the_checkpoint_with_the_exact_json_schema(trained, vehicle, tmp_path):
+def test_agent_fly_flies_the_checkpoint_with_the_exact_json_schema(trained, vehicle, tmp_path, run_fly):
     out, _, _ = trained
     js = tmp_path / "fly.json"
-    r = subprocess.run([sys.executable, "-m", "agent.fly", "--udp", str(vehicle.port), "--policy",
-                        str(out / "best.pt"), "--episodes", "3", "--json", str(js)],
-                       capture_output=True, text=True, timeout=120)
+    r = run_fly("--udp", vehicle.port, "--policy", out / "best.pt", "--episodes", 3, "--json", js)
     assert r.returncode == 0, r.stderr
     assert "Aggregate function" in r.stdout and "Standard deviation" in r.stdout
     s = json.loads(js.read_text())
@@ -122,27 +114,25 @@ def test_agent_fly_flies_the_checkpoint_with_the_exact_json_schema(trained, vehi
     assert s["final_distance_m"]["min"] <= s["final_distance_m"]["mean"] <= s["final_distance_m"]["max"]
 
 
-def test_resume_after_kill_9_continues_the_counters(vehicle, tmp_path):
+def test_resume_after_kill_9_continues_the_counters(vehicle, tmp_path, processes):
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(TINY)
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "agent.train", "--udp", str(vehicle.port), "--config", str(cfg),
-                             "--steps", "100000", "--out", str(out), "--eval-every", "0", "--checkpoint-every", "0.5"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            if (out / "last.pt").exists() and DDPG.read_checkpoint(out / "last.pt")["env_steps"] >= 800:
-                break
-            time.sleep(0.3)
-        time.sleep(0.7)
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(10)
+    proc = processes.start(sys.executable, "-m", "agent.train", "--udp", vehicle.port, "--config", cfg,
+                           "--steps", 100000, "--out", out, "--eval-every", 0, "--checkpoint-every", 0.5,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if (out / "last.pt").exists() and DDPG.read_checkpoint(out / "last.pt")["env_steps"] >= 800:
+            break
+        time.sleep(0.3)
+    time.sleep(0.7)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(10)
     killed = DDPG.read_checkpoint(out / "last.pt")
     steps0, episodes0 = killed["env_steps"], killed["extra"]["progress"]["episodes"]
     assert steps0 >= 800 and list(out.glob("*.mcap.part"))          # the killed run's log stayed a .part
-    r = run_train("--udp", vehicle.port, "--out", out, "--resume", "--steps", steps0 + 500)
+    r = processes.module("agent.train", "--udp", vehicle.port, "--out", out, "--resume", "--steps", steps0 + 500)
     assert r.returncode == 0, r.stderr
     assert f"resumed from {out / 'last.pt'} at step {steps0}, episode {episodes0}" in r.stderr
     resumed, extra = DDPG.from_checkpoint(out / "last.pt")
@@ -152,14 +142,13 @@ def test_resume_after_kill_9_continues_the_counters(vehicle, tmp_path):
     assert int(rows[episodes0]["step"]) > steps0                    # the first episode after the resume
 
 
-def test_corrupt_checkpoint_is_a_clear_error_naming_the_file(vehicle, tmp_path):
+def test_corrupt_checkpoint_is_a_clear_error_naming_the_file(vehicle, tmp_path, processes, run_fly):
     out = tmp_path / "run"
     out.mkdir()
     (out / "last.pt").write_bytes(b"PK\x03\x04 not a checkpoint" * 10)
-    r = run_train("--udp", vehicle.port, "--out", out, "--resume")
+    r = processes.module("agent.train", "--udp", vehicle.port, "--out", out, "--resume")
     assert r.returncode == 1 and str(out / "last.pt") in r.stderr and "Traceback" not in r.stderr
-    r = subprocess.run([sys.executable, "-m", "agent.fly", "--udp", str(vehicle.port), "--policy", str(out / "last.pt")],
-                       capture_output=True, text=True, timeout=60)
+    r = run_fly("--udp", vehicle.port, "--policy", out / "last.pt", timeout=60)
     assert r.returncode == 1 and str(out / "last.pt") in r.stderr and "Traceback" not in r.stderr
 
 
@@ -169,15 +158,15 @@ def test_corrupt_checkpoint_is_a_clear_error_naming_the_file(vehicle, tmp_path):
     ("agent:\n  gamma: 1.5\n", "agent.gamma"),
     ("trainer:\n  x: 1\n", "trainer"),
 ])
-def test_bad_config_exits_2_naming_the_key(text, key, tmp_path):
+def test_bad_config_exits_2_naming_the_key(text, key, tmp_path, processes):
     cfg = tmp_path / "bad.yaml"
     cfg.write_text(text)
     # the config is checked before any vehicle is contacted: no sitl-run needed
-    r = run_train("--udp", 9, "--config", cfg, "--out", tmp_path / "run")
+    r = processes.module("agent.train", "--udp", 9, "--config", cfg, "--out", tmp_path / "run")
     assert r.returncode == 2, r.stderr
     assert key in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
-def test_unknown_preset_exits_2(tmp_path):
-    r = run_train("--udp", 9, "--preset", "nonesuch", "--out", tmp_path / "run")
+def test_unknown_preset_exits_2(tmp_path, processes):
+    r = processes.module("agent.train", "--udp", 9, "--preset", "nonesuch", "--out", tmp_path / "run")
     assert r.returncode == 2 and "nonesuch" in r.stderr
