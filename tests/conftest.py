@@ -10,7 +10,7 @@ pymavlink UDP client (:class:`MavClient`).
 Tiers: a test that starts a process or opens an internet socket is an integration test, and is
 marked ``integration`` at collection because it uses a fixture made with :func:`integration_fixture`
 (here: ``sitl``, ``sitl_module``, ``processes``, ``processes_module``, ``run_fly``, ``free_port``,
-``taken_tcp_port``, ``mav_client``; a test module may make its own), or because it is
+``taken_tcp_port``, ``mav_client``, ``link``; a test module may make its own), or because it is
 marked so itself. ``make test-fast`` (``-m "not integration"``) leaves those out, and every other
 test runs under a guard that fails it if it opens an AF_INET/AF_INET6 socket or starts a process
 anyway, so none slips into the fast tier.
@@ -86,7 +86,7 @@ def _no_process_or_socket_outside_the_integration_tier(request, monkeypatch):
         if threading.current_thread() is not threading.main_thread():
             tried.append(what)
         pytest.fail(f"{request.node.nodeid} {what}: it belongs in the integration tier. Use a fixture made "
-                    f"with conftest.integration_fixture (sitl, processes, free_port, mav_client, ...) "
+                    f"with conftest.integration_fixture (sitl, processes, free_port, mav_client, link, ...) "
                     f"or mark the test integration", pytrace=False)
 
     socket_init = socket.socket.__init__
@@ -206,6 +206,31 @@ class MavClient:
         self._backlog = []
         while self.recv(0.001):
             pass
+
+    def reset(self, start, yaw: float = 0.0, target=None, timeout: float = 2.0):
+        """Teleport (MAV_CMD_RESET, DESIGN §3) to ``start`` at rest; the first LOCAL_POSITION_NED after
+        its accepted COMMAND_ACK (what was queued before is dropped)."""
+        self.drain()
+        self.send(wire.encode_reset(self.mav, start, yaw, target))
+        self.wait("COMMAND_ACK", timeout, lambda m: m.command == wire.MAV_CMD_RESET and m.result == wire.Result.ACCEPTED)
+        return self.wait("LOCAL_POSITION_NED", timeout)
+
+    def step(self, t_ms: int, c_T: float, c_My: float, c_Mx: float, period_ms: int = 20, timeout: float = 2.0):
+        """One lockstep command stamped ``t_ms`` (the last state's time); the LOCAL_POSITION_NED of the
+        step it caused (``t_ms + period_ms``: the shipped 20 ms control period)."""
+        self.send(wire.encode_coefficients(self.mav, t_ms, c_T, c_My, c_Mx))
+        return self.wait("LOCAL_POSITION_NED", timeout, lambda m: m.time_boot_ms == t_ms + period_ms)
+
+    def fly(self, start, yaw, target, commands, before_step=None) -> list:
+        """:meth:`reset`, then one lockstep :meth:`step` per (c_T, c_My, c_Mx) of ``commands``
+        (``before_step(i)`` first, if given); the LOCAL_POSITION_NED replies of the steps."""
+        pos, replies = self.reset(start, yaw, target), []
+        for i, c in enumerate(commands):
+            if before_step is not None:
+                before_step(i)
+            pos = self.step(pos.time_boot_ms, *c)
+            replies.append(pos)
+        return replies
 
     def command(self, command: int, *params: float, target=(1, 1), timeout: float = 2.0):
         """COMMAND_LONG ``command`` with params (padded with zeros); returns its COMMAND_ACK."""
@@ -456,3 +481,15 @@ def mav_client():
 def run_fly(processes):
     """``run_fly(*args, timeout=240)``: ``agent-fly args`` (python -m agent.fly) run to its end."""
     return lambda *args, timeout=240.0: processes.module("agent.fly", *args, timeout=timeout)
+
+
+@integration_fixture(scope="module")
+def link(sitl_module):
+    """The pilot's own link (agent.link.Link), connected to a ``sitl-run --lockstep --no-record``
+    shared by the module's tests."""
+    from agent.link import Link
+    vehicle = sitl_module("--lockstep", "--no-record")
+    lk = Link(vehicle.port, reply_timeout_s=0.3, connect_timeout_s=10)
+    lk.connect()
+    yield lk
+    lk.close()

@@ -1,4 +1,4 @@
-"""SitlEnv over a real `sitl-run --lockstep`: spaces, starts on the sphere, the four outcomes, T_min,
+"""SitlEnv over a real `sitl-run --lockstep` (conftest's `link`): spaces, starts on the sphere, the four outcomes, T_min,
 the moment scale, and the training mode (its own starts, some in motion, and its own rules)."""
 from __future__ import annotations
 
@@ -9,20 +9,10 @@ import numpy as np
 import pytest
 
 from agent.env import SitlEnv
-from agent.link import Link
 from agent.task import Motion, load_task_config
 from agent.tmin import t_min
 
 DT = 0.02
-
-
-@pytest.fixture(scope="module")
-def link(sitl_module):
-    vehicle = sitl_module("--lockstep", "--no-record")
-    lk = Link(vehicle.port, reply_timeout_s=0.2)
-    lk.connect()
-    yield lk
-    lk.close()
 
 
 def make_env(link, **task):

@@ -18,27 +18,15 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from sitl import wire
-
 TARGETS = [(4.0, 2.0, -12.0), (-3.0, 5.0, -8.0), (0.0, -4.0, -11.0)]
 STARTS = [(0.0, 0.0, -10.0), (1.0, 1.0, -9.0), (-2.0, 0.0, -10.0)]
 STEPS = 60                       # control steps per flight (1.2 s of sim time)
 COMMAND = (0.12, -0.03, 0.02)    # (c_T, c_My, c_Mx)
 
 
-def fly(link, start, target, steps) -> list:
-    """Reset to ``start`` with ``target``, then ``steps`` lockstep commands; returns the LOCAL_POSITION_NED replies."""
-    link.drain()
-    link.send(wire.encode_reset(link.mav, start, 0.3, target))
-    link.wait("COMMAND_ACK", 2.0, lambda m: m.command == wire.MAV_CMD_RESET and m.result == 0)
-    pos = link.wait("LOCAL_POSITION_NED", 2.0)
-    replies = []
-    for _ in range(steps):
-        t = pos.time_boot_ms
-        link.send(wire.encode_coefficients(link.mav, t, *COMMAND))
-        pos = link.wait("LOCAL_POSITION_NED", 2.0, lambda m, t=t: m.time_boot_ms == t + 20)
-        replies.append(pos)
-    return replies
+def fly(client, start, target, steps) -> list:
+    """From ``start`` (yaw 0.3 rad) toward ``target``, ``steps`` lockstep COMMANDs; the LOCAL_POSITION_NED replies."""
+    return client.fly(start, 0.3, target, [COMMAND] * steps)
 
 
 def only_file(log_dir: Path, suffix: str) -> Path:

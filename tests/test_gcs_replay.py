@@ -153,29 +153,24 @@ def test_tlog_is_read_back_by_pymavlink_with_the_recorded_frames_and_times(recor
     assert len([ln for ln in dump.stdout.splitlines() if ln.strip()]) == n_pos + 1    # header + rows
 
 
-def test_serve_and_loop_like_a_vehicle(recording):
+def test_serve_and_loop_like_a_vehicle(recording, mav_client, processes, free_port):
     path, peer = recording
     one_pass = [m for _, _, d in recorded(path, peer) for m in frames(d)]
-    port = free_udp_port()
-    proc = subprocess.Popen([str(BIN / "log-replay"), str(path), "--flight", "1", "--speed", "8", "--loop",
-                             "--serve", str(port)], stderr=subprocess.PIPE, text=True)
-    client = mavlink2.MAVLink(None, 255, 190)
-    hb = client.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(client)
-    try:
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.settimeout(0.2)
-            got, end, next_hb = [], time.monotonic() + 20.0, 0.0
-            while time.monotonic() < end and len(got) < 700:     # past the end of one pass: ~300 frames
-                if time.monotonic() >= next_hb:
-                    s.sendto(hb, ("127.0.0.1", port))               # a GCS peer, as with sitl-run
-                    next_hb = time.monotonic() + 0.5
-                try:
-                    got += frames(s.recvfrom(65535)[0])
-                except (socket.timeout, ConnectionRefusedError):
-                    pass
-    finally:
-        proc.send_signal(signal.SIGINT)
-        rc = proc.wait(5)
+    port = free_port()
+    proc = processes.start(BIN / "log-replay", path, "--flight", 1, "--speed", 8, "--loop", "--serve", port,
+                           stderr=subprocess.PIPE, text=True)
+    client = mav_client(port)
+    got, end, next_hb = [], time.monotonic() + 20.0, 0.0
+    while time.monotonic() < end and len(got) < 700:     # past the end of one pass: ~300 frames
+        if time.monotonic() >= next_hb:
+            client.heartbeat()                              # a GCS peer, as with sitl-run
+            next_hb = time.monotonic() + 0.5
+        try:
+            got += client.recv(0.2)
+        except ConnectionRefusedError:                      # before log-replay has bound its port
+            pass
+    proc.send_signal(signal.SIGINT)
+    rc = proc.wait(5)
     assert rc == 0, proc.stderr.read()
     assert len(got) >= 700
     stamps = [m.time_boot_ms for m in got if m.get_type() == "LOCAL_POSITION_NED"]

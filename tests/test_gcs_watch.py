@@ -71,19 +71,9 @@ class Pty:
         return rc
 
 
-def fly(link, start, target, steps) -> int:
-    """Reset, then ``steps`` lockstep commands (hover); returns the last reply's time_boot_ms."""
-    link.drain()
-    link.send(wire.encode_reset(link.mav, start, 0.0, target))
-    link.wait("COMMAND_ACK", 2.0, lambda m: m.command == wire.MAV_CMD_RESET and m.result == 0)
-    pos = link.wait("LOCAL_POSITION_NED", 2.0)
-    t_reset = pos.time_boot_ms
-    for _ in range(steps):
-        t = pos.time_boot_ms
-        link.send(wire.encode_coefficients(link.mav, t, 0.0, 0.0, 0.0))
-        pos = link.wait("LOCAL_POSITION_NED", 2.0, lambda m, t=t: m.time_boot_ms == t + 20)
-    assert pos.time_boot_ms == t_reset + 20 * steps      # each command stepped exactly one period
-    return pos.time_boot_ms
+def hover(client, start, target, steps) -> None:
+    """From ``start`` toward ``target``, ``steps`` lockstep hover commands (each steps exactly one period)."""
+    client.fly(start, 0.0, target, [(0.0, 0.0, 0.0)] * steps)
 
 
 def test_live_screen_follows_the_flight_without_disturbing_the_pilot(sitl):
@@ -92,7 +82,7 @@ def test_live_screen_follows_the_flight_without_disturbing_the_pilot(sitl):
     watch = Pty("--udp", str(vehicle.port))
     try:
         watch.wait_for(r"link: OK  sys 1 comp 1", 20.0)
-        fly(pilot, START, TARGET, STEPS)
+        hover(pilot, START, TARGET, STEPS)
         # hover: the vehicle stays where it was put (cleared command = hover thrust), on the screen too
         watch.wait_for(r"position  N\s+3\.00\s+E\s+4\.00\s+D\s+-10\.00 m\s+altitude\s+10\.00 m", 5.0)
         screen = watch.wait_for(r"1 started", 5.0).string
@@ -100,7 +90,7 @@ def test_live_screen_follows_the_flight_without_disturbing_the_pilot(sitl):
                          + f"{math.dist(START, TARGET):.2f}", screen), screen
         assert "ARMED" in screen and "sim speed" in screen and "LOCAL_POSITION_NED" in screen
         # a second flight ends the first: its outcome is counted from the vehicle's STATUSTEXT
-        fly(pilot, (0.0, 0.0, -10.0), TARGET, STEPS)
+        hover(pilot, (0.0, 0.0, -10.0), TARGET, STEPS)
         screen = watch.wait_for(r"2 started, 1 ended", 5.0).string
         assert "outcomes: reset 1" in screen
         assert watch.proc.poll() is None

@@ -16,7 +16,6 @@ from mcap.reader import make_reader
 
 from conftest import sitl_command
 from foxglove_client import FoxgloveClient
-from sitl import wire
 
 TOPICS = ["/tf", "/vehicle/pose", "/vehicle/path", "/scene", "/vehicle/state", "/vehicle/gps", "/flight", "/log"]
 START, YAW, TARGET = (0.0, 0.0, -10.0), 0.0, (3.0, 1.0, -12.0)
@@ -39,21 +38,10 @@ def command(i: int) -> tuple[float, float, float]:
     return 0.15, 0.004 * ((i * 7) % 5 - 2), -0.003 * ((i * 3) % 5 - 2)
 
 
-def fly(link, steps: int, at_step=None) -> list[tuple]:
-    """Reset to START, then ``steps`` lockstep steps of :func:`command`; the positions replied."""
-    link.drain()
-    link.send(wire.encode_reset(link.mav, START, YAW, TARGET))
-    link.wait("COMMAND_ACK", 2.0, lambda m: m.command == wire.MAV_CMD_RESET)
-    pos = link.wait("LOCAL_POSITION_NED")
-    out = []
-    for i in range(steps):
-        if at_step is not None:
-            at_step(i)
-        t = pos.time_boot_ms
-        link.send(wire.encode_coefficients(link.mav, t, *command(i)))
-        pos = link.wait("LOCAL_POSITION_NED", 2.0, lambda m, t=t: m.time_boot_ms == t + 20)
-        out.append((pos.x, pos.y, pos.z, pos.vx, pos.vy, pos.vz))
-    return out
+def fly(client, steps: int, at_step=None) -> list[tuple]:
+    """From START, ``steps`` lockstep steps of :func:`command`; the positions and velocities replied."""
+    return [(p.x, p.y, p.z, p.vx, p.vy, p.vz)
+            for p in client.fly(START, YAW, TARGET, [command(i) for i in range(steps)], at_step)]
 
 
 def stalled_client(url: str) -> FoxgloveClient:

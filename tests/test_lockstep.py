@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import math
 import random
-import socket
 import time
 from importlib import resources
 
@@ -225,21 +224,17 @@ def test_replies_are_one_datagram_and_mavutil_reads_them(sitl, tmp_path):
         assert all(s == set(STATE) for s in got)
     finally:
         conn.close()
-    # one datagram holds the three replies
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.settimeout(2.0)
-    mav = mavlink2.MAVLink(None, 255, 190)
-    s.sendto(wire.encode_coefficients(mav, t, 0.0, 0.0, 0.0), ("127.0.0.1", v.port))
+    # one datagram holds the three replies (a new client: the reply goes to whoever sent the command)
+    client = v.link(wait=False)
+    client.send(wire.encode_coefficients(client.mav, t, 0.0, 0.0, 0.0))
     end = time.monotonic() + 3
     while time.monotonic() < end:
-        data, _ = s.recvfrom(65535)
-        kinds = [m.get_type() for m in mavlink2.MAVLink(None).parse_buffer(data) or []]
+        kinds = [m.get_type() for m in client.recv(0.5)]          # the messages of one datagram
         if kinds and kinds[0] == "LOCAL_POSITION_NED" and "HEARTBEAT" not in kinds and len(kinds) == 3:
             assert kinds == list(STATE)
             break
     else:
         pytest.fail("no single-datagram reply")
-    s.close()
 
 
 def run_flight(pilot, commands):

@@ -1,4 +1,4 @@
-"""The trainer's pieces driven in-process over a real `sitl-run --lockstep` (agent/trainer.py)."""
+"""The trainer's pieces driven in-process over a real `sitl-run --lockstep` (agent/trainer.py; conftest's `link`)."""
 from __future__ import annotations
 
 import dataclasses
@@ -11,20 +11,10 @@ import torch
 from agent import evaluate
 from agent.ddpg import DDPG, load_preset
 from agent.env import SitlEnv
-from agent.link import Link
 from agent.task import load_task_config
 from agent.trainer import RunSettings, Trainer
 
 SEED = 3
-
-
-@pytest.fixture(scope="module")
-def link(sitl_module):
-    vehicle = sitl_module("--lockstep", "--no-record")
-    lk = Link(vehicle.port, reply_timeout_s=0.3)
-    lk.connect()
-    yield lk
-    lk.close()
 
 
 def tiny_agent(obs_dim: int) -> DDPG:
