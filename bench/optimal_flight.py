@@ -1,20 +1,13 @@
 """How fast can this vehicle fly each start at all? Open-loop optimal flights on the full dynamics.
 
 T_min (agent/tmin.py) is the bound of a point mass that can point its thrust anywhere at once;
-the quadcopter must first rotate to tilt its thrust, its moments are capped (by the task's
-``action_moment_scale`` too), and it decides every ``action_repeat`` control periods. This tool
-searches, for each start, the shortest flight the vehicle itself can fly: a sequence of decisions
-(c_T, c_My, c_Mx), each held ``action_repeat`` periods, from rest at the start into the success
-sphere. It is a search, not a proof: the times it finds are flights the simulator really flies
-(each is replayed on sitl.vehicle.Vehicle, the vehicle's own code, and only the replay counts),
-so they bound the best possible completion time from above; a policy can do no better than the
-optimum, which is at or below them.
-
-Method: the dynamics (sitl/dynamics.py eqs 3.18-3.28, the mixer's 3.34-3.41 with its rotor
-clamps, one 20 ms RK4 step per control period, the speed clamp of limit_speed) written again in
-torch, so the final distance to the target after N periods has a gradient in the decisions; for
-each start a bisection on N: "can the vehicle be inside the sphere after N periods?" is answered
-by minimising that distance (L-BFGS from the last feasible sequence). All starts side by side.
+the quadcopter must first rotate to tilt its thrust, its moments are capped and it decides every
+``action_repeat`` control periods. agent/optimal_flight.py searches, for each start, the shortest
+flight the vehicle itself can fly (its dynamics in torch, a bisection on the number of periods);
+this tool gives it the PD pilot's flights as first guesses and replays every flight it finds on
+sitl.vehicle.Vehicle, the vehicle's own code: only the replay counts, so the times bound the best
+possible completion time from above; a policy can do no better than the optimum, which is at or
+below them.
 
     python bench/optimal_flight.py [--episodes 100] [--seed 2026] [--moment-scale 0.5]
 
@@ -36,6 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from agent import evaluate                                   # noqa: E402
 from agent.fly import FLY_STREAM                             # noqa: E402
 from agent.link import VehicleInfo                           # noqa: E402
+from agent.optimal_flight import (coefficients, first_periods_inside, parameters,  # noqa: E402
+                                  shortest_flights)
 from agent.pd_pilot import PDPilot                           # noqa: E402
 from agent.task import load_task_config                     # noqa: E402
 from agent.tmin import sphere_job, t_min_many                # noqa: E402
@@ -47,106 +42,7 @@ from sitl.vehicle import Vehicle, load_vehicle_params        # noqa: E402
 BINS = [(-90, -60), (-60, -30), (-30, 0), (0, 30), (30, 60), (60, 90)]
 
 
-# -- the dynamics in torch (batch of B vehicles; the same equations as sitl/) ----------------------
-def wrench(p, c):
-    """(T, M_x, M_y, M_z) of coefficients c (B x 3: c_T, c_My, c_Mx): sitl/mixer.py mix + rotor_wrench."""
-    T_target = p.T_min_N + 0.5 * (c[:, 0] + 1.0) * (p.T_max_N - p.T_min_N)          # 3.34
-    a = T_target / (4.0 * p.k_T)
-    b_y = c[:, 1] * p.My_max_Nm / (2.0 * p.k_T * p.arm_length_m)                      # 3.36
-    b_x = c[:, 2] * p.Mx_max_Nm / (2.0 * p.k_T * p.arm_length_m)                      # 3.35
-    hi = p.omega_max_rad_s ** 2
-    w1, w2, w3, w4 = ((a + b_y).clamp(0, hi), (a - b_x).clamp(0, hi),
-                      (a - b_y).clamp(0, hi), (a + b_x).clamp(0, hi))                 # 3.41, clamped
-    L = p.arm_length_m
-    return (p.k_T * (w1 + w2 + w3 + w4), p.k_T * (w4 - w2) * L, p.k_T * (w1 - w3) * L,
-            p.k_MT * (w1 - w2 + w3 - w4))                                             # 3.37-3.40
-
-
-def rotation(theta, phi, psi):
-    st, ct, sp, cp, ss, cs = (torch.sin(theta), torch.cos(theta), torch.sin(phi), torch.cos(phi),
-                              torch.sin(psi), torch.cos(psi))
-    return ((ct * cs, sp * st * cs - cp * ss, cp * st * cs + sp * ss),                # 3.25
-            (ct * ss, sp * st * ss + cp * cs, cp * st * ss - sp * cs),
-            (-st, sp * ct, cp * ct))
-
-
-def derivative(p, s, T, Mx, My, Mz):
-    """ds/dt (B x 12): sitl/dynamics.py make_state_derivative."""
-    x, y, z, u, v, w, theta, phi, psi, P, Q, R = s.unbind(1)
-    (r11, r12, r13), (r21, r22, r23), (r31, r32, r33) = rotation(theta, phi, psi)
-    g, a_T = p.g_mps2, T / p.mass_kg
-    Ixx, Iyy, Izz = p.Ixx_kgm2, p.Iyy_kgm2, p.Izz_kgm2
-    st, ct, sp, cp = torch.sin(theta), torch.cos(theta), torch.sin(phi), torch.cos(phi)
-    q_r = Q * sp + R * cp
-    psi_dot = q_r / ct
-    return torch.stack([
-        r11 * u + r12 * v + r13 * w, r21 * u + r22 * v + r23 * w, r31 * u + r32 * v + r33 * w,
-        v * R - w * Q - g * st, w * P - u * R + g * ct * sp, u * Q - v * P + g * ct * cp - a_T,   # 3.18
-        Q * cp - R * sp, P + psi_dot * st, psi_dot,                                              # 3.28
-        Mx / Ixx - (Izz - Iyy) / Ixx * R * Q, My / Iyy - (Ixx - Izz) / Iyy * P * R,
-        Mz / Izz - (Iyy - Ixx) / Izz * P * Q], dim=1)                                           # 3.19
-
-
-def limit_speed(p, s, h):
-    """sitl/dynamics.py limit_speed: NED velocity clamped per axis, the excess's ½·h taken back."""
-    (r11, r12, r13), (r21, r22, r23), (r31, r32, r33) = rotation(s[:, 6], s[:, 7], s[:, 8])
-    u, v, w = s[:, 3], s[:, 4], s[:, 5]
-    xd, yd, zd = r11 * u + r12 * v + r13 * w, r21 * u + r22 * v + r23 * w, r31 * u + r32 * v + r33 * w
-    xl, yl, zl = xd.clamp(-p.v_max_x_mps, p.v_max_x_mps), yd.clamp(-p.v_max_y_mps, p.v_max_y_mps), \
-        zd.clamp(-p.v_max_z_mps, p.v_max_z_mps)
-    return torch.stack([s[:, 0] - (xd - xl) * 0.5 * h, s[:, 1] - (yd - yl) * 0.5 * h, s[:, 2] - (zd - zl) * 0.5 * h,
-                        r11 * xl + r21 * yl + r31 * zl, r12 * xl + r22 * yl + r32 * zl, r13 * xl + r23 * yl + r33 * zl,
-                        s[:, 6], s[:, 7], s[:, 8], s[:, 9], s[:, 10], s[:, 11]], dim=1)
-
-
-def positions(p, starts, c, repeat, h, periods):
-    """Positions (periods x B x 3) after each control period of decisions c (B x K x 3)."""
-    B = len(starts)
-    s = torch.cat([starts, torch.zeros(B, 9, dtype=starts.dtype)], dim=1)
-    out = []
-    for n in range(periods):
-        if n % repeat == 0:
-            T, Mx, My, Mz = wrench(p, c[:, n // repeat])
-        f = lambda s_: derivative(p, s_, T, Mx, My, Mz)      # noqa: E731
-        k1 = f(s)
-        k2 = f(s + 0.5 * h * k1)
-        k3 = f(s + 0.5 * h * k2)
-        k4 = f(s + h * k3)
-        s = limit_speed(p, s + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), h)     # RK4, then the clamp
-        out.append(s[:, :3])
-    return torch.stack(out)
-
-
-# -- the search ----------------------------------------------------------------------------------
-def coefficients(raw, moment_scale):
-    """Unbounded parameters -> coefficients: c_T in (-1, 1), moments within the task's scale."""
-    return torch.stack([torch.tanh(raw[..., 0]), moment_scale * torch.tanh(raw[..., 1]),
-                        moment_scale * torch.tanh(raw[..., 2])], dim=-1)
-
-
-def closest(p, starts, target, raw, N, repeat, h, moment_scale, iters):
-    """Minimise each start's distance to the target after its own N[b] periods, from ``raw``;
-    the optimised parameters and those distances."""
-    raw = raw[:, :int(math.ceil(N.max() / repeat))].clone().requires_grad_(True)
-    opt = torch.optim.LBFGS([raw], lr=1.0, max_iter=iters, line_search_fn="strong_wolfe")
-    idx = torch.as_tensor(N - 1)
-    periods = int(N.max())
-
-    def distances():
-        pos = positions(p, starts, coefficients(raw, moment_scale), repeat, h, periods)
-        return (pos[idx, torch.arange(len(starts))] - target).norm(dim=1)
-
-    def loss():
-        opt.zero_grad()
-        d = distances()
-        total = (d ** 2).sum()
-        total.backward()
-        return total
-    opt.step(loss)
-    with torch.no_grad():
-        return raw.detach(), distances()
-
-
+# -- flights on the vehicle's own code ---------------------------------------------------------
 def fly(params, sim, start, target, repeat, radius, decide, max_periods):
     """Fly sitl.vehicle.Vehicle from rest at ``start``, ``decide(k, state)`` giving decision k's
     coefficients every ``repeat`` periods: (the first control period that ends inside the sphere
@@ -219,34 +115,17 @@ def main(argv=None) -> int:
     for b, (n, c) in enumerate(pd):
         if n is not None:
             c = np.array(c)
-            c[:, 1:] /= scale
-            c = np.vstack([c, np.repeat(c[-1:], K - len(c), axis=0)])
-            raw[b] = torch.atanh(torch.as_tensor(np.clip(c, -0.9999, 0.9999)))
-    with torch.no_grad():
-        d = (positions(params, st_t, coefficients(raw, scale), repeat, h, K * repeat) - tg_t).norm(dim=2).numpy()
-    inside = d <= radius - 1e-3
-    ok = inside.any(axis=0) & np.array([n is not None for n, _ in pd])
-    hi = np.where(ok, inside.argmax(axis=0) + 1, 0)      # the first period inside, in the torch model
+            raw[b] = parameters(np.vstack([c, np.repeat(c[-1:], K - len(c), axis=0)]), scale)
+    hi = first_periods_inside(params, st_t, tg_t, raw, repeat, h, scale, K * repeat, radius)
+    ok = (hi > 0) & np.array([n is not None for n, _ in pd])
+    hi = np.where(ok, hi, 0)
     print(f"PD flights as first guesses: {int(ok.sum())}/{B}; PD's mean T/T_min {np.mean(hi[ok] * h / T_min[ok]):.3f}",
           file=sys.stderr, flush=True)
     lo = np.maximum(1, np.floor(0.9 * T_min / h)).astype(int)        # below the point-mass bound: not reachable
-    best = {b: (int(hi[b]), raw[b].clone()) if ok[b] else None for b in range(B)}
-    for it in range(args.bisections):
-        open_ = ok & (hi - lo > 1)
-        if not open_.any():
-            break
-        mid = np.where(open_, (lo + hi) // 2, np.maximum(hi, 1))
-        cand, d = closest(params, st_t, tg_t, raw, mid, repeat, h, scale, args.iters)
-        reach = d.numpy() <= radius - 1e-3         # a margin for the replay's own rounding
-        for b in np.flatnonzero(open_):
-            if reach[b]:
-                hi[b] = mid[b]
-                best[b] = (int(mid[b]), cand[b].clone())
-                raw[b, :cand.shape[1]] = cand[b]
-            else:
-                lo[b] = mid[b]
-        print(f"bisection {it + 1}: mean T/T_min so far {np.mean(hi[ok] * h / T_min[ok]):.3f}", file=sys.stderr,
-              flush=True)
+    best, hi = shortest_flights(
+        params, st_t, tg_t, radius, raw, hi, lo, repeat, h, scale, args.bisections, args.iters,
+        progress=lambda step, hi: print(f"bisection {step}: mean T/T_min so far {np.mean(hi[ok] * h / T_min[ok]):.3f}",
+                                        file=sys.stderr, flush=True))
 
     # Only the replay on the vehicle's own code counts.
     T_fly, prof = np.full(B, np.nan), np.full((B, 3), np.nan)

@@ -1,24 +1,17 @@
-"""bench/optimal_flight.py's torch copy of the dynamics flies what sitl.vehicle.Vehicle flies.
+"""agent/optimal_flight.py's torch copy of the dynamics flies what sitl.vehicle.Vehicle flies.
 
-The tool replays every flight it finds on the vehicle's own code, so a drift would only make it
+bench/optimal_flight.py replays every flight it finds on the vehicle's own code, so a drift would only make it
 report fewer flights; this checks the copy itself, against the vehicle, on commands that tilt,
 saturate rotors (which yaws the vehicle, 3.40), and hit the speed limits.
 """
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import torch
 
+from agent import optimal_flight
 from sitl.settings import load_sim_settings
 from sitl.vehicle import Vehicle, load_vehicle_params
-
-_spec = importlib.util.spec_from_file_location(
-    "optimal_flight", Path(__file__).resolve().parents[1] / "bench" / "optimal_flight.py")
-optimal_flight = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(optimal_flight)
 
 
 def _vehicle_positions(params, sim, start, c, repeat, periods):
@@ -36,7 +29,7 @@ def _vehicle_positions(params, sim, start, c, repeat, periods):
 
 
 def test_the_torch_dynamics_fly_the_vehicles_flights():
-    assert torch.get_default_dtype() == torch.float32     # importing the tool changed nothing global
+    assert torch.get_default_dtype() == torch.float32     # importing the module changed nothing global
     params, sim = load_vehicle_params(), load_sim_settings()
     rng = np.random.default_rng(3)
     repeat, periods = 2, 120
@@ -60,3 +53,10 @@ def test_coefficients_stay_in_the_tasks_range():
     raw = torch.tensor([[[50.0, -50.0, 3.0]]])
     c = optimal_flight.coefficients(raw, 0.5)
     assert c[0, 0, 0] <= 1.0 and c[0, 0, 1] >= -0.5 and 0 < c[0, 0, 2] <= 0.5
+
+
+def test_parameters_are_the_inverse_of_coefficients():
+    """bench/optimal_flight.py starts the search from the PD pilot's decisions turned into parameters."""
+    c = np.array([[0.3, -0.2, 0.45], [-0.9, 0.495, 0.0]])
+    back = optimal_flight.coefficients(optimal_flight.parameters(c, 0.5), 0.5).numpy()
+    np.testing.assert_allclose(back, c, rtol=0, atol=1e-12)
