@@ -3,6 +3,7 @@ on and a flood of bad datagrams; memory and step rate must stay flat and nothing
 
     python bench/soak.py                                   # 600 s, flood 200 datagrams/s, temp log dir
     nice -n 10 python bench/soak.py --duration 120 --log-dir logs/soak --json soak.json
+    python bench/soak.py --judge soak.json --max-rate-drift 0.3   # that run's samples, judged again
 
 Everything runs on 127.0.0.1; every process is started here and stopped here (SIGINT, then SIGKILL):
 
@@ -27,8 +28,9 @@ indexed on its own, each flight split by a rotation named in both files) and, re
 one /mavlink/out per datagram it sent, every flight, and ends at the pilot's last sim time; the
 vehicle counted every flood datagram by its cause; the watcher saw every flight start; RSS growth
 between the first and last third of the samples < ``--max-rss-growth-mb``; step rate, vehicle CPU
-per step and watcher rate drift between them < ``--max-rate-drift``. On a shared machine the rates
-follow the other jobs' load (docs/reliability.md), so judge rate drift on a quiet one.
+per step and watcher rate drift between them < ``--max-rate-drift`` (the step rate's own limit:
+``--max-step-rate-drift``). On a shared machine the rates follow the other jobs' load, the step rate
+most (docs/reliability.md), so judge rate drift on a quiet one.
 """
 from __future__ import annotations
 
@@ -117,8 +119,10 @@ def thirds(values: list[float]) -> tuple[float, float]:
     return sum(values[:k]) / k, sum(values[-k:]) / k
 
 
-def flatness_checks(samples: list[Sample], max_rss_growth_mb: float, max_rate_drift: float) -> list[Check]:
-    """RSS growth (MB) and relative rate drift between the first and the last third of the samples."""
+def flatness_checks(samples: list[Sample], max_rss_growth_mb: float, max_rate_drift: float,
+                    max_step_rate_drift: float | None = None) -> list[Check]:
+    """RSS growth (MB) and relative rate drift between the first and the last third of the samples;
+    the step rate's drift limit is ``max_step_rate_drift`` if given (it follows the host's load most)."""
     if len(samples) < 3:
         return [Check("flatness", False, f"{len(samples)} samples; at least 3 are needed")]
     out = []
@@ -127,13 +131,15 @@ def flatness_checks(samples: list[Sample], max_rss_growth_mb: float, max_rate_dr
         first, last = thirds([getattr(s, field) for s in samples])
         out.append(Check(f"{name} flat", last - first < max_rss_growth_mb,
                          f"{first:.1f} -> {last:.1f} MB ({last - first:+.2f} MB, limit {max_rss_growth_mb:g})"))
-    for name, field in (("step rate", "steps_per_s"), ("vehicle CPU per step", "vehicle_cpu_us_per_step"),
-                        ("watcher rate", "watcher_msgs_per_s")):
+    step_limit = max_rate_drift if max_step_rate_drift is None else max_step_rate_drift
+    for name, field, limit in (("step rate", "steps_per_s", step_limit),
+                               ("vehicle CPU per step", "vehicle_cpu_us_per_step", max_rate_drift),
+                               ("watcher rate", "watcher_msgs_per_s", max_rate_drift)):
         values = [getattr(s, field) for s in samples]
         first, last = thirds(values)
         drift = abs(last - first) / first if first > 0 else math.inf
-        out.append(Check(f"{name} flat", drift < max_rate_drift and min(values) > 0,
-                         f"{first:,.1f} -> {last:,.1f} ({100 * drift:.1f} %, limit {100 * max_rate_drift:g} %), "
+        out.append(Check(f"{name} flat", drift < limit and min(values) > 0,
+                         f"{first:,.1f} -> {last:,.1f} ({100 * drift:.1f} %, limit {100 * limit:g} %), "
                          f"min {min(values):,.1f}"))
     return out
 
@@ -471,7 +477,7 @@ def soak(a: argparse.Namespace, work: Path, out=sys.stdout) -> dict:
     started = counts.get("flights", pilot.resets)
     checks.append(Check("watcher saw every flight start", seen == started,
                         f"{seen} of {started}; {watch.lines.get('vehicle sequence gaps:', 'no sequence gaps')}"))
-    checks += flatness_checks(samples, a.max_rss_growth_mb, a.max_rate_drift)
+    checks += flatness_checks(samples, a.max_rss_growth_mb, a.max_rate_drift, a.max_step_rate_drift)
     result["checks"] = [c._asdict() for c in checks]
     result["passed"] = all(c.ok for c in checks)
     return result
@@ -551,12 +557,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--max-rss-growth-mb", type=float, default=10.0, help="RSS growth limit, first to last third")
     ap.add_argument("--max-rate-drift", type=float, default=0.15, help="relative rate drift limit (default 0.15)")
+    ap.add_argument("--max-step-rate-drift", type=float, metavar="DRIFT",
+                    help="the step rate's own drift limit (default: --max-rate-drift)")
     ap.add_argument("--json", metavar="FILE", help="also write every figure and check as JSON")
+    ap.add_argument("--judge", metavar="FILE", help="no soak: judge the samples of an earlier run's --json FILE "
+                                                    "again with these limits (exit status 1 if a check fails)")
     ap.add_argument("--flood-peer", type=int, metavar="PORT", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.flood_peer is not None:
         flood_peer(a.flood_peer, a.flood_rate, a.seed, a.duration)
         return 0
+    if a.judge is not None:
+        try:
+            samples = [Sample(**s) for s in json.loads(Path(a.judge).read_text())["samples"]]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            ap.error(f"--judge {a.judge}: not a soak's --json output ({type(e).__name__}: {e})")
+        checks = [c._asdict() for c in flatness_checks(samples, a.max_rss_growth_mb, a.max_rate_drift,
+                                                       a.max_step_rate_drift)]
+        return print_verdict(checks)
     if a.duration <= 0 or a.sample_every <= 0 or a.warmup < 0 or a.flood_rate < 0 or a.episode_steps < 1:
         ap.error("--duration and --sample-every must be > 0, --warmup and --flood-rate >= 0, --episode-steps >= 1")
     with tempfile.TemporaryDirectory(prefix="soak-") as tmp:
@@ -572,12 +590,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"recording: {rec['bytes'] / 1e6:.1f} MB, read back in {rec['read_s']:.1f} s; "
               + ", ".join(f"{t} {c:,}" for t, c in sorted(rec["message_counts"].items())))
     print()
-    for c in r["checks"]:
-        print(f"{'PASS' if c['ok'] else 'FAIL'}  {c['name']}: {c['detail']}")
-    print(f"\nverdict: {'PASS' if r['passed'] else 'FAIL'}")
     if a.json:
         Path(a.json).write_text(json.dumps(r, indent=1) + "\n")
-    return 0 if r["passed"] else 1
+    return print_verdict(r["checks"])
+
+
+def print_verdict(checks: list[dict]) -> int:
+    """One line per check, then the verdict; the exit status (1 if a check failed)."""
+    for c in checks:
+        print(f"{'PASS' if c['ok'] else 'FAIL'}  {c['name']}: {c['detail']}")
+    passed = all(c["ok"] for c in checks)
+    print(f"\nverdict: {'PASS' if passed else 'FAIL'}")
+    return 0 if passed else 1
 
 
 if __name__ == "__main__":
