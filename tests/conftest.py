@@ -361,6 +361,17 @@ def sitl_module(tmp_path_factory):
     launcher.stop_all()
 
 
+def td_error(agent, batch) -> float:
+    """Mean squared TD error of ``agent``'s critic on replay rows ``batch`` (obs, act, rew, next_obs, done,
+    discount, ...) against the agent's own target networks: y = r + γ^m (1 − done) Q'(s', μ'(s'))
+    (eq 2.31, agent.target_q; γ^m per n-step row)."""
+    import torch
+    obs, act, rew, next_obs, done, discount = (torch.as_tensor(x) for x in batch[:6])
+    with torch.no_grad():
+        y = rew + discount * (1.0 - done) * agent.target_q(next_obs)
+        return float(torch.mean((agent.critic(obs, act) - y) ** 2))
+
+
 @pytest.fixture
 def damaged_checkpoints(tmp_path):
     """A small DDPG's checkpoint and what a reader must refuse, naming the file: (good path,

@@ -14,10 +14,10 @@ import time
 import numpy as np
 import orjson
 import pytest
-import torch
 
 from agent import train
 from agent.ddpg import DDPG
+from conftest import td_error
 from sitl.logfile import LogFile
 
 TINY = ("task:\n  reward_model: progress\n"
@@ -41,14 +41,6 @@ def trained(vehicle, tmp_path_factory, processes_module):
                                 "--out", out, "--eval-every", 500, "--eval-episodes", 2, "--demo-episodes", 3)
     assert r.returncode == 0, r.stderr
     return out, cfg, r
-
-
-def td_loss(critic, agent: DDPG, batch) -> float:
-    """Mean squared Bellman error of ``critic`` on ``batch`` against ``agent``'s target networks."""
-    obs, act, rew, next_obs, done, discount = (torch.from_numpy(x) for x in batch)
-    with torch.no_grad():
-        y = rew + discount * (1.0 - done) * agent.target_q(next_obs)
-        return float(torch.mean((critic(obs, act) - y) ** 2))
 
 
 def test_training_writes_checkpoints_curves_and_log(trained):
@@ -81,15 +73,16 @@ def test_training_writes_checkpoints_curves_and_log(trained):
 
 
 def test_training_reduces_the_critic_loss(trained):
-    """The trained critic fits the Bellman targets of the collected data far better than its
-    initialisation (same seed = the very same initial weights)."""
+    """On the same fixed rows of the collected data, the critic's TD error against its own target
+    networks fell: the untrained agent (same seed = the very same initial weights) against its own
+    targets before, the checkpointed agent against its own after."""
     out, cfg, _ = trained
     agent, _ = DDPG.from_checkpoint(out / "last.pt")
     initial = DDPG(agent.obs_dim, agent.act_dim, agent.cfg, seed=7)
     batch = agent.replay.sample(min(len(agent.replay), 2000), np.random.default_rng(0))
     assert len(agent.replay) == agent.env_steps           # the replay buffer was checkpointed too
-    before, after = td_loss(initial.critic, agent, batch), td_loss(agent.critic, agent, batch)
-    assert after < 0.5 * before, (before, after)
+    before, after = td_error(initial, batch), td_error(agent, batch)
+    assert after < 0.2 * before, (before, after)
 
 
 def test_agent_fly_flies_the_checkpoint_with_the_exact_json_schema(trained, vehicle, tmp_path, run_fly):

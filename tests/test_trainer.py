@@ -13,6 +13,7 @@ from agent.ddpg import DDPG, load_preset
 from agent.env import SitlEnv
 from agent.task import load_task_config
 from agent.trainer import RunSettings, Trainer
+from conftest import td_error
 
 SEED = 3
 
@@ -30,7 +31,9 @@ def run(link, tmp_path_factory):
     env = SitlEnv(link, task, compute_t_min=False, training=True)
     env.reset(seed=SEED)
     agent = tiny_agent(env.observation_space.shape[0])
-    initial = tiny_agent(env.observation_space.shape[0])
+    initial = tiny_agent(env.observation_space.shape[0])           # the agent as it starts, kept untrained
+    for name, net in agent.networks().items():
+        assert all(torch.equal(a, b) for a, b in zip(net.parameters(), initial.networks()[name].parameters())), name
     out = tmp_path_factory.mktemp("trainer")
     trainer = Trainer(env, agent, task, out, RunSettings(steps=1500, eval_every=1000, eval_episodes=3),
                       {"seed": SEED, "preset": "td3", "udp": link.address, "init": None})
@@ -56,19 +59,19 @@ def test_training_episodes_follow_the_train_part(run):
 
 
 def test_the_learning_signal(run):
-    """The critic fits the collected data's n-step Bellman targets far better than its initialisation,
-    and the actor moved toward what its critic values: Q(s, μ(s)) rose on the visited states."""
+    """On the same fixed rows of the collected data, the TD error of the critic against its own target
+    networks (the loss it descends) fell: the untrained agent's against its own targets before, the
+    trained agent's against its own after. And the actor moved toward what its critic values: the
+    trained critic rates the trained actor's actions above the initial actor's on the visited states."""
     trainer, initial = run
     agent = trainer.agent
-    batch = [torch.from_numpy(x) for x in agent.replay.sample(1000, np.random.default_rng(0))]
-    obs, act, rew, next_obs, done, discount = batch
+    batch = agent.replay.sample(1000, np.random.default_rng(0))
+    before, after = td_error(initial, batch), td_error(agent, batch)
+    assert after < 0.2 * before, (before, after)
+    obs = torch.from_numpy(batch[0])
     with torch.no_grad():
-        y = rew + discount * (1 - done) * agent.target_q(next_obs)
-        before = float(torch.mean((initial.critic(obs, act) - y) ** 2))
-        after = float(torch.mean((agent.critic(obs, act) - y) ** 2))
         q_trained = float(agent.critic(obs, agent.actor(obs)).mean())
         q_initial = float(agent.critic(obs, initial.actor(obs)).mean())
-    assert after < 0.5 * before, (before, after)
     assert q_trained > q_initial, (q_trained, q_initial)
 
 
