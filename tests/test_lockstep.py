@@ -119,6 +119,8 @@ def test_invalid_reset_is_denied_and_changes_nothing(pilot, start, yaw, target, 
     assert lp.time_boot_ms == lp0.time_boot_ms and (lp.x, lp.y, lp.z) == (lp0.x, lp0.y, lp0.z)
     tgt = link.wait("POSITION_TARGET_LOCAL_NED", 1.0)
     assert (tgt.x, tgt.y, tgt.z) == (0.0, 0.0, -10.0)
+    att = link.wait("ATTITUDE", 1.0)                           # the attitude did not change either
+    assert (att.time_boot_ms, att.roll, att.pitch, att.yaw) == (att0.time_boot_ms, att0.roll, att0.pitch, att0.yaw)
 
 
 def test_a_step_advances_exactly_one_control_period(pilot):

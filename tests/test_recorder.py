@@ -561,7 +561,7 @@ def test_kill_9_loses_at_most_the_flush_period_and_recovers(tmp_path, processes)
     finally:
         proc.kill()
         proc.wait(timeout=10)
-    last_step, t_kill = progress[-1]
+    t_kill = progress[-1][1]
     part = tmp_path / "killed.mcap.part"
     assert part.exists() and not (tmp_path / "killed.mcap").exists()
     log = LogFile(part)
