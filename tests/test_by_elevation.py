@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
 
 import pytest
 
@@ -108,14 +105,12 @@ def test_agent_fly_refuses_an_optima_file_of_another_target_before_flying(tmp_pa
     assert "o.json" in capsys.readouterr().err
 
 
-@pytest.mark.integration
-def test_agent_fly_prints_and_writes_the_bands_and_the_slack(tmp_path):
+def test_agent_fly_prints_and_writes_the_bands_and_the_slack(tmp_path, run_fly):
     starts = evaluate.heldout_starts(TASK, 3, 5, stream=fly.FLY_STREAM)
     optima = _optima_file(tmp_path / "opt.json", starts, [4.0, math.nan, 5.0])
     js = tmp_path / "fly.json"
-    r = subprocess.run([sys.executable, "-m", "agent.fly", "--spawn", "1", "--spawn-log-dir", str(tmp_path / "logs"),
-                        "--pilot", "pd", "--episodes", "3", "--seed", "5", "--json", str(js), "--optimal", str(optima)],
-                       capture_output=True, text=True, timeout=180, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    r = run_fly("--spawn", 1, "--spawn-log-dir", tmp_path / "logs", "--pilot", "pd", "--episodes", 3, "--seed", 5,
+                "--json", js, "--optimal", optima, timeout=180)
     assert r.returncode == 0, r.stderr
     assert "Average" in r.stdout and "By elevation" in r.stdout and "T / T_opt" in r.stdout
     assert r.stdout.index("Average") < r.stdout.index("By elevation")          # beside Table 1, after it
