@@ -8,17 +8,14 @@ from __future__ import annotations
 
 import json
 import re
-import socket
-import subprocess
 import time
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
 
-from conftest import free_udp_port, sitl_command
+from conftest import sitl_command
 from foxglove_client import FoxgloveClient
-from sitl import wire
 
 TOPICS = ["/tf", "/vehicle/pose", "/vehicle/path", "/scene", "/vehicle/state", "/vehicle/gps", "/flight", "/log"]
 START, YAW, TARGET = (0.0, 0.0, -10.0), 0.0, (3.0, 1.0, -12.0)
@@ -41,21 +38,10 @@ def command(i: int) -> tuple[float, float, float]:
     return 0.15, 0.004 * ((i * 7) % 5 - 2), -0.003 * ((i * 3) % 5 - 2)
 
 
-def fly(link, steps: int, at_step=None) -> list[tuple]:
-    """Reset to START, then ``steps`` lockstep steps of :func:`command`; the positions replied."""
-    link.drain()
-    link.send(wire.encode_reset(link.mav, START, YAW, TARGET))
-    link.wait("COMMAND_ACK", 2.0, lambda m: m.command == wire.MAV_CMD_RESET)
-    pos = link.wait("LOCAL_POSITION_NED")
-    out = []
-    for i in range(steps):
-        if at_step is not None:
-            at_step(i)
-        t = pos.time_boot_ms
-        link.send(wire.encode_coefficients(link.mav, t, *command(i)))
-        pos = link.wait("LOCAL_POSITION_NED", 2.0, lambda m, t=t: m.time_boot_ms == t + 20)
-        out.append((pos.x, pos.y, pos.z, pos.vx, pos.vy, pos.vz))
-    return out
+def fly(client, steps: int, at_step=None) -> list[tuple]:
+    """From START, ``steps`` lockstep steps of :func:`command`; the positions and velocities replied."""
+    return [(p.x, p.y, p.z, p.vx, p.vy, p.vz)
+            for p in client.fly(START, YAW, TARGET, [command(i) for i in range(steps)], at_step)]
 
 
 def stalled_client(url: str) -> FoxgloveClient:
@@ -185,17 +171,9 @@ def test_a_stalled_client_does_not_slow_the_vehicle(sitl):
     assert ratio > 0.6, (alone, stalled)
 
 
-def test_busy_port_is_a_one_line_error_and_leaves_no_recording(tmp_path):
-    blocker = socket.socket()
-    blocker.bind(("127.0.0.1", 0))
-    blocker.listen()
-    port = blocker.getsockname()[1]
-    try:
-        r = subprocess.run(sitl_command() + ["--port", str(free_udp_port()), "--log-dir", str(tmp_path / "logs"),
-                                             "--foxglove", str(port)],
-                           capture_output=True, text=True, timeout=60)
-    finally:
-        blocker.close()
+def test_busy_port_is_a_one_line_error_and_leaves_no_recording(processes, free_port, taken_tcp_port, tmp_path):
+    port = taken_tcp_port
+    r = processes.run(*sitl_command(), "--port", free_port(), "--log-dir", tmp_path / "logs", "--foxglove", port)
     assert r.returncode == 1
     assert r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr, r.stderr
     assert f"cannot serve Foxglove on ws://127.0.0.1:{port}" in r.stderr
