@@ -192,6 +192,7 @@ def test_a_vehicle_of_many_flies_bit_for_bit_as_one_alone(three, alone):
         link.close()
 
 
+@pytest.mark.integration
 def test_a_killed_vehicle_process_comes_back_as_interrupted_episodes_and_the_env_goes_on(tmp_path):
     """One spawned sitl-run --vehicles 2, killed mid-episode: that step returns both rows truncated
     with info["interrupted"] (reward 0, final_obs their last observation), the spawner restarted
