@@ -111,7 +111,7 @@ def cli_rows(reps: int, episodes: int, tmp: Path) -> tuple[dict, bool]:
         if base + 10 < 65536:
             break
     # recording, as sitl-run does by default (and as the spawned ones do): like for like
-    spawned = SpawnedVehicles(2, log_dir=tmp / "cli", ports=[base, base + 10]).start()
+    spawned = SpawnedVehicles(2, log_dir=tmp / "cli", ports=[base, base + 10], per_process=True).start()
     try:
         Fleet.connect(spawned.addresses, load_task_config(), log=quiet).close()     # both answer
         common = ["--episodes", str(episodes), "--seed", "7"]
@@ -222,7 +222,7 @@ def main(argv=None) -> int:
     ray = ray_workers = None
     ray_cost, remote = {}, {}
     try:
-        fleets = {n: Fleet.connect(spawned[n].addresses, task, log=quiet, compute_t_min=False, training=True)
+        fleets = {n: Fleet.connect(spawned[n].addresses, task, n=n, log=quiet, compute_t_min=False, training=True)
                   for n in args.vehicles}
         for n, fleet in fleets.items():
             for i, env in enumerate(fleet.envs):
@@ -366,7 +366,7 @@ def main(argv=None) -> int:
         curves = {}
         for n in sorted({1, max(args.vehicles)}):
             with SpawnedVehicles(n, log_dir=tmp / f"eff{n}", record=False) as sp:
-                fleet = Fleet.connect(sp.addresses, task, log=quiet, compute_t_min=False, training=True)
+                fleet = Fleet.connect(sp.addresses, task, n=n, log=quiet, compute_t_min=False, training=True)
                 try:
                     for i, env in enumerate(fleet.envs):
                         env.reset(seed=vehicle_seed(1, i))
