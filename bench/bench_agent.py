@@ -32,6 +32,7 @@ import numpy as np
 from agent.ddpg import DDPG, load_preset
 from agent.env import SitlEnv
 from agent.link import Link, State, VehicleInfo
+from agent.stepping import Stepper
 from agent.task import load_task_config
 from sitl.settings import load_sim_settings
 from sitl.vehicle import Vehicle, load_vehicle_params
@@ -43,7 +44,7 @@ from sitl.wire import FlightEvent
 class InProcessLink:
     """The Link interface (connect/reset/step/info/flight_end) around an in-process Vehicle."""
 
-    address = "in-process"
+    address = name = "in-process"
 
     def __init__(self):
         p = load_vehicle_params()
@@ -82,6 +83,36 @@ class InProcessLink:
 
     def close(self) -> None:
         pass
+
+
+class InProcessLinks:
+    """The stepping interface of agent.link.Links (send_steps, wait_steps) over InProcessLinks, so the
+    one stepping path (agent/stepping.py) flies them: each command is stepped when sent."""
+
+    def __init__(self, links: list[InProcessLink]):
+        self.links, self._done = list(links), {}
+
+    def __len__(self) -> int:
+        return len(self.links)
+
+    def __getitem__(self, i: int) -> InProcessLink:
+        return self.links[i]
+
+    def send_steps(self, rows, coefficients) -> None:
+        for r, c in zip(rows, coefficients):
+            self._done[r] = self.links[r].step(*c)
+
+    def wait_steps(self):
+        done, self._done = self._done, {}
+        return done, {}
+
+    def close(self) -> None:
+        pass
+
+
+def in_process_env(task) -> SitlEnv:
+    """SitlEnv on one in-process vehicle (the same task code, no link)."""
+    return SitlEnv(None, stepper=Stepper(InProcessLinks([InProcessLink()]), task))
 
 
 def start_vehicle(port: int, log_dir: str) -> subprocess.Popen:
@@ -178,7 +209,7 @@ def main() -> None:
             link = Link(port)
             link.connect()
             env_link = SitlEnv(link, task)
-            env_mem = SitlEnv(InProcessLink(), task)
+            env_mem = in_process_env(task)
             rows = []
             bare = bare_client_rate(port, args.steps)
             raw_l, raw_m = raw_rate(env_link, args.steps), raw_rate(env_mem, args.steps)
