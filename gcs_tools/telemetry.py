@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl import wire
-from sitl.modes import mode_of_custom
+from sitl.px4 import mode_of_custom
 
 RATE_WINDOW_S = 5.0        # message rates: frames received in the last 5 s of wall clock
 SPEED_WINDOW_S = 3.0       # sim speed: sim-time advance over the last 3 s of wall clock

@@ -31,7 +31,7 @@ from sitl.recorder import Recorder, RecorderError, make_run_name
 from sitl.settings import load_sim_settings
 from sitl.launch import FOXGLOVE_PORT, LISTENING, PORT_TAKEN, exit_without_teardown, parse_address
 from sitl.control import load_control_gains
-from sitl.modes import load_autopilot_settings
+from sitl.px4 import load_autopilot_settings
 from sitl.vehicle import load_vehicle_params
 
 BASE_PORT = 14550

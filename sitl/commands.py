@@ -20,7 +20,7 @@ import time
 from sitl import __version__, wire
 from sitl.frames import geodetic_to_ned
 from sitl.mission import SendAck, SendCount, SendCurrent, SendItem, SendRequest
-from sitl.modes import Mode, mode_of, mode_of_custom
+from sitl.px4 import Mode, mode_of, mode_of_custom
 from sitl.node import Channel, VehicleNode
 from sitl.settings import ned_out_of_range
 

@@ -21,6 +21,9 @@ A single-threaded poll loop owns everything:
 The hot path of a lockstep step is recvfrom → Receiver.receive → Vehicle.step_control → three
 pre-structured frames a vehicle → one sendto; the step's bookkeeping and recording run after the
 sendto, while the pilot reads the reply and computes its next command.
+
+Over 500 lines on purpose: the loop, the dispatch, the lockstep batch and the timers all work on
+the one socket and peer table; what acts on one vehicle lives in sitl/node.py and sitl/commands.py.
 """
 from __future__ import annotations
 
@@ -33,7 +36,7 @@ from typing import Callable
 from sitl import wire
 from sitl.commands import HANDLERS, STREAM_FRAMES, mission_tick, on_setpoint, refuse_unsigned
 from sitl.control import ControlGains, load_control_gains
-from sitl.modes import AutopilotSettings, load_autopilot_settings
+from sitl.px4 import AutopilotSettings, load_autopilot_settings
 from sitl.node import Channel, VehicleNode
 from sitl.settings import SimSettings
 from sitl.streams import StreamDefaults

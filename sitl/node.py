@@ -25,7 +25,8 @@ from sitl.control import ControlGains
 from sitl.failsafe import Failsafe
 from sitl.flights import Flights
 from sitl.mission import ItemLimits, MissionStore
-from sitl.modes import Autopilot, AutopilotSettings, Mode
+from sitl.modes import Autopilot
+from sitl.px4 import AutopilotSettings, Mode
 from sitl.params import Parameters
 from sitl.settings import LiveSettings, SimSettings
 from sitl.streams import StreamDefaults, Streams

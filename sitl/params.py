@@ -7,7 +7,7 @@ Every value is a float32 on the wire (MAV_PARAM_TYPE_REAL32), whole numbers incl
 clients decode them alike whatever the autopilot type.
 
 With ``--identity px4`` the table goes on with the PX4 parameters the modes read
-(sitl.modes.PX4_PARAMS: MIS_TAKEOFF_ALT, MPC_XY_CRUISE, RTL_RETURN_ALT, NAV_ACC_RAD, COM_OF_LOSS_T,
+(sitl.px4.PX4_PARAMS: MIS_TAKEOFF_ALT, MPC_XY_CRUISE, RTL_RETURN_ALT, NAV_ACC_RAD, COM_OF_LOSS_T,
 …), under PX4's names with PX4's meanings, each PARAM_SET-able within its range.
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ import math
 import struct
 from typing import Callable, NamedTuple
 
-from sitl.modes import PX4_PARAMS, AutopilotSettings, param_value, set_param
+from sitl.px4 import PX4_PARAMS, AutopilotSettings, param_value, set_param
 from sitl.settings import MAX_SPEEDUP, LiveSettings, SimSettings
 from sitl.vehicle import VehicleParams
 

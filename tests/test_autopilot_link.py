@@ -18,7 +18,7 @@ import time
 import pytest
 
 from sitl import frames, wire
-from sitl.modes import Mode
+from sitl.px4 import Mode
 
 pytestmark = pytest.mark.integration
 

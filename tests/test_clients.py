@@ -58,7 +58,7 @@ def climb_and_drift(n=150):
 
 def n_params() -> int:
     """The default (px4) identity's parameter table: the vehicle's and the PX4 ones."""
-    from sitl.modes import load_autopilot_settings
+    from sitl.px4 import load_autopilot_settings
     from sitl.params import Parameters
     from sitl.settings import LiveSettings, load_sim_settings
     from sitl.vehicle import load_vehicle_params

@@ -12,8 +12,9 @@ from sitl import frames, wire
 from sitl.config import ConfigError
 from sitl.control import load_control_gains
 from sitl.mission import ItemLimits, MissionStore
-from sitl.modes import (PX4_PARAMS, Autopilot, Mode, custom_mode_of, load_autopilot_settings, mode_of,
-                        mode_of_custom, param_value, set_param)
+from sitl.modes import Autopilot
+from sitl.px4 import (PX4_PARAMS, Mode, custom_mode_of, load_autopilot_settings, mode_of, mode_of_custom, param_value,
+                      set_param)
 from sitl.vehicle import PhysicsSettings, Vehicle, load_vehicle_params
 
 M = wire.mavlink2

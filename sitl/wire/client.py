@@ -142,7 +142,7 @@ class AttitudeQuaternion(NamedTuple):
 
 class VehicleStatus(NamedTuple):
     """HEARTBEAT: armed flag and MAV_STATE (CRITICAL/EMERGENCY after a crash, until reset), the
-    custom mode and the MAV_AUTOPILOT (PX4's custom modes: sitl.modes.mode_of_custom)."""
+    custom mode and the MAV_AUTOPILOT (PX4's custom modes: sitl.px4.mode_of_custom)."""
     armed: bool
     system_status: int
     custom_mode: int
