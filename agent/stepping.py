@@ -258,7 +258,8 @@ class Stepper:
             if not done:
                 continue
             js = sorted(where[r] for r in done)
-            r_, te, tr, re = self._after_period(rows[js], a[js])
+            whole = len(js) == k                          # every row of the decision at once: no indexing
+            r_, te, tr, re = self._after_period(rows if whole else rows[js], a if whole else a[js])
             again = []
             for j, r1, e1, e2, c1 in zip(js, r_.tolist(), te.tolist(), tr.tolist(), re.tolist()):
                 total[j] += r1
@@ -268,8 +269,8 @@ class Stepper:
                     again.append(j)
             if again:
                 links.send_steps([row_list[j] for j in again], [commands[j] for j in again])
-        ok = [j for j, r in enumerate(row_list) if r not in failed]
-        flown = rows[ok]
+        ok = [j for j, r in enumerate(row_list) if r not in failed] if failed else range(k)
+        flown = rows[list(ok)] if failed else rows
         return Outcome(flown, self.observe(flown), np.array([total[j] for j in ok]),
                        np.array([terminated[j] for j in ok], dtype=bool), np.array([truncated[j] for j in ok], dtype=bool),
                        np.array([reason[j] for j in ok], dtype=np.int8), failed)
