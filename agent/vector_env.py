@@ -1,4 +1,4 @@
-"""`VehicleVectorEnv`: N vehicles as one `gymnasium.vector.VectorEnv` (DESIGN §5 "Many vehicles").
+"""`VehicleVectorEnv`: N vehicles as one `gymnasium.vector.VectorEnv` (DESIGN §5 "Many vehicles, many machines").
 
     envs = gymnasium.make_vec("quadsitl/Goto-v0", num_envs=16, vectorization_mode="vector_entry_point",
                               udp=14550, training=True)         # sitl-run --lockstep --vehicles 16
