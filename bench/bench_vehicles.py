@@ -52,12 +52,13 @@ def cpu_s(pid: int) -> float:
 class Fleet:
     """One ``sitl-run --lockstep --vehicles n`` and the client stepping all of its vehicles a round at a time."""
 
-    def __init__(self, n: int, record: bool, log_dir: str):
+    def __init__(self, n: int, record: bool, log_dir: str, extra: list[str] = ()):
         self.n = n
         self.port = free_udp_port()
         cmd = sitl_command() + ["--lockstep", "--vehicles", str(n), "--port", str(self.port), "--log-dir", log_dir]
         if not record:
             cmd.append("--no-record")
+        cmd += list(extra)
         self.err = tempfile.TemporaryFile(mode="w+")
         self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=self.err)
         self.err.seek(0)
@@ -150,10 +151,11 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=30)
     ap.add_argument("--seconds", type=float, default=0.5, help="one burst per N per round")
     ap.add_argument("--record", action="store_true", help="record (MCAP) as sitl-run does by default")
+    ap.add_argument("--sitl-args", default="", help="more sitl-run arguments, e.g. '--identity generic'")
     args = ap.parse_args()
     ns = [int(x) for x in args.vehicles.split(",")]
     with tempfile.TemporaryDirectory() as log_dir:
-        fleets = [Fleet(n, args.record, log_dir) for n in ns]
+        fleets = [Fleet(n, args.record, log_dir, args.sitl_args.split()) for n in ns]
         try:
             for f in fleets:
                 f.burst(0.3)                                         # warm-up
@@ -168,6 +170,7 @@ def main() -> None:
             for f in fleets:
                 f.close()
     print(f"CPU: {cpu_model()}, {os.cpu_count()} cores; recording {'on' if args.record else 'off'}; "
+          f"sitl-run {args.sitl_args or '(defaults)'}; "
           f"{args.rounds} interleaved rounds of {args.seconds:g} s per N")
     print(f"{'N':>4} {'vehicle-steps/s':>16} {'CPU us/vehicle-step':>20} {'CPU vs N=1':>12} {'(p10-p90)':>14}")
     base = cpus.get(1)
