@@ -82,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
 def load_pilot(args, user: dict | None):
     """(task config, the policy or None for pd, title, the checkpoint's extra or None) for
     --pilot/--policy. The policy is an agent.policy.LoadedPolicy: read and flown without torch."""
-    from agent.checkpoint import CheckpointError
+    from agent.learner.checkpoint import CheckpointError
     from agent.task import TaskConfig, load_task_config
     from sitl import config
     from sitl.config import ConfigError
@@ -109,7 +109,7 @@ def load_pilot(args, user: dict | None):
 
 def policy_path(args) -> Path:
     """The checkpoint --policy names, or the shipped one; CheckpointError if it is not there."""
-    from agent.checkpoint import CheckpointError
+    from agent.learner.checkpoint import CheckpointError
     path = Path(args.policy) if args.policy else default_policy_path()
     if not path.exists():
         raise CheckpointError(f"{path}: policy not found" + ("" if args.policy else
@@ -158,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(args, spawned) -> int:
     from agent import evaluate
-    from agent.checkpoint import CheckpointError
+    from agent.learner.checkpoint import CheckpointError
     from agent.link import LinkError
     from sitl import config
     from sitl.config import ConfigError
@@ -253,8 +253,8 @@ def fly_on_ray(args, task, loaded, extra, starts, report) -> list:
         raise FlyError(str(e)) from None
     agent = None
     if loaded is not None:         # the workers rebuild the learner's actor from its config and weights
-        from agent.ddpg import DDPG
-        agent, _ = DDPG.from_checkpoint(policy_path(args), acting=True)
+        from agent.learner.make import from_checkpoint
+        agent, _ = from_checkpoint(policy_path(args), acting=True)
     observation = extra.get("observation") if agent is not None else None
     if agent is not None and ObservationBuilder(task).obs_dim != agent.obs_dim:
         raise FlyError(f"the policy observes {agent.obs_dim} values, this task gives "

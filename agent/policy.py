@@ -1,6 +1,6 @@
 """The noise-free pilot of a trained actor, in numpy: what every evaluation flies (no torch).
 
-A trained actor μ(s) is a small MLP (obs → ReLU layers → tanh, agent/ddpg.py's ``Actor``). Flying
+A trained actor μ(s) is a small MLP (obs → ReLU layers → tanh, agent/learner/networks.py's ``Actor``). Flying
 it needs three matrix products a decision, so evaluation does them here, in float32 like the
 network was trained: ``agent-fly`` then never imports torch (its import was ~3 s of a 5 s
 24-episode command on the shared 2-core VM, and a torch forward of one 64-64 actor ~0.4 ms
@@ -15,8 +15,8 @@ matrix does not promise that: on a 2-core AMD EPYC VM OpenBLAS gave rows 6-10 of
 block, and a closed loop carries a last bit on. One pilot flying 1 or N vehicles therefore flies
 each episode the same (agent/fleet.py; tests/test_policy.py and tests/test_fleet.py check it).
 
-:func:`load` reads a checkpoint written by ``agent-train`` (agent/checkpoint.py
-:func:`~agent.checkpoint.read_arrays`, torch-free) into the policy and the facts ``agent-fly``
+:func:`load` reads a checkpoint written by ``agent-train`` (agent/learner/checkpoint.py
+:func:`~agent.learner.checkpoint.read_arrays`, torch-free) into the policy and the facts ``agent-fly``
 reports about it.
 """
 from __future__ import annotations
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.checkpoint import CheckpointError, read_arrays
+from agent.learner.checkpoint import CheckpointError, read_arrays
 
 POLICY_KIND = "quadsitl-policy/1"      # the ``extra`` kind of a checkpoint agent-fly can fly (agent-train writes it)
 
@@ -60,7 +60,7 @@ class MLPPolicy:
 
     @classmethod
     def of(cls, actor) -> "MLPPolicy":
-        """A snapshot of ``actor``: an ``agent.ddpg.Actor`` (its current weights) or an MLPPolicy."""
+        """A snapshot of ``actor``: an ``agent.learner.networks.Actor`` (its current weights) or an MLPPolicy."""
         return actor if isinstance(actor, cls) else cls.from_state_dict(actor.state_dict())
 
     def act_rows(self, obs: np.ndarray) -> np.ndarray:

@@ -116,7 +116,8 @@ class RolloutWorker:
     Plain Python (Ray wraps it in :class:`RayRollouts`); methods return plain data."""
 
     def __init__(self, spec: WorkerSpec, index: int, generation: int = 0):
-        from agent.ddpg import DDPG, DDPGConfig
+        from agent.learner.config import DDPGConfig
+        from agent.learner.ddpg import DDPG
         from agent.fleet import Fleet
         from agent.rollouts import TrainingRollouts, vehicle_seed
         from agent.spawn import SpawnedVehicles

@@ -1,4 +1,4 @@
-"""`agent-train`: the learner (agent/ddpg.py: TD3 by default, DDPG) learning the task over the link to `sitl-run --lockstep`.
+"""`agent-train`: the learner (agent/learner/: TD3 by default, DDPG) learning the task over the link to `sitl-run --lockstep`.
 
     agent-train (--udp PORT|HOST:PORT [--vehicles N] | --spawn N | --ray ADDRESS [--workers N])
                 [--config FILE] [--preset NAME] [--steps N | --episodes N]
@@ -11,7 +11,7 @@ loop and its outputs are agent/trainer.py's; this module is the command line aro
 
 ``--preset thesis`` reproduces the thesis setting (Lillicrap DDPG, every training episode a
 thesis episode). ``--demo-episodes N`` (new runs) first fills the replay buffer with N episodes
-flown by the PD baseline plus exploration noise (off by default; agent/demos.py).
+flown by the PD baseline plus exploration noise (off by default; agent/learner/demos.py).
 
 ``--resume`` continues from ``OUT/last.pt``: weights, optimizers, noise, RNGs, step and episode
 counters, the training-start sequence, and the replay buffer (unless it was saved with
@@ -42,8 +42,11 @@ from pathlib import Path
 
 
 from agent import ray_workers
-from agent.ddpg import DDPG, CheckpointError, load_preset, read_preset
-from agent.demos import learner_class
+from agent.learner import checkpoint
+from agent.learner.checkpoint import CheckpointError
+from agent.learner.config import load_preset, read_preset
+from agent.learner.ddpg import DDPG
+from agent.learner.make import from_checkpoint, learner_class
 from agent.fleet import open_fleet
 from agent.options import add_vehicle_arguments, vehicle_argument_error
 from agent.link import LinkError
@@ -111,7 +114,7 @@ def load_configs(args) -> tuple[TaskConfig, object]:
 
 def init_weights(agent: DDPG, path: str) -> None:
     """Copy the networks of checkpoint ``path`` into ``agent`` (the same networks, the same shapes)."""
-    state = DDPG.read_checkpoint(path)
+    state = checkpoint.read(path)
     nets = agent.networks()
     try:
         theirs = {k for k, v in state.items() if isinstance(v, dict) and k.startswith(("actor", "critic"))
@@ -145,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.resume:
             if not last_path.exists():
                 raise CheckpointError(f"{last_path}: no checkpoint to resume from")
-            agent, extra = DDPG.from_checkpoint(last_path)
+            agent, extra = from_checkpoint(last_path)
             if extra.get("kind") != POLICY_KIND:
                 raise CheckpointError(f"{last_path}: not an agent-train checkpoint")
             task = config.from_dict(TaskConfig, extra["task"], "task")

@@ -41,7 +41,7 @@ import numpy as np
 
 from agent import evaluate
 from agent.curves import CurveWriter
-from agent.ddpg import DDPG
+from agent.learner.ddpg import DDPG
 from agent.env import SitlEnv
 from agent.fleet import Fleet
 from agent.link import LinkError, LinkLost, VehicleDisarmed, VehicleRestarted
@@ -76,7 +76,7 @@ class RunSettings:
     link_wait_s: float = 120.0
     """how long to wait for a vehicle that stopped answering"""
     demo_episodes: int = 0
-    """PD-baseline episodes that seed the replay first (agent/demos.py; 0 = none)"""
+    """PD-baseline episodes that seed the replay first (agent/learner/demos.py; 0 = none)"""
 
 
 class Quiet:

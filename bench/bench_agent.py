@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.ddpg import DDPG, load_preset
+from agent.learner.config import load_preset
+from agent.learner.ddpg import DDPG
 from agent.env import SitlEnv
 from agent.link import Link, State, VehicleInfo
 from agent.task import load_task_config

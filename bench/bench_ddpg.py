@@ -22,7 +22,8 @@ import time
 import numpy as np
 import torch
 
-from agent.ddpg import DDPG, load_preset, read_preset
+from agent.learner.config import load_preset, read_preset
+from agent.learner.ddpg import DDPG
 from agent.observation import ObservationBuilder
 from agent.task import load_task_config
 

@@ -43,7 +43,9 @@ import time
 from pathlib import Path
 
 from agent import evaluate, fly
-from agent.ddpg import DDPG, load_preset
+from agent.learner.config import load_preset
+from agent.learner.ddpg import DDPG
+from agent.learner.make import from_checkpoint
 from agent.env import SitlEnv
 from agent.fleet import Fleet
 from agent.observation import ObservationBuilder
@@ -202,7 +204,7 @@ def main(argv=None) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="bench-fleet-"))
     task = load_task_config()
     fly_task, _, _, extra = fly.load_pilot(fly.build_parser().parse_args(["--udp", "1"]), None)
-    shipped, _ = DDPG.from_checkpoint(fly.default_policy_path(), acting=True)    # Ray workers rebuild the learner
+    shipped, _ = from_checkpoint(fly.default_policy_path(), acting=True)    # Ray workers rebuild the learner
     items = [(k, s, None) for k, s in enumerate(evaluate.heldout_starts(fly_task, args.eval_episodes, 0,
                                                                         stream=fly.FLY_STREAM))]
 

@@ -1,4 +1,4 @@
-"""DDPG pieces (agent/ddpg.py) checked against their definitions (thesis §2.5, Lillicrap et al.)."""
+"""DDPG pieces (agent/learner/) checked against their definitions (thesis §2.5, Lillicrap et al.)."""
 import dataclasses
 import math
 
@@ -6,9 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from agent.ddpg import (DDPG, Actor, CheckpointError, Critic, DDPGConfig, GaussianNoise, OUNoise, PinkNoise,
-                        ReplayBuffer, load_preset, n_step_rows, smoothed_target_action, soft_update, td_target,
-                        twin_min)
+from agent.learner.checkpoint import CheckpointError
+from agent.learner.config import DDPGConfig, load_preset
+from agent.learner.ddpg import DDPG
+from agent.learner.make import from_checkpoint
+from agent.learner.networks import Actor, Critic
+from agent.learner.noise import GaussianNoise, OUNoise, PinkNoise
+from agent.learner.replay import ReplayBuffer, n_step_rows
+from agent.learner.targets import smoothed_target_action, soft_update, td_target, twin_min
 from sitl.config import ConfigError
 
 SMALL = dataclasses.replace(DDPGConfig(), actor_hidden=(32, 32), critic_hidden=(32, 32), replay_size=2000,
@@ -294,7 +299,7 @@ def test_checkpoint_round_trip_resumes_exactly(tmp_path):
     # Same noise state and RNGs: the next noisy action and the next update agree exactly.
     np.testing.assert_array_equal(agent.act(obs), clone.act(obs))
     assert agent.update() == clone.update()
-    built, extra = DDPG.from_checkpoint(path)
+    built, extra = from_checkpoint(path)
     assert built.cfg == SMALL and extra["note"] == "hello"
     # Without the replay buffer: weights resume, the buffer starts empty.
     agent.save(path)
@@ -431,7 +436,7 @@ def test_td3_checkpoint_round_trips_both_critics(tmp_path):
     for _ in range(3):
         agent.update()
     agent.save(tmp_path / "td3.pt", include_replay=True)
-    clone, _ = DDPG.from_checkpoint(tmp_path / "td3.pt")
+    clone, _ = from_checkpoint(tmp_path / "td3.pt")
     assert clone.cfg.algorithm == "td3" and len(clone.critics) == 2
     for a, b in zip(agent.critics[1].parameters(), clone.critics[1].parameters()):
         assert torch.equal(a, b)
@@ -457,7 +462,7 @@ def test_a_checkpoint_of_the_ddpg_only_format_still_loads(tmp_path):
         del old[k]
     del old["replay"]["discount"]
     torch.save(old, tmp_path / "old.pt")
-    restored, _ = DDPG.from_checkpoint(tmp_path / "old.pt")
+    restored, _ = from_checkpoint(tmp_path / "old.pt")
     assert restored.cfg == SMALL and len(restored.critics) == 1 and restored.cfg.n_step == 1
     assert np.all(restored.replay.discount[:60] == np.float32(SMALL.gamma))       # one-step rows
     for a, b in zip(agent.actor.parameters(), restored.actor.parameters()):
@@ -471,7 +476,7 @@ def test_a_sigterm_during_a_checkpoint_write_arrives_after_it(tmp_path):
     import os
     import signal
     import time
-    from agent import checkpoint
+    from agent.learner import checkpoint
     agent = DDPG(4, 2, SMALL, seed=0)
     path = tmp_path / "ck.pt"
     seen = []
@@ -526,3 +531,25 @@ def test_caps_smooths_a_policy_that_flips_its_action_between_successive_states()
             return abs(float(agent.actor(torch.tensor([[1.0]])) - agent.actor(torch.tensor([[-1.0]]))))
     assert train(0.0) > 1.0                   # it learned to flip
     assert train(20.0) < 0.5 * train(0.0)     # CAPS holds the flip down
+
+
+def test_the_shipped_policy_loads_and_acts_bit_for_bit_as_before_the_learner_was_split():
+    """agent/policies/default.pt through the learner: its actions (one observation at a time and
+    in rows), the flying (target) actor's and the critics' values on 40 fixed inputs are the bits
+    agent/ddpg.py gave before it became agent/learner/ (commit 76fecaf; tests/data/default-pt-reference.npz
+    was written then by DDPG.from_checkpoint on the same inputs)."""
+    from pathlib import Path
+    from agent import policy
+    ref = np.load(Path(__file__).parent / "data" / "default-pt-reference.npz")
+    shipped = Path(__file__).parents[1] / "agent" / "policies" / "default.pt"
+    acting, _ = from_checkpoint(shipped, acting=True)
+    full, _ = from_checkpoint(shipped)
+    obs, acts = ref["obs"], ref["acts"]
+    np.testing.assert_array_equal(np.stack([acting.act(o, explore=False) for o in obs]), ref["single"])
+    np.testing.assert_array_equal(acting.act_rows(obs, explore=False), ref["rows"])
+    with torch.no_grad():
+        o, a = torch.from_numpy(obs), torch.from_numpy(acts)
+        np.testing.assert_array_equal(acting.flying_actor(o).numpy(), ref["flying"])
+        np.testing.assert_array_equal(np.stack([c(o, a).numpy() for c in full.critics]), ref["q"])
+        np.testing.assert_array_equal(np.stack([c(o, a).numpy() for c in full.critic_targets]), ref["q_target"])
+    np.testing.assert_array_equal(policy.load(shipped).policy.act_rows(obs), ref["numpy_policy"])

@@ -1,4 +1,4 @@
-"""Learning from demonstrations, agent/demos.py beside the learner (DDPGfD, Vecerik et al. 2017; Nair et al. 2018; TD3+BC)."""
+"""Learning from demonstrations, agent/learner/demos.py beside the learner (DDPGfD, Vecerik et al. 2017; Nair et al. 2018; TD3+BC)."""
 import copy
 import dataclasses
 
@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from agent.ddpg import DDPGConfig, ReplayBuffer, load_preset
-from agent.demos import DemoDDPG as DDPG, demo_bc_loss, learner_class
+from agent.learner.config import DDPGConfig, load_preset
+from agent.learner.demos import DemoDDPG as DDPG, demo_bc_loss
+from agent.learner.make import from_checkpoint, learner_class
+from agent.learner.replay import ReplayBuffer
 from sitl.config import ConfigError
 
 SMALL = dataclasses.replace(DDPGConfig(), actor_hidden=(32, 32), critic_hidden=(32, 32), replay_size=4000,
@@ -74,7 +76,7 @@ def test_is_demo_round_trips_through_a_checkpoint(tmp_path):
     agent.observe(np.zeros(4, np.float32), [0.9, 0.9], 0.0, np.zeros(4, np.float32), True, demo=True,
                   demo_action=[0.1, -0.2])
     agent.save(tmp_path / "a.pt", include_replay=True)
-    clone, _ = DDPG.from_checkpoint(tmp_path / "a.pt")
+    clone, _ = from_checkpoint(tmp_path / "a.pt")
     assert clone.replay.demo_rows.tolist() == list(range(30)) + [80]
     np.testing.assert_array_equal(clone.replay.demo_act[:81], agent.replay.demo_act[:81])
     np.testing.assert_allclose(clone.replay.demo_act[80], [0.1, -0.2], rtol=1e-6)
@@ -230,7 +232,7 @@ def test_new_fields_round_trip_and_an_old_checkpoint_without_them_loads(tmp_path
         agent.update()
     path = tmp_path / "new.pt"
     agent.save(path, include_replay=True)
-    clone, _ = DDPG.from_checkpoint(path)
+    clone, _ = from_checkpoint(path)
     assert clone.cfg == cfg and (clone.pretrain_steps, clone.rl_start_update, clone.updates) == (3, 0, 4)
     assert agent.update() == clone.update()
     # A checkpoint written before demonstrations existed: no demo columns, counters or config keys.
@@ -244,7 +246,7 @@ def test_new_fields_round_trip_and_an_old_checkpoint_without_them_loads(tmp_path
     for k in ("is_demo", "demo_act"):
         del old["replay"][k]
     torch.save(old, tmp_path / "old.pt")
-    restored, _ = DDPG.from_checkpoint(tmp_path / "old.pt")
+    restored, _ = from_checkpoint(tmp_path / "old.pt")
     assert restored.cfg == dataclasses.replace(SMALL)                    # the new keys at their (off) defaults
     assert (restored.pretrain_steps, restored.rl_start_update, len(restored.replay)) == (0, 0, 80)
     assert len(restored.replay.demo_rows) == 0

@@ -10,7 +10,8 @@ import sys
 import pytest
 
 from agent import evaluate, fly, train
-from agent.ddpg import DDPG, DDPGConfig
+from agent.learner.config import DDPGConfig
+from agent.learner.ddpg import DDPG
 from agent.observation import ObservationBuilder
 from agent.task import load_task_config
 from sitl import config

@@ -60,9 +60,9 @@ def cluster():
 @pytest.fixture(scope="module")
 def shipped():
     """The shipped policy: its task and extra as agent-fly reads them, the learner the workers rebuild."""
-    from agent.ddpg import DDPG
+    from agent.learner.make import from_checkpoint
     task, _, _, extra = fly.load_pilot(fly.build_parser().parse_args(["--udp", "1"]), None)
-    agent, _ = DDPG.from_checkpoint(fly.default_policy_path(), acting=True)
+    agent, _ = from_checkpoint(fly.default_policy_path(), acting=True)
     return task, agent, extra
 
 
@@ -97,7 +97,8 @@ def test_workers_land_on_both_nodes_and_evaluate_as_a_local_run(cluster, shipped
 
 def test_training_batches_come_from_both_workers_and_a_killed_worker_is_replaced(cluster):
     from agent import ray_workers
-    from agent.ddpg import DDPG, load_preset
+    from agent.learner.config import load_preset
+    from agent.learner.ddpg import DDPG
     from agent.observation import ObservationBuilder
     from agent.task import load_task_config
     ray, _ = cluster

@@ -18,7 +18,9 @@ import pytest
 import torch
 
 from agent import train
-from agent.ddpg import DDPG
+from agent.learner import checkpoint
+from agent.learner.ddpg import DDPG
+from agent.learner.make import from_checkpoint
 from sitl.logfile import LogFile
 
 TINY = ("task:\n  reward_model: progress\n"
@@ -61,7 +63,7 @@ def test_training_writes_checkpoints_curves_and_log(trained):
     out, _, r = trained
     for name in ("last.pt", "best.pt", "episodes.csv", "evals.csv", "curves.png"):
         assert (out / name).exists(), name
-    agent, extra = DDPG.from_checkpoint(out / "last.pt")
+    agent, extra = from_checkpoint(out / "last.pt")
     assert agent.env_steps >= 2000 and agent.updates > 1000 and extra["kind"] == train.POLICY_KIND
     rows = list(csv.DictReader(open(out / "episodes.csv")))
     assert [int(x["episode"]) for x in rows] == list(range(1, len(rows) + 1))
@@ -90,7 +92,7 @@ def test_training_reduces_the_critic_loss(trained):
     """The trained critic fits the Bellman targets of the collected data far better than its
     initialisation (same seed = the very same initial weights)."""
     out, cfg, _ = trained
-    agent, _ = DDPG.from_checkpoint(out / "last.pt")
+    agent, _ = from_checkpoint(out / "last.pt")
     initial = DDPG(agent.obs_dim, agent.act_dim, agent.cfg, seed=7)
     batch = agent.replay.sample(min(len(agent.replay), 2000), np.random.default_rng(0))
     assert len(agent.replay) == agent.env_steps           # the replay buffer was checkpointed too
@@ -132,20 +134,20 @@ def test_resume_after_kill_9_continues_the_counters(vehicle, tmp_path):
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
-            if (out / "last.pt").exists() and DDPG.read_checkpoint(out / "last.pt")["env_steps"] >= 800:
+            if (out / "last.pt").exists() and checkpoint.read(out / "last.pt")["env_steps"] >= 800:
                 break
             time.sleep(0.3)
         time.sleep(0.7)
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
-    killed = DDPG.read_checkpoint(out / "last.pt")
+    killed = checkpoint.read(out / "last.pt")
     steps0, episodes0 = killed["env_steps"], killed["extra"]["progress"]["episodes"]
     assert steps0 >= 800 and list(out.glob("*.mcap.part"))          # the killed run's log stayed a .part
     r = run_train("--udp", vehicle.port, "--out", out, "--resume", "--steps", steps0 + 500)
     assert r.returncode == 0, r.stderr
     assert f"resumed from {out / 'last.pt'} at step {steps0}, episode {episodes0}" in r.stderr
-    resumed, extra = DDPG.from_checkpoint(out / "last.pt")
+    resumed, extra = from_checkpoint(out / "last.pt")
     assert resumed.env_steps >= steps0 + 500 and resumed.updates > killed["updates"]
     rows = list(csv.DictReader(open(out / "episodes.csv")))
     assert [int(x["episode"]) for x in rows] == list(range(1, extra["progress"]["episodes"] + 1))

@@ -9,7 +9,9 @@ import pytest
 import torch
 
 from agent import evaluate
-from agent.ddpg import DDPG, load_preset
+from agent.learner import checkpoint
+from agent.learner.config import load_preset
+from agent.learner.ddpg import DDPG
 from agent.env import SitlEnv
 from agent.link import Link
 from agent.task import load_task_config
@@ -102,13 +104,13 @@ def test_policy_facts_say_what_flew(run):
     assert facts["algorithm"] == "td3" and facts["preset"] == "td3" and facts["demonstrations"] == 0
     assert facts["env_steps"] == trainer.agent.env_steps
     assert facts["observation"]["attitude"] == "rotation" and facts["observation"]["dim"] == 24
-    saved = DDPG.read_checkpoint(trainer.out / "last.pt")["extra"]["policy"]
+    saved = checkpoint.read(trainer.out / "last.pt")["extra"]["policy"]
     assert saved == facts
 
 
 def test_the_thesis_preset_trains_on_thesis_episodes(link):
     """--preset thesis: every training episode is a thesis episode (sphere, at rest, the §3.1 rules)."""
-    from agent.ddpg import read_preset
+    from agent.learner.config import read_preset
     task = load_task_config(preset=read_preset("thesis"))
     assert task.training() == task and task.obs_attitude == "euler" and task.action_moment_scale == 1.0
     env = SitlEnv(link, task, compute_t_min=False, training=True)
@@ -122,7 +124,7 @@ def test_the_thesis_preset_trains_on_thesis_episodes(link):
 
 def test_init_copies_the_networks_of_a_checkpoint_and_refuses_other_ones(tmp_path):
     """agent-train --init: the same networks are copied; DDPG's one critic cannot take TD3's two."""
-    from agent.checkpoint import CheckpointError
+    from agent.learner.checkpoint import CheckpointError
     from agent.train import init_weights
     source = tiny_agent(24)
     source.save(tmp_path / "src.pt")

@@ -40,7 +40,7 @@ agent:
   ou_dt: 1.0
   noise_off_after_steps: null
   torch_threads: 1
-  # learning from demonstrations (agent/ddpg.py docstring; Vecerik 2017, Nair 2018): off here; the trainer tunes them
+  # learning from demonstrations (agent/learner/demos.py; Vecerik 2017, Nair 2018): off here; the trainer tunes them
   demo_fraction: 0.0           # share of each batch from demo rows (e.g. 0.25)
   pretrain_updates: 0          # pretrain() steps: BC of the actor + critic TD, then hard target copies
   pretrain_lr: 1.0e-3          # Adam rate of the BC steps in pretrain()
@@ -50,6 +50,6 @@ agent:
   bc_q_normalise: true         # with bc_weight > 0: policy term -Q/mean|Q| (TD3+BC)
   actor_delay_updates: 0       # critic-only updates after pretrain() / from the start
   fly_target_actor: false      # the actor flies (evaluations, agent-fly); true: its Polyak average
-  caps_temporal: 0.0           # CAPS action smoothness (agent/ddpg.py DDPG.caps_terms): off
+  caps_temporal: 0.0           # CAPS action smoothness (agent/learner/ddpg.py DDPG.caps_terms): off
   caps_spatial: 0.0
   caps_sigma: 0.05

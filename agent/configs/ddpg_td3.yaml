@@ -42,7 +42,7 @@ agent:
   ou_dt: 1.0
   noise_off_after_steps: null
   torch_threads: 1
-  demo_fraction: 0.0           # learning from demonstrations (agent/demos.py): off
+  demo_fraction: 0.0           # learning from demonstrations (agent/learner/demos.py): off
   pretrain_updates: 0
   pretrain_lr: 1.0e-3
   bc_weight: 0.0
@@ -51,6 +51,6 @@ agent:
   bc_q_normalise: true
   actor_delay_updates: 0
   fly_target_actor: false      # the actor flies (evaluations, agent-fly); true: the target actor, its Polyak average
-  caps_temporal: 0.0           # CAPS action smoothness (agent/ddpg.py DDPG.caps_terms): off
+  caps_temporal: 0.0           # CAPS action smoothness (agent/learner/ddpg.py DDPG.caps_terms): off
   caps_spatial: 0.0
   caps_sigma: 0.05

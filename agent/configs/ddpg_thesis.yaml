@@ -50,7 +50,7 @@ agent:
   ou_dt: 1.0                   # per control step (Lillicrap): stationary std 0.38, lag-1 correlation 0.85
   noise_off_after_steps: null  # the thesis switched noise off by hand at episode 32,400: set_exploration(False)
   torch_threads: 1             # bench/bench_ddpg.py on the shared 2-core VM: 2 threads made updates 9-26x slower
-  # learning from demonstrations (agent/ddpg.py docstring; Vecerik 2017, Nair 2018): off: Lillicrap learns from its own experience only
+  # learning from demonstrations (agent/learner/demos.py; Vecerik 2017, Nair 2018): off: Lillicrap learns from its own experience only
   demo_fraction: 0.0           # share of each batch from demo rows (e.g. 0.25)
   pretrain_updates: 0          # pretrain() steps: BC of the actor + critic TD, then hard target copies
   pretrain_lr: 1.0e-3          # Adam rate of the BC steps in pretrain()
@@ -60,6 +60,6 @@ agent:
   bc_q_normalise: true         # with bc_weight > 0: policy term -Q/mean|Q| (TD3+BC)
   actor_delay_updates: 0       # critic-only updates after pretrain() / from the start
   fly_target_actor: false      # the actor flies (Algorithm 1)
-  caps_temporal: 0.0           # CAPS action smoothness (agent/ddpg.py DDPG.caps_terms): off
+  caps_temporal: 0.0           # CAPS action smoothness (agent/learner/ddpg.py DDPG.caps_terms): off
   caps_spatial: 0.0
   caps_sigma: 0.05

@@ -1,4 +1,4 @@
-"""Learning from demonstrations: an extension of the learner (agent/ddpg.py), off by default.
+"""Learning from demonstrations: an extension of the learner (agent/learner/ddpg.py), off by default.
 
 Transitions flown by another pilot (the PD baseline, ``agent-train --demo-episodes N``) are
 stored with ``observe(..., demo=True, demo_action=a_pilot)``: the replay keeps an is_demo flag
@@ -12,7 +12,7 @@ noisy, action stays the critic's ``a``). Then, in the published forms:
   from the whole replay and one behaviour-cloning step of the actor, MSE ‖μ(s) − a_demo‖² on
   demo rows, with its own Adam (``pretrain_lr``); the targets then become hard copies.
 * ``demo_fraction`` — that fraction of every batch is drawn from the demo rows while any exist
-  (the replay's own sampling, agent/ddpg.py).
+  (the replay's own sampling, agent/learner/replay.py).
 * ``bc_weight`` — Nair et al.'s actor loss (:meth:`DemoDDPG.actor_objective`): λ_BC · L_BC
   added to the policy term, L_BC the squared error to a_demo on the batch's demo rows *only
   where Q(s, a_demo) > Q(s, μ(s))* (their Q-filter, ``bc_q_filter``). λ_BC decays linearly to 0
@@ -28,21 +28,17 @@ PD; it is not how the shipped policy is trained.
 
 Call sequence::
 
-    agent = learner_class(cfg)(obs_dim, act_dim, cfg, seed)
+    agent = learner_class(cfg)(obs_dim, act_dim, cfg, seed)      # agent/learner/make.py
     agent.observe(obs, a_executed, r, next_obs, terminated, demo=True, demo_action=a_pilot)  # each demo step
     agent.pretrain()                # cfg.pretrain_updates steps (or pretrain(n)); before any maybe_update()
-    ...the ordinary loop of agent/ddpg.py...
+    ...the ordinary loop of agent/learner/ddpg.py...
 """
 from __future__ import annotations
 
 import torch
 
-from agent.ddpg import DDPG, DDPGConfig, soft_update
-
-
-def learner_class(cfg: DDPGConfig) -> type[DDPG]:
-    """:class:`DemoDDPG` when any demonstration key is on, else the plain learner."""
-    return DemoDDPG if cfg.uses_demonstrations else DDPG
+from agent.learner.ddpg import DDPG
+from agent.learner.targets import soft_update
 
 
 def demo_bc_loss(a_pi: torch.Tensor, a_demo: torch.Tensor, is_demo: torch.Tensor, q_demo: torch.Tensor | None = None,
