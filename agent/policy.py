@@ -59,9 +59,10 @@ class MLPPolicy:
             raise ValueError(f"not an actor's parameters (missing {e})") from None
 
     @classmethod
-    def of(cls, actor) -> "MLPPolicy":
-        """A snapshot of ``actor``: an ``agent.learner.networks.Actor`` (its current weights) or an MLPPolicy."""
-        return actor if isinstance(actor, cls) else cls.from_state_dict(actor.state_dict())
+    def of(cls, actor, member: int = 0) -> "MLPPolicy":
+        """A snapshot of ``actor``: an ``agent.learner.networks.Actor`` (the current weights of one
+        of its members: seed ``member`` of a stack) or an MLPPolicy."""
+        return actor if isinstance(actor, cls) else cls.from_state_dict(actor.member_state_dict(member))
 
     def act_rows(self, obs: np.ndarray) -> np.ndarray:
         """μ(s) of each row of ``obs`` (n × obs_dim) as float64 (n × act_dim), each row a one-row

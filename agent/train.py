@@ -121,8 +121,7 @@ def init_weights(agent: DDPG, path: str) -> None:
                   and not k.endswith("_opt")}
         if theirs != set(nets):
             raise KeyError(f"networks {sorted(theirs)} in the file, {sorted(nets)} here (DDPG has one critic, TD3 two)")
-        for name, net in nets.items():
-            net.load_state_dict(state[name])
+        agent.load_networks(state)
     except (KeyError, RuntimeError) as e:
         raise CheckpointError(f"{path}: networks do not fit this run's settings: {str(e).splitlines()[0]}") from None
 

@@ -10,7 +10,7 @@ from agent.learner.checkpoint import CheckpointError
 from agent.learner.config import DDPGConfig, load_preset
 from agent.learner.ddpg import DDPG
 from agent.learner.make import from_checkpoint
-from agent.learner.networks import Actor, Critic
+from agent.learner.networks import Actor, Critics
 from agent.learner.noise import GaussianNoise, OUNoise, PinkNoise
 from agent.learner.replay import ReplayBuffer, n_step_rows
 from agent.learner.targets import smoothed_target_action, soft_update, td_target, twin_min
@@ -58,7 +58,7 @@ def test_presets_load_override_and_reject_bad_keys(tmp_path):
 # --- networks ----------------------------------------------------------------------------------
 def test_thesis_initialisation_ranges_and_action_at_second_layer():
     gen = torch.Generator().manual_seed(0)
-    actor, critic = Actor(15, 3, (400, 300), gen), Critic(15, 3, (400, 300), gen)
+    actor, critic = Actor(15, 3, (400, 300), [gen]), Critics(15, 3, (400, 300), [gen], per_seed=1)
     for net in (actor, critic):
         for layer in net.hidden:
             b = 1.0 / math.sqrt(layer.in_features)               # U(±1/√f), f = fan-in
@@ -72,7 +72,7 @@ def test_thesis_initialisation_ranges_and_action_at_second_layer():
     assert critic.hidden[1].in_features == 400 + 3 and critic.hidden[1].out_features == 300
     assert actor.hidden[0].in_features == 15 and actor.out.out_features == 3
     obs, act = torch.zeros(7, 15), torch.zeros(7, 3)
-    assert critic(obs, act).shape == (7,)
+    assert critic(obs, act).shape == (1, 7)                           # [critics, rows]
     a = actor(torch.randn(7, 15) * 100)
     assert a.shape == (7, 3) and a.abs().max() <= 1.0
     # Initial outputs near zero (why the final layers are tiny).
@@ -234,8 +234,8 @@ def test_target_smoothing_decays_with_the_exploration_noise_when_asked():
     fill(zero, 100)
     s = torch.zeros(4, 3)
     a = zero.actor_target(s)
-    expected = twin_min(*(c(s, a) for c in zero.critic_targets), weight=zero.cfg.twin_min_weight)
-    torch.testing.assert_close(zero.target_q(s), expected)
+    expected = twin_min(*zero.critic_target(s, a), weight=zero.cfg.twin_min_weight)
+    torch.testing.assert_close(zero.target_q(s[None])[0], expected)
     # unset, it stays target_noise; set without a decay, it is refused
     unset = DDPG(3, 1, dataclasses.replace(cfg, target_noise_final=None), seed=0)
     fill(unset, 100)
@@ -260,7 +260,7 @@ def test_updates_reduce_critic_loss_and_improve_the_policy_on_a_synthetic_bandit
     test_s = rng.standard_normal((200, 4)).astype(np.float32)
     err = lambda: float(np.mean([np.sum((agent.act(s, explore=False) - best(s)) ** 2) for s in test_s]))
     err0 = err()
-    losses = [agent.update()["critic_loss"] for _ in range(400)]
+    losses = [float(agent.update()["critic_loss"]) for _ in range(400)]
     assert np.mean(losses[-40:]) < 0.2 * np.mean(losses[:10])
     assert err() < 0.5 * err0
 
@@ -343,8 +343,9 @@ def test_twin_min_weight_mixes_the_minimum_with_the_mean():
     agent = DDPG(4, 2, dataclasses.replace(TD3_SMALL, target_noise=0.0, twin_min_weight=0.25), seed=0)
     obs = torch.randn(64, 4)
     a = agent.actor_target(obs)
-    q1, q2 = agent.critic_targets[0](obs, a), agent.critic_targets[1](obs, a)
-    torch.testing.assert_close(agent.target_q(obs), 0.25 * torch.minimum(q1, q2) + 0.75 * (q1 + q2) / 2)
+    q1, q2 = agent.critic_target(obs, a)
+    torch.testing.assert_close(agent.target_q(obs[None])[0], 0.25 * torch.minimum(q1, q2) + 0.75 * (q1 + q2) / 2,
+                               rtol=1e-6, atol=1e-7)      # the batched product against F.linear: last bits
     with pytest.raises(ConfigError, match="twin_min_weight"):
         dataclasses.replace(TD3_SMALL, twin_min_weight=1.5).validate()
 
@@ -353,23 +354,23 @@ def test_twin_min_is_the_rowwise_minimum_of_the_two_target_critics():
     q1, q2 = torch.tensor([1.0, -2.0, 3.0]), torch.tensor([0.5, -1.0, 4.0])
     assert twin_min(q1, q2).tolist() == [0.5, -2.0, 3.0]
     agent = DDPG(4, 2, dataclasses.replace(TD3_SMALL, target_noise=0.0), seed=0)
-    assert len(agent.critics) == len(agent.critic_targets) == 2
+    assert agent.critic.members == agent.critic_target.members == 2
     obs = torch.randn(64, 4)
     a = agent.actor_target(obs)
-    expected = torch.minimum(agent.critic_targets[0](obs, a), agent.critic_targets[1](obs, a))
-    torch.testing.assert_close(agent.target_q(obs), expected)          # the target uses the smaller value
-    assert not torch.allclose(agent.critic_targets[0](obs, a), agent.critic_targets[1](obs, a))   # two distinct nets
+    q1, q2 = agent.critic_target(obs, a)
+    torch.testing.assert_close(agent.target_q(obs[None])[0], torch.minimum(q1, q2), rtol=1e-6, atol=1e-7)   # the smaller
+    assert not torch.allclose(q1, q2)                                  # two distinct nets
 
 
 def test_target_smoothing_noise_is_clipped_and_the_action_stays_in_range():
     gen = torch.Generator().manual_seed(0)
     a = torch.zeros(20000, 3)
-    smoothed = smoothed_target_action(a, sigma=0.2, clip=0.5, gen=gen)
+    smoothed = smoothed_target_action(a, sigma=0.2, clip=0.5, z=torch.randn(a.shape, generator=gen))
     assert smoothed.abs().max() <= 0.5 + 1e-7 and smoothed.abs().max() > 0.49     # the clip bites at 2.5 σ
     assert smoothed.std().item() == pytest.approx(0.2, rel=0.05)                 # mostly inside the clip
-    edge = smoothed_target_action(torch.full((1000, 3), 0.9), 0.2, 0.5, gen)
+    edge = smoothed_target_action(torch.full((1000, 3), 0.9), 0.2, 0.5, torch.randn(1000, 3, generator=gen))
     assert edge.max() <= 1.0 and edge.min() >= 0.4 - 1e-6 and (edge == 1.0).any()   # then clipped to [−1, 1]
-    assert torch.equal(smoothed_target_action(a, 0.0, 0.5, gen), a)               # σ = 0: DDPG's target action
+    assert torch.equal(smoothed_target_action(a, 0.0, 0.5, None), a)              # σ = 0: DDPG's target action
 
 
 def test_delayed_actor_steps_every_second_critic_update_and_the_targets_with_it():
@@ -437,8 +438,8 @@ def test_td3_checkpoint_round_trips_both_critics(tmp_path):
         agent.update()
     agent.save(tmp_path / "td3.pt", include_replay=True)
     clone, _ = from_checkpoint(tmp_path / "td3.pt")
-    assert clone.cfg.algorithm == "td3" and len(clone.critics) == 2
-    for a, b in zip(agent.critics[1].parameters(), clone.critics[1].parameters()):
+    assert clone.cfg.algorithm == "td3" and clone.critic.members == 2
+    for a, b in zip(agent.critic.parameters(), clone.critic.parameters()):      # both critics, stacked
         assert torch.equal(a, b)
     assert agent.update() == clone.update()                  # same RNGs (replay, smoothing noise): same step
     ddpg = DDPG(4, 2, dataclasses.replace(TD3_SMALL, algorithm="ddpg"), seed=0)
@@ -458,15 +459,21 @@ def test_a_checkpoint_of_the_ddpg_only_format_still_loads(tmp_path):
     for k in ("algorithm", "critic_action_layer", "n_step", "warmup", "policy_delay", "target_noise",
               "target_noise_clip"):
         del old["config"][k]
-    for k in ("actor_updates", "torch_gen"):
+    for k in ("actor_updates", "torch_gen", "updates_owed"):
         del old[k]
     del old["replay"]["discount"]
+    for opt in ("actor_opt", "critic_opt"):         # one Adam parameter per nn.Linear tensor, as /1 and /2 had
+        for st in old[opt]["state"].values():
+            st["exp_avg"], st["exp_avg_sq"] = st["exp_avg"][0], st["exp_avg_sq"][0]
     torch.save(old, tmp_path / "old.pt")
     restored, _ = from_checkpoint(tmp_path / "old.pt")
-    assert restored.cfg == SMALL and len(restored.critics) == 1 and restored.cfg.n_step == 1
+    assert restored.cfg == SMALL and restored.critic.members == 1 and restored.cfg.n_step == 1
     assert np.all(restored.replay.discount[:60] == np.float32(SMALL.gamma))       # one-step rows
     for a, b in zip(agent.actor.parameters(), restored.actor.parameters()):
         assert torch.equal(a, b)
+    for mine, theirs in ((agent.critic_opt, restored.critic_opt), (agent.actor_opt, restored.actor_opt)):
+        for p, q in zip(mine.param_groups[0]["params"], theirs.param_groups[0]["params"]):
+            assert torch.equal(mine.state[p]["exp_avg_sq"], theirs.state[q]["exp_avg_sq"])   # the moments, restacked
     assert set(restored.update()) == {"critic_loss", "actor_loss", "q_mean"}
 
 
@@ -503,12 +510,13 @@ def test_caps_terms_are_the_mean_action_distances_of_their_definition():
     obs, next_obs = torch.randn(8, 4), torch.randn(8, 4)
     a_pi = agent.actor(obs)
     gen_state = agent.torch_gen.get_state()
-    loss, logs = agent.caps_terms(obs, a_pi, next_obs)
+    loss, logs = agent.caps_terms(obs[None], a_pi[None], next_obs[None])
     agent.torch_gen.set_state(gen_state)              # the same spatial noise, drawn by hand
     noisy = obs + 0.1 * torch.randn(obs.shape, generator=agent.torch_gen)
     d_t = torch.sqrt(((a_pi - agent.actor(next_obs)) ** 2).sum(1)).mean()
     d_s = torch.sqrt(((a_pi - agent.actor(noisy)) ** 2).sum(1)).mean()
-    assert logs["caps_temporal"] == pytest.approx(d_t.item()) and logs["caps_spatial"] == pytest.approx(d_s.item())
+    assert logs["caps_temporal"].item() == pytest.approx(d_t.item(), rel=1e-6)
+    assert logs["caps_spatial"].item() == pytest.approx(d_s.item(), rel=1e-6)
     assert loss.item() == pytest.approx(2.0 * d_t.item() + 0.5 * d_s.item(), rel=1e-6)
 
 
@@ -550,6 +558,109 @@ def test_the_shipped_policy_loads_and_acts_bit_for_bit_as_before_the_learner_was
     with torch.no_grad():
         o, a = torch.from_numpy(obs), torch.from_numpy(acts)
         np.testing.assert_array_equal(acting.flying_actor(o).numpy(), ref["flying"])
-        np.testing.assert_array_equal(np.stack([c(o, a).numpy() for c in full.critics]), ref["q"])
-        np.testing.assert_array_equal(np.stack([c(o, a).numpy() for c in full.critic_targets]), ref["q_target"])
+        np.testing.assert_array_equal(full.critic(o, a).numpy(), ref["q"])
+        np.testing.assert_array_equal(full.critic_target(o, a).numpy(), ref["q_target"])
     np.testing.assert_array_equal(policy.load(shipped).policy.act_rows(obs), ref["numpy_policy"])
+
+
+# --- cheap updates: stacked critics, the update-to-data ratio, n-step rows of N vehicles -----------
+def test_the_stacked_twin_critics_are_two_critics_in_values_and_gradients():
+    """The twin critics as one network (weights [2, out, in], one batched product a layer) give what
+    two separate critics give, row by row (F.linear each), and the same gradients of eq 2.30's loss."""
+    for layer in ("input", "second"):
+        gens = [torch.Generator().manual_seed(5)]
+        twin = Critics(6, 2, (16, 16), gens, per_seed=2, action_layer=layer)
+        obs, act, y = torch.randn(64, 6), torch.rand(64, 2) * 2 - 1, torch.randn(64)
+        batched = twin(obs[None], act[None])[0]                          # [2, B] through baddbmm
+        separate = twin(obs, act)                                         # [2, B]: each critic with F.linear
+        torch.testing.assert_close(batched, separate, rtol=1e-6, atol=1e-6)
+        assert not torch.allclose(batched[0], batched[1])                 # two critics, not one twice
+        grads = []
+        for q in (twin(obs[None], act[None])[0], twin(obs, act)):
+            twin.zero_grad()
+            ((q - y) ** 2).mean(dim=1).sum().backward()
+            grads.append([p.grad.clone() for p in twin.parameters()])
+        for a, b in zip(*grads):
+            torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+        first = twin(obs[None], act[None], first=True)                  # critic 1 alone (the actor's loss)
+        torch.testing.assert_close(first[0, 0], batched[0], rtol=1e-6, atol=1e-7)
+
+
+def feed(agent, steps, chunk, obs_dim=4, act_dim=2):
+    """``steps`` random one-step transitions, ``chunk`` rows a store (N vehicles at once), updates run after each store."""
+    rng = np.random.default_rng(0)
+    for _ in range(steps // chunk):
+        o = rng.standard_normal((chunk, obs_dim)).astype(np.float32)
+        rows = {"obs": o, "act": rng.uniform(-1, 1, (chunk, act_dim)), "rew": rng.standard_normal(chunk),
+                "next_obs": o, "done": np.zeros(chunk), "discount": np.full(chunk, 0.99)}
+        agent.observe_rows([rows])
+        agent.maybe_update()
+
+
+def test_the_update_to_data_ratio_is_counted_over_rows_stored_many_at_a_time():
+    """L2F's ratio (one critic update every 10 env steps, one actor update every 20: update_every 10,
+    policy_delay 2) holds whether the rows come one at a time or 16 vehicles at once, after the warm-up."""
+    cfg = dataclasses.replace(TD3_SMALL, update_every=10, gradient_steps=1, policy_delay=2, warmup_steps=200,
+                              batch_size=16)
+    counts = []
+    for chunk in (1, 16, 80):
+        agent = DDPG(4, 2, cfg, seed=0)
+        feed(agent, 2400, chunk)
+        assert agent.env_steps == 2400 and agent.updates_owed == 0
+        counts.append((agent.updates, agent.actor_updates))
+    assert counts == [(220, 110)] * 3                # (2400 − 200) / 10 critic updates, half of them with the actor
+    ratio = dataclasses.replace(cfg, update_every=1, gradient_steps=4, warmup_steps=0)    # 4 per step
+    agent = DDPG(4, 2, ratio, seed=0)
+    feed(agent, 64, 16)
+    assert agent.updates == 4 * (64 - 15)           # from the step the replay holds a batch (16 rows) on
+
+
+def test_n_step_rows_of_n_vehicles_are_each_episodes_n_step_rows():
+    """NStepRows over 5 vehicles flying episodes of different lengths, ending terminated or
+    truncated, one of them pausing (no step) now and then: every episode's rows are
+    n_step_rows' rows of that episode (the same returns, bootstrap states, discounts, done)."""
+    from agent.learner.replay import NStepRows
+    n, gamma, N = 3, 0.9, 5
+    rng = np.random.default_rng(4)
+    acc = NStepRows(N, 2, 1, n, gamma)
+    episodes = [[] for _ in range(N)]          # per vehicle: finished episodes as (obs, act, rew, next_obs, terminated)
+    open_ = [([], [], [], []) for _ in range(N)]
+    got = []
+    t = 0
+    while min(len(e) for e in episodes) < 4:
+        obs = rng.standard_normal((N, 2)).astype(np.float32)
+        act = rng.uniform(-1, 1, (N, 1)).astype(np.float32)
+        rew, nxt = rng.standard_normal(N), rng.standard_normal((N, 2)).astype(np.float32)
+        valid = rng.random(N) > 0.1
+        term = valid & (rng.random(N) < 0.08)
+        trunc = valid & ~term & (rng.random(N) < 0.05)
+        out = acc.push(obs, act, rew, nxt, term, trunc, valid)
+        got += [np.r_[out["obs"][i], out["act"][i], out["rew"][i], out["next_obs"][i], out["done"][i],
+                      out["discount"][i]].astype(np.float64) for i in range(len(out["rew"]))]
+        for i in np.flatnonzero(valid):
+            for seq, x in zip(open_[i], (obs[i], act[i], rew[i], nxt[i])):
+                seq.append(x)
+            if term[i] or trunc[i]:
+                episodes[i].append((*open_[i], bool(term[i])))
+                open_[i] = ([], [], [], [])
+        t += 1
+    want = []
+    for i in range(N):
+        for o, a, r, nx, terminated in episodes[i]:
+            for k, (R, j, g, done) in enumerate(n_step_rows(r, terminated, gamma, n)):
+                want.append(np.r_[o[k], a[k], R, nx[j], float(done), g].astype(np.float64))
+        for k in range(max(0, len(open_[i][2]) - n + 1)):            # open episodes: their full rows so far
+            o, a, r, nx = open_[i]
+            R = sum(gamma ** m * r[k + m] for m in range(n))
+            want.append(np.r_[o[k], a[k], R, nx[k + n - 1], 0.0, gamma ** n].astype(np.float64))
+    order = lambda rows: np.array(rows)[np.lexsort(np.array(rows)[:, :3].T)]    # noqa: E731  (by the state)
+    assert len(got) == len(want) > 100
+    np.testing.assert_allclose(order(got), order(want), rtol=1e-6, atol=1e-6)
+
+
+def test_every_shipped_preset_names_every_learner_key_and_loads():
+    from agent.learner.config import preset_names, read_preset
+    keys = {f.name for f in dataclasses.fields(DDPGConfig)}
+    for name in preset_names():
+        assert set(read_preset(name)["agent"]) == keys, name
+        load_preset(name)

@@ -26,14 +26,16 @@ def add_rows(target, n, demo, rng, obs_dim=4, act_dim=2):
 
 
 class HandCritic(torch.nn.Module):
-    """Q(s, a) = −scale · ‖a − s[:2]‖²: the best action in s is s[:2] (a hand-built critic)."""
+    """Q(s, a) = −scale · ‖a − s[:2]‖²: the best action in s is s[:2] (a hand-built critic, one of
+    it a seed: [K, 1, B] for [K, B, ·] inputs, [1, B] for [B, ·], as agent.learner.networks.Critics)."""
 
     def __init__(self):
         super().__init__()
         self.scale = torch.nn.Parameter(torch.ones(()))
 
-    def forward(self, obs, act):
-        return -self.scale * torch.sum((act - obs[..., :2]) ** 2, dim=-1)
+    def forward(self, obs, act, detach=False, first=False):
+        scale = self.scale.detach() if detach else self.scale
+        return (-scale * torch.sum((act - obs[..., :2]) ** 2, dim=-1)).unsqueeze(-2)
 
 
 # --- config ------------------------------------------------------------------------------------
@@ -156,7 +158,7 @@ def test_q_filter_clones_exactly_where_the_critic_prefers_the_demo_action():
     is_demo = torch.tensor([True, True, True, True, False])
     # Q(s, a) = −‖a − s‖²: demo better in rows 0, 2, 3; the policy in row 1; row 4 is no demo row.
     with torch.no_grad():
-        q_demo, q_pi = critic(obs, a_demo), critic(obs, a_pi)
+        q_demo, q_pi = critic(obs, a_demo)[0], critic(obs, a_pi)[0]
     bc, cloned = demo_bc_loss(a_pi, a_demo, is_demo, q_demo, q_pi)
     assert cloned.tolist() == [True, False, True, True, False]
     expected = (np.mean([0.4 ** 2, 0.5 ** 2]) + np.mean([0.3 ** 2, 0.0]) + np.mean([1.0, 1.0])) / 4   # / N_D
@@ -182,8 +184,8 @@ def test_update_applies_the_q_filter_of_its_own_critic_to_its_batch():
     expected = (prefer_demo & is_demo).sum().item() / is_demo.sum().item()
     logs = agent.update()
     assert is_demo.sum() == 64 and 0.2 < expected < 0.95                # a batch where the filter has work to do
-    assert logs["bc_cloned"] == pytest.approx(expected) and logs["bc_weight"] == 1.0
-    assert logs["actor_loss"] == pytest.approx(-q_pi.mean().item(), rel=1e-5)      # still −mean Q(s, μ(s))
+    assert float(logs["bc_cloned"]) == pytest.approx(expected) and float(logs["bc_weight"]) == 1.0
+    assert float(logs["actor_loss"]) == pytest.approx(-q_pi.mean().item(), rel=1e-5)      # still −mean Q(s, μ(s))
 
 
 # --- schedule: actor delay, λ_BC decay -----------------------------------------------------------
@@ -205,7 +207,7 @@ def test_actor_delay_then_bc_weight_decays_linearly_to_zero_from_pretrain():
         moved = any(not torch.equal(p, q) for p, q in zip(before, agent.actor.parameters()))
         assert not torch.equal(critic_before, agent.critic.hidden[0].weight)    # the critic always learns
         assert moved == (k >= 3) and ("bc_weight" in logs) == (k >= 3)          # the actor waits 3 updates
-        weights.append(logs.get("bc_weight"))
+        weights.append(float(logs["bc_weight"]) if "bc_weight" in logs else None)
     # actor update j (j = k − 3) uses λ = 2 (1 − j/10), 0 from j = 10 on
     assert weights[3:] == pytest.approx([2.0 * max(0.0, 1 - j / 10) for j in range(13)])
     assert agent.current_bc_weight == 0.0
@@ -217,7 +219,7 @@ def test_an_update_round_across_the_end_of_the_actor_delay_averages_what_each_up
     agent = DDPG(4, 2, cfg, seed=0)
     add_rows(agent, 15, True, np.random.default_rng(0))
     assert agent.maybe_update() is None                  # 15 rows < batch_size
-    add_rows(agent, 1, True, np.random.default_rng(1))
+    add_rows(agent, 1, False, np.random.default_rng(1))   # its own row (demo rows make no update due)
     logs = agent.maybe_update()                          # update 0: critic only; update 1: actor with λ = 1
     assert agent.updates == 2 and logs["bc_weight"] == 1.0 and {"critic_loss", "bc_loss"} <= set(logs)
 

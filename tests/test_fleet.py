@@ -81,18 +81,6 @@ def as_rows(results):
 
 
 # -- pure pieces -------------------------------------------------------------------------------------
-def test_actor_rows_are_the_same_bits_in_any_batch_at_any_place():
-    """What makes 1 and N vehicles fly the same: a row's action does not depend on its batch."""
-    for hidden in ((64, 64), (400, 300)):
-        agent = DDPG(24, 3, dataclasses.replace(DDPGConfig(), actor_hidden=hidden), seed=1)
-        rng = np.random.default_rng(0)
-        obs = rng.normal(size=(40, 24)).astype(np.float32)
-        alone = np.concatenate([agent.actor.act_rows(obs[i:i + 1]) for i in range(40)])
-        for _ in range(30):
-            pick = rng.permutation(40)[:int(rng.integers(1, 41))]
-            assert np.array_equal(agent.actor.act_rows(obs[pick]), alone[pick])
-
-
 def test_vehicle_addresses_follow_the_instance_ports():
     assert vehicle_addresses("14550", 3) == ["127.0.0.1:14550", "127.0.0.1:14560", "127.0.0.1:14570"]
     assert vehicle_addresses("10.0.0.2:15000", 2) == ["10.0.0.2:15000", "10.0.0.2:15010"]

@@ -55,8 +55,8 @@ def td_loss(critic, agent: DDPG, batch) -> float:
     """Mean squared Bellman error of ``critic`` on ``batch`` against ``agent``'s target networks."""
     obs, act, rew, next_obs, done, discount = (torch.from_numpy(x) for x in batch)
     with torch.no_grad():
-        y = rew + discount * (1.0 - done) * agent.target_q(next_obs)
-        return float(torch.mean((critic(obs, act) - y) ** 2))
+        y = rew + discount * (1.0 - done) * agent.target_q(next_obs[None])[0]
+        return float(torch.mean((critic(obs, act)[0] - y) ** 2))             # critic 1
 
 
 def test_training_writes_checkpoints_curves_and_log(trained):

@@ -75,11 +75,11 @@ def test_the_learning_signal(run):
     batch = [torch.from_numpy(x) for x in agent.replay.sample(1000, np.random.default_rng(0))]
     obs, act, rew, next_obs, done, discount = batch
     with torch.no_grad():
-        y = rew + discount * (1 - done) * agent.target_q(next_obs)
-        before = float(torch.mean((initial.critic(obs, act) - y) ** 2))
-        after = float(torch.mean((agent.critic(obs, act) - y) ** 2))
-        q_trained = float(agent.critic(obs, agent.actor(obs)).mean())
-        q_initial = float(agent.critic(obs, initial.actor(obs)).mean())
+        y = rew + discount * (1 - done) * agent.target_q(next_obs[None])[0]
+        before = float(torch.mean((initial.critic(obs, act)[0] - y) ** 2))          # critic 1
+        after = float(torch.mean((agent.critic(obs, act)[0] - y) ** 2))
+        q_trained = float(agent.critic(obs, agent.actor(obs))[0].mean())
+        q_initial = float(agent.critic(obs, initial.actor(obs))[0].mean())
     assert after < 0.5 * before, (before, after)
     assert q_trained > q_initial, (q_trained, q_initial)
 
@@ -131,8 +131,8 @@ def test_init_copies_the_networks_of_a_checkpoint_and_refuses_other_ones(tmp_pat
     fresh = DDPG(24, 3, source.cfg, seed=SEED + 1)
     init_weights(fresh, str(tmp_path / "src.pt"))
     for name, net in source.networks().items():
-        for a, b in zip(net.parameters(), fresh.networks()[name].parameters()):
-            assert torch.equal(a, b), name
+        for key, value in net.items():
+            assert torch.equal(value, fresh.networks()[name][key]), (name, key)
     assert fresh.env_steps == 0 and fresh.updates == 0          # counters start fresh
     ddpg = DDPG(24, 3, dataclasses.replace(source.cfg, algorithm="ddpg"), seed=0)
     with pytest.raises(CheckpointError, match="networks do not fit"):

@@ -7,9 +7,12 @@ agent/policy.py). The learner's own state comes
 from :meth:`agent.learner.ddpg.DDPG.state_dict`; the trainer adds an ``extra`` dict (task, observation
 statistics, counters, what trained it).
 
-Formats: ``quadsitl-ddpg/1`` (DDPG only, before TD3 and n-step returns) and ``quadsitl-ddpg/2``
-(this one: TD3's second critic, n-step discounts in the replay). A /1 file still loads: its
-missing keys take the values that reproduce the old learner (one critic, 1-step targets).
+Formats: ``quadsitl-ddpg/1`` (DDPG only, before TD3 and n-step returns), ``quadsitl-ddpg/2``
+(TD3's second critic, n-step discounts in the replay) and ``quadsitl-ddpg/3`` (this one: the
+networks as /2 wrote them, one nn.Linear network per name; the optimizers' states in the layout
+of the stacked critics, agent/learner/networks.py). Older files still load: their missing keys
+take the values that reproduce the old learner (one critic, 1-step targets), their per-critic
+Adam states are stacked as they load.
 """
 from __future__ import annotations
 
@@ -26,8 +29,8 @@ from pathlib import Path
 import numpy as np
 
 
-CHECKPOINT_FORMAT = "quadsitl-ddpg/2"
-READABLE_FORMATS = ("quadsitl-ddpg/1", CHECKPOINT_FORMAT)
+CHECKPOINT_FORMAT = "quadsitl-ddpg/3"
+READABLE_FORMATS = ("quadsitl-ddpg/1", "quadsitl-ddpg/2", CHECKPOINT_FORMAT)
 
 
 class CheckpointError(RuntimeError):

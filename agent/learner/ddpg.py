@@ -33,11 +33,25 @@ default) tumble this vehicle within a second (one unit of c_M is ~34 rad/s²), s
 choice acts with the initial actor plus the exploration noise; the initial actor outputs ~0,
 and c = (0, 0, 0) is a hover. No updates run during warm-up either way.
 
+The schedule (``update_every``, ``gradient_steps``, ``policy_delay``): a round of
+``gradient_steps`` critic updates at every env step divisible by ``update_every`` once the
+warm-up is over and the replay holds a batch; the actor and the targets every ``policy_delay``-th
+critic update. ``update_every: 10`` with ``policy_delay: 2`` is Learning to Fly's ratio (one
+critic update per 10 env steps, one actor update per 20). Rows stored many at a time (N vehicles,
+:meth:`DDPG.observe_rows`) owe what the same rows stored one by one would; :meth:`DDPG.maybe_update`
+runs what is owed.
+
+Seeds side by side (``seeds=[41, 42, …]``): K independent learners in one, their networks members
+of the stacked ones (agent/learner/networks.py), each with its own replay, noise, random streams,
+losses and checkpoint; one update round updates all K with one batched op a layer. A seed's
+gradients come from its own loss only and Adam is elementwise, so no seed's data reaches another
+(tests/test_ddpg_seeds.py).
+
 Everything is numpy at the boundary (float32 observations, float64 or float32 actions) and
 deterministic for a seed: the networks are initialised from a torch Generator seeded with it,
 and the noise, the warm-up actions and the replay sampling draw from numpy Generators spawned
 from it. ``torch.set_num_threads(cfg.torch_threads)`` is applied at construction (a process-wide
-setting): on the shared 2-core VM two threads made updates 9-26x *slower* than one (bench/bench_ddpg.py).
+setting): on the shared 2-core VM two threads made updates 7-10x *slower* than one (bench/bench_ddpg.py).
 
 Learning from demonstrations is an extension beside this module (agent/learner/demos.py); this
 learner only offers it the hooks: demo rows in the replay (``is_demo``, ``demo_act``,
@@ -52,44 +66,80 @@ import os
 
 import numpy as np
 import torch
-from torch import nn
 
 from agent.learner import checkpoint
 from agent.learner.checkpoint import CheckpointError
 from agent.learner.config import DDPGConfig
-from agent.learner.networks import Actor, Critic
+from agent.learner.networks import Actor, Critics
 from agent.learner.noise import GaussianNoise, OUNoise, PinkNoise
 from agent.learner.replay import ReplayBuffer, n_step_rows
 from agent.learner.targets import smoothed_target_action, soft_update, td_target, twin_min
 
-
 class DDPG:
-    """DDPG (``cfg.algorithm == "ddpg"``) or TD3 (``"td3"``) on obs_dim → act_dim; see the module docstring."""
+    """DDPG (``cfg.algorithm == "ddpg"``) or TD3 (``"td3"``) on obs_dim → act_dim; see the module docstring.
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: DDPGConfig, seed: int = 0):
+    ``seeds``: K independent learners side by side (default: the one ``seed``). Each has its own
+    networks (members of the stacked ones), replay buffer, noise, random streams and checkpoint;
+    they share only the update's ops. Tensors inside carry a leading axis K.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: DDPGConfig, seed: int = 0, seeds=None):
         cfg.validate()
         torch.set_num_threads(cfg.torch_threads)
-        self.cfg, self.obs_dim, self.act_dim, self.seed = cfg, obs_dim, act_dim, seed
-        gen = torch.Generator().manual_seed(seed)
-        self.actor = Actor(obs_dim, act_dim, cfg.actor_hidden, gen)
-        self.critics = [Critic(obs_dim, act_dim, cfg.critic_hidden, gen, cfg.critic_action_layer)
-                        for _ in range(2 if cfg.twin else 1)]
+        self.seeds = [int(s) for s in (seeds if seeds is not None else [seed])]
+        if not self.seeds:
+            raise ValueError("at least one seed")
+        self.cfg, self.obs_dim, self.act_dim, self.seed = cfg, obs_dim, act_dim, self.seeds[0]
+        K, C = len(self.seeds), (2 if cfg.twin else 1)
+        self.K, self.C = K, C
+        gens = [torch.Generator().manual_seed(s) for s in self.seeds]
+        self.actor = Actor(obs_dim, act_dim, cfg.actor_hidden, gens)
+        self.critic = Critics(obs_dim, act_dim, cfg.critic_hidden, gens, C, cfg.critic_action_layer)
         self.actor_target = copy.deepcopy(self.actor)
-        self.critic_targets = [copy.deepcopy(c) for c in self.critics]
+        self.critic_target = copy.deepcopy(self.critic)
         self._actor_opt = self._critic_opt = None      # made at first use (see actor_opt)
-        self.replay = ReplayBuffer(obs_dim, act_dim, cfg.replay_size, cfg.gamma)
-        noise_seq, warmup_seq, replay_seq = np.random.SeedSequence(seed).spawn(3)
-        self.rngs = {"noise": np.random.default_rng(noise_seq), "warmup": np.random.default_rng(warmup_seq),
-                     "replay": np.random.default_rng(replay_seq)}
-        self.torch_gen = torch.Generator().manual_seed(seed + 1)   # target-policy smoothing noise
-        self.noise = self.make_noise(self.rngs["noise"])
-        self.env_steps = 0        # transitions observed
+        self.replays = [ReplayBuffer(obs_dim, act_dim, cfg.replay_size, cfg.gamma) for _ in self.seeds]
+        self.seed_rngs = []
+        for s in self.seeds:
+            noise_seq, warmup_seq, replay_seq = np.random.SeedSequence(s).spawn(3)
+            self.seed_rngs.append({"noise": np.random.default_rng(noise_seq), "warmup": np.random.default_rng(warmup_seq),
+                                   "replay": np.random.default_rng(replay_seq)})
+        self.torch_gens = [torch.Generator().manual_seed(s + 1) for s in self.seeds]   # target-policy smoothing
+        self.noises = [self.make_noise(r["noise"]) for r in self.seed_rngs]
+        self._rows = 0            # transitions stored, all seeds together (env_steps = _rows / K)
         self.updates = 0          # critic updates done (pretrain() steps not included)
         self.actor_updates = 0    # actor updates done
+        self.updates_owed = 0     # updates the schedule asks for and maybe_update has not run yet
         self.rl_start_update = 0  # self.updates when the last pretrain() ended: actor delay and λ_BC count from here
         self.pretrain_steps = 0   # pretrain() steps done (agent/learner/demos.py)
         self.exploring = True     # set_exploration(False): the thesis's noise-off phase
         self._obs_t = torch.zeros(obs_dim)   # reused input buffer of the single-observation forward
+
+    # one learner's names (seed 0)
+    @property
+    def replay(self) -> ReplayBuffer:
+        return self.replays[0]
+
+    @property
+    def rngs(self) -> dict:
+        return self.seed_rngs[0]
+
+    @property
+    def torch_gen(self) -> torch.Generator:
+        return self.torch_gens[0]
+
+    @property
+    def noise(self):
+        return self.noises[0]
+
+    @property
+    def env_steps(self) -> int:
+        """Transitions observed (per seed)."""
+        return self._rows // self.K
+
+    @env_steps.setter
+    def env_steps(self, n: int) -> None:
+        self._rows = int(n) * self.K
 
     @property
     def flying_actor(self) -> Actor:
@@ -97,18 +147,19 @@ class DDPG:
         return self.actor_target if self.cfg.fly_target_actor else self.actor
 
     # The optimizers are made at their first use: building one imports torch._dynamo (~2 s here),
-    # which a pilot that only flies (agent-fly, a Ray worker) never needs.
+    # which a pilot that only flies (agent-fly, a Ray worker) never needs. Adam is elementwise, so
+    # one Adam over the stacked parameters is K·C independent Adams (and fused: one op a step).
     @property
     def actor_opt(self) -> torch.optim.Adam:
         if self._actor_opt is None:
-            self._actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.cfg.actor_lr)
+            self._actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.cfg.actor_lr, **ADAM)
         return self._actor_opt
 
     @property
     def critic_opt(self) -> torch.optim.Adam:
         if self._critic_opt is None:
-            self._critic_opt = torch.optim.Adam([p for c in self.critics for p in c.parameters()],
-                                                lr=self.cfg.critic_lr, weight_decay=self.cfg.critic_weight_decay)
+            self._critic_opt = torch.optim.Adam(self.critic.parameters(), lr=self.cfg.critic_lr,
+                                                weight_decay=self.cfg.critic_weight_decay, **ADAM)
         return self._critic_opt
 
     @actor_opt.setter
@@ -119,27 +170,13 @@ class DDPG:
     def critic_opt(self, opt: torch.optim.Optimizer) -> None:
         self._critic_opt = opt
 
-    # the names of Algorithm 1 (one critic), kept for DDPG readers and old callers
-    @property
-    def critic(self) -> Critic:
-        return self.critics[0]
-
-    @critic.setter
-    def critic(self, net: nn.Module) -> None:
-        self.critics[0] = net
-
-    @property
-    def critic_target(self) -> Critic:
-        return self.critic_targets[0]
-
-    @critic_target.setter
-    def critic_target(self, net: nn.Module) -> None:
-        self.critic_targets[0] = net
-
     # --- acting ---------------------------------------------------------------------------------
+    def _uniform_warmup(self, explore: bool) -> bool:
+        return explore and self.env_steps < self.cfg.warmup_steps and self.cfg.warmup == "uniform"
+
     def act(self, obs: np.ndarray, explore: bool = True) -> np.ndarray:
         """Action in [−1, 1]^act_dim: μ(s) (+ noise if exploring; uniform random during a uniform warm-up)."""
-        if explore and self.env_steps < self.cfg.warmup_steps and self.cfg.warmup == "uniform":
+        if self._uniform_warmup(explore):
             return self.rngs["warmup"].uniform(-1.0, 1.0, self.act_dim)
         self._obs_t.copy_(torch.from_numpy(np.asarray(obs, dtype=np.float32)))
         with torch.inference_mode():
@@ -159,18 +196,43 @@ class DDPG:
         return GaussianNoise(self.act_dim, rng, c.noise_sigma)
 
     def act_rows(self, obs: np.ndarray, explore: bool = True, noises=None) -> np.ndarray:
-        """:meth:`act` for a batch of vehicles (n × obs_dim): one batched forward
-        (:meth:`Actor.act_rows`), then each row's own noise process ``noises[k]`` (default: this
-        agent's one, for one row); the uniform warm-up draws all rows at once."""
+        """:meth:`act` for a batch of vehicles (n × obs_dim) of one learner: one forward, then each
+        row's own noise process ``noises[k]`` (default: this agent's one, for one row); the
+        uniform warm-up draws all rows at once."""
         obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim)
-        if explore and self.env_steps < self.cfg.warmup_steps and self.cfg.warmup == "uniform":
+        if self._uniform_warmup(explore):
             return self.rngs["warmup"].uniform(-1.0, 1.0, (len(obs), self.act_dim))
-        a = self.actor.act_rows(obs)
+        with torch.inference_mode():
+            a = self.actor(torch.from_numpy(obs)).numpy().astype(np.float64)
         if explore and self.noise_active:
             sigma = self.current_sigma
             for k, noise in enumerate(noises if noises is not None else [self.noise]):
                 noise.sigma = sigma
                 a[k] = np.clip(a[k] + noise(), -1.0, 1.0)     # eq 2.35
+        return a
+
+    def act_batch(self, obs: np.ndarray, explore: bool = True, noises=None) -> np.ndarray:
+        """Actions of every seed's vehicles at once: obs [K, N, obs_dim] → [K, N, act_dim] float32,
+        one batched forward of all K actors. Exploring, seed k's rows get its own noise: Gaussian
+        drawn for all its rows at once from its noise stream, or ``noises[k][i]`` (one process per
+        vehicle, e.g. OU) where given; a uniform warm-up draws from each seed's warm-up stream."""
+        obs = np.asarray(obs, dtype=np.float32)
+        K, N = obs.shape[0], obs.shape[1]
+        if self._uniform_warmup(explore):
+            return np.stack([r["warmup"].uniform(-1.0, 1.0, (N, self.act_dim)) for r in self.seed_rngs]).astype(np.float32)
+        with torch.inference_mode():
+            a = self.actor(torch.from_numpy(obs)).numpy()
+        if explore and self.noise_active:
+            sigma = self.current_sigma
+            for k in range(K):
+                if noises is None and self.cfg.noise == "gaussian":
+                    eps = sigma * self.seed_rngs[k]["noise"].standard_normal((N, self.act_dim))
+                else:
+                    procs = noises[k] if noises is not None else [self.noises[k]] * N
+                    for p in procs:
+                        p.sigma = sigma
+                    eps = np.stack([p() for p in procs])
+                a[k] = np.clip(a[k] + eps, -1.0, 1.0)          # eq 2.35
         return a
 
     @property
@@ -213,10 +275,42 @@ class DDPG:
         (module docstring); ``discount`` γ^m of an n-step row (default γ: a one-step row).
 
         ``demo``: flown by a demonstrator; ``demo_action`` its own (e.g. noise-free) action in s,
-        the behaviour-cloning target (default: ``action``).
+        the behaviour-cloning target (default: ``action``). Demonstration rows make no update due.
         """
         self.replay.add(obs, action, reward, next_obs, terminated, demo, demo_action, discount)
-        self.env_steps += 1
+        self._stored(1, demo)
+
+    def observe_rows(self, rows: list[dict], demo: bool = False, demo_actions=None) -> None:
+        """Store each seed's rows at once: ``rows[k]`` a dict of arrays obs, act, rew, next_obs,
+        done, discount (:class:`~agent.learner.replay.NStepRows`' output) for seed k; the updates
+        they make due are owed (:meth:`maybe_update` runs them)."""
+        if len(rows) != self.K:
+            raise ValueError(f"rows for {len(rows)} seeds, this learner has {self.K}")
+        n = 0
+        for buf, r in zip(self.replays, rows):
+            buf.add_rows(r["obs"], r["act"], r["rew"], r["next_obs"], r["done"], r["discount"], demo, demo_actions)
+            n += len(r["obs"])
+        self._stored_rows(n, demo)
+
+    def _stored(self, n_per_seed: int, demo: bool) -> None:
+        self._stored_rows(n_per_seed * self.K, demo)
+
+    def _stored_rows(self, n: int, demo: bool) -> None:
+        """Count ``n`` new rows (all seeds) and owe the update rounds they make due: a round of
+        ``gradient_steps`` updates at every env step s divisible by ``update_every`` once s is past
+        the warm-up and the replay holds a batch (Algorithm 1 at update_every 1; L2F's one critic
+        update per 10 steps at 10). Counted over the steps the rows span, so rows stored many at a
+        time (N vehicles) owe what the same rows stored one by one would."""
+        c = self.cfg
+        s0 = self.env_steps
+        self._rows += n
+        s1 = self.env_steps
+        if demo or s1 <= s0:
+            return
+        held = min(len(b) for b in self.replays)            # rows held after this store
+        first = max(s0 + 1, c.warmup_steps + 1, s1 - (held - c.batch_size))   # first step that may update
+        if first <= s1:
+            self.updates_owed += c.gradient_steps * (s1 // c.update_every - (first - 1) // c.update_every)
 
     def observe_episode(self, obs, actions, rewards, next_obs, terminated: bool, demo: bool = False,
                         demo_actions=None):
@@ -235,40 +329,58 @@ class DDPG:
 
     # --- learning -------------------------------------------------------------------------------
     def maybe_update(self) -> dict | None:
-        """Run the update round the schedule asks for now; its mean losses, or None if none ran."""
-        c = self.cfg
-        if self.env_steps <= c.warmup_steps or len(self.replay) < c.batch_size or self.env_steps % c.update_every:
+        """Run the updates owed (:meth:`_stored_rows`); their mean losses (per seed: lists, K > 1), or None."""
+        n, self.updates_owed = self.updates_owed, 0
+        if n == 0:
             return None
-        logs = [self.update() for _ in range(c.gradient_steps)]
+        logs = [self.update() for _ in range(n)]
         keys = dict.fromkeys(k for d in logs for k in d)     # actor keys are absent on critic-only updates
-        return {k: float(np.mean([d[k] for d in logs if k in d])) for k in keys}
+        out = {k: torch.stack([d[k] for d in logs if k in d]).float().mean(0).tolist() for k in keys}
+        return out if self.K > 1 else {k: v[0] for k, v in out.items()}
+
+    def sample(self, demo_fraction: float | None = None) -> dict:
+        """A mini-batch of every seed from its own replay: named tensors [K, B, …] (one gather a
+        seed); ``demo_fraction`` of it from demo rows (default: the config's)."""
+        c = self.cfg
+        frac = c.demo_fraction if demo_fraction is None else demo_fraction
+        idx = [buf.sample_indices(c.batch_size, r["replay"], frac)
+               for buf, r in zip(self.replays, self.seed_rngs)]
+        rows = self.replays[0].batch(idx[0])[None] if self.K == 1 else \
+            np.stack([buf.batch(i) for buf, i in zip(self.replays, idx)])
+        batch = self.replay.columns(torch.from_numpy(rows))
+        batch["is_demo"] = torch.from_numpy(np.stack([buf.is_demo[i] for buf, i in zip(self.replays, idx)]))
+        return batch
 
     def target_q(self, next_obs: torch.Tensor) -> torch.Tensor:
-        """Q'(s', a') with a' = μ'(s') (smoothed for TD3), the minimum over the twin target critics."""
-        a_next = smoothed_target_action(self.actor_target(next_obs), self.current_target_noise,
-                                        self.cfg.target_noise_clip, self.torch_gen)
-        qs = [c(next_obs, a_next) for c in self.critic_targets]
-        return qs[0] if len(qs) == 1 else twin_min(*qs, weight=self.cfg.twin_min_weight)
+        """Q'(s', a') [K, B] with a' = μ'(s') (smoothed for TD3): the twin target critics' minimum
+        (β-mixed with their mean, ``twin_min_weight``), or the one target critic."""
+        a_next = self.actor_target(next_obs)
+        sigma = self.current_target_noise
+        if sigma:
+            z = torch.stack([torch.randn(a_next.shape[1:], generator=g) for g in self.torch_gens])
+            a_next = smoothed_target_action(a_next, sigma, self.cfg.target_noise_clip, z)
+        q = self.critic_target(next_obs, a_next)                    # [K, C, B]
+        return twin_min(q[:, 0], q[:, 1], weight=self.cfg.twin_min_weight) if self.C == 2 else q[:, 0]
 
-    def critic_step(self, obs, act, rew, next_obs, done, discount) -> tuple[torch.Tensor, float]:
-        """One Adam step on L(θ^Q) = 1/N Σ_i (Q_i(s,a) − y)² summed over the critic(s) (eq 2.30),
-        y from the targets (eq 2.31); returns (Q_1(s,a), L)."""
+    def critic_step(self, b: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """One Adam step on L(θ^Q) = 1/N Σ_i (Q_c(s,a) − y)² summed over the critics c (eq 2.30),
+        y from the targets (eq 2.31); returns (Q [K, C, B], L per seed [K])."""
         with torch.no_grad():
-            y = td_target(rew, done, self.target_q(next_obs), discount)
-        qs = [c(obs, act) for c in self.critics]
-        loss = sum(torch.mean((q - y) ** 2) for q in qs)
+            y = td_target(b["rew"], b["done"], self.target_q(b["next_obs"]), b["discount"])     # [K, B]
+        q = self.critic(b["obs"], b["act"])                                                    # [K, C, B]
+        loss = ((q - y.unsqueeze(1)) ** 2).mean(dim=2).sum(dim=1)                              # [K]
         self.critic_opt.zero_grad(set_to_none=True)
-        loss.backward()
+        loss.sum().backward()                # seed k's loss reaches seed k's members only
         self.critic_opt.step()
-        return qs[0], loss.item()
+        return q.detach(), loss.detach()
 
-    def actor_objective(self, obs, a_pi, q_pi, batch) -> tuple[torch.Tensor, dict]:
-        """The actor's loss, −mean Q_1(s, μ(s)) (eq 2.33); agent/learner/demos.py adds its BC term here."""
-        return -q_pi.mean(), {}
+    def actor_objective(self, b: dict, a_pi, q_pi) -> tuple[torch.Tensor, dict]:
+        """The actor's loss per seed [K], −mean Q_1(s, μ(s)) (eq 2.33); agent/learner/demos.py adds its BC term here."""
+        return -q_pi.mean(dim=1), {}
 
     def caps_terms(self, obs, a_pi, next_obs) -> tuple[torch.Tensor, dict]:
         """CAPS smoothness (Mysore et al. 2021, "Regularizing action policies for smooth control"):
-        λ_T mean ‖μ(s) − μ(s')‖₂ + λ_S mean ‖μ(s) − μ(s̃)‖₂ with s̃ = s + N(0, caps_sigma²).
+        λ_T mean ‖μ(s) − μ(s')‖₂ + λ_S mean ‖μ(s) − μ(s̃)‖₂ with s̃ = s + N(0, caps_sigma²), per seed [K].
 
         Why: without it the actor learns to chatter — consecutive decisions flip thrust and moment
         between large opposite values (docs/learning.md) — which averages the thrust down and caps
@@ -276,77 +388,95 @@ class DDPG:
         rows): a flip every decision still differs there. Only the actor's gradient sees these
         terms; the critic and the reward are unchanged."""
         c = self.cfg
-        loss, logs = torch.zeros(()), {}
+        loss, logs = torch.zeros(self.K), {}
         if c.caps_temporal:
-            d_t = torch.linalg.vector_norm(a_pi - self.actor(next_obs), dim=1).mean()
-            loss, logs["caps_temporal"] = loss + c.caps_temporal * d_t, d_t.item()
+            d_t = torch.linalg.vector_norm(a_pi - self.actor(next_obs), dim=-1).mean(dim=1)
+            loss, logs["caps_temporal"] = loss + c.caps_temporal * d_t, d_t.detach()
         if c.caps_spatial:
-            noisy = obs + c.caps_sigma * torch.randn(obs.shape, generator=self.torch_gen)
-            d_s = torch.linalg.vector_norm(a_pi - self.actor(noisy), dim=1).mean()
-            loss, logs["caps_spatial"] = loss + c.caps_spatial * d_s, d_s.item()
+            z = torch.stack([torch.randn(obs.shape[1:], generator=g) for g in self.torch_gens])
+            d_s = torch.linalg.vector_norm(a_pi - self.actor(obs + c.caps_sigma * z), dim=-1).mean(dim=1)
+            loss, logs["caps_spatial"] = loss + c.caps_spatial * d_s, d_s.detach()
         return loss, logs
 
     def update(self) -> dict:
-        """One update: critic(s) (eq 2.30/2.31); every ``policy_delay``-th one also the actor
-        (eq 2.33) and the targets (eq 2.34). The logged ``actor_loss`` is −mean Q_1(s, μ(s))."""
+        """One update of every seed: critic(s) (eq 2.30/2.31); every ``policy_delay``-th one also
+        the actor (eq 2.33) and the targets (eq 2.34). Logs are per seed [K]; the logged
+        ``actor_loss`` is −mean Q_1(s, μ(s))."""
         c = self.cfg
-        idx = self.replay.sample_indices(c.batch_size, self.rngs["replay"], c.demo_fraction)
-        batch = [torch.from_numpy(x) for x in self.replay.rows(idx)]
-        obs, act, rew, next_obs, done, discount = batch[:6]
-        q, critic_loss = self.critic_step(obs, act, rew, next_obs, done, discount)
-        logs = {"critic_loss": critic_loss, "q_mean": q.mean().item()}
+        b = self.sample()
+        q, critic_loss = self.critic_step(b)
+        logs = {"critic_loss": critic_loss, "q_mean": q[:, 0].mean(dim=1)}
         if (self.updates + 1) % c.policy_delay == 0:
+            obs = b["obs"]
             if self.updates - self.rl_start_update < c.actor_delay_updates:
                 with torch.no_grad():
-                    logs["actor_loss"] = -self.critic(obs, self.actor(obs)).mean().item()
+                    logs["actor_loss"] = -self.critic(obs, self.actor(obs))[:, 0].mean(dim=1)
             else:
                 a_pi = self.actor(obs)
-                q_pi = self.critic(obs, a_pi)
-                loss, extra = self.actor_objective(obs, a_pi, q_pi, batch)
+                q_pi = self.critic(obs, a_pi, detach=True, first=True)[:, 0]     # Q_1; no gradient to the critics
+                loss, extra = self.actor_objective(b, a_pi, q_pi)
                 if c.caps_temporal or c.caps_spatial:
-                    caps, caps_logs = self.caps_terms(obs, a_pi, next_obs)
+                    caps, caps_logs = self.caps_terms(obs, a_pi, b["next_obs"])
                     loss, extra = loss + caps, {**extra, **caps_logs}
                 self.actor_opt.zero_grad(set_to_none=True)
-                loss.backward()
+                loss.sum().backward()
                 self.actor_opt.step()
                 self.actor_updates += 1
-                logs.update(actor_loss=-q_pi.mean().item(), **extra)
-            for target, source in zip(self.critic_targets, self.critics):
-                soft_update(target, source, c.tau)
+                logs.update(actor_loss=-q_pi.detach().mean(dim=1), **extra)
+            soft_update(self.critic_target, self.critic, c.tau)
             soft_update(self.actor_target, self.actor, c.tau)
         self.updates += 1
         return logs
 
     # --- checkpoints ----------------------------------------------------------------------------
-    def networks(self) -> dict[str, nn.Module]:
-        """The networks by their checkpoint names: actor, actor_target, critic, critic_target and,
-        for TD3, critic2, critic2_target."""
-        nets = {"actor": self.actor, "actor_target": self.actor_target}
-        for i, (net, target) in enumerate(zip(self.critics, self.critic_targets)):
-            name = "critic" if i == 0 else f"critic{i + 1}"
-            nets[name], nets[name + "_target"] = net, target
+    def networks(self, k: int = 0) -> dict[str, dict]:
+        """Seed k's networks by their checkpoint names, each in one nn.Linear network's layout:
+        actor, actor_target, critic, critic_target and, for TD3, critic2, critic2_target."""
+        nets = {"actor": self.actor.member_state_dict(k), "actor_target": self.actor_target.member_state_dict(k)}
+        for c in range(self.C):
+            name = "critic" if c == 0 else f"critic{c + 1}"
+            nets[name] = self.critic.member_state_dict(k * self.C + c)
+            nets[name + "_target"] = self.critic_target.member_state_dict(k * self.C + c)
         return nets
 
-    def state_dict(self, include_replay: bool = False) -> dict:
-        """Everything needed to resume: weights, targets, optimizers, noise, RNGs, counters (+ replay)."""
+    def load_networks(self, state: dict, k: int = 0) -> None:
+        """Set seed k's networks from a checkpoint's (:meth:`networks`' names and layout);
+        KeyError or RuntimeError if they do not fit."""
+        self.actor.load_member_state_dict(k, state["actor"])
+        self.actor_target.load_member_state_dict(k, state["actor_target"])
+        for c in range(self.C):
+            name = "critic" if c == 0 else f"critic{c + 1}"
+            self.critic.load_member_state_dict(k * self.C + c, state[name])
+            self.critic_target.load_member_state_dict(k * self.C + c, state[name + "_target"])
+
+    def _members(self, k: int) -> tuple[slice, slice]:
+        """Seed k's members of the actor stack and of the critic stack."""
+        return slice(k, k + 1), slice(k * self.C, (k + 1) * self.C)
+
+    def state_dict(self, include_replay: bool = False, k: int = 0) -> dict:
+        """Everything needed to resume seed k: weights, targets, optimizers, noise, RNGs, counters (+ replay)."""
+        actor_m, critic_m = self._members(k)
         state = {
             "format": checkpoint.CHECKPOINT_FORMAT, "obs_dim": self.obs_dim, "act_dim": self.act_dim,
-            "seed": self.seed, "config": dataclasses.asdict(self.cfg),
-            **{name: net.state_dict() for name, net in self.networks().items()},
-            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
-            "noise": self.noise.state_dict(),
-            "rngs": {k: g.bit_generator.state for k, g in self.rngs.items()},
-            "torch_gen": self.torch_gen.get_state(),
+            "seed": self.seeds[k], "config": dataclasses.asdict(self.cfg),
+            **self.networks(k),
+            "actor_opt": _adam_members(self.actor_opt, actor_m),
+            "critic_opt": _adam_members(self.critic_opt, critic_m),
+            "noise": self.noises[k].state_dict(),
+            "rngs": {name: g.bit_generator.state for name, g in self.seed_rngs[k].items()},
+            "torch_gen": self.torch_gens[k].get_state(),
             "env_steps": self.env_steps, "updates": self.updates, "actor_updates": self.actor_updates,
+            "updates_owed": self.updates_owed,
             "exploring": self.exploring, "rl_start_update": self.rl_start_update,
             "pretrain_steps": self.pretrain_steps,
-            "replay": self.replay.state_dict() if include_replay else None,
+            "replay": self.replays[k].state_dict() if include_replay else None,
         }
         return state
 
-    def load_state_dict(self, state: dict, source: str = "state", acting: bool = False) -> None:
-        """Restore :meth:`state_dict`; CheckpointError (naming ``source``) if it does not fit this agent.
-        ``acting``: only what flying needs (no optimizers, no replay buffer)."""
+    def load_state_dict(self, state: dict, source: str = "state", acting: bool = False, k: int = 0) -> None:
+        """Restore :meth:`state_dict` into seed k; CheckpointError (naming ``source``) if it does
+        not fit this agent. ``acting``: only what flying needs (no optimizers, no replay buffer).
+        Files of the formats before /3 (one Adam per critic) are converted as they load."""
         if not isinstance(state, dict) or state.get("format") not in checkpoint.READABLE_FORMATS:
             found = state.get("format") if isinstance(state, dict) else type(state).__name__
             raise CheckpointError(f"{source}: not a DDPG checkpoint (format {found!r}, "
@@ -363,36 +493,80 @@ class DDPG:
                 raise CheckpointError(f"{source}: incompatible checkpoint: {key} {theirs} in the file, "
                                       f"{mine} expected by this agent")
         try:
-            nets = dict(self.networks())
+            self.load_networks(state, k)
             if not acting:
-                nets.update(actor_opt=self.actor_opt, critic_opt=self.critic_opt)
-            for name, obj in nets.items():
-                obj.load_state_dict(state[name])
-            self.noise.load_state_dict(state["noise"])
-            for k, g in self.rngs.items():
-                g.bit_generator.state = state["rngs"][k]
+                stacked = state["format"] == checkpoint.CHECKPOINT_FORMAT
+                actor_m, critic_m = self._members(k)
+                _load_adam_members(self.actor_opt, actor_m, state["actor_opt"], 1, stacked)
+                _load_adam_members(self.critic_opt, critic_m, state["critic_opt"], self.C, stacked)
+            self.noises[k].load_state_dict(state["noise"])
+            for name, g in self.seed_rngs[k].items():
+                g.bit_generator.state = state["rngs"][name]
             if "torch_gen" in state:
-                self.torch_gen.set_state(state["torch_gen"])
+                self.torch_gens[k].set_state(state["torch_gen"])
             if state.get("replay") is not None and not acting:
-                self.replay.load_state_dict(state["replay"])
+                self.replays[k].load_state_dict(state["replay"])
             self.env_steps, self.updates = int(state["env_steps"]), int(state["updates"])
             self.actor_updates = int(state.get("actor_updates", self.updates))   # /1 files: one per update
+            self.updates_owed = int(state.get("updates_owed", 0))
             self.exploring = bool(state["exploring"])
             self.rl_start_update = int(state.get("rl_start_update", 0))
             self.pretrain_steps = int(state.get("pretrain_steps", 0))
-        except (KeyError, ValueError, RuntimeError, TypeError) as e:
+        except (KeyError, ValueError, RuntimeError, TypeError, IndexError) as e:
             raise CheckpointError(f"{source}: incompatible or damaged checkpoint: {e}") from None
 
-    def save(self, path: str | os.PathLike, include_replay: bool = False, extra: dict | None = None) -> None:
-        """Write a checkpoint atomically (agent/learner/checkpoint.py). ``extra``: the caller's own data
+    def save(self, path: str | os.PathLike, include_replay: bool = False, extra: dict | None = None,
+             k: int = 0) -> None:
+        """Write seed k's checkpoint atomically (agent/learner/checkpoint.py). ``extra``: the caller's own data
         (plain values and tensors: e.g. the observation builder's ``state_dict()``, the task
         config), returned by :meth:`load`."""
-        state = self.state_dict(include_replay)
+        state = self.state_dict(include_replay, k)
         state["extra"] = extra or {}
         checkpoint.write_atomic(state, path)
 
-    def load(self, path: str | os.PathLike) -> dict:
-        """Restore a checkpoint written by :meth:`save` into this agent; returns its ``extra`` dict."""
+    def load(self, path: str | os.PathLike, k: int = 0) -> dict:
+        """Restore a checkpoint written by :meth:`save` into seed k; returns its ``extra`` dict."""
         state = checkpoint.read(path)
-        self.load_state_dict(state, source=str(path))
+        self.load_state_dict(state, source=str(path), k=k)
         return state.get("extra", {})
+
+
+# Adam over the stacked parameters, one fused op a step where this torch has it (bench/bench_ddpg.py).
+ADAM = {"fused": True}
+
+
+def _adam_members(opt: torch.optim.Adam, members: slice) -> dict:
+    """The Adam state of some members of a stack (every parameter's leading axis sliced), in
+    torch's Adam state_dict layout: what one seed's checkpoint holds."""
+    full = opt.state_dict()
+    state = {i: {name: (v[members].clone() if name != "step" else v.clone()) for name, v in s.items()}
+             for i, s in full["state"].items()}
+    return {"state": state, "param_groups": full["param_groups"]}
+
+
+def _load_adam_members(opt: torch.optim.Adam, members: slice, saved: dict, per_seed: int, stacked: bool) -> None:
+    """Set some members' Adam state from one seed's saved state. ``stacked`` False: a file of
+    the formats before /3, one Adam parameter per network and layer (critic 1's, then critic
+    2's; nn.Linear shapes), stacked here the way the networks are."""
+    params = opt.param_groups[0]["params"]
+    old = saved["state"]
+    for i, p in enumerate(params):
+        if stacked:
+            s = old.get(i, old.get(str(i)))
+            if s is None:
+                continue
+            step, m, v = s["step"], s["exp_avg"], s["exp_avg_sq"]
+        else:
+            parts = [old.get(c * len(params) + i) for c in range(per_seed)]
+            if any(x is None for x in parts):
+                continue
+            step = parts[0]["step"]
+            m = torch.stack([torch.as_tensor(x["exp_avg"]) for x in parts])
+            v = torch.stack([torch.as_tensor(x["exp_avg_sq"]) for x in parts])
+        own = opt.state[p]
+        if not own:
+            own.update(step=torch.zeros((), dtype=torch.float32), exp_avg=torch.zeros_like(p),
+                       exp_avg_sq=torch.zeros_like(p))
+        own["exp_avg"][members].copy_(m)
+        own["exp_avg_sq"][members].copy_(v)
+        own["step"].copy_(torch.as_tensor(step, dtype=own["step"].dtype))

@@ -55,7 +55,12 @@ def demo_bc_loss(a_pi: torch.Tensor, a_demo: torch.Tensor, is_demo: torch.Tensor
 
 
 class DemoDDPG(DDPG):
-    """The learner plus DDPGfD pre-training and the Q-filtered behaviour-cloning actor term."""
+    """The learner plus DDPGfD pre-training and the Q-filtered behaviour-cloning actor term (one seed)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg, seed: int = 0, seeds=None):
+        super().__init__(obs_dim, act_dim, cfg, seed, seeds)
+        if self.K != 1:
+            raise ValueError("learning from demonstrations trains one seed at a time")
 
     @property
     def current_bc_weight(self) -> float:
@@ -66,21 +71,22 @@ class DemoDDPG(DDPG):
         actor_updates = max(0, (self.updates - self.rl_start_update - c.actor_delay_updates) // c.policy_delay)
         return c.bc_weight * max(0.0, 1.0 - actor_updates / c.bc_decay_updates)
 
-    def actor_objective(self, obs, a_pi, q_pi, batch):
+    def actor_objective(self, b, a_pi, q_pi):
         c = self.cfg
-        loss = -q_pi.mean()
+        loss = -q_pi.mean(dim=1)
         if c.bc_weight <= 0:
             return loss, {}
         if c.bc_q_normalise:                               # TD3+BC: λ = 1/mean|Q|, not differentiated
             loss = loss / q_pi.abs().mean().detach().clamp(min=1e-6)
-        is_demo, demo_act = batch[6], batch[7]
+        obs, is_demo, demo_act = b["obs"], b["is_demo"], b["demo_act"]
         lam = self.current_bc_weight
         with torch.no_grad():
-            q_demo = self.critic(obs, demo_act) if c.bc_q_filter else None
+            q_demo = self.critic(obs, demo_act, first=True)[:, 0] if c.bc_q_filter else None
         bc, cloned = demo_bc_loss(a_pi, demo_act, is_demo, q_demo, q_pi if c.bc_q_filter else None)
         # bc_cloned: the share of the batch's demo rows the Q-filter let through
-        return loss + lam * bc, {"bc_loss": bc.item(), "bc_weight": lam,
-                                 "bc_cloned": cloned.sum().item() / max(1, is_demo.sum().item())}
+        share = cloned.sum().float() / is_demo.sum().clamp(min=1)
+        return loss + lam * bc, {"bc_loss": bc.detach().reshape(1), "bc_weight": torch.tensor([lam]),
+                                 "bc_cloned": share.reshape(1)}
 
     def pretrain(self, n_updates: int | None = None) -> dict:
         """Pre-train on the demonstrations (DDPGfD, Vecerik et al. 2017; Nair et al. 2018): ``n_updates``
@@ -101,20 +107,18 @@ class DemoDDPG(DDPG):
         bc_opt = torch.optim.Adam(self.actor.parameters(), lr=c.pretrain_lr)
         bc = critic = float("nan")
         for _ in range(n):
-            _, critic = self.critic_step(*(torch.from_numpy(x) for x in self.replay.sample(c.batch_size, rng)))
+            _, critic_loss = self.critic_step(self.sample(demo_fraction=0.0))
             d = demo[rng.integers(0, len(demo), size=c.batch_size)]
-            obs, a_demo = torch.from_numpy(self.replay.obs[d]), torch.from_numpy(self.replay.demo_act[d])
+            obs, a_demo = torch.from_numpy(self.replay.obs[d])[None], torch.from_numpy(self.replay.demo_act[d])[None]
             bc_loss = torch.mean((self.actor(obs) - a_demo) ** 2)
             bc_opt.zero_grad(set_to_none=True)
             bc_loss.backward()
             bc_opt.step()
-            for target, source in zip(self.critic_targets, self.critics):
-                soft_update(target, source, c.tau)
+            soft_update(self.critic_target, self.critic, c.tau)
             soft_update(self.actor_target, self.actor, c.tau)
-            bc = bc_loss.item()
+            bc, critic = bc_loss.item(), critic_loss.item()
         self.actor_target.load_state_dict(self.actor.state_dict())
-        for target, source in zip(self.critic_targets, self.critics):
-            target.load_state_dict(source.state_dict())
+        self.critic_target.load_state_dict(self.critic.state_dict())
         self.pretrain_steps += n
         self.rl_start_update = self.updates
         return {"bc_loss": bc, "critic_loss": critic}

@@ -1,4 +1,5 @@
-"""Replay: the ring buffer R^RB of transitions, and the n-step rows an episode is stored as.
+"""Replay: the ring buffer R^RB of transitions, and the n-step rows an episode is stored as
+(:func:`n_step_rows`, one episode at its end; :class:`NStepRows`, N vehicles step by step).
 
 A row holds (s, a, R, s', done, γ^m): with n-step returns R = Σ_{k<m} γ^k r_{t+k} and the
 bootstrap discount γ^m, m = n or fewer at the episode's end; done = 1 only where the episode
@@ -27,42 +28,71 @@ def n_step_rows(rewards, terminated: bool, gamma: float, n: int):
     return out
 
 
+VECTORS = ("obs", "act", "next_obs", "demo_act")     # the columns with a width; rew, done, discount are numbers
+
+
 class ReplayBuffer:
-    """R^RB: a ring of preallocated numpy arrays; the oldest transitions go first when full.
+    """R^RB: a ring of preallocated rows; the oldest transitions go first when full.
 
     Each row holds (s, a, R, s', done, γ^m): R and γ^m are the n-step return and the discount of
     its bootstrap (γ for a one-step row). Each row also holds ``is_demo`` (flown by a
     demonstrator) and ``demo_act`` (the demonstrator's own action, the behaviour-cloning target;
     = ``act`` unless given). Demo rows age out of the ring like any other.
+
+    The float columns live side by side in one float32 matrix ``data`` (``obs``, ``act``, …
+    are column views of it), so a mini-batch is one gather (:meth:`batch`), not one per column.
     """
     COLUMNS = ("obs", "act", "rew", "next_obs", "done", "discount", "is_demo", "demo_act")
 
     def __init__(self, obs_dim: int, act_dim: int, capacity: int, gamma: float = 0.99):
         self.capacity = capacity
         self.gamma = gamma                  # the discount of a one-step row (add without ``discount``)
-        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.act = np.zeros((capacity, act_dim), dtype=np.float32)
-        self.rew = np.zeros(capacity, dtype=np.float32)
-        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.done = np.zeros(capacity, dtype=np.float32)        # 1 = terminated (no bootstrap)
-        self.discount = np.zeros(capacity, dtype=np.float32)    # γ^m of the bootstrap
+        widths = {"obs": obs_dim, "act": act_dim, "rew": 1, "next_obs": obs_dim, "done": 1, "discount": 1,
+                  "demo_act": act_dim}
+        ends = np.cumsum(list(widths.values()))
+        self.slices = {k: slice(int(e - w), int(e)) for (k, w), e in zip(widths.items(), ends)}
+        self.data = np.zeros((capacity, int(ends[-1])), dtype=np.float32)
+        for k, col in self.columns(self.data).items():     # the column views
+            setattr(self, k, col)
+        # rew: the n-step return R; done: 1 = terminated (no bootstrap); discount: γ^m of the bootstrap
         self.is_demo = np.zeros(capacity, dtype=bool)           # flown by a demonstrator
-        self.demo_act = np.zeros((capacity, act_dim), dtype=np.float32)   # the demonstrator's action
         self.ptr = 0       # next row to write
         self.size = 0      # valid rows
         self._demo_rows: np.ndarray | None = None   # sorted demo row indices; None = to recompute
 
     def add(self, obs, act, rew: float, next_obs, terminated: bool, demo: bool = False, demo_act=None,
             discount: float | None = None) -> None:
-        i = self.ptr
-        self.obs[i], self.act[i], self.rew[i] = obs, act, rew
-        self.next_obs[i], self.done[i] = next_obs, float(terminated)
-        self.discount[i] = self.gamma if discount is None else discount
-        if demo or self.is_demo[i]:
+        """Store one transition (:meth:`add_rows` stores many at once)."""
+        self.add_rows(np.asarray(obs, np.float32)[None], np.asarray(act, np.float32)[None], [rew],
+                      np.asarray(next_obs, np.float32)[None], [terminated],
+                      None if discount is None else [discount], demo,
+                      None if demo_act is None else np.asarray(demo_act, np.float32)[None])
+
+    def add_rows(self, obs, act, rew, next_obs, terminated, discount=None, demo: bool = False, demo_act=None) -> None:
+        """Store R transitions at once (rows of the arguments; ``discount`` None: one-step rows, γ)."""
+        n = len(obs)
+        if n == 0:
+            return
+        if n > self.capacity:                 # only the newest ``capacity`` rows can stay
+            cut = slice(n - self.capacity, n)
+            obs, act, rew, next_obs, terminated = obs[cut], act[cut], np.asarray(rew)[cut], next_obs[cut], \
+                np.asarray(terminated)[cut]
+            discount = None if discount is None else np.asarray(discount)[cut]
+            demo_act = None if demo_act is None else demo_act[cut]
+            n = self.capacity
+        idx = (self.ptr + np.arange(n)) % self.capacity
+        rows = np.empty((n, self.data.shape[1]), dtype=np.float32)
+        sl = self.slices
+        rows[:, sl["obs"]], rows[:, sl["act"]], rows[:, sl["next_obs"]] = obs, act, next_obs
+        rows[:, sl["rew"].start], rows[:, sl["done"].start] = rew, terminated
+        rows[:, sl["discount"].start] = self.gamma if discount is None else discount
+        rows[:, sl["demo_act"]] = act if demo_act is None else demo_act
+        self.data[idx] = rows
+        if demo or self.is_demo[idx].any():
             self._demo_rows = None
-        self.is_demo[i], self.demo_act[i] = demo, act if demo_act is None else demo_act
-        self.ptr = (i + 1) % self.capacity
-        self.size = min(self.size + 1, self.capacity)
+        self.is_demo[idx] = demo
+        self.ptr = int((self.ptr + n) % self.capacity)
+        self.size = min(self.size + n, self.capacity)
 
     @property
     def demo_rows(self) -> np.ndarray:
@@ -89,9 +119,19 @@ class ReplayBuffer:
         other = j + np.searchsorted(d - np.arange(len(d)), j, side="right")
         return np.concatenate([demo, other])
 
+    def batch(self, idx: np.ndarray) -> np.ndarray:
+        """Rows ``idx`` of ``data`` (one gather): split them with :meth:`columns`."""
+        return self.data.take(idx, axis=0)
+
+    def columns(self, rows) -> dict:
+        """The named columns of rows of ``data`` (numpy or torch, any leading axes: views, no copies)."""
+        return {k: rows[..., sl] if k in VECTORS else rows[..., sl.start] for k, sl in self.slices.items()}
+
     def rows(self, idx: np.ndarray) -> tuple[np.ndarray, ...]:
         """(obs, act, rew, next_obs, done, discount, is_demo, demo_act) of rows ``idx``."""
-        return tuple(getattr(self, k)[idx] for k in self.COLUMNS)
+        cols = self.columns(self.batch(idx))
+        cols["is_demo"] = self.is_demo[idx]
+        return tuple(cols[k] for k in self.COLUMNS)
 
     def sample(self, batch: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
         """``batch`` rows drawn uniformly (with replacement): (obs, act, rew, next_obs, done, discount)."""
@@ -101,10 +141,10 @@ class ReplayBuffer:
         return self.size
 
     def state_dict(self) -> dict:
-        """Valid rows only, as torch tensors (so checkpoints load with ``weights_only=True``)."""
+        """Valid rows only, a torch tensor per column (so checkpoints load with ``weights_only=True``)."""
         n = self.size
         return {"capacity": self.capacity, "ptr": self.ptr, "size": n,
-                **{k: torch.from_numpy(getattr(self, k)[:n].copy()) for k in self.COLUMNS}}
+                **{k: torch.from_numpy(np.ascontiguousarray(getattr(self, k)[:n])) for k in self.COLUMNS}}
 
     def load_state_dict(self, state: dict) -> None:
         """Restore :meth:`state_dict`; rows from files without a discount column are one-step (γ)."""
@@ -119,3 +159,63 @@ class ReplayBuffer:
         for k in self.COLUMNS:
             getattr(self, k)[:n] = cols[k].numpy()
         self.ptr, self.size, self._demo_rows = state["ptr"], n, None
+
+
+class NStepRows:
+    """The n-step rows of N vehicles' episodes, made step by step as the vehicles fly together.
+
+    :meth:`push` takes one step of every vehicle and returns the rows it completes: a vehicle's
+    row for step t − n + 1 once it has flown n steps (R = Σ_{k<n} γ^k r, bootstrap from this
+    step's next observation, γ^n, done 0), and at an episode's end every row still open (m < n
+    steps to the end, done = terminated). Over an episode these are exactly :func:`n_step_rows`'
+    rows (tests/test_ddpg.py checks it), in the order they complete.
+    """
+
+    def __init__(self, n_envs: int, obs_dim: int, act_dim: int, n: int, gamma: float):
+        self.n, self.gamma = n, gamma
+        self.obs = np.zeros((n, n_envs, obs_dim), np.float32)     # the last n steps, newest at index n − 1
+        self.act = np.zeros((n, n_envs, act_dim), np.float32)
+        self.rew = np.zeros((n, n_envs), np.float64)
+        self.count = np.zeros(n_envs, dtype=np.int64)            # open steps of each vehicle's episode (≤ n)
+        self.powers = gamma ** np.arange(n + 1)
+
+    def push(self, obs, act, rew, next_obs, terminated, truncated, valid=None) -> dict:
+        """One step of every vehicle (arrays with a leading axis N); ``valid`` False: no step for
+        that vehicle now (e.g. the reset step of an autoreset). The completed rows as a dict of
+        arrays obs, act, rew, next_obs, done, discount."""
+        terminated = np.asarray(terminated, bool)
+        ended = terminated | np.asarray(truncated, bool)
+        live = np.ones(len(self.count), bool) if valid is None else np.asarray(valid, bool)
+        for hist, new in ((self.obs, obs), (self.act, act), (self.rew, rew)):
+            hist[:-1, live] = hist[1:, live]                  # advanced indexing: the right side is a copy
+            hist[-1, live] = np.asarray(new)[live]
+        self.count[live] = np.minimum(self.count[live] + 1, self.n)
+        next_obs = np.asarray(next_obs)
+        out = {k: [] for k in ("obs", "act", "rew", "next_obs", "done", "discount")}
+        full = np.flatnonzero(live & ~ended & (self.count == self.n))
+        if len(full):                              # the common case, all at once
+            out["obs"].append(self.obs[0, full]), out["act"].append(self.act[0, full])
+            out["rew"].append(self.powers[:self.n] @ self.rew[:, full])
+            out["next_obs"].append(next_obs[full]), out["done"].append(np.zeros(len(full)))
+            out["discount"].append(np.full(len(full), self.powers[self.n]))
+        for i in np.flatnonzero(live & ended):     # an episode's end: every open row, done if terminated
+            for j in range(self.n - self.count[i], self.n):
+                m = self.n - j
+                out["obs"].append(self.obs[j, i]), out["act"].append(self.act[j, i])
+                out["rew"].append(self.powers[:m] @ self.rew[j:, i])
+                out["next_obs"].append(next_obs[i]), out["done"].append(float(terminated[i]))
+                out["discount"].append(self.powers[m])
+            self.count[i] = 0
+        return _stack_rows(out, self.obs.shape[2], self.act.shape[2])
+
+
+def _stack_rows(out: dict, obs_dim: int, act_dim: int) -> dict:
+    """Lists of single rows and row blocks as one array per column."""
+    def cat(k, width):
+        parts = [np.asarray(p).reshape(-1, width) if width else np.asarray(p, dtype=np.float64).reshape(-1)
+                 for p in out[k]]
+        if not parts:
+            return np.zeros((0, width) if width else 0, np.float32 if width else np.float64)
+        return np.concatenate(parts)
+    return {"obs": cat("obs", obs_dim), "act": cat("act", act_dim), "rew": cat("rew", 0),
+            "next_obs": cat("next_obs", obs_dim), "done": cat("done", 0), "discount": cat("discount", 0)}

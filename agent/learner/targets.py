@@ -25,16 +25,16 @@ def twin_min(q1, q2, weight: float = 1.0):
     return low if weight == 1.0 else weight * low + (1.0 - weight) * 0.5 * (q1 + q2)
 
 
-def smoothed_target_action(a_next: torch.Tensor, sigma: float, clip: float, gen: torch.Generator | None = None):
-    """TD3 target-policy smoothing: μ'(s') + clip(ε, −c, c), ε ~ N(0, σ²), then clipped to [−1, 1]."""
+def smoothed_target_action(a_next: torch.Tensor, sigma: float, clip: float, z: torch.Tensor | None):
+    """TD3 target-policy smoothing: μ'(s') + clip(ε, −c, c), ε = σ z with z ~ N(0, 1) drawn by the
+    caller (each seed from its own generator), then clipped to [−1, 1]. σ = 0: μ'(s') itself."""
     if sigma == 0:
         return a_next
-    eps = torch.randn(a_next.shape, generator=gen) * sigma
-    return (a_next + eps.clamp(-clip, clip)).clamp(-1.0, 1.0)
+    return (a_next + (z * sigma).clamp(-clip, clip)).clamp(-1.0, 1.0)
 
 
 @torch.no_grad()
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
-    """θ' ← τ θ + (1 − τ) θ' for every parameter (eq 2.34)."""
-    for t, s in zip(target.parameters(), source.parameters()):
-        t.mul_(1.0 - tau).add_(s, alpha=tau)
+    """θ' ← τ θ + (1 − τ) θ' for every parameter (eq 2.34), written θ' + τ (θ − θ') (a lerp: one
+    op for all parameters at once)."""
+    torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
