@@ -2,7 +2,8 @@
 
     agent-train (--udp PORT|HOST:PORT [--vehicles N] | --spawn N [--spawn-processes] | --ray ADDRESS [--workers N])
                 [--config FILE] [--preset NAME] [--steps N | --episodes N]
-                [--seed S] [--out DIR] [--resume] [--eval-every N] [--eval-episodes N]
+                [--seed S | --seeds S1,S2,...] [--out DIR] [--resume] [--eval-every N] [--eval-episodes N]
+                [--final-episodes N]
 
 With no other option it trains the ``td3`` preset from scratch for 300,000 env steps (agent
 decisions), on the task's ``train:`` part (exploring starts, some in motion; training's own rules
@@ -13,7 +14,15 @@ loop and its outputs are agent/trainer.py's; this module is the command line aro
 thesis episode). ``--demo-episodes N`` (new runs) first fills the replay buffer with N episodes
 flown by the PD baseline plus exploration noise (off by default; agent/learner/demos.py).
 
-``--resume`` continues from ``OUT/last.pt``: weights, optimizers, noise, RNGs, step and episode
+Many seeds at once: ``--seeds 41,42,43`` trains independent learners side by side on the same
+vehicle process, the vehicles split evenly among them (``--spawn 48``: 16 each), one stacked learner
+(agent/learner/ddpg.py: no seed's data reaches another). Each seed writes its own folder
+``OUT/seed<S>`` (checkpoints, curves, training log); the run ends flying each seed's best.pt on
+``--final-episodes`` (default 100) fresh held-out starts and prints a table per seed (env steps
+and wall time to the first held-out evaluation at ≥ 90 % and ≥ 95 %, the final success and
+T/T_min) with the median and range, also written to ``OUT/summary.json``.
+
+``--resume`` continues from ``OUT/last.pt`` (each seed's, with ``--seeds``): weights, optimizers, noise, RNGs, step and episode
 counters, the training-start sequence, and the replay buffer (unless it was saved with
 ``--no-save-replay``); its task and agent settings come from the checkpoint.
 
@@ -21,14 +30,15 @@ Link trouble is not a task outcome: a lost vehicle is waited for (``--link-wait`
 that restarted under us is used afresh; either way the interrupted episode is discarded (its
 transitions are not stored and it is not counted) and training continues.
 
-Many vehicles (DESIGN §5, agent/rollouts.py): ``--udp PORT --vehicles N`` trains on the first N
+Many vehicles (DESIGN §5, agent/vector_env.py): ``--udp PORT --vehicles N`` trains on the first N
 vehicles found there at once (one ``sitl-run --vehicles N`` on PORT, or ``sitl-run --instance i``
 at PORT + 10·i), ``--spawn N`` on one ``sitl-run --vehicles N`` it starts itself (stopped at exit;
-``--spawn-processes``: one per vehicle): one batched actor
-inference per round, each vehicle its own starts and noise, every episode into the one replay
-buffer with the updates its steps owe (the updates-per-step ratio of one vehicle); a run with a
-fixed N and seed is reproducible. A vehicle that stops answering is waited for briefly (a spawned
-one restarted) or dropped; its episode is discarded and the others go on. Evaluations fly the
+``--spawn-processes``: one per vehicle): one actor forward for all N a round, each vehicle its own
+starts and noise, every vehicle's transitions into the replay buffer the step they are flown, the
+updates at the preset's ratio (``update_every``/``gradient_steps`` per env step, counted over all
+the vehicles' steps); a run with a fixed N and seed is reproducible. A vehicle that stops
+answering is waited for briefly (a spawned one restarted); its episode is discarded and the
+others go on. Evaluations fly the
 held-out starts on all vehicles (the same results as on one); open training episodes are cut
 then and stored as truncated. ``--ray ADDRESS --workers N`` collects on Ray workers instead, the
 learner staying here (agent/ray_workers.py; weights sent every ``--sync-every`` updates).
@@ -54,7 +64,6 @@ from agent.options import add_vehicle_arguments, vehicle_argument_error
 from agent.link import LinkError
 from agent.live import LiveViewError, TrainingLiveView
 from agent.observation import ObservationBuilder
-from agent.rollouts import vehicle_seed
 from agent.task import TaskConfig, load_task_config
 from agent.trainer import POLICY_KIND, Progress, RunSettings, Trainer
 from sitl import config
@@ -75,6 +84,11 @@ def build_parser() -> argparse.ArgumentParser:
     stop.add_argument("--steps", type=int, help=f"train until this many env steps (decisions) in total (default {DEFAULT_STEPS})")
     stop.add_argument("--episodes", type=int, help="train until this many episodes in total")
     p.add_argument("--seed", type=int, default=0, help="seed of the networks, noise, training and held-out starts")
+    p.add_argument("--seeds", type=seed_list, metavar="S1,S2,...",
+                   help="train one learner per seed side by side on the same vehicles (split evenly), "
+                        "each in OUT/seed<S>; a table per seed at the end")
+    p.add_argument("--final-episodes", type=int, metavar="N",
+                   help="at the end, fly each seed's best.pt on N fresh held-out starts (default 100 with --seeds, else 0)")
     p.add_argument("--out", default="runs/train", help="folder for checkpoints, curves and the training log")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument("--eval-every", type=int, default=10_000, metavar="STEPS",
@@ -102,6 +116,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def seed_list(text: str) -> list[int]:
+    """``41,42,43`` → [41, 42, 43] (distinct integers)."""
+    try:
+        seeds = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a comma-separated list of integers: {text!r}") from None
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"give distinct seeds, got {text!r}")
+    return seeds
+
+
 def load_configs(args) -> tuple[TaskConfig, object]:
     """Task and agent settings from the shipped files, the preset (its agent: and task: sections)
     and the --config file (ConfigError names the key)."""
@@ -114,16 +139,16 @@ def load_configs(args) -> tuple[TaskConfig, object]:
     return load_task_config(user, overrides, preset), load_preset(args.preset, user)
 
 
-def init_weights(agent: DDPG, path: str) -> None:
-    """Copy the networks of checkpoint ``path`` into ``agent`` (the same networks, the same shapes)."""
+def init_weights(agent: DDPG, path: str, k: int = 0) -> None:
+    """Copy the networks of checkpoint ``path`` into ``agent`` (seed k's; the same networks, the same shapes)."""
     state = checkpoint.read(path)
-    nets = agent.networks()
+    nets = agent.networks(k)
     try:
         theirs = {k for k, v in state.items() if isinstance(v, dict) and k.startswith(("actor", "critic"))
                   and not k.endswith("_opt")}
         if theirs != set(nets):
             raise KeyError(f"networks {sorted(theirs)} in the file, {sorted(nets)} here (DDPG has one critic, TD3 two)")
-        agent.load_networks(state)
+        agent.load_networks(state, k)
     except (KeyError, RuntimeError) as e:
         raise CheckpointError(f"{path}: networks do not fit this run's settings: {str(e).splitlines()[0]}") from None
 
@@ -131,10 +156,10 @@ def init_weights(agent: DDPG, path: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     out = Path(args.out)
-    last_path = out / "last.pt"
-    for name in ("steps", "episodes", "eval_episodes", "action_repeat", "demo_episodes", "eval_every", "sync_every"):
+    for name in ("steps", "episodes", "eval_episodes", "action_repeat", "demo_episodes", "eval_every", "sync_every",
+                 "final_episodes"):
         v = getattr(args, name)
-        low = 0 if name in ("eval_episodes", "demo_episodes", "eval_every") else 1
+        low = 0 if name in ("eval_episodes", "demo_episodes", "eval_every", "final_episodes") else 1
         if v is not None and v < low:
             print(f"agent-train: --{name.replace('_', '-')}: must be >= {low}, got {v}", file=sys.stderr)
             return 2
@@ -144,16 +169,30 @@ def main(argv: list[str] | None = None) -> int:
     if args.ray is not None and args.demo_episodes:
         print("agent-train: --demo-episodes flies the PD pilot here: not with --ray", file=sys.stderr)
         return 2
-    resumed = None
+    seeds = args.seeds or [args.seed]
+    if len(seeds) > 1 and (why := _seeds_error(args, len(seeds))) is not None:
+        print(f"agent-train: --seeds: {why}", file=sys.stderr)
+        return 2
+    dirs = [out] if len(seeds) == 1 else [out / f"seed{s}" for s in seeds]
+    resumed = extras = None
     try:
         if args.resume:
-            if not last_path.exists():
-                raise CheckpointError(f"{last_path}: no checkpoint to resume from")
-            agent, extra = from_checkpoint(last_path)
+            states = []
+            for d in dirs:
+                if not (d / "last.pt").exists():
+                    raise CheckpointError(f"{d / 'last.pt'}: no checkpoint to resume from")
+                states.append(from_checkpoint(d / "last.pt"))
+            agent, extra = states[0]
             if extra.get("kind") != POLICY_KIND:
-                raise CheckpointError(f"{last_path}: not an agent-train checkpoint")
+                raise CheckpointError(f"{dirs[0] / 'last.pt'}: not an agent-train checkpoint")
             task = config.from_dict(TaskConfig, extra["task"], "task")
-            resumed = extra["progress"]
+            extras = [e for _, e in states]
+            resumed = [e["progress"] for e in extras]
+            if len(seeds) > 1:                     # the seeds' own learners, stacked again
+                stacked = DDPG(agent.obs_dim, agent.act_dim, agent.cfg, seeds=seeds)
+                for k, d in enumerate(dirs):
+                    stacked.load(d / "last.pt", k=k)
+                agent = stacked
         else:
             task, agent_cfg = load_configs(args)
             agent = None
@@ -163,62 +202,72 @@ def main(argv: list[str] | None = None) -> int:
     except CheckpointError as e:
         print(f"agent-train: {e}", file=sys.stderr)
         return 1
-    if args.ray is not None and task.obs_normalization == "running":
-        print("agent-train: task.obs_normalization 'running' keeps statistics in one process: not with --ray "
-              "(scale11 or scale01)", file=sys.stderr)
+    if task.obs_normalization == "running" and (args.ray is not None or len(seeds) > 1):
+        print("agent-train: task.obs_normalization 'running' keeps statistics shared by every vehicle of one "
+              "process: not with --ray or --seeds (scale11 or scale01)", file=sys.stderr)
         return 2
     steps = args.steps if args.steps is not None or args.episodes is not None else DEFAULT_STEPS
-    repeat = extra.get("env", {}).get("action_repeat") if args.resume else task.action_repeat
+    repeat = extras[0].get("env", {}).get("action_repeat") if args.resume else task.action_repeat
     obs_dim = ObservationBuilder(task).obs_dim
 
     if agent is None:
-        agent = learner_class(agent_cfg)(obs_dim, 3, agent_cfg, seed=args.seed)
+        if len(seeds) > 1:
+            if agent_cfg.uses_demonstrations:
+                print("agent-train: --seeds: learning from demonstrations trains one seed at a time", file=sys.stderr)
+                return 2
+            agent = DDPG(obs_dim, 3, agent_cfg, seeds=seeds)
+        else:
+            agent = learner_class(agent_cfg)(obs_dim, 3, agent_cfg, seed=seeds[0])
         if args.init:
             try:
-                init_weights(agent, args.init)
+                for k in range(agent.K):
+                    init_weights(agent, args.init, k)
             except CheckpointError as e:
                 print(f"agent-train: {e}", file=sys.stderr)
                 return 1
-        meta = {"seed": args.seed, "preset": args.preset, "udp": args.udp, "init": args.init}
+        meta = {"seed": seeds[0], "preset": args.preset, "udp": args.udp, "init": args.init}
     else:
-        meta = dict(extra["train"], udp=args.udp)
+        meta = dict(extras[0]["train"], udp=args.udp)
     meta.update(vehicles=args.vehicles if args.udp else args.spawn, spawn=args.spawn, ray=args.ray,
-                workers=args.workers if args.ray else None)
+                workers=args.workers if args.ray else None, seeds=seeds if len(seeds) > 1 else None)
 
     live = spawned = fleet = rollouts = None
     try:
         live = TrainingLiveView(args.foxglove) if args.foxglove is not None else None
         if args.ray is not None:
-            spec = ray_workers.WorkerSpec.of(task, agent, args.seed, repeat,
-                                             extra["observation"] if args.resume else None,
+            spec = ray_workers.WorkerSpec.of(task, agent, seeds[0], repeat,
+                                             extras[0]["observation"] if args.resume else None,
                                              link_wait_s=min(args.link_wait, 60.0))
             rollouts = ray_workers.RayRollouts(args.ray, args.workers, spec, agent, sync_every=args.sync_every)
         else:
             fleet, spawned = open_fleet(args, task, compute_t_min=False, action_repeat=repeat, training=True)
             fleet.reconnect_s = args.link_wait if len(fleet) == 1 else min(args.link_wait, 10.0)
+            if len(fleet) % len(seeds):
+                raise ValueError(f"{len(fleet)} vehicles do not split evenly into {len(seeds)} seeds")
     except (LinkError, ValueError, LiveViewError, ray_workers.RayUnavailable) as e:
         print(f"agent-train: {e}", file=sys.stderr)
-        if live is not None:
-            live.close()
+        for thing in (live, fleet, spawned):
+            if thing is not None:
+                (thing.stop if thing is spawned else thing.close)()
         return 1
 
-    if fleet is not None:
-        if args.resume:
-            fleet.envs[0].obs_builder.load_state_dict(extra["observation"])
-        else:
-            for i, env in enumerate(fleet.envs):
-                env.reset(seed=vehicle_seed(args.seed, i))
+    if fleet is not None and args.resume:
+        fleet.envs[0].obs_builder.load_state_dict(extras[0]["observation"])
+    final = args.final_episodes if args.final_episodes is not None else (100 if len(seeds) > 1 else 0)
     settings = RunSettings(steps=steps, episodes=args.episodes, eval_every=args.eval_every,
                            eval_episodes=args.eval_episodes, stop_at_success=args.stop_at_success,
                            checkpoint_every_s=args.checkpoint_every, save_replay=not args.no_save_replay,
-                           link_wait_s=args.link_wait, demo_episodes=0 if args.resume else args.demo_episodes)
+                           link_wait_s=args.link_wait, demo_episodes=0 if args.resume else args.demo_episodes,
+                           final_episodes=final)
     bar = Progress(args.progress_every)
     trainer = Trainer(fleet, agent, task, out, settings, meta, progress=bar, resumed=resumed, live=live,
                       rollouts=rollouts)
     if args.resume:
-        trainer.rollouts.load_rng_state(extra.get("fleet_rng") or {"envs": [extra["env_rng"]]})
-        bar.line(f"agent-train: resumed from {last_path} at step {agent.env_steps}, episode {trainer.state['episodes']}")
-        trainer.log.event(agent.env_steps, f"resumed from {last_path}")
+        trainer.load_rng_state([e.get("fleet_rng") or {"envs": [e["env_rng"]]} for e in extras])
+        bar.line(f"agent-train: resumed from {dirs[0] / 'last.pt'}" + (f" (and {len(dirs) - 1} more seeds)" if len(dirs) > 1 else "")
+                 + f" at step {agent.env_steps}, episode {trainer.state['episodes']}")
+        for book in trainer.books:
+            book.log.event(agent.env_steps, f"resumed from {book.out / 'last.pt'}")
 
     def on_sigterm(signum, frame):
         raise KeyboardInterrupt            # finish like Ctrl-C: last.pt, curves, the log renamed
@@ -236,6 +285,18 @@ def main(argv: list[str] | None = None) -> int:
             spawned.stop()
             bar.line(f"agent-train: {spawned.report()}")
     return 0
+
+
+def _seeds_error(args, k: int) -> str | None:
+    """Why ``k`` seeds cannot train side by side with these options, or None."""
+    if args.ray is not None:
+        return "Ray workers train one seed at a time"
+    if args.demo_episodes:
+        return "--demo-episodes flies the PD pilot for one seed"
+    n = args.spawn if args.spawn is not None else args.vehicles
+    if n % k:
+        return f"{n} vehicles do not split evenly into {k} seeds (give a multiple of {k})"
+    return None
 
 
 if __name__ == "__main__":

@@ -1,36 +1,48 @@
-"""The trainer: collect an episode, learn from it, evaluate on held-out starts, checkpoint, resume.
+"""The trainer: fly the vehicles, store their transitions, learn, evaluate on held-out starts, checkpoint, resume.
 
 `agent-train` (agent/train.py) is the command line around :class:`Trainer`; tests drive the
-pieces in-process. One training run, CleanRL-style sections::
+pieces in-process. One training run over N vehicles (agent/vector_env.py), CleanRL-style::
 
-    trainer = Trainer(env, agent, task, out_dir, RunSettings(steps=300_000), meta)   # env: one, or a Fleet
+    trainer = Trainer(envs, agent, task, out, RunSettings(steps=300_000), meta)
     trainer.run()                      # = loop of:
-        for ep in trainer.rollouts.next_episodes():     # act (actor + noise, batched) → step the vehicles
-            trainer.learn(ep)                            # store (n-step rows) → the updates owed
-            trainer.record(ep)                           # curves, training log, progress line
-        trainer.maybe_evaluate()                         # held-out starts, thesis rules → best.pt, last.pt
+        a = agent.act_batch(obs)                          # one actor forward for all N vehicles (+ noise)
+        obs, r, term, trunc, info = envs.step(a)          # one decision of every vehicle
+        agent.observe_rows(nstep.push(...))               # each vehicle's n-step rows into its seed's replay
+        agent.maybe_update()                              # the updates the schedule owes (update_every, gradient_steps)
+        trainer.record(...)                               # each ended episode: curves, training log, progress line
+        trainer.maybe_evaluate()                          # held-out starts, thesis rules → best.pt, last.pt
 
-The episodes come from ``rollouts``: the N vehicles of a fleet (agent/rollouts.py; one env is a
-fleet of one, and ``collect_episode`` still flies one episode on it, as the demonstrations do)
-or Ray workers (agent/ray_workers.py), the learner staying here either way.
+``envs`` is a :class:`~agent.vector_env.VehicleVectorEnv` (one ``SitlEnv`` or a ``Fleet`` is
+made one). A vehicle's transition goes to the replay the step it is flown, its episode's last one
+with the real final observation (SAME_STEP autoreset: ``info["final_obs"]``), a time-limit
+truncation bootstrapped, a terminal state not; a vehicle interrupted by its link (``info
+["interrupted"]``) gives no transition and its episode's open rows are dropped.
+
+Seeds side by side (``agent`` with K seeds, agent/learner/ddpg.py): the N vehicles are split in K
+equal groups, seed k flying vehicles k·N/K … (k+1)·N/K − 1 with its own actor and noise, its
+rows into its own replay; one update round updates all K. Each seed has its own folder
+(``out/seed<S>``: checkpoints, curves, training log) and its own evaluations, and the run ends
+with a table of them all (:meth:`Trainer.summary`). Ray workers (agent/ray_workers.py) deliver
+whole episodes instead, stored as they come (one seed).
 
 Training and evaluation are separate (DESIGN §5): training episodes follow the task's ``train:``
-part (``env.training = True``: exploring starts, some in motion, training's own rules and
-reward); every evaluation flies FIXED held-out starts (seeded from the run's seed, a stream the
-training starts never use) under the thesis rules, without noise.
+part (exploring starts, some in motion, training's own rules and reward); every evaluation flies
+FIXED held-out starts (seeded from the seed, a stream the training starts never use) under the
+thesis rules, without noise, on all the vehicles (agent/rollouts.py); the episodes in flight are
+cut first and stored as truncated, and training starts afresh after it.
 
-An episode's transitions are stored when it ends, so an episode interrupted by link trouble
-(:data:`INTERRUPTIONS`) leaves nothing in the replay buffer; the updates it owes run then.
-
-Under ``out``: ``last.pt`` (every ``checkpoint_every_s`` of wall clock, after each evaluation,
-at the end) and ``best.pt`` (best held-out evaluation: success rate, then mean completion
-time), written atomically; ``episodes.csv``, ``evals.csv``, ``curves.png``; ``train-*.mcap``
-(agent/trainlog.py). Each checkpoint's ``extra`` says what flew (:meth:`Trainer.policy_facts`).
+Under ``out`` (each seed's folder): ``last.pt`` (every ``checkpoint_every_s`` of wall clock, after
+each evaluation, at the end) and ``best.pt`` (best held-out evaluation: success rate, then mean
+completion time), written atomically; ``episodes.csv``, ``evals.csv``, ``curves.png``;
+``train-*.mcap`` (agent/trainlog.py). Each checkpoint's ``extra`` says what flew
+(:meth:`Trainer.policy_facts`). With ``final_episodes`` the run ends flying each seed's best.pt on
+that many fresh starts (another stream again) and writes ``summary.json`` beside the seeds.
 """
 from __future__ import annotations
 
 import collections
 import dataclasses
+import json
 import math
 import sys
 import time
@@ -41,18 +53,22 @@ import numpy as np
 
 from agent import evaluate
 from agent.curves import CurveWriter
-from agent.learner.ddpg import DDPG
 from agent.env import SitlEnv
 from agent.fleet import Fleet
+from agent.learner.ddpg import DDPG
+from agent.learner.replay import NStepRows
 from agent.link import LinkError, LinkLost, VehicleDisarmed, VehicleRestarted
 from agent.observation import describe as describe_observation
-from agent.policy import POLICY_KIND
-from agent.rollouts import Episode, TrainingRollouts
+from agent.policy import POLICY_KIND, MLPPolicy
+from agent.rollouts import Episode, evaluation_mode, fly_episodes, vehicle_seed
 from agent.task import TaskConfig
 from agent.trainlog import TrainLog
+from agent.vector_env import VehicleVectorEnv, final_observations
 from sitl import config
 
 INTERRUPTIONS = (LinkLost, VehicleRestarted, VehicleDisarmed)
+FINAL_STREAM = 0xF17A1      # the starts of the final evaluation: a stream neither training nor the evaluations use
+MILESTONES = (0.90, 0.95)   # held-out success rates whose first step and wall time the summary reports
 __all__ = ["Trainer", "RunSettings", "Episode", "POLICY_KIND", "INTERRUPTIONS", "Progress", "Quiet", "eval_score"]
 
 
@@ -60,15 +76,15 @@ __all__ = ["Trainer", "RunSettings", "Episode", "POLICY_KIND", "INTERRUPTIONS", 
 class RunSettings:
     """How long and how a run goes (the command line's options; not the learner's hyper-parameters)."""
     steps: int | None = 300_000
-    """stop after this many env steps (agent decisions); None = no step limit"""
+    """stop after this many env steps (agent decisions) per seed; None = no step limit"""
     episodes: int | None = None
-    """stop after this many training episodes; None = no episode limit"""
+    """stop after this many training episodes (of seed 0); None = no episode limit"""
     eval_every: int = 10_000
     """env steps between held-out evaluations (0 = none)"""
     eval_episodes: int = 20
     """held-out starts per evaluation"""
     stop_at_success: float | None = None
-    """stop once a held-out evaluation reaches this success rate"""
+    """stop once a held-out evaluation reaches this success rate (every seed)"""
     checkpoint_every_s: float = 60.0
     """wall-clock seconds between last.pt checkpoints"""
     save_replay: bool = True
@@ -77,6 +93,8 @@ class RunSettings:
     """how long to wait for a vehicle that stopped answering"""
     demo_episodes: int = 0
     """PD-baseline episodes that seed the replay first (agent/learner/demos.py; 0 = none)"""
+    final_episodes: int = 0
+    """at the end, fly each seed's best.pt on this many fresh held-out starts (0 = not)"""
 
 
 class Quiet:
@@ -95,48 +113,103 @@ def eval_score(summary: dict) -> tuple:
     return (summary["success_rate"], -(t if t is not None else math.inf), -summary["final_distance_m"]["mean"])
 
 
-class Trainer:
-    """One training run of ``agent`` on ``env`` (see the module docstring)."""
+class SeedBook:
+    """What one seed of a run writes and keeps: its folder, curves, training log, counters, best."""
 
-    def __init__(self, env: SitlEnv | Fleet | None, agent: DDPG, task: TaskConfig, out: str | Path,
-                 settings: RunSettings, meta: dict, progress=None, resumed: dict | None = None, live=None,
-                 rollouts=None):
+    def __init__(self, k: int, seed: int, out: Path, header: dict, settings: RunSettings, resumed: dict | None):
+        self.k, self.seed, self.out = k, seed, out
+        self.state = {"episodes": 0, "wall_s": 0.0, "best": None, "evals": 0, "demo_episodes": 0,
+                      "next_eval": settings.eval_every, "reached": {}}
+        if resumed:
+            self.state.update(resumed)
+        out.mkdir(parents=True, exist_ok=True)
+        self.curves = CurveWriter(out, keep_until_episode=self.state["episodes"] if resumed else None)
+        self.log = TrainLog(out, header)
+        self.recent = collections.deque(maxlen=100)      # (success, return) of recent training episodes
+        self.losses: dict[str, list[float]] = collections.defaultdict(list)
+        self.last_eval: dict | None = None
+        self.final: dict | None = None
+
+
+class Trainer:
+    """One training run of ``agent`` (one seed or K side by side) on ``env`` (see the module docstring)."""
+
+    def __init__(self, env, agent: DDPG, task: TaskConfig, out: str | Path, settings: RunSettings, meta: dict,
+                 progress=None, resumed: dict | list | None = None, live=None, rollouts=None):
         self.agent, self.task, self.settings = agent, task, settings
         self.meta = meta                         # seed, preset, udp, init: what started this run
         self.progress = progress or Quiet()
-        # where training episodes come from: the N vehicles of a fleet (agent/rollouts.py; one
-        # env is a fleet of one) or, with ``env`` None, ``rollouts`` (Ray workers, agent/ray_workers.py)
+        self.rollouts = rollouts                 # Ray workers (agent/ray_workers.py), or None: the vector env
+        self.vec = None
         if rollouts is None:
-            fleet = env if isinstance(env, Fleet) else Fleet([env])
-            rollouts = TrainingRollouts(fleet, agent, meta["seed"], self._vehicle_interrupted)
-        self.rollouts = rollouts
-        self.env = getattr(rollouts, "envs", [None])[0]        # vehicle 0 (demonstrations); None on Ray
+            self.vec = env if isinstance(env, VehicleVectorEnv) else \
+                VehicleVectorEnv(env if isinstance(env, Fleet) else Fleet([env]))
+            if self.vec.num_envs % agent.K:
+                raise ValueError(f"{self.vec.num_envs} vehicles do not split into {agent.K} seeds evenly")
+            self.per_seed = self.vec.num_envs // agent.K
+            self.fleet = self.vec.fleet
+            self.env = self.fleet.envs[0]        # vehicle 0 (demonstrations, what a checkpoint says flew)
+        else:
+            if agent.K != 1:
+                raise ValueError("Ray workers train one seed at a time")
+            self.per_seed, self.fleet, self.env = 0, None, None
         self.live = live                         # agent.live.TrainingLiveView (agent-train --foxglove) or None
-        if live is not None:
-            for e in getattr(self.rollouts, "envs", []):
-                e.record_path = True             # the live view draws each episode's path
         self.out = Path(out)
-        self.state = {"episodes": 0, "wall_s": 0.0, "best": None, "evals": 0, "demo_episodes": 0,
-                      "next_eval": settings.eval_every}
-        if resumed:
-            self.state.update(resumed)
+        resumed = resumed if isinstance(resumed, list) else [resumed] * agent.K
+        self.books = []
+        for k, seed in enumerate(agent.seeds):
+            header = {"task": config.to_dict(task), "agent": dataclasses.asdict(agent.cfg),
+                      "train": dict(meta, seed=seed), "vehicle": dataclasses.asdict(self.info_vehicle),
+                      "policy": dict(self.policy_facts(), demonstrations=settings.demo_episodes), "resumed": bool(resumed[k])}
+            self.books.append(SeedBook(k, seed, self.seed_dir(k), header, settings, resumed[k]))
         self.eval_starts = evaluate.heldout_starts(task, settings.eval_episodes, meta["seed"])
-        self.out.mkdir(parents=True, exist_ok=True)
-        self.curves = CurveWriter(self.out, keep_until_episode=self.state["episodes"] if resumed else None)
-        planned = dict(self.policy_facts(), demonstrations=max(self.demonstrations, settings.demo_episodes))
-        self.log = TrainLog(self.out, {"task": config.to_dict(task), "agent": dataclasses.asdict(agent.cfg),
-                                       "train": meta, "vehicle": dataclasses.asdict(self.rollouts.info_vehicle),
-                                       "policy": planned, "resumed": bool(resumed)})
-        self.recent = collections.deque(maxlen=100)      # (success, return) of recent training episodes
         self._wall_before = float(self.state["wall_s"])
         self._t_start = time.monotonic()
         self._last_ckpt = self._t_start
         self._rate_from = (agent.env_steps, self._t_start)   # steps/s counts from here (after demonstrations)
         self._episodes_at_start = self.state["episodes"]
-        self._losses: dict[str, list[float]] = collections.defaultdict(list)
         self._pd = None
+        self._obs = None                          # the vector env's last observations (N × obs_dim)
+        self._seeded = any(resumed)               # a resumed run's vehicles get their saved generators
+        if self.vec is not None:
+            n = self.vec.num_envs
+            self.nstep = NStepRows(n, agent.obs_dim, agent.act_dim, agent.cfg.n_step, agent.cfg.gamma)
+            self._returns = np.zeros(n)
+            self._paths = [[] for _ in range(n)] if live is not None else None
+            if live is not None:
+                for e in self.fleet.envs:
+                    e.record_path = True          # the live view draws each episode's path
 
     # --- what flew -------------------------------------------------------------------------------
+    def seed_dir(self, k: int) -> Path:
+        """Seed k's folder: ``out`` itself for one seed, ``out/seed<S>`` beside others."""
+        return self.out if self.agent.K == 1 else self.out / f"seed{self.agent.seeds[k]}"
+
+    @property
+    def state(self) -> dict:
+        """Seed 0's counters (the run's, for one seed)."""
+        return self.books[0].state
+
+    @property
+    def curves(self) -> CurveWriter:
+        return self.books[0].curves
+
+    @property
+    def log(self) -> TrainLog:
+        return self.books[0].log
+
+    @property
+    def info_vehicle(self):
+        return self.env.info_vehicle if self.env is not None else self.rollouts.info_vehicle
+
+    @property
+    def obs_builder(self):
+        return self.fleet.stepper.obs_builder if self.fleet is not None else self.rollouts.obs_builder
+
+    @property
+    def action_repeat(self) -> int:
+        return self.fleet.stepper.action_repeat if self.fleet is not None else self.rollouts.action_repeat
+
     @property
     def demonstrations(self) -> int:
         """Demonstration episodes that went into the replay buffer (0 = learned from its own flights)."""
@@ -145,7 +218,8 @@ class Trainer:
     def policy_facts(self) -> dict:
         """The ``policy`` block of agent-fly --json, the checkpoint and the training log."""
         return {"algorithm": self.agent.cfg.algorithm, "preset": self.meta.get("preset"),
-                "env_steps": self.agent.env_steps, "demonstrations": self.demonstrations,
+                "env_steps": self.agent.env_steps,
+                "demonstrations": int(self.books[0].state.get("demo_episodes", 0)) if getattr(self, "books", None) else 0,
                 "observation": describe_observation(self.task)}
 
     @property
@@ -153,9 +227,9 @@ class Trainer:
         return self._wall_before + (time.monotonic() - self._t_start)
 
     # --- pieces ----------------------------------------------------------------------------------
-    def explore(self, obs):
-        """The behaviour policy: μ(s) plus exploration noise; (action, None)."""
-        return self.agent.act(obs, explore=True), None
+    def vehicles_of(self, k: int) -> slice:
+        """Seed k's vehicles (rows of the vector env)."""
+        return slice(k * self.per_seed, (k + 1) * self.per_seed)
 
     def demonstrator(self):
         """The PD baseline plus the learner's exploration noise, as ``act(obs) -> (executed, pd_action)``:
@@ -175,7 +249,7 @@ class Trainer:
         return act
 
     def collect_episode(self, policy) -> Episode:
-        """Fly one training episode with ``policy(obs) -> (action, demo_action or None)``."""
+        """Fly one training episode on vehicle 0 with ``policy(obs) -> (action, demo_action or None)``."""
         env = self.env
         env.training = True
         obs, info = env.reset()
@@ -195,124 +269,242 @@ class Trainer:
                 return ep
 
     def learn(self, ep: Episode, demo: bool = False) -> list[dict]:
-        """Store the episode (n-step rows) and run the updates its steps owe; their losses."""
+        """Store a whole episode (n-step rows) and run the updates its steps owe; their losses."""
         logs = self.agent.observe_episode(ep.obs, ep.actions, ep.rewards, ep.next_obs, ep.terminated,
                                           demo=demo, demo_actions=ep.demo_actions if demo else None)
         for d in logs:
-            for k, v in d.items():
-                self._losses[k].append(v)
+            self._losses(d)
         return logs
 
-    def evaluate(self) -> dict:
-        """Noise-free episodes from the fixed held-out starts under the thesis rules, flown on every
-        vehicle at once (agent/rollouts.py: the same results as on one); the summary plus the mean
-        return. Open training episodes are cut first and stored as truncated."""
-        for ep in self.rollouts.cut():
-            self.learn(ep)
-        items = [(k, start, None) for k, start in enumerate(self.eval_starts)]
-        results = self.rollouts.evaluate(items)
+    def _losses(self, logs: dict) -> None:
+        for key, v in logs.items():
+            for k, book in enumerate(self.books):
+                book.losses[key].append(v[k] if isinstance(v, list) else v)
+
+    # --- the vector env: one step of every vehicle -------------------------------------------------
+    def _start_vehicles(self) -> None:
+        """Fresh training episodes on every vehicle (after the start of the run or an evaluation).
+        At a new run's start vehicle j of seed S draws its starts from vehicle_seed(S, j), as the
+        same vehicle of that seed alone would."""
+        self.fleet.stepper.training[:] = True
+        seed = None
+        if not self._seeded:
+            seed = [vehicle_seed(s, j) for s in self.agent.seeds for j in range(self.per_seed)]
+            self._seeded = True
+        self._obs, _ = self.vec.reset(seed=seed)
+        self._returns[:] = 0.0
+        for noise in self.agent.noises:
+            noise.reset()
+
+    def vector_step(self) -> list[tuple[int, dict]]:
+        """One decision of every vehicle, its transitions stored, the updates owed run; the
+        episodes that ended as (vehicle, record) (:meth:`record` has counted them)."""
+        agent, K, n = self.agent, self.agent.K, self.per_seed
+        obs = self._obs
+        actions = agent.act_batch(obs.reshape(K, n, -1)).reshape(K * n, -1)
+        next_obs, reward, terminated, truncated, info = self.vec.step(actions)
+        final = final_observations(next_obs, terminated, truncated, info)
+        lost = np.asarray(info.get("_interrupted", np.zeros(len(reward), bool)), bool)
+        rows = self.nstep.push(obs, actions, reward, final, terminated, truncated & ~lost, valid=~lost)
+        if lost.any():
+            self.nstep.drop(lost)
+        agent.observe_rows(self._split(rows))
+        logs = agent.maybe_update()
+        if logs:
+            self._losses(logs)
+        self._returns += reward
+        ended = []
+        for i in np.flatnonzero(terminated | truncated):
+            if lost[i]:
+                self._vehicle_interrupted(i, info["final_info"]["interrupted"][i])
+            else:
+                ended.append((i, self.record(i // n, self._episode_record(i, info["final_info"]))))
+            self._returns[i] = 0.0
+        self._obs = next_obs
+        return ended
+
+    def _split(self, rows: dict) -> list[dict]:
+        """The rows of a step (NStepRows: they carry their vehicle) per seed."""
+        if self.agent.K == 1:
+            return [rows]
+        seed_of = rows["vehicle"] // self.per_seed
+        return [{key: v[seed_of == k] for key, v in rows.items()} for k in range(self.agent.K)]
+
+    def _episode_record(self, i: int, final_info: dict) -> dict:
+        return {"return": float(self._returns[i]), "final_distance_m": float(final_info["distance"][i]),
+                "t_s": float(final_info["t"][i]), "reason": str(final_info["reason"][i]),
+                "success": bool(final_info["success"][i]), "T_min_s": math.nan,
+                "path": list(self.fleet.envs[i].path) if self.live is not None else []}
+
+    def cut(self) -> None:
+        """The episodes in flight ended here as truncated (before an evaluation takes the vehicles):
+        their rows are as valid as at a time limit (they bootstrap from the last state)."""
+        if self.vec is None:
+            for ep in self.rollouts.cut():
+                self.learn(ep)
+            return
+        self.agent.observe_rows(self._split(self.nstep.cut(self._obs)))
+        logs = self.agent.maybe_update()
+        if logs:
+            self._losses(logs)
+
+    # --- evaluation ------------------------------------------------------------------------------------
+    def evaluate(self, k: int = 0, starts=None) -> dict:
+        """Seed k's noise-free flying policy from the fixed held-out starts (or ``starts``) under the
+        thesis rules, flown on every vehicle at once (agent/rollouts.py: the same results as on one);
+        the summary plus the mean return. Open training episodes are cut first."""
+        self.cut()
+        items = [(j, start, None) for j, start in enumerate(self.eval_starts if starts is None else starts)]
+        if self.vec is None:
+            results = self.rollouts.evaluate(items)
+        else:
+            policy = MLPPolicy.of(self.agent.flying_actor, member=k)
+            with evaluation_mode(self.fleet.envs):
+                results = fly_episodes(self.fleet, lambda obs, envs: policy.act_rows(obs), items)
+            self._obs = None                                  # the vehicles start afresh
         summary = evaluate.summarize(results, self.task)
         summary["mean_return"] = float(np.mean([r.ret for r in results]))
         return summary
 
-    def extra(self) -> dict:
-        """What agent-fly needs beside the weights (and --resume beside the learner's own state)."""
-        self.state["wall_s"] = self.wall_s
-        ro = self.rollouts
-        rngs = ro.rng_state()
-        return {"kind": POLICY_KIND, "task": config.to_dict(self.task), "observation": ro.obs_builder.state_dict(),
-                "env": {"action_repeat": ro.action_repeat}, "vehicle": dataclasses.asdict(ro.info_vehicle),
-                "progress": dict(self.state), "train": self.meta, "policy": self.policy_facts(),
-                "env_rng": rngs["envs"][0] if rngs.get("envs") else None, "fleet_rng": rngs}
-
-    def checkpoint(self, path: Path, include_replay: bool) -> None:
-        self.agent.save(path, include_replay=include_replay, extra=self.extra())
-
-    def checkpoint_last(self) -> None:
-        self.checkpoint(self.out / "last.pt", include_replay=self.settings.save_replay)
-        self._last_ckpt = time.monotonic()
-
-    # --- bookkeeping -----------------------------------------------------------------------------
-    def steps_per_s(self) -> float:
-        steps0, t0 = self._rate_from
-        return (self.agent.env_steps - steps0) / max(time.monotonic() - t0, 1e-9)
-
-    def record(self, ep: Episode) -> dict:
-        """Count a training episode: curves, training log, the progress line."""
-        self.state["episodes"] += 1
-        n, info, agent = self.state["episodes"], ep.info, self.agent
-        sps = self.steps_per_s()
-        rec = {"episode": n, "step": agent.env_steps, "return": ep.ret, "final_distance_m": info["distance"],
-               "t_s": info["t"], "reason": info["reason"], "success": bool(info["success"]),
-               "T_min_s": info.get("T_min", math.nan), "steps_per_s": sps}
-        self.curves.episode(rec)
-        self.log.episode(**rec)
-        if self.live is not None:
-            self.live.episode(rec)
-            self.live.trajectory(ep.path, np.asarray(self.task.target_ned, dtype=float))
-        if self._losses:
-            self.log.loss(step=agent.env_steps, updates=agent.updates,
-                          **{k: float(np.mean(v)) for k, v in self._losses.items()})
-            self._losses.clear()
-        self.recent.append((info["success"], ep.ret))
-        s = self.settings
-        if s.episodes is not None:
-            done = max(n - self._episodes_at_start, 1)
-            eta = (s.episodes - n) * (time.monotonic() - self._rate_from[1]) / done
-        else:
-            eta = ((s.steps or agent.env_steps) - agent.env_steps) / max(sps, 1e-9)
-        succ = 100.0 * np.mean([x for x, _ in self.recent])
-        self.progress.update(f"ep {n}  step {agent.env_steps}  train success {succ:5.1f} %  "
-                             f"return {np.mean([r for _, r in self.recent]):8.2f}  {sps:6.0f} steps/s  "
-                             f"ETA {_eta(eta)}" + ("" if agent.noise_active else "  (noise off)"))
-        return rec
-
     def maybe_evaluate(self) -> bool:
-        """Evaluate if ``eval_every`` steps have passed; True if the run should stop (stop_at_success)."""
+        """Evaluate every seed if ``eval_every`` steps have passed; True if the run should stop
+        (every seed has reached ``stop_at_success``)."""
         s = self.settings
         if not (s.eval_every and s.eval_episodes) or self.agent.env_steps < self.state["next_eval"]:
             return False
-        while self.state["next_eval"] <= self.agent.env_steps:
-            self.state["next_eval"] += s.eval_every
-        summary = self.evaluate()
-        self.state["evals"] += 1
-        ep, step = self.state["episodes"], self.agent.env_steps
+        for book in self.books:
+            while book.state["next_eval"] <= self.agent.env_steps:
+                book.state["next_eval"] += s.eval_every
+            self._evaluate_seed(book)
+        self.checkpoint_last()
+        if self.vec is not None:
+            self._start_vehicles()
+        return s.stop_at_success is not None and all(
+            b.last_eval["success_rate"] >= s.stop_at_success for b in self.books)
+
+    def _evaluate_seed(self, book: SeedBook) -> None:
+        summary = self.evaluate(book.k)
+        book.state["evals"] += 1
+        book.last_eval = summary
+        ep, step = book.state["episodes"], self.agent.env_steps
         t_mean, ratio = summary["completion_time_s"]["mean"], summary["time_over_tmin"]["mean"]
         erec = {"episode": ep, "step": step, "wall_s": self.wall_s, "success_rate": summary["success_rate"],
                 "mean_return": summary["mean_return"], "mean_final_distance_m": summary["final_distance_m"]["mean"],
                 "mean_completion_time_s": t_mean, "mean_time_over_tmin": ratio}
-        self.curves.evaluation(erec)
-        if self.live is not None:
+        book.curves.evaluation(erec)
+        if self.live is not None and book.k == 0:
             self.live.evaluation(erec)
-        self.log.evaluation(episode=ep, step=step, episodes=summary["episodes"], success_rate=summary["success_rate"],
+        book.log.evaluation(episode=ep, step=step, episodes=summary["episodes"], success_rate=summary["success_rate"],
                             mean_return=summary["mean_return"], final_distance_m=summary["final_distance_m"],
                             completion_time_s=summary["completion_time_s"], time_over_tmin_mean=ratio)
-        best = self.state["best"]
+        for rate in MILESTONES:
+            if summary["success_rate"] >= rate and str(rate) not in book.state["reached"]:
+                book.state["reached"][str(rate)] = {"step": step, "wall_s": self.wall_s}
+        best = book.state["best"]
         is_best = best is None or eval_score(summary) > tuple(best["score"])
-        self.progress.line(f"agent-train: eval @ step {step} (ep {ep}, {self.wall_s:.0f} s): success "
+        who = "" if self.agent.K == 1 else f" seed {book.seed}"
+        self.progress.line(f"agent-train:{who} eval @ step {step} (ep {ep}, {self.wall_s:.0f} s): success "
                            f"{100 * summary['success_rate']:.0f} %, mean distance "
                            f"{summary['final_distance_m']['mean']:.3f} m, mean time "
                            + ("-" if t_mean is None else f"{t_mean:.2f} s")
                            + ", T/T_min " + ("-" if ratio is None else f"{ratio:.2f}")
                            + ("  (best)" if is_best else ""))
         if is_best:
-            self.state["best"] = {"episode": ep, "step": step, "score": list(eval_score(summary)),
+            book.state["best"] = {"episode": ep, "step": step, "score": list(eval_score(summary)),
                                   "success_rate": summary["success_rate"], "mean_time_s": t_mean}
-            self.checkpoint(self.out / "best.pt", include_replay=False)
-        self.checkpoint_last()
-        self.curves.plot()
-        return s.stop_at_success is not None and summary["success_rate"] >= s.stop_at_success
+            self.checkpoint(book, "best.pt", include_replay=False)
+        book.curves.plot()
+
+    # --- checkpoints -------------------------------------------------------------------------------------
+    def extra(self, book: SeedBook | None = None) -> dict:
+        """What agent-fly needs beside the weights (and --resume beside the learner's own state)."""
+        book = book or self.books[0]
+        book.state["wall_s"] = self.wall_s
+        if self.vec is not None:
+            rngs = {"envs": [r.bit_generator.state for r in self.vec._rngs[self.vehicles_of(book.k)]]}
+        else:
+            rngs = self.rollouts.rng_state()
+        return {"kind": POLICY_KIND, "task": config.to_dict(self.task), "observation": self.obs_builder.state_dict(),
+                "env": {"action_repeat": self.action_repeat}, "vehicle": dataclasses.asdict(self.info_vehicle),
+                "progress": dict(book.state), "train": dict(self.meta, seed=book.seed), "policy": self.policy_facts(),
+                "env_rng": rngs["envs"][0] if rngs.get("envs") else None, "fleet_rng": rngs}
+
+    def load_rng_state(self, states: list[dict]) -> None:
+        """Each seed's vehicles' start generators as its checkpoint saved them (--resume)."""
+        if self.vec is None:
+            self.rollouts.load_rng_state(states[0])
+            return
+        for k, state in enumerate(states):
+            for rng, s in zip(self.vec._rngs[self.vehicles_of(k)], state.get("envs", [])):
+                rng.bit_generator.state = s
+
+    def checkpoint(self, book: SeedBook, name: str, include_replay: bool) -> None:
+        self.agent.save(book.out / name, include_replay=include_replay, extra=self.extra(book), k=book.k)
+
+    def checkpoint_last(self) -> None:
+        for book in self.books:
+            self.checkpoint(book, "last.pt", include_replay=self.settings.save_replay)
+        self._last_ckpt = time.monotonic()
+
+    # --- bookkeeping -----------------------------------------------------------------------------
+    def steps_per_s(self) -> float:
+        """Env steps per second of wall clock since the start (all seeds' vehicles together)."""
+        steps0, t0 = self._rate_from
+        return self.agent.K * (self.agent.env_steps - steps0) / max(time.monotonic() - t0, 1e-9)
+
+    def record(self, k: int, rec: dict) -> dict:
+        """Count a training episode of seed k: curves, training log, the progress line."""
+        book, agent = self.books[k], self.agent
+        book.state["episodes"] += 1
+        n = book.state["episodes"]
+        sps = self.steps_per_s()
+        path = rec.pop("path", [])
+        rec = {"episode": n, "step": agent.env_steps, **rec, "steps_per_s": sps}
+        book.curves.episode(rec)
+        book.log.episode(**rec)
+        if self.live is not None and k == 0:
+            self.live.episode(rec)
+            self.live.trajectory(path, np.asarray(self.task.target_ned, dtype=float))
+        if book.losses:
+            book.log.loss(step=agent.env_steps, updates=agent.updates,
+                          **{key: float(np.mean(v)) for key, v in book.losses.items()})
+            book.losses.clear()
+        book.recent.append((rec["success"], rec["return"]))
+        if k == 0:
+            self._progress(sps)
+        return rec
+
+    def record_episode(self, ep: Episode) -> dict:
+        """Count a whole training episode (Ray workers, demonstrations aside)."""
+        info = ep.info
+        return self.record(0, {"return": ep.ret, "final_distance_m": info["distance"], "t_s": info["t"],
+                               "reason": info["reason"], "success": bool(info["success"]),
+                               "T_min_s": info.get("T_min", math.nan), "path": ep.path})
+
+    def _progress(self, sps: float) -> None:
+        s, agent, book = self.settings, self.agent, self.books[0]
+        n = book.state["episodes"]
+        if s.episodes is not None:
+            done = max(n - self._episodes_at_start, 1)
+            eta = (s.episodes - n) * (time.monotonic() - self._rate_from[1]) / done
+        else:
+            eta = ((s.steps or agent.env_steps) - agent.env_steps) * agent.K / max(sps, 1e-9)
+        succ = [100.0 * np.mean([x for x, _ in b.recent]) if b.recent else 0.0 for b in self.books]
+        text = f"{succ[0]:5.1f} %" if agent.K == 1 else f"{np.median(succ):5.1f} % (median of {agent.K} seeds)"
+        self.progress.update(f"ep {n}  step {agent.env_steps}  train success {text}  "
+                             f"return {np.mean([r for _, r in book.recent]):8.2f}  {sps:6.0f} steps/s  "
+                             f"ETA {_eta(eta)}" + ("" if agent.noise_active else "  (noise off)"))
+
+    def _vehicle_interrupted(self, i: int, e) -> None:
+        """A training episode of vehicle ``i`` lost to link trouble: said, logged; the fleet recovered it."""
+        self.progress.line(f"agent-train: vehicle {i}: {e}; episode discarded")
+        self.books[i // max(self.per_seed, 1)].log.event(self.agent.env_steps, f"vehicle {i}: {e}")
 
     def _interrupted(self, e: Exception) -> None:
         self.progress.line(f"agent-train: {e}; episode discarded")
         self.log.event(self.agent.env_steps, f"{type(e).__name__}: {e}")
         if isinstance(e, (LinkLost, VehicleRestarted)):
             self.env.recover(self.settings.link_wait_s)      # wait for it; a new vehicle's parameters are read again
-
-    def _vehicle_interrupted(self, i: int, e: Exception) -> None:
-        """A training episode of vehicle ``i`` lost to link trouble: said, logged; the fleet recovers it."""
-        self.progress.line(f"agent-train: vehicle {i}: {e}; episode discarded")
-        self.log.event(self.agent.env_steps, f"vehicle {i}: {type(e).__name__}: {e}")
 
     def _seed_with_demonstrations(self) -> None:
         """``demo_episodes`` PD-baseline episodes into the replay first (not counted as training episodes)."""
@@ -351,11 +543,16 @@ class Trainer:
             if self.demonstrations < self.settings.demo_episodes:
                 self._seed_with_demonstrations()
             while not self._done():
-                for ep in self.rollouts.next_episodes():      # the episodes that ended this round
-                    if self._done():
-                        break
-                    self.learn(ep)
-                    self.record(ep)
+                if self.vec is not None:
+                    if self._obs is None:
+                        self._start_vehicles()
+                    self.vector_step()
+                else:
+                    for ep in self.rollouts.next_episodes():      # the episodes that ended this round
+                        if self._done():
+                            break
+                        self.learn(ep)
+                        self.record_episode(ep)
                 if self.maybe_evaluate():
                     self.progress.line(f"agent-train: held-out success reached "
                                        f"{100 * self.settings.stop_at_success:.0f} %; stopping")
@@ -370,21 +567,97 @@ class Trainer:
             raise
         self.close()
 
+    def final_evaluation(self) -> None:
+        """Each seed's best.pt flown on ``final_episodes`` fresh held-out starts (its own stream)."""
+        n = self.settings.final_episodes
+        if not n or self.vec is None:
+            return
+        starts = evaluate.heldout_starts(self.task, n, self.meta["seed"], stream=FINAL_STREAM)
+        for book in self.books:
+            from agent.policy import load
+            policy = load(book.out / "best.pt").policy
+            items = [(j, s, None) for j, s in enumerate(starts)]
+            with evaluation_mode(self.fleet.envs):
+                results = fly_episodes(self.fleet, lambda obs, envs: policy.act_rows(obs), items)
+            book.final = evaluate.summarize(results, self.task)
+            ratio = book.final["time_over_tmin"]["mean"]
+            self.progress.line(f"agent-train: seed {book.seed} best.pt on {n} fresh starts: success "
+                               f"{100 * book.final['success_rate']:.0f} %, T/T_min " + ("-" if ratio is None else f"{ratio:.2f}"))
+
+    def summary(self) -> dict:
+        """Per seed: env steps and wall time to the first held-out evaluation at ≥ 90 % and ≥ 95 %,
+        the last evaluation, the final one (``final_episodes``); and the median and range over seeds."""
+        seeds = []
+        for b in self.books:
+            row = {"seed": b.seed, "env_steps": self.agent.env_steps, "wall_s": self.wall_s,
+                   "last_eval_success": b.last_eval["success_rate"] if b.last_eval else None}
+            for rate in MILESTONES:
+                hit = b.state["reached"].get(str(rate))
+                row[f"steps_to_{int(rate * 100)}"] = hit["step"] if hit else None
+                row[f"wall_s_to_{int(rate * 100)}"] = hit["wall_s"] if hit else None
+            if b.final is not None:
+                row["final_success"] = b.final["success_rate"]
+                row["final_time_over_tmin"] = b.final["time_over_tmin"]["mean"]
+                row["final_episodes"] = b.final["episodes"]
+            seeds.append(row)
+        spread = {}
+        for key in seeds[0]:
+            values = [r[key] for r in seeds if isinstance(r.get(key), (int, float)) and key != "seed"]
+            if values and len(values) == len(seeds):
+                spread[key] = {"median": float(np.median(values)), "min": float(min(values)), "max": float(max(values))}
+        return {"seeds": seeds, "over_seeds": spread, "env_steps_per_s": self.steps_per_s(),
+                "vehicles": self.vec.num_envs if self.vec is not None else None}
+
+    def summary_table(self, s: dict) -> str:
+        def fmt(v, spec):
+            return "-" if v is None else format(v, spec)
+        lines = [f"{'seed':>6} {'steps to 90%':>12} {'s to 90%':>9} {'steps to 95%':>12} {'s to 95%':>9} "
+                 f"{'final success':>13} {'T/T_min':>8}"]
+        for r in s["seeds"]:
+            lines.append(f"{r['seed']:>6} {fmt(r['steps_to_90'], 'd'):>12} {fmt(r['wall_s_to_90'], '.0f'):>9} "
+                         f"{fmt(r['steps_to_95'], 'd'):>12} {fmt(r['wall_s_to_95'], '.0f'):>9} "
+                         f"{fmt(r.get('final_success'), '.0%'):>13} {fmt(r.get('final_time_over_tmin'), '.2f'):>8}")
+        o = s["over_seeds"]
+        for label, pick in (("median", "median"), ("min", "min"), ("max", "max")):
+            get = lambda key, spec: fmt(o[key][pick], spec) if key in o else "-"     # noqa: E731
+            lines.append(f"{label:>6} {get('steps_to_90', '.0f'):>12} {get('wall_s_to_90', '.0f'):>9} "
+                         f"{get('steps_to_95', '.0f'):>12} {get('wall_s_to_95', '.0f'):>9} "
+                         f"{get('final_success', '.0%'):>13} {get('final_time_over_tmin', '.2f'):>8}")
+        return "\n".join(lines)
+
     def close(self) -> Path | None:
-        """last.pt (and best.pt if no evaluation wrote one), curves, the training log renamed."""
+        """last.pt (and best.pt if no evaluation wrote one), curves, the training logs closed; with
+        ``final_episodes`` the final evaluation and the summary (summary.json, a table per seed).
+        The episodes in flight are cut first: their rows stored as truncated, as before an evaluation."""
+        if self.vec is not None and self._obs is not None:
+            try:
+                self.cut()
+            except LinkError:
+                pass
         self.checkpoint_last()
-        if not (self.out / "best.pt").exists():
-            self.checkpoint(self.out / "best.pt", include_replay=False)
-        png = self.curves.plot() if self.state["episodes"] else None
-        self.curves.close()
-        self.log.close()
+        for book in self.books:
+            if not (book.out / "best.pt").exists():
+                self.checkpoint(book, "best.pt", include_replay=False)
+        try:
+            self.final_evaluation()
+        except LinkError as e:
+            self.progress.line(f"agent-train: final evaluation not flown: {e}")
+        pngs = [b.curves.plot() if b.state["episodes"] else None for b in self.books]
+        for book in self.books:
+            book.curves.close()
+            book.log.close()
         if self.live is not None:
             self.live.close()
-        self.progress.line(f"agent-train: {self.state['episodes']} episodes, {self.agent.env_steps} steps, "
-                           f"{self.agent.updates} updates in {self.wall_s:.0f} s of wall clock "
-                           f"({self.steps_per_s():.0f} steps/s); checkpoints {self.out / 'last.pt'}, "
-                           f"{self.out / 'best.pt'}" + (f"; curves {png}" if png else ""))
-        return png
+        summary = self.summary()
+        (self.out / "summary.json").write_text(json.dumps(summary, indent=1))
+        self.progress.line(f"agent-train: {self.state['episodes']} episodes, {self.agent.env_steps} steps"
+                           + (f" per seed ({self.agent.K} seeds)" if self.agent.K > 1 else "")
+                           + f", {self.agent.updates} updates in {self.wall_s:.0f} s of wall clock "
+                           f"({self.steps_per_s():.0f} steps/s); checkpoints {self.books[0].out / 'last.pt'}, "
+                           f"{self.books[0].out / 'best.pt'}" + (f"; curves {pngs[0]}" if pngs[0] else ""))
+        if self.agent.K > 1 or self.settings.final_episodes:
+            self.progress.line(self.summary_table(summary))
+        return pngs[0]
 
 
 def _eta(seconds: float) -> str:

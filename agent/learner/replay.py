@@ -182,7 +182,7 @@ class NStepRows:
     def push(self, obs, act, rew, next_obs, terminated, truncated, valid=None) -> dict:
         """One step of every vehicle (arrays with a leading axis N); ``valid`` False: no step for
         that vehicle now (e.g. the reset step of an autoreset). The completed rows as a dict of
-        arrays obs, act, rew, next_obs, done, discount."""
+        arrays obs, act, rew, next_obs, done, discount and vehicle (whose row it is)."""
         terminated = np.asarray(terminated, bool)
         ended = terminated | np.asarray(truncated, bool)
         live = np.ones(len(self.count), bool) if valid is None else np.asarray(valid, bool)
@@ -191,22 +191,38 @@ class NStepRows:
             hist[-1, live] = np.asarray(new)[live]
         self.count[live] = np.minimum(self.count[live] + 1, self.n)
         next_obs = np.asarray(next_obs)
-        out = {k: [] for k in ("obs", "act", "rew", "next_obs", "done", "discount")}
+        out = {k: [] for k in ("obs", "act", "rew", "next_obs", "done", "discount", "vehicle")}
         full = np.flatnonzero(live & ~ended & (self.count == self.n))
         if len(full):                              # the common case, all at once
             out["obs"].append(self.obs[0, full]), out["act"].append(self.act[0, full])
             out["rew"].append(self.powers[:self.n] @ self.rew[:, full])
             out["next_obs"].append(next_obs[full]), out["done"].append(np.zeros(len(full)))
-            out["discount"].append(np.full(len(full), self.powers[self.n]))
+            out["discount"].append(np.full(len(full), self.powers[self.n])), out["vehicle"].append(full)
         for i in np.flatnonzero(live & ended):     # an episode's end: every open row, done if terminated
-            for j in range(self.n - self.count[i], self.n):
-                m = self.n - j
-                out["obs"].append(self.obs[j, i]), out["act"].append(self.act[j, i])
-                out["rew"].append(self.powers[:m] @ self.rew[j:, i])
-                out["next_obs"].append(next_obs[i]), out["done"].append(float(terminated[i]))
-                out["discount"].append(self.powers[m])
-            self.count[i] = 0
+            self._close(out, i, next_obs[i], bool(terminated[i]))
         return _stack_rows(out, self.obs.shape[2], self.act.shape[2])
+
+    def _close(self, out: dict, i: int, next_obs, done: bool) -> None:
+        """Vehicle i's open rows into ``out``, bootstrapping from ``next_obs`` unless ``done``."""
+        for j in range(self.n - self.count[i], self.n):
+            m = self.n - j
+            out["obs"].append(self.obs[j, i]), out["act"].append(self.act[j, i])
+            out["rew"].append(self.powers[:m] @ self.rew[j:, i])
+            out["next_obs"].append(next_obs), out["done"].append(float(done))
+            out["discount"].append(self.powers[m]), out["vehicle"].append(i)
+        self.count[i] = 0
+
+    def cut(self, next_obs) -> dict:
+        """Every vehicle's open rows now, as at a time limit (bootstrapped from its ``next_obs``):
+        the episodes in flight end here (before an evaluation takes the vehicles)."""
+        out = {k: [] for k in ("obs", "act", "rew", "next_obs", "done", "discount", "vehicle")}
+        for i in np.flatnonzero(self.count > 0):
+            self._close(out, i, np.asarray(next_obs)[i], False)
+        return _stack_rows(out, self.obs.shape[2], self.act.shape[2])
+
+    def drop(self, vehicles) -> None:
+        """Forget the open rows of ``vehicles`` (bool mask or indices): their episode was lost."""
+        self.count[vehicles] = 0
 
 
 def _stack_rows(out: dict, obs_dim: int, act_dim: int) -> dict:
@@ -218,4 +234,5 @@ def _stack_rows(out: dict, obs_dim: int, act_dim: int) -> dict:
             return np.zeros((0, width) if width else 0, np.float32 if width else np.float64)
         return np.concatenate(parts)
     return {"obs": cat("obs", obs_dim), "act": cat("act", act_dim), "rew": cat("rew", 0),
-            "next_obs": cat("next_obs", obs_dim), "done": cat("done", 0), "discount": cat("discount", 0)}
+            "next_obs": cat("next_obs", obs_dim), "done": cat("done", 0), "discount": cat("discount", 0),
+            "vehicle": cat("vehicle", 0).astype(np.int64)}
