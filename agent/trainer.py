@@ -276,8 +276,8 @@ class Trainer:
             self._losses(d)
         return logs
 
-    def _losses(self, logs: dict) -> None:
-        for key, v in logs.items():
+    def _losses(self, logs: dict | None) -> None:
+        for key, v in (logs or {}).items():
             for k, book in enumerate(self.books):
                 book.losses[key].append(v[k] if isinstance(v, list) else v)
 
@@ -297,8 +297,11 @@ class Trainer:
             noise.reset()
 
     def vector_step(self) -> list[tuple[int, dict]]:
-        """One decision of every vehicle, its transitions stored, the updates owed run; the
-        episodes that ended as (vehicle, record) (:meth:`record` has counted them)."""
+        """One decision of every vehicle, its transitions stored, the updates they owe run; the
+        episodes that ended, as (vehicle, record) (:meth:`record` has counted them).
+
+        (Running the updates on a thread while the vehicles fly was measured: on the shared
+        2-core VM it made a 20k-step run 1.7-2.5x slower, the GIL and the cores contended.)"""
         agent, K, n = self.agent, self.agent.K, self.per_seed
         obs = self._obs
         actions = agent.act_batch(obs.reshape(K, n, -1)).reshape(K * n, -1)
@@ -309,9 +312,7 @@ class Trainer:
         if lost.any():
             self.nstep.drop(lost)
         agent.observe_rows(self._split(rows))
-        logs = agent.maybe_update()
-        if logs:
-            self._losses(logs)
+        self._losses(agent.maybe_update())
         self._returns += reward
         ended = []
         for i in np.flatnonzero(terminated | truncated):
@@ -344,9 +345,7 @@ class Trainer:
                 self.learn(ep)
             return
         self.agent.observe_rows(self._split(self.nstep.cut(self._obs)))
-        logs = self.agent.maybe_update()
-        if logs:
-            self._losses(logs)
+        self._losses(self.agent.maybe_update())
 
     # --- evaluation ------------------------------------------------------------------------------------
     def evaluate(self, k: int = 0, starts=None) -> dict:

@@ -137,3 +137,4 @@ def test_init_copies_the_networks_of_a_checkpoint_and_refuses_other_ones(tmp_pat
     ddpg = DDPG(24, 3, dataclasses.replace(source.cfg, algorithm="ddpg"), seed=0)
     with pytest.raises(CheckpointError, match="networks do not fit"):
         init_weights(ddpg, str(tmp_path / "src.pt"))
+
