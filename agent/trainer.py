@@ -162,13 +162,15 @@ class Trainer:
                       "train": dict(meta, seed=seed), "vehicle": dataclasses.asdict(self.info_vehicle),
                       "policy": dict(self.policy_facts(), demonstrations=settings.demo_episodes), "resumed": bool(resumed[k])}
             self.books.append(SeedBook(k, seed, self.seed_dir(k), header, settings, resumed[k]))
-        self.eval_starts = evaluate.heldout_starts(task, settings.eval_episodes, meta["seed"])
+        for book in self.books:                  # each seed its own held-out starts (as it would have alone)
+            book.eval_starts = evaluate.heldout_starts(task, settings.eval_episodes, book.seed)
         self._wall_before = float(self.state["wall_s"])
         self._t_start = time.monotonic()
         self._last_ckpt = self._t_start
         self._rate_from = (agent.env_steps, self._t_start)   # steps/s counts from here (after demonstrations)
         self._episodes_at_start = self.state["episodes"]
         self._pd = None
+        self.eval_s = 0.0                         # wall clock spent in held-out evaluations
         self._obs = None                          # the vector env's last observations (N × obs_dim)
         self._seeded = any(resumed)               # a resumed run's vehicles get their saved generators
         if self.vec is not None:
@@ -189,6 +191,11 @@ class Trainer:
     def state(self) -> dict:
         """Seed 0's counters (the run's, for one seed)."""
         return self.books[0].state
+
+    @property
+    def eval_starts(self) -> list:
+        """Seed 0's held-out starts."""
+        return self.books[0].eval_starts
 
     @property
     def curves(self) -> CurveWriter:
@@ -353,7 +360,7 @@ class Trainer:
         thesis rules, flown on every vehicle at once (agent/rollouts.py: the same results as on one);
         the summary plus the mean return. Open training episodes are cut first."""
         self.cut()
-        items = [(j, start, None) for j, start in enumerate(self.eval_starts if starts is None else starts)]
+        items = [(j, start, None) for j, start in enumerate(self.books[k].eval_starts if starts is None else starts)]
         if self.vec is None:
             results = self.rollouts.evaluate(items)
         else:
@@ -382,7 +389,10 @@ class Trainer:
             b.last_eval["success_rate"] >= s.stop_at_success for b in self.books)
 
     def _evaluate_seed(self, book: SeedBook) -> None:
+        t0 = time.monotonic()
         summary = self.evaluate(book.k)
+        took = time.monotonic() - t0
+        self.eval_s += took
         book.state["evals"] += 1
         book.last_eval = summary
         ep, step = book.state["episodes"], self.agent.env_steps
@@ -407,7 +417,7 @@ class Trainer:
                            f"{summary['final_distance_m']['mean']:.3f} m, mean time "
                            + ("-" if t_mean is None else f"{t_mean:.2f} s")
                            + ", T/T_min " + ("-" if ratio is None else f"{ratio:.2f}")
-                           + ("  (best)" if is_best else ""))
+                           + f"  [{took:.1f} s]" + ("  (best)" if is_best else ""))
         if is_best:
             book.state["best"] = {"episode": ep, "step": step, "score": list(eval_score(summary)),
                                   "success_rate": summary["success_rate"], "mean_time_s": t_mean}
@@ -571,7 +581,7 @@ class Trainer:
         n = self.settings.final_episodes
         if not n or self.vec is None:
             return
-        starts = evaluate.heldout_starts(self.task, n, self.meta["seed"], stream=FINAL_STREAM)
+        starts = evaluate.heldout_starts(self.task, n, 0, stream=FINAL_STREAM)     # the same for every seed
         for book in self.books:
             from agent.policy import load
             policy = load(book.out / "best.pt").policy
@@ -604,7 +614,7 @@ class Trainer:
             values = [r[key] for r in seeds if isinstance(r.get(key), (int, float)) and key != "seed"]
             if values and len(values) == len(seeds):
                 spread[key] = {"median": float(np.median(values)), "min": float(min(values)), "max": float(max(values))}
-        return {"seeds": seeds, "over_seeds": spread, "env_steps_per_s": self.steps_per_s(),
+        return {"seeds": seeds, "over_seeds": spread, "env_steps_per_s": self.steps_per_s(), "eval_s": self.eval_s,
                 "vehicles": self.vec.num_envs if self.vec is not None else None}
 
     def summary_table(self, s: dict) -> str:

@@ -31,7 +31,7 @@ def link(sitl_module):
 
 def tiny_agent(obs_dim: int) -> DDPG:
     cfg = load_preset("td3", {"agent": {"actor_hidden": [32, 32], "critic_hidden": [32, 32], "batch_size": 64,
-                                        "warmup_steps": 200}})
+                                        "warmup_steps": 200, "update_every": 1}})     # enough updates in 1,500 steps
     return DDPG(obs_dim, 3, cfg, seed=SEED)
 
 

@@ -1,10 +1,22 @@
-# "td3" preset, the default of agent-train: TD3 (Fujimoto et al. 2018) sized for a 2-core CPU.
+# "td3" preset, the default of agent-train: TD3 (Fujimoto et al. 2018) sized for a 2-core CPU and
+# many vehicles (sitl-run --vehicles N, agent/vector_env.py).
 # How it was chosen (measured, docs/learning.md): from scratch on the task's exploring starts,
-# held-out success under the thesis rules vs env steps, side by side with the alternatives.
+# held-out success under the thesis rules against WALL CLOCK, side by side with the alternatives.
 #  - TD3 over DDPG: twin critics against overestimation next to the +-10 terminal rewards;
-#    target smoothing 0.2 (clip 0.5) and the actor every 2nd critic update, Fujimoto's values;
-#  - 64-64 networks, batch 256, Adam 3e-4 (actor) / 1e-3 (critic), tau 0.005 (notes: L2F, SB3);
-#    the action enters the critic at its input (Fujimoto's critic);
+#    the actor every 2nd critic update (Fujimoto);
+#  - the update-to-data ratio: one critic update every 20 env steps, on batches of 512 (one actor
+#    update every 40 steps). On 16 vehicles of one sitl-run (AMD EPYC 2-core VM, shared) this flew
+#    ~1,080 env steps/s and 80 % of 20 held-out starts at 190k steps (172 s), where Learning to
+#    Fly's 1 per 10 on 256 flew ~900 steps/s and 65 % at 120k (168 s), 1 per 5: ~620 steps/s and
+#    45 % at 40-110k, and one update per step (the old default): ~250 steps/s. An update's cost
+#    is mostly fixed (bench/bench_ddpg.py: batch 512 costs 1.3x batch 256), so fewer, larger
+#    batches learn more per second;
+#  - the shipped policy's stabilisers (agent/policies/default-train.yaml): CAPS smoothness 0.3/0.3,
+#    WD3's target 1/2 min + 1/2 mean, gentler target smoothing (0.1, clip 0.3), the target actor
+#    flies, and the time-to-go potential in training's reward (task: below): without them the
+#    held-out success rose to 75-80 % and fell back to 0-20 % within 20k steps;
+#  - 64-64 networks, Adam 3e-4 (actor) / 1e-3 (critic), tau 0.005 (notes: L2F, SB3); the action
+#    enters the critic at its input (Fujimoto's critic);
 #  - 3-step returns: the success bonus and the time cost reach the critic 3x faster than with 1 step;
 #  - Gaussian exploration 0.1 (x the task's moment scale 0.5 on the moments: ~3x the PD pilot's
 #    median moment, where the fast preset's 0.3 was ~10x), constant;
@@ -21,16 +33,16 @@ agent:
   gamma: 0.99
   n_step: 3
   tau: 0.005
-  batch_size: 256
+  batch_size: 512
   replay_size: 1000000
   warmup_steps: 1000
   warmup: policy
-  update_every: 1
+  update_every: 20               # one critic update per 20 env steps (all vehicles' steps counted)
   gradient_steps: 1
   policy_delay: 2
-  twin_min_weight: 1.0          # the target is min(Q1', Q2') (Fujimoto); < 1 mixes in their mean (WD3)
-  target_noise: 0.2
-  target_noise_clip: 0.5
+  twin_min_weight: 0.5          # WD3 (He & Hou 2020): 1/2 min(Q1', Q2') + 1/2 their mean (1 = Fujimoto's min)
+  target_noise: 0.1             # gentler target-policy smoothing than Fujimoto's 0.2 (clip 0.5)
+  target_noise_clip: 0.3
   target_noise_final: null     # null: the smoothing stays target_noise (else it decays with the exploration noise)
   noise: gaussian
   noise_sigma: 0.1
@@ -50,7 +62,11 @@ agent:
   bc_q_filter: true
   bc_q_normalise: true
   actor_delay_updates: 0
-  fly_target_actor: false      # the actor flies (evaluations, agent-fly); true: the target actor, its Polyak average
-  caps_temporal: 0.0           # CAPS action smoothness (agent/learner/ddpg.py DDPG.caps_terms): off
-  caps_spatial: 0.0
+  fly_target_actor: true       # evaluations and agent-fly fly the target actor, the actor's Polyak average
+  caps_temporal: 0.3           # CAPS action smoothness (Mysore et al. 2021; agent/learner/ddpg.py DDPG.caps_terms)
+  caps_spatial: 0.3
   caps_sigma: 0.05
+task:
+  train:
+    rules:
+      time_to_go_gain: 2.0      # min_time's time-to-go potential, at the time cost's own scale: braking costs at once
