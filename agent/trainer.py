@@ -318,7 +318,8 @@ class Trainer:
         rows = self.nstep.push(obs, actions, reward, final, terminated, truncated & ~lost, valid=~lost)
         if lost.any():
             self.nstep.drop(lost)
-        agent.observe_rows(self._split(rows))
+        flown = int(np.min((~lost).reshape(K, n).sum(axis=1)))        # transitions each seed flew now
+        agent.observe_rows(self._split(rows), steps=flown)
         self._losses(agent.maybe_update())
         self._returns += reward
         ended = []
@@ -351,7 +352,7 @@ class Trainer:
             for ep in self.rollouts.cut():
                 self.learn(ep)
             return
-        self.agent.observe_rows(self._split(self.nstep.cut(self._obs)))
+        self.agent.observe_rows(self._split(self.nstep.cut(self._obs)), steps=0)    # steps already counted
         self._losses(self.agent.maybe_update())
 
     # --- evaluation ------------------------------------------------------------------------------------

@@ -38,7 +38,7 @@ The schedule (``update_every``, ``gradient_steps``, ``policy_delay``): a round o
 warm-up is over and the replay holds a batch; the actor and the targets every ``policy_delay``-th
 critic update. ``update_every: 10`` with ``policy_delay: 2`` is Learning to Fly's ratio (one
 critic update per 10 env steps, one actor update per 20). Rows stored many at a time (N vehicles,
-:meth:`DDPG.observe_rows`) owe what the same rows stored one by one would; :meth:`DDPG.maybe_update`
+:meth:`DDPG.observe_rows`, the clock counting the env steps flown) owe what the same rows stored one by one would; :meth:`DDPG.maybe_update`
 runs what is owed.
 
 Seeds side by side (``seeds=[41, 42, …]``): K independent learners in one, their networks members
@@ -106,7 +106,7 @@ class DDPG:
                                    "replay": np.random.default_rng(replay_seq)})
         self.torch_gens = [torch.Generator().manual_seed(s + 1) for s in self.seeds]   # target-policy smoothing
         self.noises = [self.make_noise(r["noise"]) for r in self.seed_rngs]
-        self._rows = 0            # transitions stored, all seeds together (env_steps = _rows / K)
+        self._steps = 0           # transitions observed per seed (the schedule's clock)
         self.updates = 0          # critic updates done (pretrain() steps not included)
         self.actor_updates = 0    # actor updates done
         self.updates_owed = 0     # updates the schedule asks for and maybe_update has not run yet
@@ -135,11 +135,11 @@ class DDPG:
     @property
     def env_steps(self) -> int:
         """Transitions observed (per seed)."""
-        return self._rows // self.K
+        return self._steps
 
     @env_steps.setter
     def env_steps(self, n: int) -> None:
-        self._rows = int(n) * self.K
+        self._steps = int(n)
 
     @property
     def flying_actor(self) -> Actor:
@@ -280,31 +280,29 @@ class DDPG:
         self.replay.add(obs, action, reward, next_obs, terminated, demo, demo_action, discount)
         self._stored(1, demo)
 
-    def observe_rows(self, rows: list[dict], demo: bool = False, demo_actions=None) -> None:
+    def observe_rows(self, rows: list[dict], demo: bool = False, demo_actions=None, steps: int | None = None) -> None:
         """Store each seed's rows at once: ``rows[k]`` a dict of arrays obs, act, rew, next_obs,
-        done, discount (:class:`~agent.learner.replay.NStepRows`' output) for seed k; the updates
-        they make due are owed (:meth:`maybe_update` runs them)."""
+        done, discount (:class:`~agent.learner.replay.NStepRows`' output) for seed k; ``steps``:
+        the env steps (transitions) each seed flew to make them (default: seed 0's rows). The
+        updates they make due are owed (:meth:`maybe_update` runs them). With n-step rows a step's
+        rows come up to n − 1 steps later, and at different times for different seeds: counting
+        the steps flown keeps every seed on the schedule it has alone."""
         if len(rows) != self.K:
             raise ValueError(f"rows for {len(rows)} seeds, this learner has {self.K}")
-        n = 0
         for buf, r in zip(self.replays, rows):
             buf.add_rows(r["obs"], r["act"], r["rew"], r["next_obs"], r["done"], r["discount"], demo, demo_actions)
-            n += len(r["obs"])
-        self._stored_rows(n, demo)
+        self._stored(len(rows[0]["obs"]) if steps is None else steps, demo)
 
-    def _stored(self, n_per_seed: int, demo: bool) -> None:
-        self._stored_rows(n_per_seed * self.K, demo)
-
-    def _stored_rows(self, n: int, demo: bool) -> None:
-        """Count ``n`` new rows (all seeds) and owe the update rounds they make due: a round of
+    def _stored(self, steps: int, demo: bool) -> None:
+        """Advance the clock by ``steps`` env steps and owe the update rounds they make due: a round of
         ``gradient_steps`` updates at every env step s divisible by ``update_every`` once s is past
         the warm-up and the replay holds a batch (Algorithm 1 at update_every 1; L2F's one critic
-        update per 10 steps at 10). Counted over the steps the rows span, so rows stored many at a
+        update per 10 steps at 10). Counted over the steps spanned, so rows stored many at a
         time (N vehicles) owe what the same rows stored one by one would."""
         c = self.cfg
-        s0 = self.env_steps
-        self._rows += n
-        s1 = self.env_steps
+        s0 = self._steps
+        self._steps += steps
+        s1 = self._steps
         if demo or s1 <= s0:
             return
         held = min(len(b) for b in self.replays)            # rows held after this store
@@ -329,7 +327,7 @@ class DDPG:
 
     # --- learning -------------------------------------------------------------------------------
     def maybe_update(self) -> dict | None:
-        """Run the updates owed (:meth:`_stored_rows`); their mean losses (per seed: lists, K > 1), or None."""
+        """Run the updates owed (:meth:`_stored`); their mean losses (per seed: lists, K > 1), or None."""
         n, self.updates_owed = self.updates_owed, 0
         if n == 0:
             return None
