@@ -368,8 +368,8 @@ def td_error(agent, batch) -> float:
     import torch
     obs, act, rew, next_obs, done, discount = (torch.as_tensor(x) for x in batch[:6])
     with torch.no_grad():
-        y = rew + discount * (1.0 - done) * agent.target_q(next_obs)
-        return float(torch.mean((agent.critic(obs, act) - y) ** 2))
+        y = rew + discount * (1.0 - done) * agent.target_q(next_obs[None])[0]
+        return float(torch.mean((agent.critic(obs, act)[0] - y) ** 2))          # critic 1
 
 
 @pytest.fixture
@@ -380,7 +380,8 @@ def damaged_checkpoints(tmp_path):
 
     import torch
 
-    from agent.ddpg import DDPG, DDPGConfig
+    from agent.learner.config import DDPGConfig
+    from agent.learner.ddpg import DDPG
     small = dataclasses.replace(DDPGConfig(), actor_hidden=(32, 32), critic_hidden=(32, 32), replay_size=2000,
                                 batch_size=16)
     good = tmp_path / "good.pt"

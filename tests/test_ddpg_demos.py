@@ -1,4 +1,4 @@
-"""Learning from demonstrations, agent/demos.py beside the learner (DDPGfD, Vecerik et al. 2017; Nair et al. 2018; TD3+BC)."""
+"""Learning from demonstrations, agent/learner/demos.py beside the learner (DDPGfD, Vecerik et al. 2017; Nair et al. 2018; TD3+BC)."""
 import copy
 import dataclasses
 
@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from agent.ddpg import DDPGConfig, ReplayBuffer, load_preset
-from agent.demos import DemoDDPG as DDPG, demo_bc_loss, learner_class
+from agent.learner.config import DDPGConfig, load_preset
+from agent.learner.demos import DemoDDPG as DDPG, demo_bc_loss
+from agent.learner.make import from_checkpoint, learner_class
+from agent.learner.replay import ReplayBuffer
 from sitl.config import ConfigError
 
 SMALL = dataclasses.replace(DDPGConfig(), actor_hidden=(32, 32), critic_hidden=(32, 32), replay_size=4000,
@@ -24,14 +26,16 @@ def add_rows(target, n, demo, rng, obs_dim=4, act_dim=2):
 
 
 class HandCritic(torch.nn.Module):
-    """Q(s, a) = −scale · ‖a − s[:2]‖²: the best action in s is s[:2] (a hand-built critic)."""
+    """Q(s, a) = −scale · ‖a − s[:2]‖²: the best action in s is s[:2] (a hand-built critic, one of
+    it a seed: [K, 1, B] for [K, B, ·] inputs, [1, B] for [B, ·], as agent.learner.networks.Critics)."""
 
     def __init__(self):
         super().__init__()
         self.scale = torch.nn.Parameter(torch.ones(()))
 
-    def forward(self, obs, act):
-        return -self.scale * torch.sum((act - obs[..., :2]) ** 2, dim=-1)
+    def forward(self, obs, act, detach=False, first=False):
+        scale = self.scale.detach() if detach else self.scale
+        return (-scale * torch.sum((act - obs[..., :2]) ** 2, dim=-1)).unsqueeze(-2)
 
 
 # --- config ------------------------------------------------------------------------------------
@@ -74,7 +78,7 @@ def test_is_demo_round_trips_through_a_checkpoint(tmp_path):
     agent.observe(np.zeros(4, np.float32), [0.9, 0.9], 0.0, np.zeros(4, np.float32), True, demo=True,
                   demo_action=[0.1, -0.2])
     agent.save(tmp_path / "a.pt", include_replay=True)
-    clone, _ = DDPG.from_checkpoint(tmp_path / "a.pt")
+    clone, _ = from_checkpoint(tmp_path / "a.pt")
     assert clone.replay.demo_rows.tolist() == list(range(30)) + [80]
     np.testing.assert_array_equal(clone.replay.demo_act[:81], agent.replay.demo_act[:81])
     np.testing.assert_allclose(clone.replay.demo_act[80], [0.1, -0.2], rtol=1e-6)
@@ -154,7 +158,7 @@ def test_q_filter_clones_exactly_where_the_critic_prefers_the_demo_action():
     is_demo = torch.tensor([True, True, True, True, False])
     # Q(s, a) = −‖a − s‖²: demo better in rows 0, 2, 3; the policy in row 1; row 4 is no demo row.
     with torch.no_grad():
-        q_demo, q_pi = critic(obs, a_demo), critic(obs, a_pi)
+        q_demo, q_pi = critic(obs, a_demo)[0], critic(obs, a_pi)[0]
     bc, cloned = demo_bc_loss(a_pi, a_demo, is_demo, q_demo, q_pi)
     assert cloned.tolist() == [True, False, True, True, False]
     expected = (np.mean([0.4 ** 2, 0.5 ** 2]) + np.mean([0.3 ** 2, 0.0]) + np.mean([1.0, 1.0])) / 4   # / N_D
@@ -180,8 +184,8 @@ def test_update_applies_the_q_filter_of_its_own_critic_to_its_batch():
     expected = (prefer_demo & is_demo).sum().item() / is_demo.sum().item()
     logs = agent.update()
     assert is_demo.sum() == 64 and 0.2 < expected < 0.95                # a batch where the filter has work to do
-    assert logs["bc_cloned"] == pytest.approx(expected) and logs["bc_weight"] == 1.0
-    assert logs["actor_loss"] == pytest.approx(-q_pi.mean().item(), rel=1e-5)      # still −mean Q(s, μ(s))
+    assert float(logs["bc_cloned"]) == pytest.approx(expected) and float(logs["bc_weight"]) == 1.0
+    assert float(logs["actor_loss"]) == pytest.approx(-q_pi.mean().item(), rel=1e-5)      # still −mean Q(s, μ(s))
 
 
 # --- schedule: actor delay, λ_BC decay -----------------------------------------------------------
@@ -203,7 +207,7 @@ def test_actor_delay_then_bc_weight_decays_linearly_to_zero_from_pretrain():
         moved = any(not torch.equal(p, q) for p, q in zip(before, agent.actor.parameters()))
         assert not torch.equal(critic_before, agent.critic.hidden[0].weight)    # the critic always learns
         assert moved == (k >= 3) and ("bc_weight" in logs) == (k >= 3)          # the actor waits 3 updates
-        weights.append(logs.get("bc_weight"))
+        weights.append(float(logs["bc_weight"]) if "bc_weight" in logs else None)
     # actor update j (j = k − 3) uses λ = 2 (1 − j/10), 0 from j = 10 on
     assert weights[3:] == pytest.approx([2.0 * max(0.0, 1 - j / 10) for j in range(13)])
     assert agent.current_bc_weight == 0.0
@@ -215,7 +219,7 @@ def test_an_update_round_across_the_end_of_the_actor_delay_averages_what_each_up
     agent = DDPG(4, 2, cfg, seed=0)
     add_rows(agent, 15, True, np.random.default_rng(0))
     assert agent.maybe_update() is None                  # 15 rows < batch_size
-    add_rows(agent, 1, True, np.random.default_rng(1))
+    add_rows(agent, 1, False, np.random.default_rng(1))   # its own row (demo rows make no update due)
     logs = agent.maybe_update()                          # update 0: critic only; update 1: actor with λ = 1
     assert agent.updates == 2 and logs["bc_weight"] == 1.0 and {"critic_loss", "bc_loss"} <= set(logs)
 
@@ -230,7 +234,7 @@ def test_new_fields_round_trip_and_an_old_checkpoint_without_them_loads(tmp_path
         agent.update()
     path = tmp_path / "new.pt"
     agent.save(path, include_replay=True)
-    clone, _ = DDPG.from_checkpoint(path)
+    clone, _ = from_checkpoint(path)
     assert clone.cfg == cfg and (clone.pretrain_steps, clone.rl_start_update, clone.updates) == (3, 0, 4)
     assert agent.update() == clone.update()
     # A checkpoint written before demonstrations existed: no demo columns, counters or config keys.
@@ -244,7 +248,7 @@ def test_new_fields_round_trip_and_an_old_checkpoint_without_them_loads(tmp_path
     for k in ("is_demo", "demo_act"):
         del old["replay"][k]
     torch.save(old, tmp_path / "old.pt")
-    restored, _ = DDPG.from_checkpoint(tmp_path / "old.pt")
+    restored, _ = from_checkpoint(tmp_path / "old.pt")
     assert restored.cfg == dataclasses.replace(SMALL)                    # the new keys at their (off) defaults
     assert (restored.pretrain_steps, restored.rl_start_update, len(restored.replay)) == (0, 0, 80)
     assert len(restored.replay.demo_rows) == 0

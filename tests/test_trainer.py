@@ -9,7 +9,9 @@ import pytest
 import torch
 
 from agent import evaluate
-from agent.ddpg import DDPG, load_preset
+from agent.learner import checkpoint
+from agent.learner.config import load_preset
+from agent.learner.ddpg import DDPG
 from agent.env import SitlEnv
 from agent.task import load_task_config
 from agent.trainer import RunSettings, Trainer
@@ -20,7 +22,7 @@ SEED = 3
 
 def tiny_agent(obs_dim: int) -> DDPG:
     cfg = load_preset("td3", {"agent": {"actor_hidden": [32, 32], "critic_hidden": [32, 32], "batch_size": 64,
-                                        "warmup_steps": 200}})
+                                        "warmup_steps": 200, "update_every": 1}})     # enough updates in 1,500 steps
     return DDPG(obs_dim, 3, cfg, seed=SEED)
 
 
@@ -70,8 +72,8 @@ def test_the_learning_signal(run):
     assert after < 0.2 * before, (before, after)
     obs = torch.from_numpy(batch[0])
     with torch.no_grad():
-        q_trained = float(agent.critic(obs, agent.actor(obs)).mean())
-        q_initial = float(agent.critic(obs, initial.actor(obs)).mean())
+        q_trained = float(agent.critic(obs, agent.actor(obs))[0].mean())
+        q_initial = float(agent.critic(obs, initial.actor(obs))[0].mean())
     assert q_trained > q_initial, (q_trained, q_initial)
 
 
@@ -95,13 +97,13 @@ def test_policy_facts_say_what_flew(run):
     assert facts["algorithm"] == "td3" and facts["preset"] == "td3" and facts["demonstrations"] == 0
     assert facts["env_steps"] == trainer.agent.env_steps
     assert facts["observation"]["attitude"] == "rotation" and facts["observation"]["dim"] == 24
-    saved = DDPG.read_checkpoint(trainer.out / "last.pt")["extra"]["policy"]
+    saved = checkpoint.read(trainer.out / "last.pt")["extra"]["policy"]
     assert saved == facts
 
 
 def test_the_thesis_preset_trains_on_thesis_episodes(link):
     """--preset thesis: every training episode is a thesis episode (sphere, at rest, the §3.1 rules)."""
-    from agent.ddpg import read_preset
+    from agent.learner.config import read_preset
     task = load_task_config(preset=read_preset("thesis"))
     assert task.training() == task and task.obs_attitude == "euler" and task.action_moment_scale == 1.0
     env = SitlEnv(link, task, compute_t_min=False, training=True)
@@ -115,16 +117,17 @@ def test_the_thesis_preset_trains_on_thesis_episodes(link):
 
 def test_init_copies_the_networks_of_a_checkpoint_and_refuses_other_ones(tmp_path):
     """agent-train --init: the same networks are copied; DDPG's one critic cannot take TD3's two."""
-    from agent.checkpoint import CheckpointError
+    from agent.learner.checkpoint import CheckpointError
     from agent.train import init_weights
     source = tiny_agent(24)
     source.save(tmp_path / "src.pt")
     fresh = DDPG(24, 3, source.cfg, seed=SEED + 1)
     init_weights(fresh, str(tmp_path / "src.pt"))
     for name, net in source.networks().items():
-        for a, b in zip(net.parameters(), fresh.networks()[name].parameters()):
-            assert torch.equal(a, b), name
+        for key, value in net.items():
+            assert torch.equal(value, fresh.networks()[name][key]), (name, key)
     assert fresh.env_steps == 0 and fresh.updates == 0          # counters start fresh
     ddpg = DDPG(24, 3, dataclasses.replace(source.cfg, algorithm="ddpg"), seed=0)
     with pytest.raises(CheckpointError, match="networks do not fit"):
         init_weights(ddpg, str(tmp_path / "src.pt"))
+

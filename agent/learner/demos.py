@@ -1,4 +1,4 @@
-"""Learning from demonstrations: an extension of the learner (agent/ddpg.py), off by default.
+"""Learning from demonstrations: an extension of the learner (agent/learner/ddpg.py), off by default.
 
 Transitions flown by another pilot (the PD baseline, ``agent-train --demo-episodes N``) are
 stored with ``observe(..., demo=True, demo_action=a_pilot)``: the replay keeps an is_demo flag
@@ -12,7 +12,7 @@ noisy, action stays the critic's ``a``). Then, in the published forms:
   from the whole replay and one behaviour-cloning step of the actor, MSE ‖μ(s) − a_demo‖² on
   demo rows, with its own Adam (``pretrain_lr``); the targets then become hard copies.
 * ``demo_fraction`` — that fraction of every batch is drawn from the demo rows while any exist
-  (the replay's own sampling, agent/ddpg.py).
+  (the replay's own sampling, agent/learner/replay.py).
 * ``bc_weight`` — Nair et al.'s actor loss (:meth:`DemoDDPG.actor_objective`): λ_BC · L_BC
   added to the policy term, L_BC the squared error to a_demo on the batch's demo rows *only
   where Q(s, a_demo) > Q(s, μ(s))* (their Q-filter, ``bc_q_filter``). λ_BC decays linearly to 0
@@ -28,21 +28,17 @@ PD; it is not how the shipped policy is trained.
 
 Call sequence::
 
-    agent = learner_class(cfg)(obs_dim, act_dim, cfg, seed)
+    agent = learner_class(cfg)(obs_dim, act_dim, cfg, seed)      # agent/learner/make.py
     agent.observe(obs, a_executed, r, next_obs, terminated, demo=True, demo_action=a_pilot)  # each demo step
     agent.pretrain()                # cfg.pretrain_updates steps (or pretrain(n)); before any maybe_update()
-    ...the ordinary loop of agent/ddpg.py...
+    ...the ordinary loop of agent/learner/ddpg.py...
 """
 from __future__ import annotations
 
 import torch
 
-from agent.ddpg import DDPG, DDPGConfig, soft_update
-
-
-def learner_class(cfg: DDPGConfig) -> type[DDPG]:
-    """:class:`DemoDDPG` when any demonstration key is on, else the plain learner."""
-    return DemoDDPG if cfg.uses_demonstrations else DDPG
+from agent.learner.ddpg import DDPG
+from agent.learner.targets import soft_update
 
 
 def demo_bc_loss(a_pi: torch.Tensor, a_demo: torch.Tensor, is_demo: torch.Tensor, q_demo: torch.Tensor | None = None,
@@ -59,7 +55,12 @@ def demo_bc_loss(a_pi: torch.Tensor, a_demo: torch.Tensor, is_demo: torch.Tensor
 
 
 class DemoDDPG(DDPG):
-    """The learner plus DDPGfD pre-training and the Q-filtered behaviour-cloning actor term."""
+    """The learner plus DDPGfD pre-training and the Q-filtered behaviour-cloning actor term (one seed)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg, seed: int = 0, seeds=None):
+        super().__init__(obs_dim, act_dim, cfg, seed, seeds)
+        if self.K != 1:
+            raise ValueError("learning from demonstrations trains one seed at a time")
 
     @property
     def current_bc_weight(self) -> float:
@@ -70,21 +71,22 @@ class DemoDDPG(DDPG):
         actor_updates = max(0, (self.updates - self.rl_start_update - c.actor_delay_updates) // c.policy_delay)
         return c.bc_weight * max(0.0, 1.0 - actor_updates / c.bc_decay_updates)
 
-    def actor_objective(self, obs, a_pi, q_pi, batch):
+    def actor_objective(self, b, a_pi, q_pi):
         c = self.cfg
-        loss = -q_pi.mean()
+        loss = -q_pi.mean(dim=1)
         if c.bc_weight <= 0:
             return loss, {}
         if c.bc_q_normalise:                               # TD3+BC: λ = 1/mean|Q|, not differentiated
             loss = loss / q_pi.abs().mean().detach().clamp(min=1e-6)
-        is_demo, demo_act = batch[6], batch[7]
+        obs, is_demo, demo_act = b["obs"], b["is_demo"], b["demo_act"]
         lam = self.current_bc_weight
         with torch.no_grad():
-            q_demo = self.critic(obs, demo_act) if c.bc_q_filter else None
+            q_demo = self.critic(obs, demo_act, first=True)[:, 0] if c.bc_q_filter else None
         bc, cloned = demo_bc_loss(a_pi, demo_act, is_demo, q_demo, q_pi if c.bc_q_filter else None)
         # bc_cloned: the share of the batch's demo rows the Q-filter let through
-        return loss + lam * bc, {"bc_loss": bc.item(), "bc_weight": lam,
-                                 "bc_cloned": cloned.sum().item() / max(1, is_demo.sum().item())}
+        share = cloned.sum().float() / is_demo.sum().clamp(min=1)
+        return loss + lam * bc, {"bc_loss": bc.detach().reshape(1), "bc_weight": torch.tensor([lam]),
+                                 "bc_cloned": share.reshape(1)}
 
     def pretrain(self, n_updates: int | None = None) -> dict:
         """Pre-train on the demonstrations (DDPGfD, Vecerik et al. 2017; Nair et al. 2018): ``n_updates``
@@ -105,20 +107,18 @@ class DemoDDPG(DDPG):
         bc_opt = torch.optim.Adam(self.actor.parameters(), lr=c.pretrain_lr)
         bc = critic = float("nan")
         for _ in range(n):
-            _, critic = self.critic_step(*(torch.from_numpy(x) for x in self.replay.sample(c.batch_size, rng)))
+            _, critic_loss = self.critic_step(self.sample(demo_fraction=0.0))
             d = demo[rng.integers(0, len(demo), size=c.batch_size)]
-            obs, a_demo = torch.from_numpy(self.replay.obs[d]), torch.from_numpy(self.replay.demo_act[d])
+            obs, a_demo = torch.from_numpy(self.replay.obs[d])[None], torch.from_numpy(self.replay.demo_act[d])[None]
             bc_loss = torch.mean((self.actor(obs) - a_demo) ** 2)
             bc_opt.zero_grad(set_to_none=True)
             bc_loss.backward()
             bc_opt.step()
-            for target, source in zip(self.critic_targets, self.critics):
-                soft_update(target, source, c.tau)
+            soft_update(self.critic_target, self.critic, c.tau)
             soft_update(self.actor_target, self.actor, c.tau)
-            bc = bc_loss.item()
+            bc, critic = bc_loss.item(), critic_loss.item()
         self.actor_target.load_state_dict(self.actor.state_dict())
-        for target, source in zip(self.critic_targets, self.critics):
-            target.load_state_dict(source.state_dict())
+        self.critic_target.load_state_dict(self.critic.state_dict())
         self.pretrain_steps += n
         self.rl_start_update = self.updates
         return {"bc_loss": bc, "critic_loss": critic}
