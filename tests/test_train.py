@@ -17,6 +17,7 @@ import pytest
 
 from agent import train
 from agent.learner import checkpoint
+from agent.learner.ddpg import DDPG
 from agent.learner.make import from_checkpoint
 from conftest import td_error
 from sitl.recorder.reader import LogFile

@@ -34,8 +34,8 @@ def run(link, tmp_path_factory):
     env.reset(seed=SEED)
     agent = tiny_agent(env.observation_space.shape[0])
     initial = tiny_agent(env.observation_space.shape[0])           # the agent as it starts, kept untrained
-    for name, net in agent.networks().items():
-        assert all(torch.equal(a, b) for a, b in zip(net.parameters(), initial.networks()[name].parameters())), name
+    for name, state in agent.networks().items():           # the same seed: the very same initial weights
+        assert all(torch.equal(state[key], initial.networks()[name][key]) for key in state), name
     out = tmp_path_factory.mktemp("trainer")
     trainer = Trainer(env, agent, task, out, RunSettings(steps=1500, eval_every=1000, eval_episodes=3),
                       {"seed": SEED, "preset": "td3", "udp": link.address, "init": None})
