@@ -42,7 +42,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from agent.link import Link, Links, State, VehicleInfo
+from agent.link import Link, State, VehicleInfo
+from agent.links import Links
 from agent.stepping import GROUND_Z_M, Stepper, state_rows  # noqa: F401 (GROUND_Z_M: the env's API)
 from agent.task import TaskConfig, approach_rows
 

@@ -10,7 +10,7 @@
 (``gym.make("agent.envs:quadsitl/Goto-v0", ...)`` imports it for you.) Both fly ``sitl-run
 --lockstep`` vehicles: ``udp`` is PORT or HOST:PORT; ``make_vec`` flies the ``num_envs`` first
 vehicles found there (the N systems of one ``sitl-run --vehicles N``, or ``sitl-run --instance i``
-at PORT + 10·i; agent.link.Links.discover), ``make`` the one of system ``sysid`` (default: the
+at PORT + 10·i; agent.links.Links.discover), ``make`` the one of system ``sysid`` (default: the
 first heard). Keywords of both:
 
 * ``training`` (default False): the task's ``train:`` part (exploring starts, some in motion, its

@@ -26,7 +26,8 @@ import sys
 
 import numpy as np
 
-from agent.link import INSTANCE_PORT_STEP, LinkError, LinkLost, Links
+from agent.link import INSTANCE_PORT_STEP, LinkError, LinkLost
+from agent.links import Links
 from agent.stepping import Stepper
 from sitl.launch import parse_address
 
@@ -84,7 +85,7 @@ class Fleet:
              connect_timeout_s: float = 30.0,
              reconnect_s: float = 5.0, revive=None, log=None, reply_timeout_s: float = 0.25, action_repeat=None,
              training: bool = False, compute_t_min: bool = True, record_path: bool = False) -> "Fleet":
-        """The first ``n`` vehicles found at ``udp`` (agent.link.Links.discover: those of that port,
+        """The first ``n`` vehicles found at ``udp`` (agent.links.Links.discover: those of that port,
         then PORT + 10·i; or on ``ports``), connected (bounded), on ``task``."""
         links = Links.discover(udp, n, ports=ports, settle_s=settle_s, connect_timeout_s=connect_timeout_s, log=log,
                                reply_timeout_s=reply_timeout_s)

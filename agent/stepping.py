@@ -47,7 +47,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.link import LinkError, Links, State, VehicleInfo
+from agent.link import LinkError, State, VehicleInfo
+from agent.links import Links
 from agent.observation import ObservationBuilder
 from agent.rewards import reward_of, reward_rows
 from agent.rowmath import FLOATS

@@ -37,6 +37,9 @@ completion time), written atomically; ``episodes.csv``, ``evals.csv``, ``curves.
 ``train-*.mcap`` (agent/trainlog.py). Each checkpoint's ``extra`` says what flew
 (:meth:`Trainer.policy_facts`). With ``final_episodes`` the run ends flying each seed's best.pt on
 that many fresh starts (another stream again) and writes ``summary.json`` beside the seeds.
+
+Over 500 lines on purpose: one run loop read top to bottom (flying, storing, learning, evaluating,
+checkpointing and resuming share the run's state and its seeds' books); its pieces are tested apart.
 """
 from __future__ import annotations
 

@@ -87,7 +87,7 @@ class InProcessLink:
 
 
 class InProcessLinks:
-    """The stepping interface of agent.link.Links (send_steps, wait_steps) over InProcessLinks, so the
+    """The stepping interface of agent.links.Links (send_steps, wait_steps) over InProcessLinks, so the
     one stepping path (agent/stepping.py) flies them: each command is stepped when sent."""
 
     def __init__(self, links: list[InProcessLink]):

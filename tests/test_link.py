@@ -124,7 +124,7 @@ def three(sitl_module):
 
 
 def test_discover_finds_the_systems_of_one_port_on_one_socket(three):
-    from agent.link import Links
+    from agent.links import Links
     t0 = time.monotonic()
     links = Links.discover(three.port, 3)
     try:
@@ -143,7 +143,8 @@ def test_discover_finds_the_systems_of_one_port_on_one_socket(three):
 def test_links_on_one_port_take_a_vehicle_each_and_step_them_apart(three):
     """Link(udp=shared) with no sysid takes the lowest one no other Link there flies; a step of one
     vehicle leaves the others' sim time where it was (each its own lockstep)."""
-    from agent.link import Links, UdpPort
+    from agent.link import UdpPort
+    from agent.links import Links
     udp = UdpPort(three.port)
     a, b = Link(udp=udp), Link(udp=udp)
     a.connect()
@@ -165,7 +166,7 @@ def test_links_on_one_port_take_a_vehicle_each_and_step_them_apart(three):
 def test_a_round_of_many_vehicles_is_one_datagram(sitl):
     """The vehicle's own count: 40 rounds of 4 vehicles arrive as about 40 datagrams, 4 commands each."""
     import re
-    from agent.link import Links
+    from agent.links import Links
     vehicle = sitl("--lockstep", "--no-record", "--vehicles", "4")
     links = Links.discover(vehicle.port, 4)
     try:
@@ -184,7 +185,7 @@ def test_a_round_of_many_vehicles_is_one_datagram(sitl):
 
 
 def test_discover_falls_back_to_the_instance_ports_and_names_what_it_found(sitl):
-    from agent.link import Links
+    from agent.links import Links
     from test_fleet import free_port_pair
     base = free_port_pair()
     sitl("--lockstep", "--no-record", "--vehicles", "2", port=base)

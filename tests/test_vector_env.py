@@ -163,7 +163,7 @@ def test_autoreset_stores_each_episodes_last_transition_as_one_vehicle_alone_fli
 def test_a_vehicle_of_many_flies_bit_for_bit_as_one_alone(three, alone):
     """The same reset and commands over the link: each of the three vehicles of one process gives
     the states a one-vehicle sitl-run gives, stepped together in one datagram a round."""
-    from agent.link import Links
+    from agent.links import Links
     rng = np.random.default_rng(8)
     commands = rng.uniform(-0.5, 0.5, size=(60, N, 3))
     starts = [(1.0, 2.0, -20.0), (-3.0, 0.5, -12.0), (0.0, -4.0, -25.0)]

@@ -57,6 +57,9 @@ Learning from demonstrations is an extension beside this module (agent/learner/d
 learner only offers it the hooks: demo rows in the replay (``is_demo``, ``demo_act``,
 ``demo_fraction`` of each batch) and :meth:`DDPG.actor_objective`. Checkpoint files are read
 and written by agent/learner/checkpoint.py; agent/learner/make.py rebuilds a learner from one.
+
+Over 500 lines on purpose: the learner's update read top to bottom, CleanRL-style, with the
+many-seed stacking beside it; its formulas (targets.py), networks, replay and noise are modules of their own.
 """
 from __future__ import annotations
 
