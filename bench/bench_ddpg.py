@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -41,19 +40,12 @@ from agent.learner.config import load_preset, read_preset
 from agent.learner.ddpg import DDPG
 from agent.observation import ObservationBuilder
 from agent.task import load_task_config
+from machine import cpu_model   # bench/machine.py
 
 ACT_DIM = 3
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def cpu_model() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def load_old_learner(commit: str):

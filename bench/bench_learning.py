@@ -39,6 +39,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from machine import cpu_model   # bench/machine.py
 
 ALGOS = ("new", "today", "sb3-td3")
 TODAY = ("agent:\n  update_every: 1\n  batch_size: 256\n  caps_temporal: 0.0\n  caps_spatial: 0.0\n"
@@ -46,14 +47,6 @@ TODAY = ("agent:\n  update_every: 1\n  batch_size: 256\n  caps_temporal: 0.0\n  
          "task:\n  train:\n    rules:\n      time_to_go_gain: 0.0\n")
 
 
-def cpu_model() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip() + f", {os.cpu_count()} cores"
-    except OSError:
-        pass
-    return "unknown"
 
 
 def free_port() -> int:
@@ -287,7 +280,7 @@ def main(argv=None) -> int:
             print("bench_learning: sb3-td3 needs Stable-Baselines3: pip install -e '.[bench]'", file=sys.stderr)
             return 2
     scale = (f"{len(args.seeds)} seeds x {args.steps} env steps on sitl-run --lockstep --vehicles {args.vehicles}, "
-             f"one job at a time; CPU: {cpu_model()}")
+             f"one job at a time; CPU: {cpu_model()}, {os.cpu_count()} cores")
     print(f"bench_learning: {scale}", flush=True)
     loads = {}
     if not args.report_only:
@@ -305,7 +298,7 @@ def main(argv=None) -> int:
     table = report(out, args.algos, args.seeds)
     png = Path(args.png) if args.png else out / "learning.png"
     plot(table, png, f"Learning from scratch over MAVLink, {scale.split('; CPU')[0]} "
-                     f"(median, min-max over seeds)\n{cpu_model()}")
+                     f"(median, min-max over seeds)\n{cpu_model()}, {os.cpu_count()} cores")
     summary = {"scale": scale, "loads": loads,
                "algos": {a: {s: {k: v for k, v in d.items() if k != "rows"} for s, d in t.items()} for a, t in table.items()}}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -41,6 +41,7 @@ from sitl import wire
 from sitl.launch import free_udp_port
 from sitl.settings import load_sim_settings
 from sitl.vehicle import Vehicle, load_vehicle_params
+from machine import cpu_model   # bench/machine.py
 
 REPO = Path(__file__).resolve().parents[1]
 STATE = {wire.message_id(n) for n in ("LOCAL_POSITION_NED", "ATTITUDE", "ATTITUDE_QUATERNION")}
@@ -224,15 +225,6 @@ def accuracy() -> float:
     return math.dist(pos, ref)
 
 
-def cpu_model() -> str:
-    """The CPU's model name (Linux /proc/cpuinfo), else what platform knows."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def main() -> None:

@@ -28,23 +28,11 @@ from agent.fleet import Fleet                   # noqa: E402
 from agent.spawn import SpawnedVehicles         # noqa: E402
 from agent.task import load_task_config         # noqa: E402
 from agent.vector_env import VehicleVectorEnv   # noqa: E402
+from machine import cpu_model, cpu_s   # bench/machine.py
 
 
-def cpu_model() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown CPU"
 
 
-def cpu_s(pid: int) -> float:
-    """User + system CPU seconds of process ``pid`` so far (Linux /proc)."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def rate(n: int, per_process: bool, seconds: float, log_dir: str) -> tuple[float, float, float]:

@@ -16,37 +16,23 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import socket
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 
 from sitl import wire
 from sitl.launch import free_udp_port, sitl_command, wait_listening
+from machine import cpu_model, cpu_s   # bench/machine.py
 
 LPN = wire.message_id("LOCAL_POSITION_NED")
 PATTERN = (0.001, -0.001, -0.001, 0.001)     # moment coefficients by step: rocks around level, mean zero
 FLIGHT_STEPS = 1500
-TICKS = os.sysconf("SC_CLK_TCK")
 
 
-def cpu_model() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
-def cpu_s(pid: int) -> float:
-    """utime + stime of process ``pid``, s."""
-    fields = open(f"/proc/{pid}/stat").read().rpartition(")")[2].split()
-    return (int(fields[11]) + int(fields[12])) / TICKS
 
 
 class Fleet:
