@@ -423,16 +423,23 @@ class Vehicle:
             self._armed, self._on_ground, self._crashed, self._saturated)
 
 
-def step_control_batch(vehicles: list[Vehicle]) -> None:
+# Below this many vehicles stepping them one by one on floats is cheaper than one step on arrays
+# (numpy's per-call overhead: ~360 us a batched RK4 step for any N up to ~30, ~15 us a vehicle on
+# floats; crossover measured at N ~ 30 on the AMD EPYC VM, docs/benchmarks.md).
+BATCH_MIN = 32
+
+
+def step_control_batch(vehicles: list[Vehicle], min_batch: int = BATCH_MIN) -> None:
     """One control period of every vehicle in ``vehicles`` (same parameters and physics settings),
     their integration done together on arrays (DESIGN §3 "Many vehicles in one process").
 
     Each vehicle ends bit for bit where its own :meth:`Vehicle.step_control` would take it: the same
     equations (sitl/dynamics.py on arrays, the same operations in the same order), the speed limit's
     array form, and the per-vehicle rules (resting on the ground, touchdown) as in
-    :meth:`Vehicle.step_physics`. BDF5 keeps a history per vehicle, so it steps them one by one.
+    :meth:`Vehicle.step_physics`. BDF5 keeps a history per vehicle, so it steps them one by one;
+    so are fewer than ``min_batch`` (where that is cheaper; the results are the same bits).
     """
-    if len(vehicles) < 2 or vehicles[0].physics.integrator != "rk4":
+    if len(vehicles) < max(2, min_batch) or vehicles[0].physics.integrator != "rk4":
         for v in vehicles:
             v.step_control()
         return
@@ -441,7 +448,7 @@ def step_control_batch(vehicles: list[Vehicle]) -> None:
     p, h = first.params, first._h
     for _ in range(first.physics.physics_substeps):
         flying = [v for v in vehicles if v._begin_step()]
-        if len(flying) < 2:
+        if len(flying) < max(2, min_batch):
             for v in flying:
                 v._end_step(limit_speed(rk4_step(v._derivative(), v._s, h), p.v_max_x_mps, p.v_max_y_mps,
                                         p.v_max_z_mps, h))

@@ -64,7 +64,7 @@ def test_batched_vehicles_step_bit_for_bit_as_each_alone(substeps):
                 if batch[i].armed:
                     batch[i].set_command(*cmds[i])
                     alone[i].set_command(*cmds[i])
-            step_control_batch([batch[i] for i in subset if batch[i].armed])
+            step_control_batch([batch[i] for i in subset if batch[i].armed], min_batch=2)   # arrays at any size
             for i in subset:
                 if alone[i].armed:
                     alone[i].step_control()
@@ -110,7 +110,7 @@ def test_bdf5_vehicles_step_one_by_one_with_the_same_result():
     for k in range(20):
         for v in (a, b, c, d):
             v.set_command(0.3, 0.1 * math.sin(k), -0.05)
-        step_control_batch([a, b])
+        step_control_batch([a, b], min_batch=2)
         c.step_control()
         d.step_control()
     assert a.snapshot() == c.snapshot() and b.snapshot() == d.snapshot()
