@@ -53,7 +53,6 @@ import numpy as np
 
 from agent import evaluate
 from agent.curves import CurveWriter
-from agent.env import SitlEnv
 from agent.fleet import Fleet
 from agent.learner.ddpg import DDPG
 from agent.learner.replay import NStepRows
@@ -156,7 +155,7 @@ class Trainer:
         self.live = live                         # agent.live.TrainingLiveView (agent-train --foxglove) or None
         self.out = Path(out)
         resumed = resumed if isinstance(resumed, list) else [resumed] * agent.K
-        self.books = []
+        self.books: list[SeedBook] = []         # filled below; the headers' policy facts read it
         for k, seed in enumerate(agent.seeds):
             header = {"task": config.to_dict(task), "agent": dataclasses.asdict(agent.cfg),
                       "train": dict(meta, seed=seed), "vehicle": dataclasses.asdict(self.info_vehicle),
@@ -226,7 +225,7 @@ class Trainer:
         """The ``policy`` block of agent-fly --json, the checkpoint and the training log."""
         return {"algorithm": self.agent.cfg.algorithm, "preset": self.meta.get("preset"),
                 "env_steps": self.agent.env_steps,
-                "demonstrations": int(self.books[0].state.get("demo_episodes", 0)) if getattr(self, "books", None) else 0,
+                "demonstrations": int(self.books[0].state.get("demo_episodes", 0)) if self.books else 0,
                 "observation": describe_observation(self.task)}
 
     @property

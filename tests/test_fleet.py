@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from agent import evaluate, fly
-from agent.learner.config import DDPGConfig, load_preset
+from agent.learner.config import load_preset
 from agent.learner.ddpg import DDPG
 from agent.fleet import Fleet, vehicle_addresses
 from agent.rollouts import TrainingRollouts, actor_policy, batch_policy, fly_episodes, vehicle_seed
