@@ -10,7 +10,10 @@
 #    Fly's 1 per 10 on 256 flew ~900 steps/s and 65 % at 120k (168 s), 1 per 5: ~620 steps/s and
 #    45 % at 40-110k, and one update per step (the old default): ~250 steps/s. An update's cost
 #    is mostly fixed (bench/bench_ddpg.py: batch 512 costs 1.3x batch 256), so fewer, larger
-#    batches learn more per second;
+#    batches learn more per second. With these defaults, seed 43 (never tried before) on 16
+#    vehicles, stopped by SIGINT after 600 s: ~1,050 env steps/s, 95 % of 20 held-out starts first
+#    at 460k steps (425 s), 100 % from 500k (468 s) on; its best.pt flew 99 of 100 starts of
+#    agent-fly --seed 2027 at T/T_min 1.57 (demonstrations 0);
 #  - the shipped policy's stabilisers (agent/policies/default-train.yaml): CAPS smoothness 0.3/0.3,
 #    WD3's target 1/2 min + 1/2 mean, gentler target smoothing (0.1, clip 0.3), the target actor
 #    flies, and the time-to-go potential in training's reward (task: below): without them the
