@@ -125,9 +125,13 @@ class Fleet:
         info = self.stepper.info
         results = {int(i): (out.obs[j], float(out.reward[j]), bool(out.terminated[j]), bool(out.truncated[j]),
                             info(int(i), int(out.reason[j]))) for j, i in enumerate(out.rows)}
-        for i in results:
-            self._strikes[i] = 0
+        self.flew(results)
         return results, out.failed
+
+    def flew(self, rows) -> None:
+        """Vehicles ``rows`` flew a step: their failures are no longer "in a row" (:meth:`recover`)."""
+        for i in rows:
+            self._strikes[int(i)] = 0
 
     # -- failures ----------------------------------------------------------------------------------
     def recover(self, i: int, error: Exception) -> bool:
@@ -137,7 +141,8 @@ class Fleet:
         self._strikes[i] += 1
         if self._strikes[i] > STRIKES:
             why = f"{STRIKES} failures in a row, the last: {error}"
-        elif not isinstance(error, LinkLost):        # restarted or disarmed: it answers; the next reset serves
+        elif not isinstance(error, LinkLost):        # restarted or disarmed: it answers; the next reset serves,
+            env.link.state = None                    # compared with nothing of the vehicle before it
             return True
         else:
             if self.revive is not None:

@@ -278,6 +278,13 @@ class Link:
         self._solo: Links | None = None          # this vehicle alone, for step()
 
     @property
+    def period_ms(self) -> int | None:
+        """The vehicle's control period in whole ms (SIM_CTRL_MS), None before it is known."""
+        info = self.info
+        p = None if info is None else info.control_period_s
+        return round(p * 1000) if p is not None and math.isfinite(p) and p > 0 else None
+
+    @property
     def _mav(self):
         return self.udp.mav
 
@@ -523,21 +530,26 @@ class Link:
 class _PendingStep:
     """A lockstep request in flight: its stamp, its datagram (sent again on timeout), when that is
     due, and the reply assembled so far: LOCAL_POSITION_NED and ATTITUDE stamped later than it."""
-    __slots__ = ("stamp", "data", "deadline", "attempts", "pos", "att")
+    __slots__ = ("stamp", "want", "data", "deadline", "attempts", "pos", "att")
 
-    def __init__(self, stamp: int, data: bytes, deadline: float):
+    def __init__(self, stamp: int, data: bytes, deadline: float, period_ms: int | None = None):
         self.stamp, self.data, self.deadline, self.attempts = stamp, data, deadline, 0
+        # the reply is stamped one control period on (DESIGN §3 "Clock"); a later stamp is not ours
+        # (another vehicle's streams on the same address, e.g. after a restart behind a relay)
+        self.want = stamp + period_ms if period_ms else None
         self.pos = self.att = None
 
     def assemble(self, m) -> State | None:
-        """Take one LOCAL_POSITION_NED or ATTITUDE stamped later than ours; the state once both
-        halves of the same stamp are in. VehicleRestarted if the vehicle's time went back."""
+        """Take one LOCAL_POSITION_NED or ATTITUDE stamped one control period after ours (later than
+        ours if the period is unknown); the state once both halves of the same stamp are in.
+        VehicleRestarted if the vehicle's time went back."""
+        t, want = m.t_ms, self.want
         if type(m) is wire.LocalPosition:
-            if m.t_ms > self.stamp:
+            if t > self.stamp and (want is None or t == want):
                 self.pos = m
-            elif m.t_ms < self.stamp:
-                raise VehicleRestarted(f"its sim time went back from {self.stamp} ms to {m.t_ms} ms")
-        elif m.t_ms > self.stamp:
+            elif t < self.stamp:
+                raise VehicleRestarted(f"its sim time went back from {self.stamp} ms to {t} ms")
+        elif t > self.stamp and (want is None or t == want):
             self.att = m
         pos, att = self.pos, self.att
         if pos is not None and att is not None and pos.t_ms == att.t_ms:

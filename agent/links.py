@@ -102,7 +102,7 @@ class Links:
             udp = link.udp
             stamp = link.state.t_ms
             data = wire.encode_coefficients(udp.mav, stamp, c_T, c_My, c_Mx, link.target)
-            link._pending, link._error = _PendingStep(stamp, data, now + link.reply_timeout_s), None
+            link._pending, link._error = _PendingStep(stamp, data, now + link.reply_timeout_s, link.period_ms), None
             self._due = min(self._due, now + link.reply_timeout_s)
             frames.setdefault(id(udp), []).append(data)
             ports[id(udp)] = udp

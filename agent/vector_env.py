@@ -112,6 +112,7 @@ class VehicleVectorEnv(gym.vector.VectorEnv):
         n = self.num_envs
         actions = np.asarray(actions, dtype=np.float64).reshape(n, 3)
         out = self.stepper.step(np.arange(n), actions)
+        self.fleet.flew(out.rows)
         reward = np.zeros(n)
         terminated, truncated = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
         reason = np.zeros(n, dtype=np.int8)

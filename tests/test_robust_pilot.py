@@ -209,4 +209,7 @@ def test_training_discards_the_interrupted_episode_and_continues(sitl, relay_fac
     rows = (out / "episodes.csv").read_text().splitlines()[1:]
     episodes = [int(r.split(",")[0]) for r in rows]
     assert episodes == list(range(1, len(episodes) + 1))       # counted without a gap or a duplicate
-    assert int(rows[-1].split(",")[1]) >= 2500
+    from agent.learner import checkpoint
+    flown = checkpoint.read(out / "last.pt")["env_steps"]
+    assert flown >= 2500 and int(rows[-1].split(",")[1]) <= flown   # the whole budget flown (the last
+    # episode in flight is cut at the end and not counted as an episode)
