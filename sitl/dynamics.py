@@ -109,6 +109,14 @@ def ned_velocity(s: State) -> tuple[float, float, float]:
             -st * u + sp * ct * v + cp * ct * w)
 
 
+def _rotation(st, ct, sp, cp, ss, cs) -> tuple:
+    """The nine entries, row by row, of eq 3.25's body-to-NED rotation Rz(psi) Ry(theta) Rx(phi), from
+    the sines and cosines of theta, phi, psi (floats, or arrays of N vehicles: the same operations)."""
+    return (ct * cs, sp * st * cs - cp * ss, cp * st * cs + sp * ss,
+            ct * ss, sp * st * ss + cp * cs, cp * st * ss - sp * cs,
+            -st, sp * ct, cp * ct)
+
+
 def limit_speed(s: State, v_max_x: float, v_max_y: float, v_max_z: float, h: float) -> State:
     """Speed limits standing in for drag (§3.3.1.2), as a projection after each physics step of ``h`` s.
 
@@ -130,9 +138,7 @@ def limit_speed(s: State, v_max_x: float, v_max_y: float, v_max_z: float, h: flo
     st, ct = math.sin(theta), math.cos(theta)
     sp, cp = math.sin(phi), math.cos(phi)
     ss, cs = math.sin(psi), math.cos(psi)
-    r11, r12, r13 = ct * cs, sp * st * cs - cp * ss, cp * st * cs + sp * ss   # 3.25
-    r21, r22, r23 = ct * ss, sp * st * ss + cp * cs, cp * st * ss - sp * cs
-    r31, r32, r33 = -st, sp * ct, cp * ct
+    r11, r12, r13, r21, r22, r23, r31, r32, r33 = _rotation(st, ct, sp, cp, ss, cs)   # 3.25
     x_dot = r11 * u + r12 * v + r13 * w
     y_dot = r21 * u + r22 * v + r23 * w
     z_dot = r31 * u + r32 * v + r33 * w
@@ -166,9 +172,7 @@ def limit_speed_arrays(s, v_max_x: float, v_max_y: float, v_max_z: float, h: flo
     st, ct = sin(theta), cos(theta)
     sp, cp = sin(phi), cos(phi)
     ss, cs = sin(psi), cos(psi)
-    r11, r12, r13 = ct * cs, sp * st * cs - cp * ss, cp * st * cs + sp * ss   # 3.25
-    r21, r22, r23 = ct * ss, sp * st * ss + cp * cs, cp * st * ss - sp * cs
-    r31, r32, r33 = -st, sp * ct, cp * ct
+    r11, r12, r13, r21, r22, r23, r31, r32, r33 = _rotation(st, ct, sp, cp, ss, cs)   # 3.25
     x_dot = r11 * u + r12 * v + r13 * w
     y_dot = r21 * u + r22 * v + r23 * w
     z_dot = r31 * u + r32 * v + r33 * w
