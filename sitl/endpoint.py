@@ -40,7 +40,7 @@ from sitl.px4 import AutopilotSettings, load_autopilot_settings
 from sitl.node import Channel, VehicleNode
 from sitl.settings import SimSettings
 from sitl.streams import StreamDefaults
-from sitl.vehicle import VehicleParams, step_control_batch
+from sitl.vehicle import BATCH_MIN, VehicleParams, set_command_batch, state_columns, step_control_batch
 
 PARAMS_PER_TICK = 5          # PARAM_VALUEs per peer per pacing tick ...
 PARAM_TICK_S = 0.01          # ... every 10 ms of wall clock
@@ -290,7 +290,10 @@ class Endpoint:
     # receiving
 
     def _on_datagram(self, data: bytes, addr) -> None:
-        inbound = self.receiver.receive(data)
+        run = self.receiver.control_run(data) if self.lockstep and not self._single else None
+        if run is not None and self._on_control_run(run, addr):
+            return
+        inbound = run.inbounds() if run is not None else self.receiver.receive(data)
         peer = self.peers.get(addr)
         self._record_in(data, addr, inbound, peer)
         if not inbound:
@@ -343,7 +346,36 @@ class Endpoint:
                 handler(node, ib, peer.channels[node.index])
         self._step_pending()
 
-    def _record_in(self, data: bytes, addr, inbound: list, peer: Peer | None) -> None:
+    def _on_control_run(self, run: wire.ControlRun, addr) -> bool:
+        """A known pilot's lockstep step of many vehicles (one command each, every one to be stepped):
+        queued and stepped at once, as :meth:`_on_control` would. False, with nothing changed, if any
+        command needs more than that (a stranger, an unknown or repeated vehicle, disarmed, a stale
+        stamp, SIM_COEF_MODE 0): then the datagram goes frame by frame."""
+        peer = self.peers.get(addr)
+        if peer is None:
+            return False
+        by_sysid, compid, seen, queue = self._by_sysid, wire.MAV_COMP_ID_AUTOPILOT1, set(), []
+        for k, (sysid, comp) in enumerate(run.target):
+            node = by_sysid.get(sysid)
+            if node is None or comp not in (0, compid) or sysid in seen:
+                return False
+            v = node.vehicle
+            if not (v.armed and node.live.coefficient_mode) or run.stamp_ms[k] != wire.time_boot_ms(v.sim_time_us):
+                return False
+            seen.add(sysid)
+            queue.append((node, run.control(k), peer.channels[node.index]))
+        self._record_in(run.data, addr, run, peer)
+        peer.last_rx = self.clock()
+        for node, _, ch in queue:
+            node.controller = peer
+            ap = node.ap
+            if ap is not None and not ap.flies_coefficients:
+                node.coefficients_applied()              # OFFBOARD under the coefficients, from any mode
+        self._pending = queue
+        self._step_pending()
+        return True
+
+    def _record_in(self, data: bytes, addr, inbound, peer: Peer | None) -> None:
         """/mavlink/in: per peer; datagrams of strangers (garbage, refused) on one anonymous channel.
         With many vehicles each records the frames addressed to it (and those to every vehicle)."""
         first = self.nodes[0]
@@ -354,6 +386,11 @@ class Endpoint:
                 first.rec.mavlink_in(first.vehicle.sim_time_us, self._for_record(data), peer=name)
             return
         parts: dict[int, list] = {}
+        if isinstance(inbound, wire.ControlRun):            # one frame to each vehicle
+            for k, (sysid, _) in enumerate(inbound.target):
+                if self._by_sysid[sysid].rec is not None:
+                    parts[self._by_sysid[sysid].index] = [inbound.frame(k)]
+            inbound = ()
         for ib in inbound:
             tgt = ib.target
             for node in (self.nodes if tgt is None or tgt[0] == 0 else
@@ -425,13 +462,20 @@ class Endpoint:
             if v.crashed:
                 node.check_crash()
             return
-        for node, req, ch in pending:
-            node.vehicle.set_command(req.c_T, req.c_My, req.c_Mx)
-        step_control_batch([node.vehicle for node, _, _ in pending])
+        vehicles = [node.vehicle for node, _, _ in pending]
+        many = len(pending) >= BATCH_MIN and self.signing is None   # arrays pay from here (docs/benchmarks.md)
+        if many:
+            set_command_batch(vehicles, [(req.c_T, req.c_My, req.c_Mx) for _, req, _ in pending])
+        else:
+            for v, (_, req, _) in zip(vehicles, pending):
+                v.set_command(req.c_T, req.c_My, req.c_Mx)
+        step_control_batch(vehicles)
+        if many:                                         # the replies framed together, from state columns
+            frames = wire.Encoder.state_frames_many([ch.enc for _, _, ch in pending], state_columns(vehicles))
         replies: dict[Peer, list] = {}
-        for node, req, ch in pending:
+        for k, (node, req, ch) in enumerate(pending):
             node.changed()
-            replies.setdefault(ch.peer, []).append((node, node.state_frames(ch.enc)))
+            replies.setdefault(ch.peer, []).append((node, [frames[k]] if many else node.state_frames(ch.enc)))
         for peer, items in replies.items():
             self._send_packed(peer, items)
         for node, _, _ in pending:

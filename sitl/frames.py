@@ -113,6 +113,20 @@ def quaternion_from_euler(e: Euler) -> Quaternion:
             cp * ct * ss - sp * st * cs)
 
 
+def quaternion_from_euler_arrays(theta, phi, psi) -> Quaternion:
+    """:func:`quaternion_from_euler` of N attitudes (numpy arrays of N): the same operations, with
+    sin and cos that give math's bits (sitl.dynamics.array_trig), so the same bits as N calls."""
+    from sitl.dynamics import array_trig
+    sin, cos = array_trig()
+    ct, st = cos(0.5 * theta), sin(0.5 * theta)
+    cp, sp = cos(0.5 * phi), sin(0.5 * phi)
+    cs, ss = cos(0.5 * psi), sin(0.5 * psi)
+    return (cp * ct * cs + sp * st * ss,
+            sp * ct * cs - cp * st * ss,
+            cp * st * cs + sp * ct * ss,
+            cp * ct * ss - sp * st * cs)
+
+
 def quaternion_multiply(a: Quaternion, b: Quaternion) -> Quaternion:
     """Hamilton product a ⊗ b (apply b first, then a)."""
     aw, ax, ay, az = a

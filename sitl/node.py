@@ -288,13 +288,12 @@ class VehicleNode:
 
     def control_period_done(self) -> None:
         """Bookkeeping once per control period: outcome tracking, recording."""
-        s = self.state()
         if self.flights.active:
-            self.flights.sample(s.x, s.y, s.z)
+            self.flights.sample(*self.vehicle.position)
         if self.rec is not None:
             if self._pending_start is not None:
                 self._record_start()
-            self.rec.state(self.vehicle.sim_time_us, s)         # the snapshot itself: no dict built here
+            self.rec.state(self.vehicle.sim_time_us, self.state())   # the snapshot itself: no dict built here
 
     def check_crash(self) -> None:
         if self.vehicle.crashed and self.flights.active:

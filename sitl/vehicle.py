@@ -408,6 +408,12 @@ class Vehicle:
     def crashed(self) -> bool:
         return self._crashed
 
+    @property
+    def position(self) -> tuple[float, float, float]:
+        """(x, y, z) m NED: the snapshot's position without a snapshot."""
+        s = self._s
+        return s[0], s[1], s[2]
+
     def snapshot(self) -> VehicleState:
         x, y, z, u, v, w, theta, phi, psi, P, Q, R = self._s
         x_dot, y_dot, z_dot = ned_velocity(self._s)
@@ -460,3 +466,69 @@ def step_control_batch(vehicles: list[Vehicle], min_batch: int = BATCH_MIN) -> N
         s = limit_speed_arrays(s, p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps, h)
         for v, row in zip(flying, np.array(s).T.tolist()):
             v._end_step(row)
+
+
+def set_command_batch(vehicles: list[Vehicle], commands: list[tuple[float, float, float]]) -> None:
+    """:meth:`Vehicle.set_command` of each armed vehicle in ``vehicles`` with its ``commands`` row, the
+    mixer (eqs 3.34–3.41) and the rotor wrench (3.37–3.40) on arrays: the same operations in the same
+    order as :func:`sitl.mixer.mix` and :func:`sitl.mixer.rotor_wrench` (IEEE arithmetic and sqrt
+    give the same bits), so each vehicle ends with what its own call would give. A disarmed vehicle,
+    or a coefficient outside [−1, 1], goes through :meth:`Vehicle.set_command` itself (its rules,
+    its ValueError)."""
+    import numpy as np
+    C = np.array(commands, dtype=float).reshape(-1, 3)
+    ok = np.isfinite(C).all(axis=1) & (np.abs(C) <= 1.0).all(axis=1)
+    if not ok.all() or not all(v._armed for v in vehicles):
+        for v, c in zip(vehicles, commands):
+            v.set_command(*c)
+        return
+    p = vehicles[0].params
+    c_T, c_My, c_Mx = C.T
+    T_target = p.T_min_N + 0.5 * (c_T + 1.0) * (p.T_max_N - p.T_min_N)   # 3.34
+    M_x_target = c_Mx * p.Mx_max_Nm                                      # 3.35
+    M_y_target = c_My * p.My_max_Nm                                      # 3.36
+    k_T, L = p.k_T, p.arm_length_m
+    a = T_target / (4.0 * k_T)
+    b_x = M_x_target / (2.0 * k_T * L)
+    b_y = M_y_target / (2.0 * k_T * L)
+    omega_sq = np.stack((a + b_y, a - b_x, a - b_y, a + b_x))           # 3.41a–d, squared
+    omega_max_sq = p.omega_max_rad_s * p.omega_max_rad_s
+    saturated = ((omega_sq < 0.0) | (omega_sq > omega_max_sq)).any(axis=0)
+    omega = np.sqrt(np.minimum(np.maximum(omega_sq, 0.0), omega_max_sq))
+    o1, o2, o3, o4 = omega
+    w1, w2, w3, w4 = o1 * o1, o2 * o2, o3 * o3, o4 * o4                 # rotor_wrench, on arrays
+    T = k_T * (w1 + w2 + w3 + w4)                                        # 3.37
+    M_x = k_T * (w4 - w2) * L                                            # 3.38
+    M_y = k_T * (w1 - w3) * L                                            # 3.39
+    M_z = p.k_MT * (w1 - w2 + w3 - w4)                                   # 3.40
+    for v, c, om, sat, wrench in zip(vehicles, C.tolist(), omega.T.tolist(), saturated.tolist(),
+                                     zip(T.tolist(), M_x.tolist(), M_y.tolist(), M_z.tolist())):
+        v._c = tuple(c)
+        v._omega, v._saturated = tuple(om), sat
+        if wrench != v._wrench:
+            v._integrator.reset()
+            v._wrench = wrench
+            v._f = None
+
+
+def state_columns(vehicles: list[Vehicle]) -> dict:
+    """What :meth:`Vehicle.snapshot` gives the wire of each vehicle, as columns (numpy arrays of N, and
+    ``t_us`` int64): x, y, z, x_dot, y_dot, z_dot (eq 3.25 on arrays, the same operations),
+    the canonical theta, phi, psi, and P, Q, R; the same bits as the snapshots' fields."""
+    import numpy as np
+    from sitl.dynamics import _rotation, array_trig
+    S = np.array([v._s for v in vehicles]).T          # (12, n)
+    x, y, z, u, vv, w, theta, phi, psi, P, Q, R = S
+    sin, cos = array_trig()
+    r11, r12, r13, r21, r22, r23, r31, r32, r33 = _rotation(sin(theta), cos(theta), sin(phi), cos(phi),
+                                                            sin(psi), cos(psi))
+    inside = ((-_HALF_PI <= theta) & (theta <= _HALF_PI) & (-math.pi <= phi) & (phi < math.pi)
+              & (-math.pi <= psi) & (psi < math.pi))
+    if not inside.all():                               # snapshot()'s canonical angles, vehicle by vehicle
+        theta, phi, psi = theta.copy(), phi.copy(), psi.copy()
+        for k in np.flatnonzero(~inside):
+            e = canonical_euler(Euler(phi=phi[k], theta=theta[k], psi=psi[k]))
+            theta[k], phi[k], psi[k] = e.theta, e.phi, e.psi
+    return {"t_us": np.array([v._sim_time_us for v in vehicles], np.int64), "x": x, "y": y, "z": z,
+            "x_dot": r11 * u + r12 * vv + r13 * w, "y_dot": r21 * u + r22 * vv + r23 * w,
+            "z_dot": r31 * u + r32 * vv + r33 * w, "theta": theta, "phi": phi, "psi": psi, "P": P, "Q": Q, "R": R}

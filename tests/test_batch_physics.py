@@ -1,5 +1,6 @@
-"""Batched physics (DESIGN §3 "Many vehicles in one process"): N vehicles stepped together on arrays
-end bit for bit where each one's own step takes it, whatever the others do.
+"""Batched physics (DESIGN §3 "Many vehicles in one process"): N vehicles mixed, stepped and framed
+together on arrays end bit for bit (and byte for byte on the wire) where each one's own step takes
+it, whatever the others do.
 
 Random starts in motion, random commands, and the branches of the step: speed limits, resting on
 the ground, lift-off, soft touchdown and crash.
@@ -11,9 +12,10 @@ import random
 
 import pytest
 
-from sitl import dynamics
+from sitl import dynamics, wire
 from sitl.settings import load_sim_settings
-from sitl.vehicle import PhysicsSettings, Vehicle, load_vehicle_params, step_control_batch
+from sitl.vehicle import (PhysicsSettings, Vehicle, load_vehicle_params, set_command_batch, state_columns,
+                          step_control_batch)
 
 PARAMS = load_vehicle_params()
 
@@ -50,6 +52,8 @@ def test_batched_vehicles_step_bit_for_bit_as_each_alone(substeps):
     n = 48
     batch = [Vehicle(PARAMS, physics) for _ in range(n)]
     alone = [Vehicle(PARAMS, physics) for _ in range(n)]
+    enc_batch = [wire.Encoder(k + 1) for k in range(n)]
+    enc_alone = [wire.Encoder(k + 1) for k in range(n)]
     seen = {"ground": 0, "crash": 0, "limited": 0, "flying": 0}
     for episode in range(3):
         for a, b in zip(batch, alone):
@@ -60,14 +64,18 @@ def test_batched_vehicles_step_bit_for_bit_as_each_alone(substeps):
         for _ in range(60):
             cmds = [_command(rng) for _ in range(n)]
             subset = [i for i in range(n) if rng.random() < 0.7]      # not every vehicle steps every round
-            for i in subset:
-                if batch[i].armed:
-                    batch[i].set_command(*cmds[i])
-                    alone[i].set_command(*cmds[i])
-            step_control_batch([batch[i] for i in subset if batch[i].armed], min_batch=2)   # arrays at any size
+            armed = [i for i in subset if batch[i].armed]
+            set_command_batch([batch[i] for i in armed], [cmds[i] for i in armed])   # the mixer on arrays
+            for i in armed:
+                alone[i].set_command(*cmds[i])
+            step_control_batch([batch[i] for i in armed], min_batch=2)   # arrays at any size
             for i in subset:
                 if alone[i].armed:
                     alone[i].step_control()
+            # the lockstep replies of all n framed together: each vehicle's bytes as its own encoder's
+            many = wire.Encoder.state_frames_many(enc_batch, state_columns(batch))
+            for k, (a, b) in enumerate(zip(batch, alone)):
+                assert many[k] == b"".join(enc_alone[k].state_frames(b.sim_time_us, b.snapshot()))
             for a, b in zip(batch, alone):
                 assert a.snapshot() == b.snapshot()
                 assert a._s == b._s or list(a._s) == list(b._s)

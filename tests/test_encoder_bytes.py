@@ -133,7 +133,9 @@ CASES = {
 
 def test_every_encoder_method_is_covered():
     methods = {n for n in vars(wire.Encoder) if not n.startswith("_")}
-    assert methods == set(CASES) | {"state_frames"}      # state_frames: the three below, in one call
+    # state_frames: the three below, in one call; state_frames_many: state_frames of many vehicles
+    # (byte for byte against state_frames in tests/test_batch_physics.py)
+    assert methods == set(CASES) | {"state_frames", "state_frames_many"}
 
 
 def test_state_frames_are_the_three_state_messages_in_turn():

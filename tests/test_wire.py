@@ -394,3 +394,30 @@ def test_parse_reply_drops_corrupt_frames_and_falls_back_for_signed_ones():
     data = _reply_datagram(signed, s, 20_000)
     got = wire.parse_reply(mav, data)                      # pymavlink's parser, whole datagram
     assert [m.get_type() for m in got] == ["LOCAL_POSITION_NED", "ATTITUDE", "ATTITUDE_QUATERNION"]
+
+
+def test_a_datagram_of_many_commands_decodes_at_once_as_frame_by_frame():
+    """Receiver.control_run (a pilot stepping many vehicles) gives exactly the Inbound list and the
+    counters of Receiver.receive; anything it does not take (a bad CRC, a NaN, another message, too
+    few frames) is left to the frame-by-frame path, with nothing counted."""
+    rng = random.Random(5)
+    mav = client()
+    def datagram(n, **kw):
+        return b"".join(wire.encode_coefficients(mav, rng.randrange(1 << 32), rng.uniform(-1, 1), rng.uniform(-1, 1),
+                                                 rng.choice((0.0, rng.uniform(-1, 1))), target=(k + 1, 1), **kw)
+                        for k in range(n))
+    for _ in range(20):
+        data = datagram(wire.RUN_MIN + rng.randrange(40))
+        fast, slow = wire.Receiver(), wire.Receiver()
+        run = fast.control_run(data)
+        assert run is not None and run.inbounds() == slow.receive(data)
+        assert [getattr(fast.counters, k) for k in ("datagrams", "frames", "malformed")] == \
+               [getattr(slow.counters, k) for k in ("datagrams", "frames", "malformed")]
+    data = bytearray(datagram(wire.RUN_MIN))
+    data[14] ^= 0xFF                                               # a payload byte: its CRC fails
+    nan = wire.frame_v2(mavlink2.MAVLink_set_attitude_target_message,
+                        (0, 1.0, 0.0, 0.0, 0.0, math.nan, 0.0, 0.0, 0.6, 3, 1, wire.COEFFICIENT_TYPE_MASK), 0, 255, 190)
+    for bad in (bytes(data), datagram(wire.RUN_MIN - 1), nan + datagram(wire.RUN_MIN)[len(nan):],
+                datagram(wire.RUN_MIN) + wire.encode_heartbeat(mav)):
+        r = wire.Receiver()
+        assert r.control_run(bad) is None and r.counters.datagrams == r.counters.frames == 0

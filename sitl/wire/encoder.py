@@ -15,7 +15,8 @@ from sitl.frames import Euler, ned_to_geodetic, quaternion_from_euler
 from sitl.wire.navigation import GLOBAL_FRAMES, LOCAL_FRAMES
 from sitl.wire.protocol import (AUTOPILOT_GENERIC, CAPABILITIES, CRC, MAV_COMP_ID_AUTOPILOT1, SIGNATURE_LEN,
                                 STATUSTEXT_LEN, LandedState, MissionResult, MissionState, Result, Severity,
-                                SystemStatus, crc16, frame_v2, mavlink2, time_boot_ms)
+                                SystemStatus, crc16, crc16_rows, frame_v2, mavlink2,
+                                time_boot_ms)
 from sitl.wire.signing import Signing
 
 __all__ = ["Framer", "Encoder", "strip_signatures"]
@@ -54,6 +55,40 @@ def _clamp_i16(v: float) -> int:
 
 
 _M = mavlink2
+_LPN, _ATT, _ATTQ = (_M.MAVLink_local_position_ned_message, _M.MAVLink_attitude_message,
+                     _M.MAVLink_attitude_quaternion_message)
+# Encoder.state_frames_many: the three payloads of a lockstep reply, as 32-bit words per vehicle:
+# LOCAL_POSITION_NED (time_boot_ms, x..vz), ATTITUDE (time_boot_ms, roll..yawspeed), ATTITUDE_QUATERNION
+# (time_boot_ms, q, rates, repr_offset_q: zeros)
+_PAYLOAD_WORDS = 7 + 7 + 12
+_TIME_WORDS = [0, 7, 14]
+_FLOAT_WORDS = list(range(1, 7)) + list(range(8, 14)) + list(range(15, 22))
+_SLOTS = ((0, 28), (28, 28), (56, 48))                 # (byte offset, size) of each payload
+_ROW = 12 + 48                                         # the longest frame: header, payload, CRC
+_COLUMNS = None                                        # np.arange(_ROW), made with numpy
+_0_1_2 = None
+_CRC_EXTRA = [c.crc_extra for c in (_LPN, _ATT, _ATTQ)]
+_TEMPLATES: dict = {}
+
+
+def _frame_template(encoders) -> "np.ndarray":
+    """A fresh (n, 3, _ROW) byte matrix with what the n encoders' reply frames share: magic, flags,
+    sysid, compid, message ids (kept per fleet of encoders: the same ones every step)."""
+    import numpy as np
+    global _COLUMNS, _0_1_2
+    key = tuple((enc.framer.sysid, enc.framer.compid) for enc in encoders)
+    T = _TEMPLATES.get(key)
+    if T is None:
+        if len(_TEMPLATES) > 64:
+            _TEMPLATES.clear()
+        T = np.zeros((len(encoders), 3, _ROW), np.uint8)
+        T[:, :, 0] = 0xFD
+        T[:, :, 5] = np.array([k[0] for k in key])[:, None]
+        T[:, :, 6] = np.array([k[1] for k in key])[:, None]
+        T[:, :, 7:10] = [[c.id & 0xFF, (c.id >> 8) & 0xFF, c.id >> 16] for c in (_LPN, _ATT, _ATTQ)]
+        _TEMPLATES[key] = T
+        _COLUMNS, _0_1_2 = np.arange(_ROW), np.arange(3)
+    return T.copy()
 
 
 class Encoder:
@@ -94,6 +129,54 @@ class Encoder:
         return [frame(_M.MAVLink_local_position_ned_message, t, s.x, s.y, s.z, s.x_dot, s.y_dot, s.z_dot),
                 frame(_M.MAVLink_attitude_message, t, s.phi, s.theta, s.psi, P, Q, R),
                 frame(_M.MAVLink_attitude_quaternion_message, t, w, x, y, z, P, Q, R, 0.0, 0.0, 0.0, 0.0)]
+
+    @staticmethod
+    def state_frames_many(encoders: list["Encoder"], cols: dict) -> list[bytes]:
+        """:meth:`state_frames` of N vehicles at once, each by its own encoder (sequence, sysid): per
+        vehicle its three frames as one bytes, the bytes ``b"".join(enc.state_frames(...))`` gives.
+
+        ``cols`` are the states as columns (sitl.vehicle.state_columns: numpy arrays of N, and
+        ``t_us`` an int64 array). The 3 N frames are rows of one byte matrix: payloads packed as
+        32-bit words (float64 to float32 rounds as struct does), quaternions on arrays with the same
+        operations, trailing zeros trimmed by a mask, CRCs by :func:`crc16_rows`. Unsigned links."""
+        import numpy as np
+        from sitl.frames import quaternion_from_euler_arrays
+        n = len(encoders)
+        w, x, y, z = quaternion_from_euler_arrays(cols["theta"], cols["phi"], cols["psi"])
+        c = cols
+        words = np.zeros((n, _PAYLOAD_WORDS), "<u4")     # each vehicle's three payloads, in wire order
+        words[:, _TIME_WORDS] = ((c["t_us"] // 1000) & 0xFFFFFFFF)[:, None]        # time_boot_ms
+        words.view("<f4")[:, _FLOAT_WORDS] = np.stack(
+            (c["x"], c["y"], c["z"], c["x_dot"], c["y_dot"], c["z_dot"],            # LOCAL_POSITION_NED
+             c["phi"], c["theta"], c["psi"], c["P"], c["Q"], c["R"],                # ATTITUDE
+             w, x, y, z, c["P"], c["Q"], c["R"]), 1)                               # ATTITUDE_QUATERNION
+        raw = words.view(np.uint8)
+        F = _frame_template(encoders)                    # frame j of vehicle k: row [k, j]
+        L = np.empty((n, 3), np.int64)                   # payload lengths after MAVLink 2's trimming
+        for j, (a, size) in enumerate(_SLOTS):
+            body = raw[:, a:a + size]
+            F[:, j, 10:10 + size] = body
+            nz = body != 0
+            L[:, j] = np.where(nz.any(1), size - np.argmax(nz[:, ::-1], 1), 1)
+        F[:, :, 1] = L
+        F[:, :, 4] = (np.array([enc.framer.seq for enc in encoders])[:, None] + _0_1_2) & 0xFF
+        rows = F.reshape(3 * n, _ROW)
+        Lr = L.ravel()
+        crc = np.empty(3 * n, np.int64)
+        for j in range(3):                               # the CRC over header and payload, by length
+            for length in np.unique(L[:, j]).tolist():
+                r = np.flatnonzero(Lr == length)
+                r = r[r % 3 == j]
+                crc[r] = crc16_rows(rows[r, 1:10 + length], _CRC_EXTRA[j])
+        at = np.arange(3 * n)
+        rows[at, 10 + Lr] = crc & 0xFF
+        rows[at, 11 + Lr] = crc >> 8
+        size = 12 + L                                     # frame bytes: header, payload, CRC
+        out = F[_COLUMNS < size[..., None]].tobytes()
+        for enc in encoders:
+            enc.framer.seq = (enc.framer.seq + 3) & 0xFF
+        cuts = [0] + np.cumsum(size.sum(1)).tolist()
+        return [out[cuts[k]:cuts[k + 1]] for k in range(n)]
 
     def attitude_quaternion(self, t_us: int, s) -> bytes:
         w, x, y, z = quaternion_from_euler(Euler(phi=s.phi, theta=s.theta, psi=s.psi))   # FRD -> NED attitude

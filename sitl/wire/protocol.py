@@ -161,6 +161,27 @@ def frame_v2(cls, fields, seq: int, sysid: int, compid: int, signing=None) -> by
     return bytes(buf)
 
 
+_CRC_TABLES: dict = {}
+
+
+def crc16_rows(rows, extra: int):
+    """The X.25 CRC (:func:`crc16` from 0xFFFF) of each row of ``rows`` (a numpy uint8 matrix) followed
+    by the byte ``extra``, with a few array operations. A CRC is affine over GF(2) in its input bits,
+    so for messages of m bytes crc(b) = crc(0…0) ⊕ ⨁_j (crc(b_j at byte j, zeros elsewhere) ⊕ crc(0…0)):
+    one table of 256 entries a byte position (built once per length and checked on the way)."""
+    import numpy as np
+    m = rows.shape[1] + 1
+    table = _CRC_TABLES.get(m)
+    if table is None:
+        zero = crc16(bytes(m))
+        T = np.array([[crc16(bytes(j) + bytes((b,)) + bytes(m - j - 1)) ^ zero for b in range(256)]
+                      for j in range(m)], np.uint16)
+        table = _CRC_TABLES[m] = (T, zero)
+    T, zero = table
+    out = np.bitwise_xor.reduce(T[np.arange(m - 1), rows], axis=1) if m > 1 else np.zeros(len(rows), np.uint16)
+    return out ^ (T[m - 1, extra] ^ zero)
+
+
 def crc_ok(data: bytes, i: int, plen: int, crc_extra: int) -> bool:
     """Whether the MAVLink 2 frame at ``data[i]`` with payload length ``plen`` carries a good CRC
     (X.25 over header and payload, then the message's ``crc_extra``)."""

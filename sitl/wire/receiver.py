@@ -17,7 +17,7 @@ from typing import NamedTuple
 from sitl.wire.protocol import (CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_GET_HOME_POSITION, CMD_GET_MESSAGE_INTERVAL,
                                 CMD_REQUEST_AUTOPILOT_CAPABILITIES, CMD_REQUEST_MESSAGE, CMD_SET_MESSAGE_INTERVAL,
                                 COEFFICIENT_TYPE_MASK, FORCE_ARM_MAGIC, MAV_CMD_RESET, MAV_CMD_RESET_MOTION,
-                                SIGNATURE_LEN, crc_ok, mavlink2, text_field, time_boot_ms,
+                                SIGNATURE_LEN, crc16, crc_ok, mavlink2, text_field, time_boot_ms,
                                 unpack_payload)
 from sitl.wire import navigation
 from sitl.wire.signing import Signing
@@ -25,7 +25,7 @@ from sitl.wire.signing import Signing
 __all__ = ["CARRIER_ATTITUDE_TARGET", "CARRIER_ACTUATOR_CONTROL", "Control", "Rejected", "Reset",
            "ResetMotion", "Arm", "SetMode", "MessageInterval", "GetMessageInterval", "RequestMessage",
            "OtherCommand", "ParamList", "ParamRead", "ParamSet", "Timesync", "FtpRequest", "MissionList",
-           "SetupSigning", "Ignored", "Inbound", "LinkCounters", "Receiver"]
+           "SetupSigning", "Ignored", "ControlRun", "RUN_MIN", "Inbound", "LinkCounters", "Receiver"]
 
 
 _M = mavlink2
@@ -149,6 +149,34 @@ class SetupSigning(NamedTuple):
 class Ignored(NamedTuple):
     """A well-formed message with nothing to do (HEARTBEAT, PING, REQUEST_DATA_STREAM, ...)."""
     name: str
+
+
+class ControlRun(NamedTuple):
+    """A datagram of n >= RUN_MIN coefficient commands (SET_ATTITUDE_TARGET, type_mask 132, unsigned,
+    every one valid), decoded at once: one vehicle of many each (DESIGN §3 "Many vehicles in one
+    process"). Lists in frame order; :meth:`inbounds` gives the frames as n :class:`Inbound` of
+    :class:`Control` requests, exactly what the frame-by-frame path would give."""
+    data: bytes                      # the datagram
+    frame_len: int                   # every frame has this many bytes
+    src: list                        # (sysid, compid) of each frame's sender
+    target: list                     # (target_system, target_component)
+    stamp_ms: list
+    c_T: list
+    c_My: list
+    c_Mx: list
+
+    def frame(self, k: int) -> bytes:
+        return self.data[k * self.frame_len:(k + 1) * self.frame_len]
+
+    def control(self, k: int) -> Control:
+        return Control(self.stamp_ms[k], self.c_T[k], self.c_My[k], self.c_Mx[k], CARRIER_ATTITUDE_TARGET)
+
+    def inbounds(self) -> list:
+        return [Inbound(self.control(k), *self.src[k], self.target[k], False, True, self.frame(k))
+                for k in range(len(self.target))]
+
+
+RUN_MIN = 32                         # below this many commands a datagram is decoded frame by frame
 
 
 class Inbound(NamedTuple):
@@ -347,6 +375,13 @@ class _ActuatorTargetFields(NamedTuple):
 # (the decoder reads it by pymavlink's field names) instead of pymavlink's decode (a message
 # object, its own CRC pass): tests/test_wire.py checks both agree request for request;
 # bench/bench_sitl.py shows the step rate it buys.
+_ATTITUDE_TARGET_SIZE = _M.MAVLink_set_attitude_target_message.unpacker.size
+_ATTITUDE_TARGET_CRC_EXTRA = _M.MAVLink_set_attitude_target_message.crc_extra
+_ATTITUDE_TARGET_RECORD = [("time_boot_ms", "<u4"), ("q", "<f4", 4), ("body_roll_rate", "<f4"),
+                           ("body_pitch_rate", "<f4"), ("body_yaw_rate", "<f4"), ("thrust", "<f4"),
+                           ("target_system", "u1"), ("target_component", "u1"), ("type_mask", "u1")]
+_BYTE_OF = [bytes((i,)) for i in range(256)]
+
 _FAST_UNPACK = {
     _M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: _AttitudeTargetFields._make,
     _M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET: _ActuatorTargetFields._make,
@@ -369,6 +404,41 @@ class Receiver:
         self._mav = mavlink2.MAVLink(None)      # decoder only: no key, signatures checked here
         self._fast = _FAST_UNPACK if fast else {}
         self._decoders = _AUTOPILOT_DECODERS if autopilot else _DECODERS
+
+    def control_run(self, data: bytes) -> ControlRun | None:
+        """``data`` decoded as a :class:`ControlRun` if it is one (a pilot stepping many vehicles), else
+        None: then :meth:`receive` decodes it frame by frame (its errors counted and answered there).
+        The frames are checked and unpacked as rows of one numpy array; the CRC is a call per frame."""
+        n = len(data)
+        if (n < RUN_MIN * 12 or self.signing is not None or data[0] != 0xFD or data[2] != 0
+                or data[7] | data[8] << 8 | data[9] << 16 != _M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET):
+            return None
+        plen = data[1]
+        flen = 12 + plen
+        if n % flen or n // flen < RUN_MIN or plen > _ATTITUDE_TARGET_SIZE:
+            return None
+        import numpy as np
+        k = n // flen
+        A = np.frombuffer(data, np.uint8).reshape(k, flen)
+        if not ((A[:, 0] == 0xFD) & (A[:, 1] == plen) & (A[:, 2] == 0)).all() or (A[:, 7:10] != A[0, 7:10]).any():
+            return None
+        extra = _BYTE_OF[_ATTITUDE_TARGET_CRC_EXTRA]
+        crcs = [crc16(extra, crc16(data[o + 1:o + 10 + plen])) for o in range(0, n, flen)]
+        if (np.array(crcs) != A[:, 10 + plen].astype(np.int64) | A[:, 11 + plen].astype(np.int64) << 8).any():
+            return None
+        P = np.zeros((k, _ATTITUDE_TARGET_SIZE), np.uint8)
+        P[:, :plen] = A[:, 10:10 + plen]                        # MAVLink 2's trimmed zeros put back
+        m = P.view(_ATTITUDE_TARGET_RECORD).reshape(k)
+        thrust, pitch, roll = (m[f].astype(float) for f in ("thrust", "body_pitch_rate", "body_roll_rate"))
+        finite = np.isfinite(thrust) & np.isfinite(pitch) & np.isfinite(roll)
+        if not ((m["type_mask"] == COEFFICIENT_TYPE_MASK) & finite & (thrust >= 0.0) & (thrust <= 1.0)
+                & (np.abs(pitch) <= 1.0) & (np.abs(roll) <= 1.0)).all():
+            return None                                         # Rejected ones: frame by frame
+        self.counters.datagrams += 1
+        self.counters.frames += k
+        return ControlRun(data, flen, list(zip(A[:, 5].tolist(), A[:, 6].tolist())),
+                          list(zip(m["target_system"].tolist(), m["target_component"].tolist())),
+                          m["time_boot_ms"].tolist(), (2.0 * thrust - 1.0).tolist(), pitch.tolist(), roll.tolist())
 
     def receive(self, data: bytes) -> list[Inbound]:
         c = self.counters
