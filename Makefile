@@ -19,7 +19,7 @@ setup: $(STAMP)
 
 fly: $(STAMP)
 	$(BYTECODE)
-	$(PY) -m agent.demo
+	$(PY) -m agent.cli.demo
 
 test: $(STAMP)
 	$(BYTECODE)

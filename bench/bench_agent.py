@@ -1,8 +1,8 @@
 """Pilot benchmarks: link overhead and time-to-skill (prints a table).
 
 1. **Link overhead.** The vehicle's raw lockstep rate (a bare client: one socket, pre-built
-   hover commands, nothing but waiting for the reply) against `SitlEnv` over `agent.link`
-   (target ≥ 90 %). Then the same DDPG training loop (agent/train.py's act → step → store → update,
+   hover commands, nothing but waiting for the reply) against `SitlEnv` over `agent.vehicles.link`
+   (target ≥ 90 %). Then the same DDPG training loop (agent/cli/train.py's act → step → store → update,
    the same preset) for ``--steps`` env steps, once over the MAVLink link to a real
    `sitl-run --lockstep` and once against an in-process copy of the vehicle behind the same
    `SitlEnv` (an adapter with the Link's interface around `sitl.vehicle.Vehicle` — only this
@@ -31,10 +31,10 @@ import numpy as np
 
 from agent.learner.config import load_preset
 from agent.learner.ddpg import DDPG
-from agent.env import SitlEnv
-from agent.link import Link, State, VehicleInfo
-from agent.stepping import Stepper
-from agent.task import load_task_config
+from agent.vehicles.env import SitlEnv
+from agent.vehicles.link import Link, State, VehicleInfo
+from agent.vehicles.stepping import Stepper
+from agent.mdp.task import load_task_config
 from sitl.settings import load_sim_settings
 from sitl.vehicle import Vehicle, load_vehicle_params
 from sitl import wire
@@ -87,8 +87,8 @@ class InProcessLink:
 
 
 class InProcessLinks:
-    """The stepping interface of agent.links.Links (send_steps, wait_steps) over InProcessLinks, so the
-    one stepping path (agent/stepping.py) flies them: each command is stepped when sent."""
+    """The stepping interface of agent.vehicles.links.Links (send_steps, wait_steps) over InProcessLinks, so the
+    one stepping path (agent/vehicles/stepping.py) flies them: each command is stepped when sent."""
 
     def __init__(self, links: list[InProcessLink]):
         self.links, self._done = list(links), {}
@@ -182,7 +182,7 @@ def time_to_skill(port: int, preset: str, success: float, max_steps: int,
     """agent-train from scratch until held-out success >= ``success``: (wall s, env steps, success)."""
     out = tempfile.mkdtemp(prefix="bench-agent-")
     t0 = time.monotonic()
-    subprocess.run([sys.executable, "-m", "agent.train", "--udp", str(port), "--preset", preset,
+    subprocess.run([sys.executable, "-m", "agent.cli.train", "--udp", str(port), "--preset", preset,
                     "--steps", str(max_steps), "--out", out, "--eval-every", "10000", "--eval-episodes", "20",
                     "--stop-at-success", str(success), "--progress-every", "60", *extra_args], check=True)
     wall = time.monotonic() - t0

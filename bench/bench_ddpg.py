@@ -38,8 +38,8 @@ import torch
 
 from agent.learner.config import load_preset, read_preset
 from agent.learner.ddpg import DDPG
-from agent.observation import ObservationBuilder
-from agent.task import load_task_config
+from agent.mdp.observation import ObservationBuilder
+from agent.mdp.task import load_task_config
 from machine import cpu_model   # bench/machine.py
 
 ACT_DIM = 3

@@ -5,13 +5,13 @@
    connecting, flying; the spawned ones also starting, recording and stopping their vehicles, so
    ``--spawn 2`` is compared with ``--spawn 1`` as well); every summary must be the same.
 1. **Collection**: env steps/s (agent decisions) of training rollouts — TD3's behaviour policy,
-   no learning — with 1, 2, 4 vehicles in one pilot process (agent/fleet.py) and with 1, 2 Ray
-   workers (agent/ray_workers.py), against the 1-vehicle figure of the same run.
+   no learning — with 1, 2, 4 vehicles in one pilot process (agent/vehicles/fleet.py) and with 1, 2 Ray
+   workers (agent/vehicles/ray_workers.py), against the 1-vehicle figure of the same run.
 2. **Evaluation**: the wall time of an ``--eval-episodes`` evaluation (default 100) of the shipped
    policy, on the same configurations; every summary must equal the 1-vehicle one. In one pilot
    process T_min is solved by a helper while the vehicles fly, as ``agent-fly`` does
-   (agent.tmin.Ahead); each Ray worker solves its own starts' before flying them.
-3. **Training**: ``--train-steps`` steps of agent-train's loop (agent/trainer.py, td3 preset, no
+   (agent.mdp.tmin.Ahead); each Ray worker solves its own starts' before flying them.
+3. **Training**: ``--train-steps`` steps of agent-train's loop (agent/training/trainer.py, td3 preset, no
    evaluations): learner updates/s, env steps/s and the learner's idle share (wall time not spent
    in updates), counted from the first update on, with N = 1, 2, 4 vehicles and Ray workers.
 4. **Sample efficiency** (``--efficiency-steps``, 0 = skip): held-out success and mean final
@@ -22,7 +22,7 @@
 
 This machine is shared, so sections 0–3 measure each configuration ``--reps`` times, the
 configurations interleaved (A B C A B C …), and print the median (and the range). Vehicles are
-spawned here (agent/spawn.py, not recorded). ``--no-ray`` leaves Ray out. The default run takes
+spawned here (agent/vehicles/spawn.py, not recorded). ``--no-ray`` leaves Ray out. The default run takes
 about 12 minutes on the 2-core VM (its output: README, Benchmarks).
 
     python bench/bench_fleet.py [--vehicles 1 2 4] [--workers 1 2] [--reps 3] [--collect-steps 2000]
@@ -42,17 +42,18 @@ import tempfile
 import time
 from pathlib import Path
 
-from agent import evaluate, fly
+from agent.mdp import evaluate
+from agent.cli import fly
 from agent.learner.config import load_preset
 from agent.learner.ddpg import DDPG
 from agent.learner.make import from_checkpoint
-from agent.env import SitlEnv
-from agent.fleet import Fleet
-from agent.observation import ObservationBuilder
-from agent.rollouts import TrainingRollouts, actor_policy, fly_episodes, vehicle_seed
-from agent.spawn import SpawnedVehicles
-from agent.task import load_task_config
-from agent.trainer import RunSettings, Trainer
+from agent.vehicles.env import SitlEnv
+from agent.vehicles.fleet import Fleet
+from agent.mdp.observation import ObservationBuilder
+from agent.vehicles.rollouts import TrainingRollouts, actor_policy, fly_episodes, vehicle_seed
+from agent.vehicles.spawn import SpawnedVehicles
+from agent.mdp.task import load_task_config
+from agent.training.trainer import RunSettings, Trainer
 from sitl.launch import free_udp_port
 
 def quiet(text: str) -> None:
@@ -126,7 +127,7 @@ def cli_rows(reps: int, episodes: int, tmp: Path) -> tuple[dict, bool]:
         def measure(name, extra_args):
             js = tmp / "cli.json"
             t0 = time.perf_counter()
-            r = subprocess.run([sys.executable, "-m", "agent.fly", *extra_args, *common, "--json", str(js)],
+            r = subprocess.run([sys.executable, "-m", "agent.cli.fly", *extra_args, *common, "--json", str(js)],
                                capture_output=True, text=True, timeout=600)
             dt = time.perf_counter() - t0
             assert r.returncode == 0, r.stderr
@@ -235,7 +236,7 @@ def main(argv=None) -> int:
             agent.env_steps = agent.cfg.warmup_steps        # the behaviour policy past warm-up: actor + noise
             collectors[f"{n} vehicle{'s' * (n > 1)}"] = TrainingRollouts(fleet, agent, 0)
         if not args.no_ray:
-            from agent import ray_workers
+            from agent.vehicles import ray_workers
             ray = ray_workers.import_ray()
             before = ray_pids()
             t0 = time.perf_counter()

@@ -7,7 +7,7 @@
 
 Every (algorithm, seed) is one job, one after another (so their wall clocks compare), each on a
 ``sitl-run --lockstep --vehicles N`` of its own on a free loopback port, flown over the real
-MAVLink link as one vector env (agent/vector_env.py) in training mode (the task's exploring
+MAVLink link as one vector env (agent/vehicles/vector_env.py) in training mode (the task's exploring
 starts, rules and reward, action repeat and moment scale), the same step budget (env steps: all
 N vehicles' decisions) and the same seeds:
 
@@ -21,7 +21,7 @@ N vehicles' decisions) and the same seeds:
   env steps), batch 512, 64-64, Gaussian exploration 0.1, 1,000 warm-up steps, lr 1e-3.
 
 Every ``--eval-every`` env steps each flies the same held-out starts of its seed under the thesis
-rules without noise, on its vehicles (agent/rollouts.py), training's episodes in flight cut.
+rules without noise, on its vehicles (agent/vehicles/rollouts.py), training's episodes in flight cut.
 Prints per job and per algorithm (median and range over seeds) the env steps and wall time to the
 first evaluation at ≥ 90 % and ≥ 95 %, the best and last success, env steps/s; draws one PNG:
 success against env steps and against wall clock, median line, min-max band over seeds.
@@ -71,7 +71,7 @@ def run_ours(algo: str, seed: int, steps: int, n: int, eval_every: int, eval_epi
         extra = ["--config", str(out.parent / "today.yaml")]
     try:
         with open(out.parent / f"{out.name}.log", "w") as log:
-            r = subprocess.run([sys.executable, "-m", "agent.train", "--udp", str(port), "--vehicles", str(n),
+            r = subprocess.run([sys.executable, "-m", "agent.cli.train", "--udp", str(port), "--vehicles", str(n),
                                 "--steps", str(steps), "--seed", str(seed), "--out", str(out), "--eval-every",
                                 str(eval_every), "--eval-episodes", str(eval_episodes), "--progress-every", "60",
                                 "--no-save-replay", *extra], stdout=subprocess.DEVNULL, stderr=log)
@@ -90,13 +90,13 @@ def run_sb3(seed: int, steps: int, n: int, eval_every: int, eval_episodes: int, 
     from stable_baselines3.common.noise import NormalActionNoise, VectorizedActionNoise
     from stable_baselines3.common.vec_env import VecEnv
 
-    from agent import evaluate
-    from agent.envs import make_vector_env
-    from agent.rollouts import evaluation_mode, fly_episodes, vehicle_seed
-    from agent.task import load_task_config
+    from agent.mdp import evaluate
+    from agent.vehicles.envs import make_vector_env
+    from agent.vehicles.rollouts import evaluation_mode, fly_episodes, vehicle_seed
+    from agent.mdp.task import load_task_config
 
     class SB3Vehicles(VecEnv):
-        """agent.vector_env.VehicleVectorEnv as an SB3 VecEnv (SAME_STEP autoreset: final_obs → terminal_observation)."""
+        """agent.vehicles.vector_env.VehicleVectorEnv as an SB3 VecEnv (SAME_STEP autoreset: final_obs → terminal_observation)."""
 
         def __init__(self, vec):
             super().__init__(vec.num_envs, vec.single_observation_space, vec.single_action_space)

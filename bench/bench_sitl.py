@@ -9,7 +9,7 @@ Prints one table (steps/s; one step = one control period of 20 ms of sim time):
 * link floor: a bare pymavlink echo server on loopback answering each command with three
   pre-packed frames: what this client and the kernel cost with no vehicle at all;
 * lockstep over UDP against a real ``sitl-run --lockstep``, driven by a pymavlink client
-  (plain socket, ``MAVLink.parse_buffer``, ``sitl.wire`` encoders: as agent/link.py does):
+  (plain socket, ``MAVLink.parse_buffer``, ``sitl.wire`` encoders: as agent/vehicles/link.py does):
   replies batched into one datagram (the default) or as three datagrams, recording off, and
   batched with recording on (the overhead ratio of the MCAP recorder), and the physics of
   2 sub-steps of 10 ms (the default until December 2026) for comparison.

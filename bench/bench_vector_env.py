@@ -1,4 +1,4 @@
-"""Env steps/s of the vector env (agent/vector_env.py) with a zero policy, side by side: N vehicles
+"""Env steps/s of the vector env (agent/vehicles/vector_env.py) with a zero policy, side by side: N vehicles
 in one ``sitl-run --lockstep --vehicles N`` against N ``sitl-run --lockstep`` processes.
 
     python bench/bench_vector_env.py                 # N = 1, 4, 16; 3 interleaved runs of ~3 s each
@@ -24,10 +24,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agent.fleet import Fleet                   # noqa: E402
-from agent.spawn import SpawnedVehicles         # noqa: E402
-from agent.task import load_task_config         # noqa: E402
-from agent.vector_env import VehicleVectorEnv   # noqa: E402
+from agent.vehicles.fleet import Fleet          # noqa: E402
+from agent.vehicles.spawn import SpawnedVehicles  # noqa: E402
+from agent.mdp.task import load_task_config     # noqa: E402
+from agent.vehicles.vector_env import VehicleVectorEnv  # noqa: E402
 from machine import cpu_model, cpu_s   # bench/machine.py
 
 

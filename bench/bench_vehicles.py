@@ -4,7 +4,7 @@
 
 For each N one ``sitl-run --lockstep --vehicles N`` (recording off unless ``--record``) is stepped
 by a lean client (one UDP socket, ``sitl.wire`` encoders, one datagram of N commands a round, the
-replies counted by source system: what agent/link.py does for one vehicle). All servers run at once
+replies counted by source system: what agent/vehicles/link.py does for one vehicle). All servers run at once
 and are timed in interleaved bursts of ``--seconds`` each, the order reversed every other round, so
 a change of the host's load hits every N alike. Per N it prints the vehicle-steps per second over
 the link and the vehicle process's CPU per vehicle-step (utime + stime from /proc, over the bursts),

@@ -6,7 +6,7 @@ Reads each file's ``per_episode`` rows (agent-fly writes them) and prints, per f
 mean T/T_min of the successful episodes, and that mean in equal elevation bins from −90° (the
 target straight below the start) to +90° (straight above) — the table docs/learning.md compares
 pilots with (the same `--seed` flies the same starts for every pilot). The bands are agent-fly's
-own (agent.evaluate.elevation_bands, printed beside Table 1); this puts several files side by side.
+own (agent.mdp.evaluate.elevation_bands, printed beside Table 1); this puts several files side by side.
 """
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agent.evaluate import elevation_bands                   # noqa: E402
+from agent.mdp.evaluate import elevation_bands               # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

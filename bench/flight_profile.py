@@ -22,11 +22,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agent import evaluate, fly                       # noqa: E402
-from agent.fleet import Fleet                          # noqa: E402
-from agent.pd_pilot import env_policy                  # noqa: E402
-from agent.spawn import SpawnedVehicles                # noqa: E402
-from agent.task import tilt_deg                        # noqa: E402
+from agent.mdp import evaluate                       # noqa: E402
+from agent.cli import fly
+from agent.vehicles.fleet import Fleet                 # noqa: E402
+from agent.pilots.pd_pilot import env_policy           # noqa: E402
+from agent.vehicles.spawn import SpawnedVehicles       # noqa: E402
+from agent.mdp.task import tilt_deg                    # noqa: E402
 
 
 def start_at(target, radius: float, elevation_deg: float, azimuth_deg: float) -> tuple[float, float, float]:

@@ -1,8 +1,8 @@
 """How fast can this vehicle fly each start at all? Open-loop optimal flights on the full dynamics.
 
-T_min (agent/tmin.py) is the bound of a point mass that can point its thrust anywhere at once;
+T_min (agent/mdp/tmin.py) is the bound of a point mass that can point its thrust anywhere at once;
 the quadcopter must first rotate to tilt its thrust, its moments are capped and it decides every
-``action_repeat`` control periods. agent/optimal_flight.py searches, for each start, the shortest
+``action_repeat`` control periods. agent/mdp/optimal_flight.py searches, for each start, the shortest
 flight the vehicle itself can fly (its dynamics in torch, a bisection on the number of periods);
 this tool gives it the PD pilot's flights as first guesses and replays every flight it finds on
 sitl.vehicle.Vehicle, the vehicle's own code: only the replay counts, so the times bound the best
@@ -29,14 +29,14 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agent import evaluate                                   # noqa: E402
-from agent.fly import FLY_STREAM                             # noqa: E402
-from agent.link import VehicleInfo                           # noqa: E402
-from agent.optimal_flight import (coefficients, first_periods_inside, parameters,  # noqa: E402
+from agent.mdp import evaluate                                   # noqa: E402
+from agent.cli.fly import FLY_STREAM                         # noqa: E402
+from agent.vehicles.link import VehicleInfo                  # noqa: E402
+from agent.mdp.optimal_flight import (coefficients, first_periods_inside, parameters,  # noqa: E402
                                   shortest_flights)
-from agent.pd_pilot import PDPilot                           # noqa: E402
-from agent.task import load_task_config                     # noqa: E402
-from agent.tmin import sphere_job, t_min_many                # noqa: E402
+from agent.pilots.pd_pilot import PDPilot                    # noqa: E402
+from agent.mdp.task import load_task_config                 # noqa: E402
+from agent.mdp.tmin import sphere_job, t_min_many            # noqa: E402
 from sitl.frames import Euler                                 # noqa: E402
 from sitl.params import VEHICLE_PARAMS                        # noqa: E402
 from sitl.settings import load_sim_settings                  # noqa: E402
@@ -69,7 +69,7 @@ def fly(params, sim, start, target, repeat, radius, decide, max_periods):
 
 
 def pd_decide(params, target, scale):
-    """The PD pilot (agent/pd_pilot.py) as ``decide``, its moments within ``scale``."""
+    """The PD pilot (agent/pilots/pd_pilot.py) as ``decide``, its moments within ``scale``."""
     pilot = PDPilot(VehicleInfo.from_params({name: getattr(params, f) for name, f in VEHICLE_PARAMS}))
 
     def decide(k, s):

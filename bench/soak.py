@@ -8,7 +8,7 @@ on and a flood of bad datagrams; memory and step rate must stay flat and nothing
 Everything runs on 127.0.0.1; every process is started here and stopped here (SIGINT, then SIGKILL):
 
 * ``sitl-run --lockstep`` on a free port (or ``--port``), recording into ``--log-dir``;
-* the pilot, in this process: :class:`agent.link.Link` (the training hot path, ``sitl.wire``
+* the pilot, in this process: :class:`agent.vehicles.link.Link` (the training hot path, ``sitl.wire``
   encoders) stepping as fast as the vehicle answers. It flies a PD hover (gains from the vehicle's
   parameters read over the link) plus seeded uniform noise, and resets to a seeded start on a
   10 m sphere around the target every ``--episode-steps`` steps, like training episodes;
@@ -56,7 +56,7 @@ from sitl import wire  # noqa: F401  (sets MAVLINK20 before pymavlink is importe
 from pymavlink.dialects.v10 import common as mavlink1
 from pymavlink.dialects.v20 import common as mavlink2
 
-from agent.link import Link, VehicleDisarmed
+from agent.vehicles.link import Link, VehicleDisarmed
 from sitl.launch import free_udp_port
 from sitl.recorder.reader import LogSet, join_split_flights, run_files, run_name_of
 
@@ -229,7 +229,7 @@ def clip(c: float) -> float:
 
 
 class Pilot:
-    """Lockstep episodes at full speed over :class:`agent.link.Link`, deterministic from ``seed``."""
+    """Lockstep episodes at full speed over :class:`agent.vehicles.link.Link`, deterministic from ``seed``."""
 
     def __init__(self, port: int, seed: int, episode_steps: int):
         self.link = Link(port, connect_timeout_s=START_TIMEOUT_S, log=lambda text: None)

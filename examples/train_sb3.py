@@ -3,7 +3,7 @@
     sitl-run --lockstep &                               # the vehicle on UDP 127.0.0.1:14550
     python examples/train_sb3.py --steps 5000           # or: --udp PORT --steps N --max-seconds S
 
-``quadsitl/Goto-v0`` is a gymnasium environment (agent/envs.py): ``gymnasium.make`` connects to the
+``quadsitl/Goto-v0`` is a gymnasium environment (agent/vehicles/envs.py): ``gymnasium.make`` connects to the
 vehicle, ``training=True`` gives the task's training part (exploring starts, some in motion,
 training's rules and reward). SB3 takes it as any gymnasium environment. When the step budget
 (or ``--max-seconds`` of wall clock) is spent, the learned policy flies ``--eval-episodes``
@@ -20,7 +20,7 @@ import time
 import gymnasium as gym
 import numpy as np
 
-import agent.envs  # noqa: F401  (registers quadsitl/Goto-v0)
+import agent.vehicles.envs  # noqa: F401  (registers quadsitl/Goto-v0)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -244,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
 def cli() -> None:
     """The console script: :func:`main` (the recording finished, the socket and live view closed
     there), then out without the interpreter's module teardown (sitl.launch.exit_without_teardown),
-    which was most of the time a pilot waits for a spawned vehicle to stop (agent/spawn.py)."""
+    which was most of the time a pilot waits for a spawned vehicle to stop (agent/vehicles/spawn.py)."""
     exit_without_teardown(main(), EXIT_HANDLERS_S)
 
 

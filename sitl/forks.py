@@ -1,6 +1,6 @@
 """A fork server for vehicles: one interpreter imports sitl-run once, then forks a vehicle per request.
 
-    python -m sitl.forks            # what agent/spawn.py starts for --spawn N (N > 1), on Linux
+    python -m sitl.forks            # what agent/vehicles/spawn.py starts for --spawn N (N > 1), on Linux
 
 A ``sitl-run`` spends ~0.4 s of CPU importing (pymavlink's dialect, yaml, mcap, the vehicle) before
 it binds its port; N spawned vehicles spent N times that beside the pilot's own start on the same

@@ -3,7 +3,7 @@
 One role: serve channels whose schemas are exactly a recording's Schema records, publish only
 while a client is subscribed, keep the server's clock at the log time, and turn a port that
 cannot be served into one clear error. Used by the vehicle's live view (:mod:`sitl.live`),
-``log-replay --foxglove`` and the training live view (``agent/live.py``); it knows nothing of the
+``log-replay --foxglove`` and the training live view (``agent/training/live.py``); it knows nothing of the
 vehicle, so the pilot and the ground tools may use it (DESIGN §1: shared small helpers).
 """
 from __future__ import annotations

@@ -77,7 +77,7 @@ def wait_listening(proc, stderr_text, timeout_s: float) -> str:
 
 def end_with_parent() -> None:
     """In a child process (Linux): SIGTERM it when the process that started it dies, even by
-    SIGKILL (PR_SET_PDEATHSIG), so no vehicle outlives its pilot (agent/spawn.py, before exec) or
+    SIGKILL (PR_SET_PDEATHSIG), so no vehicle outlives its pilot (agent/vehicles/spawn.py, before exec) or
     its fork server (sitl/forks.py, after fork)."""
     ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)     # PR_SET_PDEATHSIG = 1
 

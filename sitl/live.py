@@ -12,7 +12,7 @@ The server is `foxglove-sdk`'s (a Rust WebSocket server on its own threads, prot
   capability) set to the messages' log time, so the app's timeline is the recording's (wall-clock
   start of the run + sim time) and the 3D panel finds its transforms. Used by the vehicle's view,
   by ``log-replay --foxglove`` (the recorded payloads as they are) and by ``agent-train
-  --foxglove`` (its own topics, :mod:`agent.live`).
+  --foxglove`` (its own topics, :mod:`agent.training.live`).
 * :class:`LiveView` — the vehicle's view: a :class:`sitl.recorder.Recorder` whose writer is the
   server, so the live payloads are built by the recorder's own code and equal the recording's.
   Topics ``/vehicle/state``, ``/flight``, ``/tf``, ``/vehicle/pose``, ``/vehicle/path``,

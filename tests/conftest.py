@@ -132,7 +132,7 @@ def pytest_runtest_call(item):
 
 class MavClient:
     """The tests' MAVLink client: a pymavlink parser on its own UDP socket, talking to one vehicle address
-    (the pilot's own client is agent.link.Link; this one sends and checks raw frames).
+    (the pilot's own client is agent.vehicles.link.Link; this one sends and checks raw frames).
 
     ``mav`` is a pymavlink ``MAVLink`` object (sysid 255, compid 190 by default) for the
     ``sitl.wire`` client encoders; received datagrams are parsed frame by frame.
@@ -414,7 +414,7 @@ class Processes:
         return subprocess.run([str(a) for a in argv], timeout=timeout, **kwargs)
 
     def module(self, name: str, *args, timeout: float = 240.0, **kwargs) -> subprocess.CompletedProcess:
-        """``python -m name args`` (agent.fly, agent.train, ...)."""
+        """``python -m name args`` (agent.cli.fly, agent.cli.train, ...)."""
         return self.run(sys.executable, "-m", name, *args, timeout=timeout, **kwargs)
 
     def tool(self, name: str, *args, timeout: float = 60.0, **kwargs) -> subprocess.CompletedProcess:
@@ -491,15 +491,15 @@ def mav_client():
 
 @integration_fixture
 def run_fly(processes):
-    """``run_fly(*args, timeout=240)``: ``agent-fly args`` (python -m agent.fly) run to its end."""
-    return lambda *args, timeout=240.0: processes.module("agent.fly", *args, timeout=timeout)
+    """``run_fly(*args, timeout=240)``: ``agent-fly args`` (python -m agent.cli.fly) run to its end."""
+    return lambda *args, timeout=240.0: processes.module("agent.cli.fly", *args, timeout=timeout)
 
 
 @integration_fixture(scope="module")
 def link(sitl_module):
-    """The pilot's own link (agent.link.Link), connected to a ``sitl-run --lockstep --no-record``
+    """The pilot's own link (agent.vehicles.link.Link), connected to a ``sitl-run --lockstep --no-record``
     shared by the module's tests."""
-    from agent.link import Link
+    from agent.vehicles.link import Link
     vehicle = sitl_module("--lockstep", "--no-record")
     lk = Link(vehicle.port, reply_timeout_s=0.3, connect_timeout_s=10)
     lk.connect()

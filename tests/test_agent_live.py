@@ -1,4 +1,4 @@
-"""agent-train --foxglove: the training live view (agent/live.py) with a real WebSocket client speaking
+"""agent-train --foxglove: the training live view (agent/training/live.py) with a real WebSocket client speaking
 the Foxglove protocol (tests/foxglove_client.py), driven directly, then in a real agent-train run."""
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from agent.live import MAX_POSES, TrainingLiveView
+from agent.training.live import MAX_POSES, TrainingLiveView
 from conftest import integration_fixture
 from foxglove_client import FoxgloveClient
 from sitl.live import LiveViewError
@@ -91,7 +91,7 @@ def test_agent_train_foxglove_serves_its_topics_while_training(sitl, processes, 
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(TINY)
     port = free_port("tcp")
-    proc = processes.start(sys.executable, "-m", "agent.train", "--udp", vehicle.port, "--config", cfg,
+    proc = processes.start(sys.executable, "-m", "agent.cli.train", "--udp", vehicle.port, "--config", cfg,
                            "--episodes", 40, "--eval-every", 500, "--eval-episodes", 1, "--seed", 3,
                            "--out", tmp_path / "run", "--foxglove", port, stderr=subprocess.PIPE, text=True)
     with FoxgloveClient(f"ws://127.0.0.1:{port}", timeout=60) as c:    # up once agent-train has started
@@ -111,6 +111,6 @@ def test_agent_train_foxglove_serves_its_topics_while_training(sitl, processes, 
 
 def test_agent_train_on_a_busy_foxglove_port_is_a_one_line_error(processes, taken_tcp_port, tmp_path):
     port = taken_tcp_port
-    r = processes.module("agent.train", "--udp", 1, "--out", tmp_path / "run", "--foxglove", port)
+    r = processes.module("agent.cli.train", "--udp", 1, "--out", tmp_path / "run", "--foxglove", port)
     assert r.returncode == 1
     assert r.stderr.strip().count("\n") == 0 and f"cannot serve Foxglove on ws://127.0.0.1:{port}" in r.stderr, r.stderr

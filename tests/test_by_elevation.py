@@ -1,5 +1,5 @@
 """Where the time goes: T/T_min by the target's elevation and T/T_opt against the vehicle's fastest
-known flights (agent.evaluate.elevation_bands, read_optima), on hand-made episodes and in agent-fly."""
+known flights (agent.mdp.evaluate.elevation_bands, read_optima), on hand-made episodes and in agent-fly."""
 from __future__ import annotations
 
 import json
@@ -7,9 +7,10 @@ import math
 
 import pytest
 
-from agent import evaluate, fly
-from agent.evaluate import EpisodeResult, Optima
-from agent.task import load_task_config
+from agent.mdp import evaluate
+from agent.cli import fly
+from agent.mdp.evaluate import EpisodeResult, Optima
+from agent.mdp.task import load_task_config
 from sitl.config import ConfigError
 
 TASK = load_task_config()

@@ -547,7 +547,7 @@ def test_the_shipped_policy_loads_and_acts_bit_for_bit_as_before_the_learner_was
     agent/ddpg.py gave before it became agent/learner/ (commit 76fecaf; tests/data/default-pt-reference.npz
     was written then by DDPG.from_checkpoint on the same inputs)."""
     from pathlib import Path
-    from agent import policy
+    from agent.pilots import policy
     ref = np.load(Path(__file__).parent / "data" / "default-pt-reference.npz")
     shipped = Path(__file__).parents[1] / "agent" / "policies" / "default.pt"
     acting, _ = from_checkpoint(shipped, acting=True)

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from agent.env import SitlEnv
-from agent.task import Motion, load_task_config
-from agent.tmin import t_min
+from agent.vehicles.env import SitlEnv
+from agent.mdp.task import Motion, load_task_config
+from agent.mdp.tmin import t_min
 
 DT = 0.02
 

@@ -1,4 +1,4 @@
-"""One pilot, N vehicles (agent/fleet.py, agent/rollouts.py) over real `sitl-run --lockstep` links.
+"""One pilot, N vehicles (agent/vehicles/fleet.py, agent/vehicles/rollouts.py) over real `sitl-run --lockstep` links.
 
 The vehicles are real processes on free loopback ports; a vehicle "killed mid-run" is SIGKILLed
 by the test (only processes the test started). Every wait is bounded by the links' retries and
@@ -18,13 +18,14 @@ import time
 import numpy as np
 import pytest
 
-from agent import evaluate, fly
+from agent.mdp import evaluate
+from agent.cli import fly
 from agent.learner.config import load_preset
 from agent.learner.ddpg import DDPG
-from agent.fleet import Fleet, vehicle_addresses
-from agent.rollouts import TrainingRollouts, actor_policy, batch_policy, fly_episodes, vehicle_seed
-from agent.spawn import SpawnedVehicles, SpawnError
-from agent.task import load_task_config
+from agent.vehicles.fleet import Fleet, vehicle_addresses
+from agent.vehicles.rollouts import TrainingRollouts, actor_policy, batch_policy, fly_episodes, vehicle_seed
+from agent.vehicles.spawn import SpawnedVehicles, SpawnError
+from agent.mdp.task import load_task_config
 from sitl.launch import free_udp_port
 
 EPISODES = 8
@@ -161,7 +162,7 @@ def test_an_evaluation_gives_the_same_episodes_on_one_or_two_vehicles(pair, ship
 
 
 def test_the_pd_pilot_flies_a_fleet_too(pair):
-    from agent.pd_pilot import env_policy
+    from agent.pilots.pd_pilot import env_policy
     task = load_task_config(None, {"action_moment_scale": 1.0, "action_repeat": 1})
     fleet = fleet_of([f"127.0.0.1:{v.port}" for v in pair], task)
     try:
@@ -295,7 +296,7 @@ def test_two_spawned_vehicles_are_forks_of_one_server_each_with_its_own_port_log
 def test_a_pilot_killed_outright_takes_its_vehicles_down_with_their_recordings_finished(tmp_path, per_process):
     """One sitl-run --vehicles 2, or two forked ones: all end with the pilot, recordings finished."""
     script = ("import os, signal, sys\n"
-              "from agent.spawn import SpawnedVehicles\n"
+              "from agent.vehicles.spawn import SpawnedVehicles\n"
               f"s = SpawnedVehicles(2, log_dir={str(tmp_path)!r}, per_process={per_process}).start()\n"
               "print(*([s._forks.proc.pid] if s._forks else []), *[p.pid for p in s.procs], flush=True)\n"
               "os.kill(os.getpid(), signal.SIGKILL)\n")
@@ -416,7 +417,7 @@ def test_agent_fly_on_the_vehicles_of_one_port_or_one_process_each_writes_the_js
 
 def test_agent_fly_writes_the_same_json_on_eight_spawned_vehicles_as_on_one(pair, tmp_path, run_fly):
     """Eight vehicles decide up to eight rows a round: every row must be its own one-row product
-    (agent/policy.py; rows 6-10 of a batched block got other last bits on one CPU)."""
+    (agent/pilots/policy.py; rows 6-10 of a batched block got other last bits on one CPU)."""
     one, eight = tmp_path / "one.json", tmp_path / "eight.json"
     r1 = run_fly("--udp", pair[0].port, "--episodes", 16, "--seed", 4, "--json", one)
     r8 = run_fly("--spawn", 8, "--spawn-log-dir", tmp_path / "logs", "--episodes", 16, "--seed", 4, "--json", eight)

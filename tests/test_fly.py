@@ -7,11 +7,12 @@ import sys
 
 import pytest
 
-from agent import evaluate, fly, train
+from agent.mdp import evaluate
+from agent.cli import fly, train
 from agent.learner.config import DDPGConfig
 from agent.learner.ddpg import DDPG
-from agent.observation import ObservationBuilder
-from agent.task import load_task_config
+from agent.mdp.observation import ObservationBuilder
+from agent.mdp.task import load_task_config
 from sitl import config
 from sitl.recorder.reader import LogFile
 
@@ -103,10 +104,10 @@ def test_scenario_keys_can_change_but_not_what_the_policy_sees(vehicle, untraine
 
 
 def test_flying_a_policy_never_imports_torch(vehicle, tmp_path, processes):
-    """agent-fly reads the checkpoint and flies its actor in numpy (agent/policy.py): torch's
+    """agent-fly reads the checkpoint and flies its actor in numpy (agent/pilots/policy.py): torch's
     import (seconds on a small machine) is not part of flying."""
     js = tmp_path / "s.json"
-    code = ("import sys; from agent import fly; rc = fly.main(sys.argv[1:]); "
+    code = ("import sys; from agent.cli import fly; rc = fly.main(sys.argv[1:]); "
             "print('torch imported:', 'torch' in sys.modules); sys.exit(rc)")
     r = processes.run(sys.executable, "-c", code, "--udp", vehicle.port, "--episodes", 2, "--json", js, timeout=120)
     assert r.returncode == 0, r.stderr
@@ -177,7 +178,7 @@ def test_the_shipped_policy_reaches_the_target(vehicle, tmp_path, run_fly):
 
 def test_demo_flies_and_leaves_a_finished_recording(tmp_path, processes):
     logs = tmp_path / "logs"
-    r = processes.module("agent.demo", "--episodes", 2, "--log-dir", logs, timeout=180)
+    r = processes.module("agent.cli.demo", "--episodes", 2, "--log-dir", logs, timeout=180)
     assert r.returncode == 0, r.stderr
     assert "Aggregate function" in r.stdout and "recording" in r.stdout
     mcaps = list(logs.glob("*.mcap"))

@@ -113,7 +113,7 @@ def test_plots_of_a_real_flight(flown, tmp_path, processes):
 
 
 def test_training_log_is_recognised_and_plotted(tmp_path, processes):
-    from agent.trainlog import TrainLog
+    from agent.training.trainlog import TrainLog
 
     log = TrainLog(tmp_path, {"agent": {"preset": "test"}}, name="train-test")
     for ep in range(1, 251):

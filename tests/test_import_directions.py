@@ -67,7 +67,7 @@ def loaded_after_importing(processes):
 
 
 def modules_of(package: str) -> list[str]:
-    """Every module of ``package``, subpackages' too (agent.learner.x as well as agent.fly)."""
+    """Every module of ``package``, subpackages' too (agent.learner.x as well as agent.cli.fly)."""
     return [".".join(p.relative_to(ROOT).with_suffix("").parts) for p in sorted((ROOT / package).rglob("*.py"))
             if p.stem != "__init__"]
 

@@ -1,4 +1,4 @@
-"""agent/link.py against a real `sitl-run --lockstep`: connect, parameters, reset, lockstep steps."""
+"""agent/vehicles/link.py against a real `sitl-run --lockstep`: connect, parameters, reset, lockstep steps."""
 from __future__ import annotations
 
 import math
@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from agent.link import Link, LinkLost, VehicleDisarmed, parse_address
+from agent.vehicles.link import Link, LinkLost, VehicleDisarmed, parse_address
 from sitl.vehicle import load_vehicle_params
 
 DT_MS = 20        # the shipped control period (sim.yaml physics.control_period_ms)
@@ -80,7 +80,7 @@ def test_streams_between_steps_are_ignored(link):
 
 
 def test_reset_denied_is_reported(link):
-    from agent.link import CommandDenied
+    from agent.vehicles.link import CommandDenied
     with pytest.raises(CommandDenied):
         link.reset((0.0, 0.0, 5.0), 0.0)          # below the ground
 
@@ -124,7 +124,7 @@ def three(sitl_module):
 
 
 def test_discover_finds_the_systems_of_one_port_on_one_socket(three):
-    from agent.links import Links
+    from agent.vehicles.links import Links
     t0 = time.monotonic()
     links = Links.discover(three.port, 3)
     try:
@@ -143,8 +143,8 @@ def test_discover_finds_the_systems_of_one_port_on_one_socket(three):
 def test_links_on_one_port_take_a_vehicle_each_and_step_them_apart(three):
     """Link(udp=shared) with no sysid takes the lowest one no other Link there flies; a step of one
     vehicle leaves the others' sim time where it was (each its own lockstep)."""
-    from agent.link import UdpPort
-    from agent.links import Links
+    from agent.vehicles.link import UdpPort
+    from agent.vehicles.links import Links
     udp = UdpPort(three.port)
     a, b = Link(udp=udp), Link(udp=udp)
     a.connect()
@@ -166,7 +166,7 @@ def test_links_on_one_port_take_a_vehicle_each_and_step_them_apart(three):
 def test_a_round_of_many_vehicles_is_one_datagram(sitl):
     """The vehicle's own count: 40 rounds of 4 vehicles arrive as about 40 datagrams, 4 commands each."""
     import re
-    from agent.links import Links
+    from agent.vehicles.links import Links
     vehicle = sitl("--lockstep", "--no-record", "--vehicles", "4")
     links = Links.discover(vehicle.port, 4)
     try:
@@ -185,7 +185,7 @@ def test_a_round_of_many_vehicles_is_one_datagram(sitl):
 
 
 def test_discover_falls_back_to_the_instance_ports_and_names_what_it_found(sitl):
-    from agent.links import Links
+    from agent.vehicles.links import Links
     from test_fleet import free_port_pair
     base = free_port_pair()
     sitl("--lockstep", "--no-record", "--vehicles", "2", port=base)

@@ -1,4 +1,4 @@
-"""agent/optimal_flight.py's torch copy of the dynamics flies what sitl.vehicle.Vehicle flies.
+"""agent/mdp/optimal_flight.py's torch copy of the dynamics flies what sitl.vehicle.Vehicle flies.
 
 bench/optimal_flight.py replays every flight it finds on the vehicle's own code, so a drift would only make it
 report fewer flights; this checks the copy itself, against the vehicle, on commands that tilt,
@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from agent import optimal_flight
+from agent.mdp import optimal_flight
 from sitl.settings import load_sim_settings
 from sitl.vehicle import Vehicle, load_vehicle_params
 

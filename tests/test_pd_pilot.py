@@ -1,12 +1,12 @@
-"""The PD baseline pilot (agent/pd_pilot.py) flying the in-process vehicle (sitl/vehicle.py)."""
+"""The PD baseline pilot (agent/pilots/pd_pilot.py) flying the in-process vehicle (sitl/vehicle.py)."""
 import math
 
 import numpy as np
 import pytest
 
-from agent.pd_pilot import PDPilot, VehicleInfo
-from agent.task import sample_start
-from agent.tmin import t_min
+from agent.pilots.pd_pilot import PDPilot, VehicleInfo
+from agent.mdp.task import sample_start
+from agent.mdp.tmin import t_min
 from sitl.frames import Euler
 from sitl.vehicle import PhysicsSettings, Vehicle, load_vehicle_params
 

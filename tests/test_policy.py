@@ -1,4 +1,4 @@
-"""The torch-free flying path (agent/policy.py, agent/learner/checkpoint.py read_arrays) against torch itself."""
+"""The torch-free flying path (agent/pilots/policy.py, agent/learner/checkpoint.py read_arrays) against torch itself."""
 import dataclasses
 import pickle
 import subprocess
@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from agent import fly, policy
+from agent.cli import fly
+from agent.pilots import policy
 from agent.learner import checkpoint
 from agent.learner.checkpoint import CheckpointError
 from agent.learner.config import DDPGConfig
 from agent.learner.ddpg import DDPG
-from agent.policy import MLPPolicy
+from agent.pilots.policy import MLPPolicy
 
 SMALL = dataclasses.replace(DDPGConfig(), actor_hidden=(32, 32), critic_hidden=(32, 32), replay_size=500,
                             batch_size=16)

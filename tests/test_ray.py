@@ -1,4 +1,4 @@
-"""Ray workers (agent/ray_workers.py) on a real two-node Ray cluster on this machine.
+"""Ray workers (agent/vehicles/ray_workers.py) on a real two-node Ray cluster on this machine.
 
 ``ray.cluster_utils.Cluster`` starts a head node and a second node, one CPU each; two workers
 must then land one on each node (SPREAD), each starting its own `sitl-run --lockstep` there.
@@ -12,13 +12,14 @@ import sys
 import numpy as np
 import pytest
 
-from agent import evaluate, fly
-from agent.fleet import Fleet
-from agent.rollouts import actor_policy, fly_episodes
+from agent.mdp import evaluate
+from agent.cli import fly
+from agent.vehicles.fleet import Fleet
+from agent.vehicles.rollouts import actor_policy, fly_episodes
 from conftest import integration_fixture
 
 # the CLI in a Python where ``import ray`` fails, as without the extra
-WITHOUT_RAY = "import sys; sys.modules['ray'] = None; from agent.{m} import main; sys.exit(main({argv!r}))"
+WITHOUT_RAY = "import sys; sys.modules['ray'] = None; from agent.cli.{m} import main; sys.exit(main({argv!r}))"
 
 
 @pytest.mark.parametrize("module,argv", [
@@ -60,7 +61,7 @@ def shipped():
 
 
 def test_workers_land_on_both_nodes_and_evaluate_as_a_local_run(cluster, shipped, sitl):
-    from agent import ray_workers
+    from agent.vehicles import ray_workers
     ray, c = cluster
     task, agent, extra = shipped
     items = [(k, s, None) for k, s in enumerate(evaluate.heldout_starts(task, 6, 8, stream=fly.FLY_STREAM))]
@@ -89,11 +90,11 @@ def test_workers_land_on_both_nodes_and_evaluate_as_a_local_run(cluster, shipped
 
 
 def test_training_batches_come_from_both_workers_and_a_killed_worker_is_replaced(cluster):
-    from agent import ray_workers
+    from agent.vehicles import ray_workers
     from agent.learner.config import load_preset
     from agent.learner.ddpg import DDPG
-    from agent.observation import ObservationBuilder
-    from agent.task import load_task_config
+    from agent.mdp.observation import ObservationBuilder
+    from agent.mdp.task import load_task_config
     ray, _ = cluster
     task = load_task_config()
     cfg = load_preset("td3", {"agent": {"actor_hidden": [16, 16], "critic_hidden": [16, 16], "batch_size": 32,

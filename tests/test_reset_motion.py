@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from agent.link import CommandDenied, Link
+from agent.vehicles.link import CommandDenied, Link
 from sitl import wire
 from sitl.params import float32
 from sitl.recorder.reader import LogFile

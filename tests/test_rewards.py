@@ -1,10 +1,10 @@
-"""Reward models (agent/rewards.py) against the thesis's formulas (§3.3.3) and hand-computed values."""
+"""Reward models (agent/mdp/rewards.py) against the thesis's formulas (§3.3.3) and hand-computed values."""
 import math
 
 import pytest
 
-from agent.rewards import angle_reward, reward, time_to_go
-from agent.task import TaskConfig
+from agent.mdp.rewards import angle_reward, reward, time_to_go
+from agent.mdp.task import TaskConfig
 
 CFG = TaskConfig()            # the shipped values: success C 500, failure C 10, model 1 step at 90°
 DT = 0.02

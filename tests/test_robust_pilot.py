@@ -15,7 +15,7 @@ import time
 
 import pytest
 
-from agent.link import Link, LinkLost, VehicleRestarted
+from agent.vehicles.link import Link, LinkLost, VehicleRestarted
 from sitl import wire
 
 DT_MS = 20
@@ -190,7 +190,7 @@ def test_training_discards_the_interrupted_episode_and_continues(sitl, relay_fac
     cfg.write_text("agent:\n  actor_hidden: [16, 16]\n  critic_hidden: [16, 16]\n  warmup_steps: 100\n"
                    "  batch_size: 32\n")
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "agent.train", "--udp", str(relay.port), "--config", str(cfg),
+    proc = subprocess.Popen([sys.executable, "-m", "agent.cli.train", "--udp", str(relay.port), "--config", str(cfg),
                              "--steps", "2500", "--out", str(out), "--eval-every", "0", "--progress-every", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=dict(os.environ, PYTHONUNBUFFERED="1"))

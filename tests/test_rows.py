@@ -8,9 +8,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from agent.observation import ObservationBuilder
-from agent.rewards import reward, reward_rows
-from agent.task import (REASON_CODE, REASON_NAMES, TaskConfig, advance_angle_deg, advance_angle_deg_rows,
+from agent.mdp.observation import ObservationBuilder
+from agent.mdp.rewards import reward, reward_rows
+from agent.mdp.task import (REASON_CODE, REASON_NAMES, TaskConfig, advance_angle_deg, advance_angle_deg_rows,
                         load_task_config, terminal, terminal_rows, tilt_deg, tilt_deg_rows)
 from sitl.frames import Euler, body_to_ned
 
@@ -116,11 +116,11 @@ def test_reward_rows_are_each_vehicles_own_bits(model):
 
 
 def test_array_functions_fall_back_to_maths_own_where_numpy_gives_other_bits():
-    """agent.rowmath: a numpy function that disagrees with math's on the probe is replaced by math's,
+    """agent.mdp.rowmath: a numpy function that disagrees with math's on the probe is replaced by math's,
     element by element, so one vehicle (floats) and many (arrays) keep the same bits on any CPU."""
     import math
 
-    from agent.rowmath import _PROBE, _agreeing
+    from agent.mdp.rowmath import _PROBE, _agreeing
     x = np.random.default_rng(1).uniform(-5.0, 5.0, 200)
     off = _agreeing(lambda v: np.nextafter(np.sin(v), np.inf), math.sin, _PROBE)    # one ulp off everywhere
     got = off(x)

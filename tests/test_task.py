@@ -1,12 +1,12 @@
-"""Task rules (agent/task.py: eq 3.1, §3.1) and the observation (agent/observation.py, §3.3.4)."""
+"""Task rules (agent/mdp/task.py: eq 3.1, §3.1) and the observation (agent/mdp/observation.py, §3.3.4)."""
 import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from agent.observation import ObservationBuilder, RunningNorm
-from agent.task import TaskConfig, advance_angle_deg, load_task_config, sample_start, terminal
+from agent.mdp.observation import ObservationBuilder, RunningNorm
+from agent.mdp.task import TaskConfig, advance_angle_deg, load_task_config, sample_start, terminal
 from sitl.config import ConfigError
 
 CFG = TaskConfig()
@@ -166,7 +166,7 @@ def test_running_norm_standardizes_and_round_trips():
 
 
 def test_training_starts_exploring_in_motion_and_toward_the_target():
-    from agent.task import sample_training_start
+    from agent.mdp.task import sample_training_start
     vmax = (12.0, 12.0, 3.0)
     task = load_task_config({"task": {"train": {"velocity_toward_mps": 10.0, "eval_start_fraction": 0.0,
                                                 "velocity_fraction": 1.0, "velocity_std_mps": 0.0}}})

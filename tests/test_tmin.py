@@ -1,4 +1,4 @@
-"""T_min (agent/tmin.py) against the closed form, exact 1-D solutions, independent bounds and a brute force."""
+"""T_min (agent/mdp/tmin.py) against the closed form, exact 1-D solutions, independent bounds and a brute force."""
 import itertools
 import math
 
@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from conftest import integration_fixture
-from agent.tmin import Ahead, _solve_block_tridiagonal, _t_min_numeric, t_min, t_min_many, t_min_unlimited
+from agent.mdp.tmin import Ahead, _solve_block_tridiagonal, _t_min_numeric, t_min, t_min_many, t_min_unlimited
 
 G = 9.81
 K_IRIS = 28.2656 / (1.5 * 9.81)          # sitl/configs/vehicle.yaml: T_max / (m g) = 1.921
@@ -129,7 +129,7 @@ def test_far_horizontal_target_beats_any_constant_direction_and_matches_brute_fo
 
 @integration_fixture
 def ahead():
-    """``ahead(jobs)``: an agent.tmin.Ahead (agent-fly's evaluations: T_min computed in a forked helper
+    """``ahead(jobs)``: an agent.mdp.tmin.Ahead (agent-fly's evaluations: T_min computed in a forked helper
     while flying), closed at teardown if the test did not close it."""
     made = []
 

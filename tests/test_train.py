@@ -15,7 +15,7 @@ import numpy as np
 import orjson
 import pytest
 
-from agent import train
+from agent.cli import train
 from agent.learner import checkpoint
 from agent.learner.ddpg import DDPG
 from agent.learner.make import from_checkpoint
@@ -39,7 +39,7 @@ def trained(vehicle, tmp_path_factory, processes_module):
     cfg = d / "tiny.yaml"
     cfg.write_text(TINY)
     out = d / "run"
-    r = processes_module.module("agent.train", "--udp", vehicle.port, "--config", cfg, "--steps", 2000, "--seed", 7,
+    r = processes_module.module("agent.cli.train", "--udp", vehicle.port, "--config", cfg, "--steps", 2000, "--seed", 7,
                                 "--out", out, "--eval-every", 500, "--eval-episodes", 2, "--demo-episodes", 3)
     assert r.returncode == 0, r.stderr
     return out, cfg, r
@@ -113,7 +113,7 @@ def test_resume_after_kill_9_continues_the_counters(vehicle, tmp_path, processes
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(TINY)
     out = tmp_path / "run"
-    proc = processes.start(sys.executable, "-m", "agent.train", "--udp", vehicle.port, "--config", cfg,
+    proc = processes.start(sys.executable, "-m", "agent.cli.train", "--udp", vehicle.port, "--config", cfg,
                            "--steps", 100000, "--out", out, "--eval-every", 0, "--checkpoint-every", 0.5,
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 60
@@ -127,7 +127,7 @@ def test_resume_after_kill_9_continues_the_counters(vehicle, tmp_path, processes
     killed = checkpoint.read(out / "last.pt")
     steps0, episodes0 = killed["env_steps"], killed["extra"]["progress"]["episodes"]
     assert steps0 >= 800 and list(out.glob("*.mcap.part"))          # the killed run's log stayed a .part
-    r = processes.module("agent.train", "--udp", vehicle.port, "--out", out, "--resume", "--steps", steps0 + 500)
+    r = processes.module("agent.cli.train", "--udp", vehicle.port, "--out", out, "--resume", "--steps", steps0 + 500)
     assert r.returncode == 0, r.stderr
     assert f"resumed from {out / 'last.pt'} at step {steps0}, episode {episodes0}" in r.stderr
     resumed, extra = from_checkpoint(out / "last.pt")
@@ -141,7 +141,7 @@ def test_corrupt_checkpoint_is_a_clear_error_naming_the_file(vehicle, tmp_path, 
     out = tmp_path / "run"
     out.mkdir()
     (out / "last.pt").write_bytes(b"PK\x03\x04 not a checkpoint" * 10)
-    r = processes.module("agent.train", "--udp", vehicle.port, "--out", out, "--resume")
+    r = processes.module("agent.cli.train", "--udp", vehicle.port, "--out", out, "--resume")
     assert r.returncode == 1 and str(out / "last.pt") in r.stderr and "Traceback" not in r.stderr
     r = run_fly("--udp", vehicle.port, "--policy", out / "last.pt", timeout=60)
     assert r.returncode == 1 and str(out / "last.pt") in r.stderr and "Traceback" not in r.stderr
@@ -157,11 +157,11 @@ def test_bad_config_exits_2_naming_the_key(text, key, tmp_path, processes):
     cfg = tmp_path / "bad.yaml"
     cfg.write_text(text)
     # the config is checked before any vehicle is contacted: no sitl-run needed
-    r = processes.module("agent.train", "--udp", 9, "--config", cfg, "--out", tmp_path / "run")
+    r = processes.module("agent.cli.train", "--udp", 9, "--config", cfg, "--out", tmp_path / "run")
     assert r.returncode == 2, r.stderr
     assert key in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
 def test_unknown_preset_exits_2(tmp_path, processes):
-    r = processes.module("agent.train", "--udp", 9, "--preset", "nonesuch", "--out", tmp_path / "run")
+    r = processes.module("agent.cli.train", "--udp", 9, "--preset", "nonesuch", "--out", tmp_path / "run")
     assert r.returncode == 2 and "nonesuch" in r.stderr

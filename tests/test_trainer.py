@@ -1,4 +1,4 @@
-"""The trainer's pieces driven in-process over a real `sitl-run --lockstep` (agent/trainer.py; conftest's `link`)."""
+"""The trainer's pieces driven in-process over a real `sitl-run --lockstep` (agent/training/trainer.py; conftest's `link`)."""
 from __future__ import annotations
 
 import dataclasses
@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from agent import evaluate
+from agent.mdp import evaluate
 from agent.learner import checkpoint
 from agent.learner.config import load_preset
 from agent.learner.ddpg import DDPG
-from agent.env import SitlEnv
-from agent.task import load_task_config
-from agent.trainer import RunSettings, Trainer
+from agent.vehicles.env import SitlEnv
+from agent.mdp.task import load_task_config
+from agent.training.trainer import RunSettings, Trainer
 from conftest import td_error
 
 SEED = 3
@@ -118,7 +118,7 @@ def test_the_thesis_preset_trains_on_thesis_episodes(link):
 def test_init_copies_the_networks_of_a_checkpoint_and_refuses_other_ones(tmp_path):
     """agent-train --init: the same networks are copied; DDPG's one critic cannot take TD3's two."""
     from agent.learner.checkpoint import CheckpointError
-    from agent.train import init_weights
+    from agent.cli.train import init_weights
     source = tiny_agent(24)
     source.save(tmp_path / "src.pt")
     fresh = DDPG(24, 3, source.cfg, seed=SEED + 1)

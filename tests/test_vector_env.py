@@ -1,4 +1,4 @@
-"""The registered environments (agent/envs.py) over real `sitl-run --lockstep` processes: the single
+"""The registered environments (agent/vehicles/envs.py) over real `sitl-run --lockstep` processes: the single
 env and the vector env as gymnasium makes them, their checkers, and the vector env's autoreset (the
 last transition of every episode reaches a replay buffer whole, as one vehicle alone gives it)."""
 from __future__ import annotations
@@ -16,11 +16,11 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-import agent.envs  # noqa: F401  (registers quadsitl/Goto-v0)
-from agent.env import SitlEnv
-from agent.link import Link
-from agent.task import load_task_config
-from agent.vector_env import VehicleVectorEnv, final_observations
+import agent.vehicles.envs  # noqa: F401  (registers quadsitl/Goto-v0)
+from agent.vehicles.env import SitlEnv
+from agent.vehicles.link import Link
+from agent.mdp.task import load_task_config
+from agent.vehicles.vector_env import VehicleVectorEnv, final_observations
 
 N = 3
 
@@ -163,7 +163,7 @@ def test_autoreset_stores_each_episodes_last_transition_as_one_vehicle_alone_fli
 def test_a_vehicle_of_many_flies_bit_for_bit_as_one_alone(three, alone):
     """The same reset and commands over the link: each of the three vehicles of one process gives
     the states a one-vehicle sitl-run gives, stepped together in one datagram a round."""
-    from agent.links import Links
+    from agent.vehicles.links import Links
     rng = np.random.default_rng(8)
     commands = rng.uniform(-0.5, 0.5, size=(60, N, 3))
     starts = [(1.0, 2.0, -20.0), (-3.0, 0.5, -12.0), (0.0, -4.0, -25.0)]
@@ -200,8 +200,8 @@ def test_a_killed_vehicle_process_comes_back_as_interrupted_episodes_and_the_env
     import os
     import signal
 
-    from agent.fleet import Fleet
-    from agent.spawn import SpawnedVehicles
+    from agent.vehicles.fleet import Fleet
+    from agent.vehicles.spawn import SpawnedVehicles
     with SpawnedVehicles(2, log_dir=tmp_path, record=False) as spawned:
         fleet = Fleet.connect(spawned.addresses, load_task_config(), n=2, revive=spawned.restart, reconnect_s=20.0,
                               reply_timeout_s=0.1, training=True, compute_t_min=False, log=lambda text: None)

@@ -1,5 +1,5 @@
 # "td3" preset, the default of agent-train: TD3 (Fujimoto et al. 2018) sized for a 2-core CPU and
-# many vehicles (sitl-run --vehicles N, agent/vector_env.py).
+# many vehicles (sitl-run --vehicles N, agent/vehicles/vector_env.py).
 # How it was chosen (measured, docs/learning.md): from scratch on the task's exploring starts,
 # held-out success under the thesis rules against WALL CLOCK, side by side with the alternatives.
 #  - TD3 over DDPG: twin critics against overestimation next to the +-10 terminal rewards;

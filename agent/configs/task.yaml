@@ -15,7 +15,7 @@ task:
   tilt_limit_deg: 0.0            # ours, for training: a tilt above this is a failure ("tilted"); 0 = off
   max_distance_m: 0.0            # ours, for training: farther than this from the target is a failure ("lost"); 0 = off
 
-  # --- reward (agent/rewards.py; thesis §3.3.3 models 1-3, and our 'progress' and 'min_time') ---
+  # --- reward (agent/mdp/rewards.py; thesis §3.3.3 models 1-3, and our 'progress' and 'min_time') ---
   reward_model: model1           # model1 | model2 | model3 | progress | min_time  (the evaluation's reported return)
   # models 1-3: per-step advance-angle reward (Figures 6a, 6b, 7), terminal rewards of Algorithms 2-4
   model1_step_edges_deg: [90.0]        # step function: value i applies for edge[i-1] <= angle < edge[i]
@@ -35,12 +35,12 @@ task:
   time_to_go_gain: 0.0                 # min_time: plus this x (t_go before - t_go after) per step, a potential in seconds (0 = off)
   time_to_go_accel_mps2: 15.0          # min_time: the acceleration a of t_go = (sqrt(v_c^2 + 2 a d) - v_c) / a, m/s^2
 
-  # --- observation (agent/observation.py; thesis §3.3.4 feature scaling) and action ---
+  # --- observation (agent/mdp/observation.py; thesis §3.3.4 feature scaling) and action ---
   obs_normalization: scale11     # scale01 (thesis: (v-lo)/(hi-lo) in [0,1]) | scale11 (same, mapped to [-1,1]) | running
   obs_attitude: rotation         # rotation (body->NED matrix, 9) | sincos (of roll, pitch, yaw) | euler (the thesis state)
   obs_prev_action: true          # append the previous action (3 values in [-1,1])
   obs_near_field_m: 1.0          # append tanh(relative position / this): a near-field copy (0 = off)
-  obs_line_of_sight: false       # append distance, closing speed and crossing speed (agent/observation.py)
+  obs_line_of_sight: false       # append distance, closing speed and crossing speed (agent/mdp/observation.py)
   obs_pos_bound_m: 10.0          # reference bounds +-: position relative to the target, m (r)
   obs_vel_bound_mps: 4.0         # NED velocity, m/s (above the 3 m/s vertical limit; horizontal may exceed it)
   obs_rate_bound_rad_s: 4.0      # body rates P, Q, R, rad/s
@@ -48,7 +48,7 @@ task:
   action_moment_scale: 0.5       # c_My, c_Mx = this x the policy's moment outputs (1 = the thesis's full authority)
   action_repeat: 2               # the pilot decides every this many control periods (1 = every 20 ms, the thesis)
 
-  # --- training (agent.task.TrainConfig): how training episodes start, end and are rewarded ---
+  # --- training (agent.mdp.task.TrainConfig): how training episodes start, end and are rewarded ---
   train:
     start: exploring             # task (every episode as the evaluation starts) | exploring (below)
     start_distance_m: [0.7, 12.0]  # exploring: distance to the target, uniform; direction uniform on the sphere
@@ -59,7 +59,7 @@ task:
     velocity_fraction: 0.7       # share of them with a velocity (the rest start with zero velocity)
     velocity_std_mps: 3.0        # NED velocity per axis ~ N(0, this^2), ...
     velocity_toward_mps: 0.0     # ... plus U(0, this) toward the target, inside the speed limits
-    rules:                       # task keys training sets its own way (agent.task.TRAIN_RULE_KEYS)
+    rules:                       # task keys training sets its own way (agent.mdp.task.TRAIN_RULE_KEYS)
       time_limit_s: 8.0          # a shorter limit (a truncation: bootstrapped, no penalty)
       divergence: false          # no "one pass or die": the critic must see the last metre
       tilt_limit_deg: 90.0       # upside down is a failure (unrecoverable at these moment scales)

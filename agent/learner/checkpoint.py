@@ -3,7 +3,7 @@
 A checkpoint is a ``torch.save`` of a plain dict of tensors, numbers, strings and lists, so it
 loads with ``weights_only=True`` (no pickled code runs on load). :func:`read_arrays` reads the
 same file without torch, tensors as numpy arrays (what a pilot that only flies needs:
-agent/policy.py). The learner's own state comes
+agent/pilots/policy.py). The learner's own state comes
 from :meth:`agent.learner.ddpg.DDPG.state_dict`; the trainer adds an ``extra`` dict (task, observation
 statistics, counters, what trained it).
 

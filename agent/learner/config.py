@@ -1,7 +1,7 @@
 """The learner's hyper-parameters (:class:`DDPGConfig`, the ``agent:`` section) and its presets.
 
 A preset is agent/configs/ddpg_<name>.yaml: an ``agent:`` section naming every key below and,
-optionally, a ``task:`` section of task keys it sets (agent.task.load_task_config's ``preset``).
+optionally, a ``task:`` section of task keys it sets (agent.mdp.task.load_task_config's ``preset``).
 ``thesis`` is Lillicrap's DDPG as the thesis lists it (§2.5.2.2; the dataclass defaults are it),
 ``td3`` the default of agent-train. :func:`load_preset` reads one, applies a user file's
 ``agent:`` keys and validates the result (sitl.config.from_dict: unknown or missing keys and
@@ -182,7 +182,7 @@ def preset_path(name_or_path: str | os.PathLike) -> Path:
 
 def read_preset(name_or_path: str | os.PathLike) -> dict:
     """A preset file: its ``agent:`` section (learner hyper-parameters, required) and, optionally,
-    a ``task:`` section of task keys the preset sets (agent.task.load_task_config's ``preset``)."""
+    a ``task:`` section of task keys the preset sets (agent.mdp.task.load_task_config's ``preset``)."""
     path = preset_path(name_or_path)
     data = config.read_yaml(path)
     if not isinstance(data.get("agent"), dict):

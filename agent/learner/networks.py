@@ -74,7 +74,7 @@ class _Stack(nn.Module):
 
     def member_state_dict(self, m: int) -> dict[str, torch.Tensor]:
         """Member m's parameters as one nn.Linear network's (``hidden.0.weight`` (out, in), …,
-        ``out.bias``): the layout of checkpoint files and of agent/policy.py's MLPPolicy."""
+        ``out.bias``): the layout of checkpoint files and of agent/pilots/policy.py's MLPPolicy."""
         return {k: v[m].detach().clone() for k, v in self.state_dict().items()}
 
     def load_member_state_dict(self, m: int, state: dict) -> None:

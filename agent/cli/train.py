@@ -8,7 +8,7 @@
 With no other option it trains the ``td3`` preset from scratch for 300,000 env steps (agent
 decisions), on the task's ``train:`` part (exploring starts, some in motion; training's own rules
 and reward), evaluating every 10,000 steps on 20 held-out starts under the thesis rules. The
-loop and its outputs are agent/trainer.py's; this module is the command line around it.
+loop and its outputs are agent/training/trainer.py's; this module is the command line around it.
 
 ``--preset thesis`` reproduces the thesis setting (Lillicrap DDPG, every training episode a
 thesis episode). ``--demo-episodes N`` (new runs) first fills the replay buffer with N episodes
@@ -30,7 +30,7 @@ Link trouble is not a task outcome: a lost vehicle is waited for (``--link-wait`
 that restarted under us is used afresh; either way the interrupted episode is discarded (its
 transitions are not stored and it is not counted) and training continues.
 
-Many vehicles (DESIGN §5, agent/vector_env.py): ``--udp PORT --vehicles N`` trains on the first N
+Many vehicles (DESIGN §5, agent/vehicles/vector_env.py): ``--udp PORT --vehicles N`` trains on the first N
 vehicles found there at once (one ``sitl-run --vehicles N`` on PORT, or ``sitl-run --instance i``
 at PORT + 10·i), ``--spawn N`` on one ``sitl-run --vehicles N`` it starts itself (stopped at exit;
 ``--spawn-processes``: one per vehicle): one actor forward for all N a round, each vehicle its own
@@ -41,7 +41,7 @@ answering is waited for briefly (a spawned one restarted); its episode is discar
 others go on. Evaluations fly the
 held-out starts on all vehicles (the same results as on one); open training episodes are cut
 then and stored as truncated. ``--ray ADDRESS --workers N`` collects on Ray workers instead, the
-learner staying here (agent/ray_workers.py; weights sent every ``--sync-every`` updates).
+learner staying here (agent/vehicles/ray_workers.py; weights sent every ``--sync-every`` updates).
 
 Config errors print one line naming the key and exit with status 2.
 """
@@ -53,19 +53,19 @@ import sys
 from pathlib import Path
 
 
-from agent import ray_workers
+from agent.vehicles import ray_workers
 from agent.learner import checkpoint
 from agent.learner.checkpoint import CheckpointError
 from agent.learner.config import load_preset, read_preset
 from agent.learner.ddpg import DDPG
 from agent.learner.make import from_checkpoint, learner_class
-from agent.fleet import open_fleet
-from agent.options import add_vehicle_arguments, vehicle_argument_error
-from agent.link import LinkError
-from agent.live import LiveViewError, TrainingLiveView
-from agent.observation import ObservationBuilder
-from agent.task import TaskConfig, load_task_config
-from agent.trainer import POLICY_KIND, Progress, RunSettings, Trainer
+from agent.vehicles.fleet import open_fleet
+from agent.cli.options import add_vehicle_arguments, vehicle_argument_error
+from agent.vehicles.link import LinkError
+from agent.training.live import LiveViewError, TrainingLiveView
+from agent.mdp.observation import ObservationBuilder
+from agent.mdp.task import TaskConfig, load_task_config
+from agent.training.trainer import POLICY_KIND, Progress, RunSettings, Trainer
 from sitl import config
 from sitl.config import ConfigError
 

@@ -5,11 +5,11 @@
     obs, info = envs.reset(seed=1)                                # (16, obs_dim) float32
     obs, reward, terminated, truncated, info = envs.step(actor(obs))   # one forward for all 16
 
-The vehicles of a :class:`agent.fleet.Fleet` (one port's N systems, or N processes at PORT + 10·i),
-stepped by the one stepping path (agent/stepping.py): a round's commands in one datagram per
+The vehicles of a :class:`agent.vehicles.fleet.Fleet` (one port's N systems, or N processes at PORT + 10·i),
+stepped by the one stepping path (agent/vehicles/stepping.py): a round's commands in one datagram per
 port, observation, reward, termination and truncation computed as arrays. Vehicle i draws its
 starts from its own generator, seeded by ``reset(seed=S)`` as training's vehicle i is
-(agent.rollouts.vehicle_seed(S, i)).
+(agent.vehicles.rollouts.vehicle_seed(S, i)).
 
 Autoreset: ``AutoresetMode.SAME_STEP`` (``metadata["autoreset_mode"]``). When vehicle i's episode
 ends at a step (terminated or truncated), that step returns the *first observation of its next
@@ -26,13 +26,13 @@ reset::
 bootstrap), ``truncated`` the time limit (bootstrap from ``final_obs``).
 
 ``info`` (each key an array over the vehicles, with gymnasium's ``_key`` mask): ``reason``,
-``distance``, ``t``, ``success``, ``steps`` as agent/env.py's, ``T_min`` where an ended episode
-has one. A vehicle whose link failed in a step (agent/fleet.py recovers it: reconnect, or a
+``distance``, ``t``, ``success``, ``steps`` as agent/vehicles/env.py's, ``T_min`` where an ended episode
+has one. A vehicle whose link failed in a step (agent/vehicles/fleet.py recovers it: reconnect, or a
 restart of a spawned one) comes back with ``truncated`` set, reward 0, ``final_obs`` its last
 observation, ``info["interrupted"]`` the error (mask ``_interrupted``) and a new episode: that
 row is not a transition of the task, and a learner skips it (:func:`final_observations` does
 not; a learner reads the mask). A vehicle that cannot be recovered ends the run with
-:class:`agent.link.LinkLost`.
+:class:`agent.vehicles.link.LinkLost`.
 """
 from __future__ import annotations
 
@@ -41,9 +41,9 @@ import gymnasium as gym
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from agent.fleet import Fleet
-from agent.link import LinkError, LinkLost
-from agent.task import REASON_NAMES
+from agent.vehicles.fleet import Fleet
+from agent.vehicles.link import LinkError, LinkLost
+from agent.mdp.task import REASON_NAMES
 
 
 def final_observations(obs: np.ndarray, terminated, truncated, info: dict) -> np.ndarray:
@@ -77,16 +77,16 @@ class VehicleVectorEnv(gym.vector.VectorEnv):
 
     @property
     def envs(self):
-        """Each vehicle's own view (agent.env.SitlEnv: its state, start, T_min, ...)."""
+        """Each vehicle's own view (agent.vehicles.env.SitlEnv: its state, start, T_min, ...)."""
         return self.fleet.envs
 
     # -- gymnasium ---------------------------------------------------------------------------------------
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
         """Start an episode on every vehicle, or those of ``options["reset_mask"]`` (bool, N).
-        ``seed``: an int seeds vehicle i's starts with agent.rollouts.vehicle_seed(seed, i), a list
+        ``seed``: an int seeds vehicle i's starts with agent.vehicles.rollouts.vehicle_seed(seed, i), a list
         gives each its own. ``options["start"]`` (N × 3, NED m) and ``options["motion"]`` (N
-        agent.task.Motion or None) place them instead of drawing."""
-        from agent.rollouts import vehicle_seed
+        agent.mdp.task.Motion or None) place them instead of drawing."""
+        from agent.vehicles.rollouts import vehicle_seed
         super().reset(seed=seed if isinstance(seed, int) else None)
         n = self.num_envs
         if seed is not None:

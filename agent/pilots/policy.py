@@ -13,7 +13,7 @@ bits whatever the other rows are and wherever it sits among them. A product of t
 matrix does not promise that: on a 2-core AMD EPYC VM OpenBLAS gave rows 6-10 of a zero-padded
 16-row block (the scheme this replaced) other last bits than the same rows at the top of the
 block, and a closed loop carries a last bit on. One pilot flying 1 or N vehicles therefore flies
-each episode the same (agent/fleet.py; tests/test_policy.py and tests/test_fleet.py check it).
+each episode the same (agent/vehicles/fleet.py; tests/test_policy.py and tests/test_fleet.py check it).
 
 :func:`load` reads a checkpoint written by ``agent-train`` (agent/learner/checkpoint.py
 :func:`~agent.learner.checkpoint.read_arrays`, torch-free) into the policy and the facts ``agent-fly``

@@ -40,7 +40,7 @@ import sys
 import time
 from pathlib import Path
 
-from agent.errors import LinkError
+from agent.vehicles.errors import LinkError
 from sitl.launch import end_with_parent, free_udp_port, sitl_command, wait_listening
 
 

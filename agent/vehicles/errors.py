@@ -1,6 +1,6 @@
-"""The link's exceptions (agent/link.py raises them, agent/link.py re-exports them).
+"""The link's exceptions (agent/vehicles/link.py raises them, agent/vehicles/link.py re-exports them).
 
-Apart from the link so that what raises them before any wire code is loaded — agent/spawn.py,
+Apart from the link so that what raises them before any wire code is loaded — agent/vehicles/spawn.py,
 which agent-fly --spawn uses to start its vehicles before its own imports — need not import the
 wire format and pymavlink first (~0.1 s on the slow VM, during which the vehicles could be starting).
 """

@@ -9,19 +9,19 @@ object store); ``auto`` or ``HOST:PORT`` joins a running cluster (``ray start --
 machine, ``ray start --address=HEAD:6379`` on the others, this package installed on each).
 
 Each worker is a Ray actor (:class:`RolloutWorker`, one CPU, spread over the nodes) that starts
-its own ``sitl-run --lockstep`` on its node (agent/spawn.py, loopback only, not recorded) and flies
-it with agent/rollouts.py exactly as one local vehicle. Only the actor's weights (``ray.put``
+its own ``sitl-run --lockstep`` on its node (agent/vehicles/spawn.py, loopback only, not recorded) and flies
+it with agent/vehicles/rollouts.py exactly as one local vehicle. Only the actor's weights (``ray.put``
 every ``sync_every`` learner updates, a version number beside them) go out, and whole episodes of
 transitions or evaluation results come back; the learner, its replay buffer and every update
-stay in the driver (agent/trainer.py). Training on workers is asynchronous — each worker flies
+stay in the driver (agent/training/trainer.py). Training on workers is asynchronous — each worker flies
 with the newest weights it was sent while the learner learns from the others' episodes — so a
 Ray training run is seeded (worker k's starts and noise come from the seed, k and its restart
-count) but not step-for-step reproducible; an evaluation is (agent/rollouts.py), and gives the
+count) but not step-for-step reproducible; an evaluation is (agent/vehicles/rollouts.py), and gives the
 same per-episode results as a local run on the same seed.
 
 Failures: a worker whose actor or vehicle dies is restarted (a new actor, a new vehicle), the
 episode it was flying is dropped and training goes on; an evaluation chunk it held is flown
-again. A vehicle that only stops answering is restarted by its worker first (agent/fleet.py).
+again. A vehicle that only stops answering is restarted by its worker first (agent/vehicles/fleet.py).
 Every wait is bounded (``timeout_s``).
 
 Ray is imported only here and only when asked for (:func:`import_ray`); without it, ``--ray``
@@ -39,10 +39,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from agent.fleet import say
-from agent.link import LinkLost, VehicleInfo
-from agent.observation import ObservationBuilder
-from agent.task import TaskConfig
+from agent.vehicles.fleet import say
+from agent.vehicles.link import LinkLost, VehicleInfo
+from agent.mdp.observation import ObservationBuilder
+from agent.mdp.task import TaskConfig
 from sitl import config
 
 INSTALL_HINT = ("--ray needs Ray 2.x, an optional extra: pip install 'quadsitl[ray]' "
@@ -118,9 +118,9 @@ class RolloutWorker:
     def __init__(self, spec: WorkerSpec, index: int, generation: int = 0):
         from agent.learner.config import DDPGConfig
         from agent.learner.ddpg import DDPG
-        from agent.fleet import Fleet
-        from agent.rollouts import TrainingRollouts, vehicle_seed
-        from agent.spawn import SpawnedVehicles
+        from agent.vehicles.fleet import Fleet
+        from agent.vehicles.rollouts import TrainingRollouts, vehicle_seed
+        from agent.vehicles.spawn import SpawnedVehicles
         self.spec, self.index = spec, index
         task = config.from_dict(TaskConfig, spec.task, "task")
         self.spawned = SpawnedVehicles(1, log_dir=tempfile.mkdtemp(prefix=f"quadsitl-worker{index}-"),
@@ -177,8 +177,8 @@ class RolloutWorker:
 
     def evaluate(self, version, weights: dict | None, items: list) -> list:
         """Evaluation: the noise-free pilot on ``items`` (index, start, motion); [(index, result)]."""
-        from agent.pd_pilot import env_policy
-        from agent.rollouts import actor_policy, batch_policy, evaluation_mode, fly_episodes
+        from agent.pilots.pd_pilot import env_policy
+        from agent.vehicles.rollouts import actor_policy, batch_policy, evaluation_mode, fly_episodes
         self._load(version, weights, 0 if self.agent is None else self.agent.env_steps)
         if self.agent is not None:
             policy = actor_policy(self.agent.actor)
@@ -195,7 +195,7 @@ class RolloutWorker:
 
 class RayRollouts:
     """Training episodes and evaluations of ``agent`` (None: the PD baseline) on ``workers`` Ray
-    workers (module docstring); the same interface as agent.rollouts.TrainingRollouts."""
+    workers (module docstring); the same interface as agent.vehicles.rollouts.TrainingRollouts."""
 
     def __init__(self, address: str, workers: int, spec: WorkerSpec, agent=None, sync_every: int = 50,
                  timeout_s: float = 300.0, log=None):

@@ -1,6 +1,6 @@
 """The shortest open-loop flight of the full vehicle dynamics from a start into the success sphere.
 
-T_min (agent/tmin.py) bounds a point mass that points its thrust anywhere at once; the quadcopter
+T_min (agent/mdp/tmin.py) bounds a point mass that points its thrust anywhere at once; the quadcopter
 must first rotate to tilt its thrust, its moments are capped (by the task's ``action_moment_scale``
 too) and it decides every ``action_repeat`` control periods. This module searches, per start, the
 fewest control periods N after which a sequence of such decisions (c_T, c_My, c_Mx) ends inside

@@ -1,7 +1,7 @@
 """The trainer: fly the vehicles, store their transitions, learn, evaluate on held-out starts, checkpoint, resume.
 
-`agent-train` (agent/train.py) is the command line around :class:`Trainer`; tests drive the
-pieces in-process. One training run over N vehicles (agent/vector_env.py), CleanRL-style::
+`agent-train` (agent/cli/train.py) is the command line around :class:`Trainer`; tests drive the
+pieces in-process. One training run over N vehicles (agent/vehicles/vector_env.py), CleanRL-style::
 
     trainer = Trainer(envs, agent, task, out, RunSettings(steps=300_000), meta)
     trainer.run()                      # = loop of:
@@ -12,7 +12,7 @@ pieces in-process. One training run over N vehicles (agent/vector_env.py), Clean
         trainer.record(...)                               # each ended episode: curves, training log, progress line
         trainer.maybe_evaluate()                          # held-out starts, thesis rules → best.pt, last.pt
 
-``envs`` is a :class:`~agent.vector_env.VehicleVectorEnv` (one ``SitlEnv`` or a ``Fleet`` is
+``envs`` is a :class:`~agent.vehicles.vector_env.VehicleVectorEnv` (one ``SitlEnv`` or a ``Fleet`` is
 made one). A vehicle's transition goes to the replay the step it is flown, its episode's last one
 with the real final observation (SAME_STEP autoreset: ``info["final_obs"]``), a time-limit
 truncation bootstrapped, a terminal state not; a vehicle interrupted by its link (``info
@@ -22,19 +22,19 @@ Seeds side by side (``agent`` with K seeds, agent/learner/ddpg.py): the N vehicl
 equal groups, seed k flying vehicles k·N/K … (k+1)·N/K − 1 with its own actor and noise, its
 rows into its own replay; one update round updates all K. Each seed has its own folder
 (``out/seed<S>``: checkpoints, curves, training log) and its own evaluations, and the run ends
-with a table of them all (:meth:`Trainer.summary`). Ray workers (agent/ray_workers.py) deliver
+with a table of them all (:meth:`Trainer.summary`). Ray workers (agent/vehicles/ray_workers.py) deliver
 whole episodes instead, stored as they come (one seed).
 
 Training and evaluation are separate (DESIGN §5): training episodes follow the task's ``train:``
 part (exploring starts, some in motion, training's own rules and reward); every evaluation flies
 FIXED held-out starts (seeded from the seed, a stream the training starts never use) under the
-thesis rules, without noise, on all the vehicles (agent/rollouts.py); the episodes in flight are
+thesis rules, without noise, on all the vehicles (agent/vehicles/rollouts.py); the episodes in flight are
 cut first and stored as truncated, and training starts afresh after it.
 
 Under ``out`` (each seed's folder): ``last.pt`` (every ``checkpoint_every_s`` of wall clock, after
 each evaluation, at the end) and ``best.pt`` (best held-out evaluation: success rate, then mean
 completion time), written atomically; ``episodes.csv``, ``evals.csv``, ``curves.png``;
-``train-*.mcap`` (agent/trainlog.py). Each checkpoint's ``extra`` says what flew
+``train-*.mcap`` (agent/training/trainlog.py). Each checkpoint's ``extra`` says what flew
 (:meth:`Trainer.policy_facts`). With ``final_episodes`` the run ends flying each seed's best.pt on
 that many fresh starts (another stream again) and writes ``summary.json`` beside the seeds.
 
@@ -54,18 +54,18 @@ from pathlib import Path
 
 import numpy as np
 
-from agent import evaluate
-from agent.curves import CurveWriter
-from agent.fleet import Fleet
+from agent.mdp import evaluate
+from agent.training.curves import CurveWriter
+from agent.vehicles.fleet import Fleet
 from agent.learner.ddpg import DDPG
 from agent.learner.replay import NStepRows
-from agent.link import LinkError, LinkLost, VehicleDisarmed, VehicleRestarted
-from agent.observation import describe as describe_observation
-from agent.policy import POLICY_KIND, MLPPolicy
-from agent.rollouts import Episode, evaluation_mode, fly_episodes, vehicle_seed
-from agent.task import TaskConfig
-from agent.trainlog import TrainLog
-from agent.vector_env import VehicleVectorEnv, final_observations
+from agent.vehicles.link import LinkError, LinkLost, VehicleDisarmed, VehicleRestarted
+from agent.mdp.observation import describe as describe_observation
+from agent.pilots.policy import POLICY_KIND, MLPPolicy
+from agent.vehicles.rollouts import Episode, evaluation_mode, fly_episodes, vehicle_seed
+from agent.mdp.task import TaskConfig
+from agent.training.trainlog import TrainLog
+from agent.vehicles.vector_env import VehicleVectorEnv, final_observations
 from sitl import config
 
 INTERRUPTIONS = (LinkLost, VehicleRestarted, VehicleDisarmed)
@@ -141,7 +141,7 @@ class Trainer:
         self.agent, self.task, self.settings = agent, task, settings
         self.meta = meta                         # seed, preset, udp, init: what started this run
         self.progress = progress or Quiet()
-        self.rollouts = rollouts                 # Ray workers (agent/ray_workers.py), or None: the vector env
+        self.rollouts = rollouts                 # Ray workers (agent/vehicles/ray_workers.py), or None: the vector env
         self.vec = None
         if rollouts is None:
             self.vec = env if isinstance(env, VehicleVectorEnv) else \
@@ -155,7 +155,7 @@ class Trainer:
             if agent.K != 1:
                 raise ValueError("Ray workers train one seed at a time")
             self.per_seed, self.fleet, self.env = 0, None, None
-        self.live = live                         # agent.live.TrainingLiveView (agent-train --foxglove) or None
+        self.live = live                         # agent.training.live.TrainingLiveView (agent-train --foxglove) or None
         self.out = Path(out)
         resumed = resumed if isinstance(resumed, list) else [resumed] * agent.K
         self.books: list[SeedBook] = []         # filled below; the headers' policy facts read it
@@ -245,7 +245,7 @@ class Trainer:
         the executed action trains the critic, the noise-free PD action is the behaviour-cloning
         target. PD computes coefficients; the env scales the moments, so PD's are divided back."""
         if self._pd is None:
-            from agent.pd_pilot import PDPilot
+            from agent.pilots.pd_pilot import PDPilot
             self._pd = PDPilot(self.env.info_vehicle)
         env, agent, scale = self.env, self.agent, self.env.moment_scale
 
@@ -360,7 +360,7 @@ class Trainer:
     # --- evaluation ------------------------------------------------------------------------------------
     def evaluate(self, k: int = 0, starts=None) -> dict:
         """Seed k's noise-free flying policy from the fixed held-out starts (or ``starts``) under the
-        thesis rules, flown on every vehicle at once (agent/rollouts.py: the same results as on one);
+        thesis rules, flown on every vehicle at once (agent/vehicles/rollouts.py: the same results as on one);
         the summary plus the mean return. Open training episodes are cut first."""
         self.cut()
         items = [(j, start, None) for j, start in enumerate(self.books[k].eval_starts if starts is None else starts)]
@@ -586,7 +586,7 @@ class Trainer:
             return
         starts = evaluate.heldout_starts(self.task, n, 0, stream=FINAL_STREAM)     # the same for every seed
         for book in self.books:
-            from agent.policy import load
+            from agent.pilots.policy import load
             policy = load(book.out / "best.pt").policy
             items = [(j, s, None) for j, s in enumerate(starts)]
             with evaluation_mode(self.fleet.envs):

@@ -1,6 +1,6 @@
 """The arithmetic of the task's formulas for one vehicle (Python floats) or many (numpy arrays), with the same bits.
 
-agent/task.py and agent/rewards.py write each formula once, over an ``ops`` namespace: :data:`FLOATS`
+agent/mdp/task.py and agent/mdp/rewards.py write each formula once, over an ``ops`` namespace: :data:`FLOATS`
 for one vehicle — math's functions and Python's conditionals, a few microseconds a control step —
 or :data:`ARRAYS` for the rows of n vehicles at once — numpy, whose per-call cost would otherwise
 make one vehicle several times slower. IEEE arithmetic (+ − × ÷, √) gives the same bits either

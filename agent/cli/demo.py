@@ -1,4 +1,4 @@
-"""The main job (`python -m agent.demo`, `make fly`): the shipped pilot flies the thesis task.
+"""The main job (`python -m agent.cli.demo`, `make fly`): the shipped pilot flies the thesis task.
 
 ``agent-fly --spawn 1``: starts `sitl-run --lockstep` on a free UDP port, recording into ``logs/``;
 flies the shipped default policy (agent/policies/default.pt) for 100 episodes (the PD baseline,
@@ -6,7 +6,7 @@ announced as such, if no trained policy is shipped); prints thesis Table 1; stop
 with SIGINT so that it finishes its recording (``logs/sitl-*.mcap``, open it in Foxglove or with
 ``log-info``).
 
-    python -m agent.demo [--episodes N] [--seed S] [--pilot ddpg|pd] [--log-dir DIR] [--json PATH] [--plot DIR]
+    python -m agent.cli.demo [--episodes N] [--seed S] [--pilot ddpg|pd] [--log-dir DIR] [--json PATH] [--plot DIR]
 """
 from __future__ import annotations
 
@@ -14,11 +14,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from agent import fly
+from agent.cli import fly
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m agent.demo", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m agent.cli.demo", description=__doc__.split("\n")[0])
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--pilot", choices=("ddpg", "pd"), help="default: the shipped policy, else the PD baseline")

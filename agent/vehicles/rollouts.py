@@ -1,19 +1,19 @@
-"""Episodes over a fleet (agent/fleet.py): evaluation on indexed starts, and training rollouts.
+"""Episodes over a fleet (agent/vehicles/fleet.py): evaluation on indexed starts, and training rollouts.
 
 Evaluation (:func:`fly_episodes`): each episode is drawn from the seed by its *index* before any
-flies (agent/evaluate.py), handed to whichever vehicle is free, and its result filed under that
+flies (agent/mdp/evaluate.py), handed to whichever vehicle is free, and its result filed under that
 index; round by round, one batched inference for every vehicle flying and one fleet step (the
-one stepping path, agent/stepping.py). The pilot is deterministic at evaluation (no noise,
-:meth:`agent.policy.MLPPolicy.act_rows` gives each row the same bits in any batch, as the task's
+one stepping path, agent/vehicles/stepping.py). The pilot is deterministic at evaluation (no noise,
+:meth:`agent.pilots.policy.MLPPolicy.act_rows` gives each row the same bits in any batch, as the task's
 arrays do), and a lockstep vehicle is deterministic given its start and its commands, in one
 process or among many (DESIGN §3), so the per-episode results, and the summary, are the same with
-1, 2 or N vehicles, on one port or many (or Ray workers, agent/ray_workers.py). An episode whose vehicle failed is flown again from the
+1, 2 or N vehicles, on one port or many (or Ray workers, agent/vehicles/ray_workers.py). An episode whose vehicle failed is flown again from the
 start on another (or the same, recovered) vehicle: the same start gives the same flight.
 
 Training (:class:`TrainingRollouts`): round by round, one batched actor inference for every
 vehicle with an open episode (each vehicle its own exploration noise process), then one fleet
 step; an episode is handed over when it ends, vehicles in order, and the caller stores it and
-runs the updates its steps owe (agent/trainer.py: the updates-per-step ratio of one vehicle).
+runs the updates its steps owe (agent/training/trainer.py: the updates-per-step ratio of one vehicle).
 Vehicle i draws its training starts from its own env RNG and its noise from its own stream
 (:func:`vehicle_seed`, :data:`NOISE_STREAM`), so a run with a fixed N and seed is reproducible.
 An episode interrupted by its vehicle is discarded (nothing of it is stored); the others go on.
@@ -27,12 +27,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.evaluate import EpisodeResult, episode_result
-from agent.fleet import Fleet
-from agent.link import LinkError
-from agent.policy import MLPPolicy
-from agent.task import AT_REST, Motion
-from agent.tmin import Ahead, t_min_many
+from agent.mdp.evaluate import EpisodeResult, episode_result
+from agent.vehicles.fleet import Fleet
+from agent.vehicles.link import LinkError
+from agent.pilots.policy import MLPPolicy
+from agent.mdp.task import AT_REST, Motion
+from agent.mdp.tmin import Ahead, t_min_many
 
 NOISE_STREAM = 0x0415E        # seeds the exploration noise of vehicles 1..N-1 (vehicle 0: the learner's own)
 
@@ -69,7 +69,7 @@ def batch_policy(policy):
 
 def actor_policy(actor):
     """The noise-free actor as ``policy(obs_rows, envs)``: a numpy snapshot of its weights now
-    (agent/policy.py: the same flights wherever a policy is evaluated), one batched,
+    (agent/pilots/policy.py: the same flights wherever a policy is evaluated), one batched,
     batch-invariant forward a round."""
     policy = MLPPolicy.of(actor)
     return lambda obs, envs: policy.act_rows(obs)
@@ -93,9 +93,9 @@ def fly_episodes(fleet: Fleet, policy, items, on_result=None, t_min_ahead: bool 
     """Fly each of ``items`` — (index, start, motion) — once, on whichever vehicle is free, with
     ``policy(obs_rows, envs) -> action_rows``; the results in index order. ``on_result(index,
     result)`` is called as each result is complete (progress lines). The T_min of the starts at
-    rest are solved side by side (agent.tmin.t_min_many: the same values as one by one, a
+    rest are solved side by side (agent.mdp.tmin.t_min_many: the same values as one by one, a
     fraction of the CPU): before flying, or with ``t_min_ahead`` in a helper process while the
-    vehicles fly (agent.tmin.Ahead). An episode's result waits for its T_min; its vehicle does not."""
+    vehicles fly (agent.mdp.tmin.Ahead). An episode's result waits for its T_min; its vehicle does not."""
     queue = collections.deque(sorted(items, key=lambda item: item[0]))
     env = fleet.envs[0]
     jobs = {index: env.t_min_job(start) for index, start, motion in queue
@@ -107,7 +107,7 @@ def fly_episodes(fleet: Fleet, policy, items, on_result=None, t_min_ahead: bool 
 @contextlib.contextmanager
 def _t_min_source(jobs, ahead: bool):
     """``t_min(job, wait) -> value or None`` for ``jobs``: solved here at once, or by an
-    agent.tmin.Ahead helper (``wait=False``: None while it is still solving that one)."""
+    agent.mdp.tmin.Ahead helper (``wait=False``: None while it is still solving that one)."""
     if not ahead or len(jobs) < 2:
         known = dict(zip(jobs, t_min_many(jobs)))
         yield lambda job, wait=True: known[job]

@@ -4,21 +4,21 @@
     results, failed = fleet.step({0: a0, 1: a1})     # one agent decision of each vehicle named
     # results[i] = (obs, reward, terminated, truncated, info), as SitlEnv.step; failed[i] = the LinkError
 
-The vehicles are the rows of one :class:`agent.stepping.Stepper` (the one stepping path: the
+The vehicles are the rows of one :class:`agent.vehicles.stepping.Stepper` (the one stepping path: the
 commands of a round in one datagram per port, observation, reward and termination as arrays),
-each with its :class:`~agent.env.SitlEnv` view in ``fleet.envs`` (its own start RNG, mode and
-episode). Each vehicle keeps its own lockstep (agent/link.py: the command stamped with its own
+each with its :class:`~agent.vehicles.env.SitlEnv` view in ``fleet.envs`` (its own start RNG, mode and
+episode). Each vehicle keeps its own lockstep (agent/vehicles/link.py: the command stamped with its own
 sim time, retried with the same stamp, never double-stepped).
 
 A vehicle that fails in a step is reported in ``failed`` (its episode is the caller's to discard)
 and the others' results stand. :meth:`Fleet.recover` then decides: a vehicle that still answers
 (it restarted, or disarmed) is simply reset again; one that stopped answering is waited for
-briefly (``reconnect_s``; a vehicle this pilot started is restarted first, agent/spawn.py: the
+briefly (``reconnect_s``; a vehicle this pilot started is restarted first, agent/vehicles/spawn.py: the
 whole process, with all its vehicles) and otherwise dropped with a message saying so; the others
-fly on. Losing the last one is a :class:`~agent.link.LinkLost`.
+fly on. Losing the last one is a :class:`~agent.vehicles.link.LinkLost`.
 
 The episode drivers over a fleet (evaluation on indexed starts, training rollouts) are in
-agent/rollouts.py; the gymnasium vector env over one is agent/vector_env.py.
+agent/vehicles/rollouts.py; the gymnasium vector env over one is agent/vehicles/vector_env.py.
 """
 from __future__ import annotations
 
@@ -26,9 +26,9 @@ import sys
 
 import numpy as np
 
-from agent.link import INSTANCE_PORT_STEP, LinkError, LinkLost
-from agent.links import Links
-from agent.stepping import Stepper
+from agent.vehicles.link import INSTANCE_PORT_STEP, LinkError, LinkLost
+from agent.vehicles.links import Links
+from agent.vehicles.stepping import Stepper
 from sitl.launch import parse_address
 
 STRIKES = 3                   # failures in a row (no step flown between them) after which a vehicle is dropped
@@ -71,7 +71,7 @@ class Fleet:
                 self.stepper = Stepper(Links([e.link for e in envs]), e0.task, e0.action_repeat, e0.training,
                                        e0.compute_t_min, e0.record_path)
                 self.stepper.obs_builder = e0.obs_builder
-        from agent.env import SitlEnv          # here: agent-fly parses its options and spawns first
+        from agent.vehicles.env import SitlEnv  # here: agent-fly parses its options and spawns first
         self.envs = [SitlEnv.view(self.stepper, i) for i in range(self.stepper.n)]
         self.alive = [True] * len(self.envs)
         self.reconnect_s = reconnect_s
@@ -85,7 +85,7 @@ class Fleet:
              connect_timeout_s: float = 30.0,
              reconnect_s: float = 5.0, revive=None, log=None, reply_timeout_s: float = 0.25, action_repeat=None,
              training: bool = False, compute_t_min: bool = True, record_path: bool = False) -> "Fleet":
-        """The first ``n`` vehicles found at ``udp`` (agent.links.Links.discover: those of that port,
+        """The first ``n`` vehicles found at ``udp`` (agent.vehicles.links.Links.discover: those of that port,
         then PORT + 10·i; or on ``ports``), connected (bounded), on ``task``."""
         links = Links.discover(udp, n, ports=ports, settle_s=settle_s, connect_timeout_s=connect_timeout_s, log=log,
                                reply_timeout_s=reply_timeout_s)
@@ -174,7 +174,7 @@ def open_fleet(args, task, log=None, spawned=None, **env_kwargs):
     if args.spawn is None:
         return Fleet.open(args.udp, args.vehicles, task, log=log, **env_kwargs), None
     if spawned is None:
-        from agent.spawn import SpawnedVehicles
+        from agent.vehicles.spawn import SpawnedVehicles
         spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir, config=args.spawn_config,
                                   per_process=args.spawn_processes).launch()
     spawned.wait_ready()                  # SpawnError (a LinkError) if one cannot start

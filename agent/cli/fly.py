@@ -6,14 +6,14 @@
 
 ``--pilot ddpg`` (default) flies a checkpoint written by agent-train (``--policy``; without it the
 shipped default policy, agent/policies/default.pt) with the task settings it was trained on;
-``--pilot pd`` flies the classical PD baseline (agent/pd_pilot.py) through the same episodes, so
+``--pilot pd`` flies the classical PD baseline (agent/pilots/pd_pilot.py) through the same episodes, so
 both appear in the same table. Starts are random on the task's sphere, drawn from ``--seed``
 (a stream of their own: neither the training starts nor its held-out evaluation starts).
 A ``--config`` file's ``task:`` section changes the scenario (radius, terminal distance, time
 limit, target) but not what the policy observes.
 
 ``--scenario motion`` (thesis "future work"): the same starts, but each flight begins in motion —
-random velocity, roll, pitch and rates (agent.evaluate.MOTION_SCENARIO, set by the vehicle's
+random velocity, roll, pitch and rates (agent.mdp.evaluate.MOTION_SCENARIO, set by the vehicle's
 reset in motion) — under the same rules; the table and the JSON name it. T_min is a bound from
 rest, so time_over_tmin is null there.
 
@@ -24,7 +24,7 @@ completion_time_s {min, max, mean, std} (successful episodes; null if none), tim
 algorithm "pd", demonstrations 0, observation null); and per_episode, a row per episode in
 episode order {index, start_ned, elevation_deg (of the target seen from the start), reason,
 success, final_distance_m, time_s, T_min_s, time_over_tmin}; and by_elevation, printed beside
-Table 1 too (agent.evaluate.elevation_bands): T/T_min by the target's elevation, and with
+Table 1 too (agent.mdp.evaluate.elevation_bands): T/T_min by the target's elevation, and with
 ``--optimal FILE`` (``bench/optimal_flight.py --json FILE``, the search costs minutes a start) the
 slack against the fastest flight the vehicle itself is known to fly from each start.
 ``--plot DIR`` writes 3-D trajectory figures like thesis Figs 10–12: ``trajectory-1..3.png``
@@ -35,9 +35,9 @@ once: the N systems of one ``sitl-run --lockstep --vehicles N`` on PORT, or thos
 (``sitl-run --lockstep --instance i``); ``--spawn N`` starts one ``sitl-run --lockstep --vehicles N``
 on a free loopback port itself (``--spawn-processes``: N ``sitl-run``, one per vehicle; recording
 into ``--spawn-log-dir``) and stops it at exit; ``--ray ADDRESS --workers N`` flies on Ray
-workers, each with its own vehicle (agent/ray_workers.py).
+workers, each with its own vehicle (agent/vehicles/ray_workers.py).
 Each episode's start is drawn by its index, so the per-episode results and the summary are the
-same whatever flies them (agent/rollouts.py); per-episode lines come as episodes end.
+same whatever flies them (agent/vehicles/rollouts.py); per-episode lines come as episodes end.
 """
 from __future__ import annotations
 
@@ -48,13 +48,13 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from agent.options import add_vehicle_arguments, vehicle_argument_error
+from agent.cli.options import add_vehicle_arguments, vehicle_argument_error
 from sitl.launch import exit_without_teardown
 
 # numpy, the link, the task and the rest are imported where they are used: --spawn N starts its
-# vehicles first, so their start-up overlaps this process's imports (agent/options.py)
+# vehicles first, so their start-up overlaps this process's imports (agent/cli/options.py)
 if TYPE_CHECKING:
-    from agent.task import TaskConfig
+    from agent.mdp.task import TaskConfig
 
 FLY_STREAM = 0xF1E5        # seeds agent-fly's starts apart from training and its held-out starts
 SCENARIO_KEYS = ("radius_m", "terminal_distance_m", "time_limit_s", "target_ned", "start_sampling",
@@ -88,16 +88,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def load_pilot(args, user: dict | None):
     """(task config, the policy or None for pd, title, the checkpoint's extra or None) for
-    --pilot/--policy. The policy is an agent.policy.LoadedPolicy: read and flown without torch."""
+    --pilot/--policy. The policy is an agent.pilots.policy.LoadedPolicy: read and flown without torch."""
     from agent.learner.checkpoint import CheckpointError
-    from agent.task import TaskConfig, load_task_config
+    from agent.mdp.task import TaskConfig, load_task_config
     from sitl import config
     from sitl.config import ConfigError
     if args.pilot == "pd":
         # PD computes the coefficients itself, every control period: no moment scale, no repeat
         task = load_task_config(user, {"action_moment_scale": 1.0, "action_repeat": 1})
-        return task, None, "PD baseline (agent/pd_pilot.py)", None
-    from agent import policy
+        return task, None, "PD baseline (agent/pilots/pd_pilot.py)", None
+    from agent.pilots import policy
     path = policy_path(args)
     loaded = policy.load(path)
     extra = loaded.extra
@@ -127,7 +127,7 @@ def policy_path(args) -> Path:
 def policy_facts(loaded, task: TaskConfig, extra: dict | None) -> dict:
     """The ``policy`` block of the JSON: the checkpoint's own (agent-train writes it), or, for
     checkpoints older than that block, the same facts read from the rest of the checkpoint."""
-    from agent.observation import describe as describe_observation
+    from agent.mdp.observation import describe as describe_observation
     if loaded is None:
         return {"algorithm": "pd", "preset": None, "env_steps": 0, "demonstrations": 0, "observation": None}
     if "policy" in extra:
@@ -149,8 +149,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.spawn is not None:
         # launched before the pilot and its modules are loaded: their start-up overlaps that;
         # open_fleet waits for them to listen
-        from agent.errors import LinkError
-        from agent.spawn import SpawnedVehicles
+        from agent.vehicles.errors import LinkError
+        from agent.vehicles.spawn import SpawnedVehicles
         try:
             spawned = SpawnedVehicles(args.spawn, log_dir=args.spawn_log_dir, config=args.spawn_config,
                                       per_process=args.spawn_processes).launch()
@@ -165,9 +165,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(args, spawned) -> int:
-    from agent import evaluate
+    from agent.mdp import evaluate
     from agent.learner.checkpoint import CheckpointError
-    from agent.link import LinkError
+    from agent.vehicles.link import LinkError
     from sitl import config
     from sitl.config import ConfigError
     try:
@@ -224,10 +224,10 @@ class FlyError(RuntimeError):
 
 def fly_here(args, task, loaded, extra, starts, report, spawned=None) -> list:
     """The episodes on this machine's vehicles (--udp [--vehicles N] or --spawn N)."""
-    from agent import evaluate
-    from agent.fleet import open_fleet
-    from agent.pd_pilot import env_policy
-    from agent.rollouts import actor_policy, batch_policy, fly_episodes
+    from agent.mdp import evaluate
+    from agent.vehicles.fleet import open_fleet
+    from agent.pilots.pd_pilot import env_policy
+    from agent.vehicles.rollouts import actor_policy, batch_policy, fly_episodes
     try:
         fleet, spawned = open_fleet(args, task, spawned=spawned, record_path=bool(args.plot))
     except ValueError as e:
@@ -256,8 +256,9 @@ def fly_here(args, task, loaded, extra, starts, report, spawned=None) -> list:
 
 def fly_on_ray(args, task, loaded, extra, starts, report) -> list:
     """The episodes on Ray workers (--ray ADDRESS --workers N), split over them."""
-    from agent import evaluate, ray_workers
-    from agent.observation import ObservationBuilder
+    from agent.mdp import evaluate
+    from agent.vehicles import ray_workers
+    from agent.mdp.observation import ObservationBuilder
     try:
         ray_workers.import_ray()
     except ray_workers.RayUnavailable as e:
@@ -327,7 +328,7 @@ def plot_trajectories(results, task: TaskConfig, out_dir: Path) -> list[Path]:
 
 
 def cli() -> None:
-    """The console script (and ``python -m agent.fly``): :func:`main`, then out without the
+    """The console script (and ``python -m agent.cli.fly``): :func:`main`, then out without the
     interpreter's module teardown (sitl.launch.exit_without_teardown; the same for any number of vehicles)."""
     exit_without_teardown(main())
 

@@ -6,7 +6,7 @@ both go through the same episodes and the same table.
 
 Table 1 (thesis §4): min, max, mean and standard deviation of the final distance to the target
 over all episodes, and of the completion time over the successful ones; plus the success rate
-and the completion time over T_min (the point-mass time-optimal bound, agent/tmin.py) over the
+and the completion time over T_min (the point-mass time-optimal bound, agent/mdp/tmin.py) over the
 successful ones. Standard deviations are sample standard deviations (n − 1); one value gives 0.
 
 Where the time goes (:func:`elevation_bands`): T/T_min in equal bands of the target's elevation
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.task import AT_REST, TaskConfig, sample_motion, sample_start
+from agent.mdp.task import AT_REST, TaskConfig, sample_motion, sample_start
 from sitl.config import ConfigError
 
 HELDOUT_STREAM = 0x5EED_E7A1   # seeds the held-out starts apart from the training starts
@@ -69,7 +69,7 @@ def scenario_motions(scenario: str, n: int, seed: int, v_max_mps) -> list:
 
 def run_episode(env, policy, start=None, motion=None) -> EpisodeResult:
     """Fly one episode to its end (terminated or truncated) from ``start`` (None: the env samples),
-    in ``motion`` (an agent.task.Motion; None: at rest)."""
+    in ``motion`` (an agent.mdp.task.Motion; None: at rest)."""
     options = {"start": start, "motion": motion} if start is not None else None
     obs, info = env.reset(options=options)
     ret = 0.0

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sitl.frames import Euler
-from agent.link import VehicleInfo  # noqa: F401  (the vehicle's constants; agent.train imports it from here)
+from agent.vehicles.link import VehicleInfo  # noqa: F401  (the vehicle's constants; agent.cli.train imports it from here)
 
 
 @dataclass(frozen=True)
@@ -99,7 +99,7 @@ class PDPilot:
 
 
 def env_policy(info: VehicleInfo):
-    """The PD pilot as an evaluation policy ``policy(obs, env)`` (agent/evaluate.py): it reads the
+    """The PD pilot as an evaluation policy ``policy(obs, env)`` (agent/mdp/evaluate.py): it reads the
     env's state and target, not the observation."""
     pd = PDPilot(info)
 

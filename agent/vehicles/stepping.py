@@ -5,20 +5,20 @@
     out = stepper.step(rows, actions)                      # one decision of each row: arrays
 
 Everything that turns an agent decision into vehicle commands and back into what the learner
-sees lives here, once, for every caller: one vehicle (agent/env.py's ``SitlEnv`` is a view of one
-row), the gymnasium vector env (agent/vector_env.py), evaluation and training rollouts
-(agent/rollouts.py over agent/fleet.py) and the Ray workers (agent/ray_workers.py).
+sees lives here, once, for every caller: one vehicle (agent/vehicles/env.py's ``SitlEnv`` is a view of one
+row), the gymnasium vector env (agent/vehicles/vector_env.py), evaluation and training rollouts
+(agent/vehicles/rollouts.py over agent/vehicles/fleet.py) and the Ray workers (agent/vehicles/ray_workers.py).
 
 A decision: the action (a_T, a_My, a_Mx) of each row, clipped to [−1, 1], becomes the
 coefficients (c_T, c_My, c_Mx) = (a_T, s·a_My, s·a_Mx) with s = ``task.action_moment_scale``
 (1 = the thesis's full moment authority), sent to the vehicle stamped with its current sim time
-(agent/link.py: the commands of a round in one datagram per port); the reply is the state one
+(agent/vehicles/link.py: the commands of a round in one datagram per port); the reply is the state one
 control period later. With ``action_repeat`` K > 1 the pilot decides every K control periods:
 the same command is held, the rules below are applied after each period and the rewards summed.
 Each row's reply is taken as it comes, and a row with periods left gets its next command at once;
 the rows whose replies came together are computed together. Then, as in thesis §3.3 steps 3–6:
-distance and advance angle, terminal rules (agent/task.py), reward (agent/rewards.py) and, once
-the decision is done, the observation (agent/observation.py), each as arrays over the rows.
+distance and advance angle, terminal rules (agent/mdp/task.py), reward (agent/mdp/rewards.py) and, once
+the decision is done, the observation (agent/mdp/observation.py), each as arrays over the rows.
 Every row is the bits its vehicle gives alone (tests/test_rows.py), so a vehicle's episode does
 not depend on which others flew with it.
 
@@ -26,12 +26,12 @@ Episodes (:meth:`Stepper.reset`): the vehicle is placed (MAV_CMD_USER_1) at the 
 yaw given (0 in the thesis, §3.2), at rest and level, and optionally set in motion
 (MAV_CMD_USER_2, reset in motion). :meth:`Stepper.draw_start` draws a start: in evaluation on the
 sphere of radius r around the target (eq 3.1, or uniform: ``task.start_sampling``), in training
-from the task's ``train:`` part (agent.task.sample_training_start: exploring starts, some in
+from the task's ``train:`` part (agent.mdp.task.sample_training_start: exploring starts, some in
 motion). Training also has its own terminal rules and reward (``TaskConfig.training()``); each
 row is in training or evaluation on its own (``Stepper.training``).
 
 T_min (s): the point-mass time-optimal bound of an episode started at rest, to the nearest
-point of the success sphere (agent/tmin.py), from the vehicle's own parameters read over the link;
+point of the success sphere (agent/mdp/tmin.py), from the vehicle's own parameters read over the link;
 solved when first asked for (:meth:`Stepper.T_min`; ~0.4 s a start), for rows with
 ``compute_t_min`` on. Crash: the vehicle cannot go below z = 0; ground contact ends the episode
 as ``crash`` (the vehicle disarms on a hard touchdown and announces it; a soft landing is still a
@@ -47,14 +47,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.link import LinkError, State, VehicleInfo
-from agent.links import Links
-from agent.observation import ObservationBuilder
-from agent.rewards import reward_of, reward_rows
-from agent.rowmath import FLOATS
-from agent.task import (AT_REST, REASON_NAMES, Motion, TaskConfig, approach, approach_rows, sample_start,
+from agent.vehicles.link import LinkError, State, VehicleInfo
+from agent.vehicles.links import Links
+from agent.mdp.observation import ObservationBuilder
+from agent.mdp.rewards import reward_of, reward_rows
+from agent.mdp.rowmath import FLOATS
+from agent.mdp.task import (AT_REST, REASON_NAMES, Motion, TaskConfig, approach, approach_rows, sample_start,
                         sample_training_start, terminal_codes, terminal_rows, tilt, tilt_deg_rows)
-from agent.tmin import sphere_job, t_min
+from agent.mdp.tmin import sphere_job, t_min
 
 GROUND_Z_M = 0.0       # NED z of the ground at home: z >= this is ground contact
 
@@ -67,7 +67,7 @@ class Outcome:
     reward: np.ndarray          # (k,) float64: the rewards of its control periods, summed
     terminated: np.ndarray      # (k,) bool
     truncated: np.ndarray       # (k,) bool
-    reason: np.ndarray          # (k,) int8: agent.task.REASON_NAMES code of the episode's end (0: goes on)
+    reason: np.ndarray          # (k,) int8: agent.mdp.task.REASON_NAMES code of the episode's end (0: goes on)
     failed: dict                # row -> the LinkError that interrupted it (its episode is lost)
 
 
@@ -77,7 +77,7 @@ def clip_actions(actions) -> np.ndarray:
 
 
 def state_rows(states) -> np.ndarray:
-    """Link states (agent.link.State) as a (k, 13) float64 array in State's field order."""
+    """Link states (agent.vehicles.link.State) as a (k, 13) float64 array in State's field order."""
     return np.array(states, dtype=np.float64).reshape(-1, len(State._fields))
 
 
@@ -110,7 +110,7 @@ class Stepper:
         for i in range(n):
             self.refresh(i)
         self.training = np.full(n, bool(training))
-        # agent/tmin.py's numerical bound takes ~0.4 s a start: training turns it off for its own
+        # agent/mdp/tmin.py's numerical bound takes ~0.4 s a start: training turns it off for its own
         # episodes (no T_min there) and on for evaluations
         self.compute_t_min = np.full(n, bool(compute_t_min))
         self.record_path = np.full(n, bool(record_path))
@@ -145,7 +145,7 @@ class Stepper:
         return self.infos[i].v_max_mps
 
     def t_min_job(self, start, i: int = 0) -> tuple:
-        """The arguments of agent.tmin.t_min for T_min from rest at ``start`` on vehicle ``i``."""
+        """The arguments of agent.mdp.tmin.t_min for T_min from rest at ``start`` on vehicle ``i``."""
         v = self.infos[i]
         return sphere_job(start, self.target, self.task.terminal_distance_m, v.k, v.g_mps2, v.v_max_mps)
 
@@ -203,7 +203,7 @@ class Stepper:
     def observe(self, rows) -> np.ndarray:
         """The observations of ``rows`` (k × obs_dim, float32)."""
         rows = np.asarray(rows, dtype=np.intp)
-        if len(rows) == 1:                            # one vehicle: on floats, the same bits (agent/rowmath.py)
+        if len(rows) == 1:                            # one vehicle: on floats, the same bits (agent/mdp/rowmath.py)
             i = int(rows[0])
             s = self.links[i].state
             return self.obs_builder.build_one(s.x, s.y, s.z, s.x_dot, s.y_dot, s.z_dot, s.phi, s.theta, s.psi,
@@ -279,7 +279,7 @@ class Stepper:
     def _after_period(self, rows: np.ndarray, a: np.ndarray):
         """The vehicles' replies to one control period of actions ``a``: (reward, terminated,
         truncated, reason code) per row. One row is computed on floats, several on arrays: the
-        same formulas (agent/rowmath.py), the same bits."""
+        same formulas (agent/mdp/rowmath.py), the same bits."""
         if len(rows) == 1:
             return self._after_period_one(int(rows[0]), a[0])
         links, target = self.links, self.target

@@ -1,10 +1,10 @@
 """N vehicles stepped together (:class:`Links`) and found by their HEARTBEATs (:meth:`Links.discover`).
 
-The vehicles are :class:`agent.link.Link` s, on one port (the N systems of one ``sitl-run
+The vehicles are :class:`agent.vehicles.link.Link` s, on one port (the N systems of one ``sitl-run
 --vehicles N``, DESIGN §3 "Many vehicles in one process") or many (``sitl-run --instance i`` at
 PORT + 10·i): the commands of a round go out as one datagram per port, the replies are taken as
 they come and handed to each vehicle by its sysid, each vehicle keeping its own lockstep
-(agent/link.py says how and why it is safe). This is the training hot path: a round is one
+(agent/vehicles/link.py says how and why it is safe). This is the training hot path: a round is one
 datagram out per port and the datagrams of the replies in, nothing else.
 """
 from __future__ import annotations
@@ -13,8 +13,8 @@ import math
 import select
 import time
 
-from agent.errors import LinkError, LinkLost, VehicleDisarmed
-from agent.link import COMMAND_DATAGRAM_BYTES, INSTANCE_PORT_STEP, Link, State, UdpPort, _PendingStep
+from agent.vehicles.errors import LinkError, LinkLost, VehicleDisarmed
+from agent.vehicles.link import COMMAND_DATAGRAM_BYTES, INSTANCE_PORT_STEP, Link, State, UdpPort, _PendingStep
 from sitl import wire
 from sitl.launch import parse_address
 

@@ -1,40 +1,40 @@
 """`SitlEnv`: the thesis task (§3.1–3.3.4) as a gymnasium environment flying one `sitl-run` vehicle in lockstep.
 
-    env = SitlEnv(link, task)                 # link: an agent.link.Link (connected here)
-    env = gymnasium.make("quadsitl/Goto-v0", udp=14550)     # the same, registered (agent/envs.py)
+    env = SitlEnv(link, task)                 # link: an agent.vehicles.link.Link (connected here)
+    env = gymnasium.make("quadsitl/Goto-v0", udp=14550)     # the same, registered (agent/vehicles/envs.py)
 
-One vehicle: one row of an :class:`agent.stepping.Stepper`, where the decision (clipping, the
+One vehicle: one row of an :class:`agent.vehicles.stepping.Stepper`, where the decision (clipping, the
 moment scale, ``action_repeat``), the terminal rules, the reward and the observation are computed
 for every caller alike (that module says how). Many vehicles in one pilot are rows of one stepper
-(agent/fleet.py, agent/vector_env.py); each row's ``SitlEnv`` is a view of it.
+(agent/vehicles/fleet.py, agent/vehicles/vector_env.py); each row's ``SitlEnv`` is a view of it.
 
 Two modes (DESIGN §5: training and evaluation are separate). ``training = False`` (evaluation,
 the default): the thesis task — starts on the sphere, the task's terminal rules, time limit and
 reward. ``training = True``: the task's ``train:`` part — its start distribution
-(agent.task.sample_training_start: exploring starts, some in motion) and its own rules and
+(agent.mdp.task.sample_training_start: exploring starts, some in motion) and its own rules and
 reward (``TaskConfig.training()``). The observation is the same in both.
 
 reset: the vehicle is placed (MAV_CMD_USER_1) at rest, level, with yaw 0 as in the thesis (§3.2,
 all state variables but the position are zero): in evaluation at a random point on the sphere of
 radius r around the target (eq 3.1, or uniform on the sphere: ``task.start_sampling``);
 ``options={"start": (x, y, z)}`` (and optionally ``"yaw"``) places it at a given point instead
-(evaluation on fixed starts), and ``"motion"`` (an agent.task.Motion) sets its velocity,
+(evaluation on fixed starts), and ``"motion"`` (an agent.mdp.task.Motion) sets its velocity,
 attitude and rates right after (MAV_CMD_USER_2, reset in motion). A training start in motion
 goes the same way.
 
-step: the action (a_T, a_My, a_Mx), each in [−1, 1], is one decision (agent/stepping.py).
+step: the action (a_T, a_My, a_Mx), each in [−1, 1], is one decision (agent/vehicles/stepping.py).
 
 ``info`` (every step): ``reason`` (None, "success", "timeout", "diverged" or "crash"),
 ``distance`` (m), ``t`` (s since the reset), ``success``, ``steps``; on the episode's last
 step also ``T_min`` (s, the point-mass time-optimal bound of this episode to the nearest point of
-the success sphere, agent/tmin.py, from the vehicle's own parameters read over the link) where it
+the success sphere, agent/mdp/tmin.py, from the vehicle's own parameters read over the link) where it
 is defined: ``compute_t_min`` on and a start at rest (no NaN in ``info``, so equal episodes give
 equal infos, as gymnasium's environment checker asks). ``env.T_min`` is the same value (NaN where
 undefined), computed when first asked for, so no reset waits for it. An evaluation over a fleet
-(agent/rollouts.py) turns the envs' own T_min off and solves its starts' side by side instead.
+(agent/vehicles/rollouts.py) turns the envs' own T_min off and solves its starts' side by side instead.
 
-The link's own failures are not outcomes of the task: :class:`agent.link.LinkLost` and
-:class:`agent.link.VehicleRestarted` propagate; :meth:`SitlEnv.recover` waits for the vehicle
+The link's own failures are not outcomes of the task: :class:`agent.vehicles.link.LinkLost` and
+:class:`agent.vehicles.link.VehicleRestarted` propagate; :meth:`SitlEnv.recover` waits for the vehicle
 and the caller discards the interrupted episode.
 """
 from __future__ import annotations
@@ -42,15 +42,15 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from agent.link import Link, State, VehicleInfo
-from agent.links import Links
-from agent.stepping import GROUND_Z_M, Stepper, state_rows  # noqa: F401 (GROUND_Z_M: the env's API)
-from agent.task import TaskConfig, approach_rows
+from agent.vehicles.link import Link, State, VehicleInfo
+from agent.vehicles.links import Links
+from agent.vehicles.stepping import GROUND_Z_M, Stepper, state_rows  # noqa: F401 (GROUND_Z_M: the env's API)
+from agent.mdp.task import TaskConfig, approach_rows
 
 
 class SitlEnv(gym.Env):
-    """Fly the vehicle at ``link`` (an :class:`agent.link.Link`, connected here) on ``task``; or,
-    made by :meth:`view`, row ``row`` of a :class:`~agent.stepping.Stepper` of many vehicles."""
+    """Fly the vehicle at ``link`` (an :class:`agent.vehicles.link.Link`, connected here) on ``task``; or,
+    made by :meth:`view`, row ``row`` of a :class:`~agent.vehicles.stepping.Stepper` of many vehicles."""
 
     metadata = {"render_modes": []}
 
@@ -150,7 +150,7 @@ class SitlEnv(gym.Env):
         return self.stepper.T_min(self.row)
 
     def t_min_job(self, start) -> tuple:
-        """The arguments of agent.tmin.t_min for T_min from rest at ``start`` (:meth:`t_min_for`)."""
+        """The arguments of agent.mdp.tmin.t_min for T_min from rest at ``start`` (:meth:`t_min_for`)."""
         return self.stepper.t_min_job(start, self.row)
 
     def t_min_for(self, start) -> float:

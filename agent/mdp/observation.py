@@ -61,8 +61,8 @@ import math
 
 import numpy as np
 
-from agent.rowmath import ARRAYS, FLOATS
-from agent.task import TaskConfig
+from agent.mdp.rowmath import ARRAYS, FLOATS
+from agent.mdp.task import TaskConfig
 
 
 def describe(cfg: TaskConfig) -> dict:
@@ -125,7 +125,7 @@ class ObservationBuilder:
 
     def features(self, ops, x, y, z, vx, vy, vz, phi, theta, psi, P, Q, R, target_ned, prev_action=None) -> list:
         """The unscaled features in SI units, in the layout of the module docstring, of one vehicle
-        (floats, ``ops`` agent.rowmath.FLOATS) or of n (arrays of n, ARRAYS): NED position and
+        (floats, ``ops`` agent.mdp.rowmath.FLOATS) or of n (arrays of n, ARRAYS): NED position and
         velocity components, roll φ, pitch θ, yaw ψ (rad), body rates (rad/s), the target (3
         floats), the previous action's three components (NaN or None: none, zeros observed)."""
         cfg = self.cfg

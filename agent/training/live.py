@@ -28,7 +28,7 @@ import time
 
 import orjson
 
-from agent.trainlog import SCHEMAS as TRAIN_LOG_SCHEMAS
+from agent.training.trainlog import SCHEMAS as TRAIN_LOG_SCHEMAS
 from sitl import frames
 from sitl.foxglove_server import DEFAULT_PORT, LiveServer, LiveViewError  # noqa: F401 (agent-train catches it)
 from sitl.schemas import FOXGLOVE_SCHEMAS

@@ -43,7 +43,7 @@ its value is the same bits alone or in any batch); ~50 Newton steps a start, ~10
 and ~15-20 ms a start in a batch of 24-48 on the slow 2-core VM (30 in a batch of 8: a batch's
 cost is mostly numpy's per-call overhead, the same for 8 starts as for 48), microseconds when no limit
 binds (the dense solve it replaced: ~60-80 ms a start). No torch here: a pilot that only
-flies never imports it, agent/policy.py.
+flies never imports it, agent/pilots/policy.py.
 
 Caveat: the simulator enforces its speed limits by clamping velocity (sitl/dynamics.py), which
 acts like drag: descending at the vertical limit, the clamp holds the weight for free. A point

@@ -1,7 +1,7 @@
 """Reward models: the thesis's three (§3.3.3, Algorithms 2-4) and a progress reward of ours.
 
 All four share one signature, :func:`reward`, called once per control step with the step's
-outcome (``terminated_reason`` from agent/task.py: "success", "timeout", "diverged", "crash" or
+outcome (``terminated_reason`` from agent/mdp/task.py: "success", "timeout", "diverged", "crash" or
 None). The advance angle is in degrees, as in the thesis.
 
 Thesis models (Algorithm 4 spells out the structure; models 1 and 2 differ only in the per-step law):
@@ -74,8 +74,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent.rowmath import ARRAYS, FLOATS, ops_for
-from agent.task import REASON_CODE, TaskConfig
+from agent.mdp.rowmath import ARRAYS, FLOATS, ops_for
+from agent.mdp.task import REASON_CODE, TaskConfig
 
 _MODEL3_A, _MODEL3_B, _MODEL3_C = 0.0888, -0.9436, 84.923797313630573   # Algorithm 4
 
@@ -90,7 +90,7 @@ def time_to_go(distance, closing_speed, accel: float, ops=None):
 
 def angle_reward_of(ops, model: str, cfg: TaskConfig, advance_angle_deg):
     """Per-step (non-terminal) reward of thesis model 1, 2 or 3 for an advance angle in degrees
-    (a float, or an array: ``ops``, agent.rowmath)."""
+    (a float, or an array: ``ops``, agent.mdp.rowmath)."""
     if model == "model1":
         values = cfg.model1_step_values if ops is FLOATS else np.asarray(cfg.model1_step_values, dtype=np.float64)
         return values[ops.step_index(cfg.model1_step_edges_deg, advance_angle_deg)]
@@ -120,11 +120,11 @@ _SUCCESS, _NONE = REASON_CODE["success"], REASON_CODE[None]
 def reward_of(ops, model: str, cfg: TaskConfig, prev_distance, distance, advance_angle_deg, n_steps, dt, reason,
               action=None, prev_action=None, rates_PQ=None, closing_mps=None):
     """Reward of one control step (see the module docstring for each model) of one vehicle
-    (floats, ``ops`` agent.rowmath.FLOATS) or of n at once (arrays of n, ARRAYS).
+    (floats, ``ops`` agent.mdp.rowmath.FLOATS) or of n at once (arrays of n, ARRAYS).
 
     ``prev_distance``/``distance``: m to the target before/after the step; ``n_steps``: control
     steps taken so far, this one included; ``dt``: control period, s; ``reason``: the step's
-    outcome code from :func:`agent.task.terminal_codes` ("timeout" included; 0 if it goes on);
+    outcome code from :func:`agent.mdp.task.terminal_codes` ("timeout" included; 0 if it goes on);
     ``action``/``prev_action``: the commands (c_T, c_My, c_Mx) of this step and the one before, as
     their three components (only the progress model's smoothness term reads them; NaN in
     ``prev_action``, or None, = no previous action); ``rates_PQ``: body roll and pitch rates after

@@ -7,7 +7,7 @@ is encoded and decoded by ``sitl.wire``. The pieces:
   system id of what they send: one ``sitl-run`` (one vehicle), or the N systems of one
   ``sitl-run --vehicles N`` (DESIGN §3 "Many vehicles in one process");
 * :class:`Link`: one vehicle (one sysid on a port): its parameters, resets, lockstep state;
-* :class:`agent.links.Links` (its own module): N vehicles stepped together, on one port or many,
+* :class:`agent.vehicles.links.Links` (its own module): N vehicles stepped together, on one port or many,
   found by their HEARTBEATs.
 
 Lockstep protocol (DESIGN §3 "Clock"), per vehicle: a command stamped with its current sim time
@@ -27,7 +27,7 @@ Robustness (why each rule is safe), per vehicle:
   disarmed at home): :class:`VehicleRestarted`, so training discards the episode and goes on.
 
 Over 500 lines on purpose: the port and the vehicle's lockstep state machine (reset, motion,
-parameters, the step in flight, restarts) are read together; the stepping of many is agent/links.py.
+parameters, the step in flight, restarts) are read together; the stepping of many is agent/vehicles/links.py.
 """
 from __future__ import annotations
 
@@ -40,13 +40,13 @@ import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
-from agent.errors import CommandDenied, LinkError, LinkLost, VehicleDisarmed, VehicleRestarted  # noqa: F401 (the link's API)
+from agent.vehicles.errors import CommandDenied, LinkError, LinkLost, VehicleDisarmed, VehicleRestarted  # noqa: F401 (the link's API)
 from sitl import wire
 from sitl.frames import Euler
 from sitl.launch import parse_address
 
 if TYPE_CHECKING:
-    from agent.links import Links
+    from agent.vehicles.links import Links
 
 GCS_SYSID = 255                 # our own MAVLink identity (the usual ground-station system id)
 GCS_COMPID = 191                # MAV_COMP_ID_ONBOARD_COMPUTER: a companion pilot, not a person
@@ -75,7 +75,7 @@ class VehicleInfo:
     """What the pilot knows of the vehicle, read over the link as MAVLink parameters (SI units).
 
     The one description of the vehicle on the pilot's side (the env, the PD pilot, T_min).
-    ``k`` is the thrust-to-weight ratio T_max/(m g) the time-optimal bound uses (agent/tmin.py).
+    ``k`` is the thrust-to-weight ratio T_max/(m g) the time-optimal bound uses (agent/mdp/tmin.py).
     """
     mass_kg: float                 # VEH_MASS
     g_mps2: float                  # VEH_G
@@ -453,7 +453,7 @@ class Link:
         """Send the coefficients (each in [-1, 1]) stamped with the current sim time; return the
         state one control period later. Retries with the same stamp; never double-steps."""
         if self._solo is None:
-            from agent.links import Links          # (agent/links.py builds on this module)
+            from agent.vehicles.links import Links  # (agent/vehicles/links.py builds on this module)
             self._solo = Links([self])
         done, failed = self._solo.step([0], [(c_T, c_My, c_Mx)])
         if failed:

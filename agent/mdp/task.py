@@ -3,13 +3,13 @@
 Frames and units: NED world (z = 0 is the ground at home, z < 0 is up), metres, seconds,
 degrees for the advance angle (as the thesis states it, §3.3.3).
 
-Everything here is pure (numpy in, numbers out): the pilot (agent/stepping.py) calls
+Everything here is pure (numpy in, numbers out): the pilot (agent/vehicles/stepping.py) calls
 :func:`sample_start` at reset, and :func:`approach` and :func:`terminal_codes` after every
-control step. Each formula is written once over agent/rowmath.py's numbers: one vehicle's floats
+control step. Each formula is written once over agent/mdp/rowmath.py's numbers: one vehicle's floats
 (the per-vehicle forms :func:`advance_angle_deg`, :func:`tilt_deg`, :func:`terminal`) or the arrays
 of all the vehicles that stepped at once (the ``_rows`` forms), each row the same bits as that
 vehicle alone (tests/test_rows.py).
-The reward models live in agent/rewards.py, the observation in agent/observation.py.
+The reward models live in agent/mdp/rewards.py, the observation in agent/mdp/observation.py.
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from agent.rowmath import ARRAYS, FLOATS
+from agent.mdp.rowmath import ARRAYS, FLOATS
 from sitl import config
 from sitl.config import require
 
@@ -92,7 +92,7 @@ class TaskConfig:
     divergence_angle_deg: float = 90.0
     tilt_limit_deg: float = 0.0
     max_distance_m: float = 0.0
-    # reward (agent/rewards.py)
+    # reward (agent/mdp/rewards.py)
     reward_model: Literal["model1", "model2", "model3", "progress", "min_time"] = "model1"
     model1_step_edges_deg: tuple[float, ...] = (90.0,)
     model1_step_values: tuple[float, ...] = (1.0, -1.0)
@@ -108,7 +108,7 @@ class TaskConfig:
     success_speed_bonus: float = 0.0
     time_to_go_gain: float = 0.0
     time_to_go_accel_mps2: float = 15.0
-    # observation (agent/observation.py) and action
+    # observation (agent/mdp/observation.py) and action
     obs_normalization: Literal["scale01", "scale11", "running"] = "scale11"
     obs_attitude: Literal["sincos", "euler", "rotation"] = "rotation"
     obs_prev_action: bool = True
@@ -222,7 +222,7 @@ REASON_CODE = {name: code for code, name in enumerate(REASON_NAMES)}
 
 
 def approach(ops, px, py, pz, vx, vy, vz, target_ned):
-    """The approach to the target of one vehicle (floats, ``ops`` agent.rowmath.FLOATS) or of n
+    """The approach to the target of one vehicle (floats, ``ops`` agent.mdp.rowmath.FLOATS) or of n
     (arrays of n, ARRAYS) from the NED position and velocity components: (distance (m), closing
     speed (m/s, > 0 toward the target, 0 at it), advance angle (degrees in [0, 180])).
 
