@@ -10,7 +10,8 @@ import math
 import struct
 from typing import NamedTuple
 
-from sitl.wire.protocol import (CMD_ARM_DISARM, CMD_SET_MESSAGE_INTERVAL, COEFFICIENT_TYPE_MASK,
+from sitl.wire.navigation import NAVIGATION_DECODERS, MissionItem, mission_item_xy_ints
+from sitl.wire.protocol import (CMD_ARM_DISARM, CMD_REQUEST_MESSAGE, CMD_SET_MESSAGE_INTERVAL, COEFFICIENT_TYPE_MASK,
                                 MAV_CMD_RESET, MAV_CMD_RESET_MOTION, MAV_COMP_ID_AUTOPILOT1, Result, crc_ok,
                                 frame_v2, mavlink2, message_id, text_field, unpack_payload)
 
@@ -19,7 +20,10 @@ __all__ = ["encode_coefficients", "encode_actuator_coefficients", "encode_reset"
            "Attitude", "AttitudeQuaternion", "VehicleStatus", "ParamValue", "CommandAck",
            "decode_local_position", "decode_attitude", "decode_attitude_quaternion", "decode_position_target",
            "decode_applied_coefficients", "decode_heartbeat", "decode_param_value", "decode_command_ack",
-           "decode_statustext", "parse_reply", "parse_replies", "parse_datagram"]
+           "decode_statustext", "parse_reply", "parse_replies", "parse_datagram", "MISSION_REPLY_IDS",
+           "encode_mission_request_list", "encode_mission_request_int", "encode_mission_ack", "encode_mission_count",
+           "encode_mission_item", "encode_request_message", "HomePosition", "decode_home_position",
+           "decode_mission_reply"]
 
 
 _M = mavlink2
@@ -262,3 +266,67 @@ def parse_datagram(mav, data: bytes) -> list:
     is reset first, so no partial frame of an earlier one carries over)."""
     mav.buf, mav.buf_index = bytearray(), 0
     return mav.parse_buffer(data) or []
+
+
+# -- the mission protocol, ground side (a GCS or the pilot downloading or uploading a list) ---------
+# the vehicle's answers: MISSION_COUNT, MISSION_ITEM_INT, MISSION_REQUEST_INT, MISSION_ACK
+MISSION_REPLY_IDS = frozenset(message_id(n) for n in ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_REQUEST_INT",
+                                                       "MISSION_ACK"))
+
+
+def encode_mission_request_list(mav, mission_type: int = 0,
+                                target: tuple[int, int] = (1, MAV_COMP_ID_AUTOPILOT1)) -> bytes:
+    """MISSION_REQUEST_LIST: a download begins (the vehicle answers MISSION_COUNT)."""
+    return _pack(mav, mav.mission_request_list_encode(target[0], target[1], mission_type))
+
+
+def encode_mission_request_int(mav, seq: int, mission_type: int = 0,
+                               target: tuple[int, int] = (1, MAV_COMP_ID_AUTOPILOT1)) -> bytes:
+    """MISSION_REQUEST_INT: item ``seq`` of a download (the vehicle answers MISSION_ITEM_INT)."""
+    return _pack(mav, mav.mission_request_int_encode(target[0], target[1], seq, mission_type))
+
+
+def encode_mission_ack(mav, result: int = 0, mission_type: int = 0,
+                       target: tuple[int, int] = (1, MAV_COMP_ID_AUTOPILOT1)) -> bytes:
+    """MISSION_ACK: the end of a download (``result`` MAV_MISSION_ACCEPTED, 0)."""
+    return _pack(mav, mav.mission_ack_encode(target[0], target[1], int(result), mission_type))
+
+
+def encode_mission_count(mav, count: int, mission_type: int = 0,
+                         target: tuple[int, int] = (1, MAV_COMP_ID_AUTOPILOT1)) -> bytes:
+    """MISSION_COUNT: an upload of ``count`` items begins (the vehicle asks for each)."""
+    return _pack(mav, mav.mission_count_encode(target[0], target[1], count, mission_type))
+
+
+def encode_mission_item(mav, item: MissionItem, target: tuple[int, int] = (1, MAV_COMP_ID_AUTOPILOT1)) -> bytes:
+    """MISSION_ITEM_INT of an upload, from the SI item (sitl.wire.MissionItem: x, y in deg for global frames)."""
+    x, y = mission_item_xy_ints(item)
+    return _pack(mav, mav.mission_item_int_encode(target[0], target[1], item.seq, item.frame, item.command,
+                                                  item.current, item.autocontinue, item.param1, item.param2,
+                                                  item.param3, item.param4, x, y, item.z, item.mission_type))
+
+
+def encode_request_message(mav, name: str, target: tuple[int, int] = (1, MAV_COMP_ID_AUTOPILOT1)) -> bytes:
+    """COMMAND_LONG REQUEST_MESSAGE for message ``name`` (e.g. 'HOME_POSITION'): sent once, at once."""
+    return _pack(mav, mav.command_long_encode(target[0], target[1], CMD_REQUEST_MESSAGE, 0,
+                                              message_id(name), 0, 0, 0, 0, 0, 0))
+
+
+class HomePosition(NamedTuple):
+    """HOME_POSITION: home (lat, lon deg, alt m AMSL) and its NED point (m) in the vehicle's local frame."""
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    x: float
+    y: float
+    z: float
+
+
+def decode_home_position(m) -> HomePosition:
+    return HomePosition(m.latitude * 1e-7, m.longitude * 1e-7, m.altitude / 1000.0, m.x, m.y, m.z)
+
+
+def decode_mission_reply(m):
+    """A vehicle's mission-protocol message (MISSION_REPLY_IDS) as sitl.wire's SI tuple: MissionCount,
+    MissionItem (x, y in deg for global frames), MissionRequest or MissionAck (its ``result`` a MAV_MISSION_RESULT)."""
+    return NAVIGATION_DECODERS[m.get_msgId()][0](m)

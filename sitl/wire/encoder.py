@@ -12,7 +12,7 @@ import struct
 from typing import TYPE_CHECKING
 
 from sitl.frames import Euler, ned_to_geodetic, quaternion_from_euler
-from sitl.wire.navigation import GLOBAL_FRAMES, LOCAL_FRAMES
+from sitl.wire.navigation import mission_item_xy_ints
 from sitl.wire.protocol import (AUTOPILOT_GENERIC, CAPABILITIES, CRC, MAV_COMP_ID_AUTOPILOT1, SIGNATURE_LEN,
                                 STATUSTEXT_LEN, LandedState, MissionResult, MissionState, Result, Severity,
                                 SystemStatus, crc16, frame_v2, mavlink2, time_boot_ms)
@@ -224,11 +224,10 @@ class Encoder:
 
     def mission_item_int(self, item: "MissionItem", target: tuple[int, int]) -> bytes:
         """An item of a download, back in MAVLink units (deg -> 1e-7 deg, local m -> 1e-4 m)."""
-        f = item.frame
-        scale = 1e7 if f in GLOBAL_FRAMES else (1e4 if f in LOCAL_FRAMES else 1.0)
+        x, y = mission_item_xy_ints(item)
         return self._frame(_M.MAVLink_mission_item_int_message, item.param1, item.param2, item.param3, item.param4,
-                           int(round(item.x * scale)), int(round(item.y * scale)), item.z, item.seq, item.command,
-                           target[0], target[1], f, item.current, item.autocontinue, item.mission_type)
+                           x, y, item.z, item.seq, item.command,
+                           target[0], target[1], item.frame, item.current, item.autocontinue, item.mission_type)
 
     def mission_current(self, seq: int, total: int, state: MissionState, in_mission_mode: bool) -> bytes:
         """MISSION_CURRENT: the active item ``seq`` of ``total``; mission_mode 1 in MISSION, else 2."""

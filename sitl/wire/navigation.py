@@ -23,7 +23,7 @@ __all__ = ["SetModeMessage", "Takeoff", "Land", "ReturnToLaunch", "Reposition", 
            "SetMissionCurrent", "MissionCount", "MissionItem", "MissionRequest", "MissionAck", "MissionClear",
            "PositionTarget", "AttitudeTarget", "GLOBAL_FRAMES", "RELATIVE_ALT_FRAMES", "LOCAL_FRAMES",
            "NAVIGATION_COMMANDS", "decode_navigation_command", "decode_attitude_setpoint",
-           "decode_position_setpoint", "NAVIGATION_DECODERS"]
+           "decode_position_setpoint", "NAVIGATION_DECODERS", "mission_item_xy_ints"]
 
 _M = mavlink2
 
@@ -286,6 +286,13 @@ def _item_xy(frame: int, v: int) -> float:
     if frame in LOCAL_FRAMES:
         return v * 1e-4
     return float(v)
+
+
+def mission_item_xy_ints(item: MissionItem) -> tuple[int, int]:
+    """``item``'s x, y back in MAVLink units (deg -> 1e-7 deg, local m -> 1e-4 m): :func:`_item_xy`'s inverse."""
+    f = item.frame
+    scale = 1e7 if f in GLOBAL_FRAMES else (1e4 if f in LOCAL_FRAMES else 1.0)
+    return int(round(item.x * scale)), int(round(item.y * scale))
 
 
 def _mission_item(m) -> MissionItem:
