@@ -48,7 +48,7 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from agent.options import add_vehicle_arguments, vehicle_argument_error
+from agent.options import add_mission_arguments, add_vehicle_arguments, mission_argument_error, vehicle_argument_error
 from sitl.launch import exit_without_teardown
 
 # numpy, the link, the task and the rest are imported where they are used: --spawn N starts its
@@ -83,6 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", help="YAML with a 'task:' section changing the scenario")
     p.add_argument("--optimal", metavar="FILE", action="append",
                    help="bench/optimal_flight.py --json output: T/T_opt by elevation where known (repeatable)")
+    add_mission_arguments(p)
     return p
 
 
@@ -142,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1:
         print(f"agent-fly: --episodes: must be >= 1, got {args.episodes}", file=sys.stderr)
         return 2
-    if (why := vehicle_argument_error(args)) is not None:
+    if (why := vehicle_argument_error(args) or mission_argument_error(args)) is not None:
         print(f"agent-fly: {why}", file=sys.stderr)
         return 2
     spawned = None
@@ -158,6 +159,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"agent-fly: {e}", file=sys.stderr)
             return 1
     try:
+        if args.mission is not None:
+            from agent import mission
+            return mission.main(args, spawned, load_pilot, policy_facts)
         return _main(args, spawned)
     finally:
         if spawned is not None and not spawned._stopped:

@@ -176,6 +176,7 @@ class UdpPort:
         self.links: dict[int, Link] = {}        # sysid -> the Link flying it
         self.heard: dict[int, float] = {}       # sysid -> time.monotonic() of its latest HEARTBEAT
         self.completed: list[Link] = []         # links whose step in flight ended (state or error), not yet taken
+        self.keep = _KEEP                       # message ids decoded besides the state (agent/mission.py adds its own)
 
     def open(self) -> None:
         if self.sock is not None:
@@ -223,7 +224,7 @@ class UdpPort:
                     time.sleep(min(timeout_s, 0.05))
                 break
             got = True
-            self._route(wire.parse_replies(self.mav, data, _KEEP))
+            self._route(wire.parse_replies(self.mav, data, self.keep))
         return got
 
     def _route(self, msgs) -> None:

@@ -1,9 +1,11 @@
-"""The vehicle options of agent-fly and agent-train (--udp, --vehicles, --spawn, --ray, --workers, ...)
-and their one-line complaints. Imports nothing heavy: agent-fly parses them and starts its
+"""The vehicle options of agent-fly and agent-train (--udp, --vehicles, --spawn, --ray, --workers, ...),
+agent-fly's --mission ones, and their one-line complaints. Imports nothing heavy: agent-fly parses them and starts its
 --spawn vehicles before it imports numpy and the rest, so their start-up overlaps its own."""
 from __future__ import annotations
 
 import os
+
+PASS_RADIUS_M = 1.0          # --mission: a sub-goal is passed this close (a waypoint: the task's terminal distance)
 
 
 def add_vehicle_arguments(p) -> None:
@@ -47,4 +49,32 @@ def vehicle_argument_error(args) -> str | None:
             return f"--spawn-config: no such file: {args.spawn_config}"
     if args.vehicles != 1 and args.udp is None:
         return "--vehicles goes with --udp (--spawn N and --ray --workers N say how many themselves)"
+    return None
+
+
+def add_mission_arguments(p) -> None:
+    """agent-fly's mission options (agent/mission.py flies them)."""
+    p.add_argument("--mission", nargs="?", const=True, metavar="FILE",
+                   help="fly the vehicle's mission leg by leg (with FILE, a QGC .plan or WPL file: upload it first); "
+                        "the onboard controller's legs beside")
+    p.add_argument("--start", metavar="N,E,D", help="with --mission: the reset point (m, NED); default: above home "
+                                                    "at the takeoff height")
+    p.add_argument("--pass-radius", type=float, default=PASS_RADIUS_M, metavar="M",
+                   help=f"with --mission: a sub-goal is passed this close (default {PASS_RADIUS_M:g} m)")
+
+
+def mission_argument_error(args) -> str | None:
+    """What is wrong with the options of a mission flight, or None."""
+    if args.mission is None:
+        return ("--start goes with --mission" if args.start is not None else
+                "--pass-radius goes with --mission" if args.pass_radius != PASS_RADIUS_M else None)
+    if args.ray is not None or args.vehicles != 1 or (args.spawn or 1) != 1 or args.spawn_processes:
+        return "--mission flies one vehicle: --udp PORT or --spawn 1"
+    for name in ("plot", "optimal"):
+        if getattr(args, name):
+            return f"--{name} does not go with --mission"
+    if args.scenario != "thesis":
+        return "--scenario does not go with --mission (each leg starts as the last one left the vehicle)"
+    if not args.pass_radius > 0:
+        return f"--pass-radius: must be > 0, got {args.pass_radius:g}"
     return None

@@ -192,6 +192,23 @@ class Stepper:
         self.distance[i], self.closing[i] = d[0], closing[0]
         self.paths[i] = [state.position] if self.record_path[i] else []
 
+    def aim(self, task: TaskConfig, rows) -> None:
+        """Fly ``rows`` on toward ``task``'s target under its rules from where they are now, without
+        a reset (a mission's next leg or sub-goal, agent/mission.py): their episode clock, steps and
+        distance start again here, in whatever motion they have (no T_min: that is a bound from
+        rest); the previous action stays, as the policy saw it. The target is every row's."""
+        self.task, self._train_rules = task, task.training()
+        self.target = np.asarray(task.target_ned, dtype=np.float64)
+        self._target = tuple(float(c) for c in task.target_ned)
+        for i in rows:
+            s = self.links[i].state
+            self.start[i] = np.array(s.position)
+            self.motion[i] = Motion(s.velocity, s.phi, s.theta, s.P, s.Q)
+            self._T_min[i] = math.nan
+            self.steps[i], self.t0_ms[i] = 0, s.t_ms
+            self.distance[i], self.closing[i], _ = approach(FLOATS, s.x, s.y, s.z, s.x_dot, s.y_dot, s.z_dot,
+                                                            self._target)
+
     def state(self, i: int) -> State | None:
         return self.links[i].state
 
