@@ -3,6 +3,7 @@
     agent-fly (--udp PORT [--vehicles N] | --spawn N | --ray ADDRESS [--workers N])
               [--policy PATH] [--pilot ddpg|pd] [--episodes N] [--seed S]
               [--scenario thesis|motion] [--json PATH] [--plot DIR] [--config FILE] [--optimal FILE ...]
+    agent-fly (--udp PORT | --spawn 1) --mission [FILE] [--start N,E,D] [--pass-radius M] [--json PATH]
 
 ``--pilot ddpg`` (default) flies a checkpoint written by agent-train (``--policy``; without it the
 shipped default policy, agent/policies/default.pt) with the task settings it was trained on;
@@ -29,6 +30,11 @@ Table 1 too (agent.evaluate.elevation_bands): T/T_min by the target's elevation,
 slack against the fastest flight the vehicle itself is known to fly from each start.
 ``--plot DIR`` writes 3-D trajectory figures like thesis Figs 10–12: ``trajectory-1..3.png``
 (start, target, path of the first three episodes) and ``trajectories.png`` (all of them).
+
+``--mission`` flies the mission on the vehicle (``--mission FILE``: a QGC .plan or WPL file,
+uploaded first) leg by leg from one reset, each waypoint the policy's target from whatever motion
+the last leg left, long legs split into sub-goals, and prints each leg's time against T_min beside
+the onboard controller's flight of the same mission (agent/mission.py; docs/autopilot.md).
 
 Many vehicles (DESIGN §5): ``--udp PORT --vehicles N`` flies the first N vehicles found there at
 once: the N systems of one ``sitl-run --lockstep --vehicles N`` on PORT, or those at PORT + 10·i
