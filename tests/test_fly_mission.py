@@ -174,4 +174,5 @@ def test_the_example_plan_is_the_mavsdk_tests_mission():
     """examples/mavsdk_mission.plan (the report's command flies it) holds the MAVSDK test's waypoints."""
     items = mission.read_plan(mission.Path(__file__).parents[1] / "examples" / "mavsdk_mission.plan")
     plan = mission.waypoints_of(items, ORIGIN, (0.0, 0.0, 0.0), start=MAVSDK_START)
-    assert [w.ned for w in plan.waypoints] == pytest.approx(MAVSDK_WAYPOINTS, abs=0.01)
+    assert [c for w in plan.waypoints for c in w.ned] == pytest.approx([c for w in MAVSDK_WAYPOINTS for c in w],
+                                                                        abs=0.01)
