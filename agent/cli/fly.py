@@ -3,6 +3,7 @@
     agent-fly (--udp PORT [--vehicles N] | --spawn N | --ray ADDRESS [--workers N])
               [--policy PATH] [--pilot ddpg|pd] [--episodes N] [--seed S]
               [--scenario thesis|motion] [--json PATH] [--plot DIR] [--config FILE] [--optimal FILE ...]
+    agent-fly (--udp PORT | --spawn 1) --mission [FILE] [--start N,E,D] [--pass-radius M] [--json PATH]
 
 ``--pilot ddpg`` (default) flies a checkpoint written by agent-train (``--policy``; without it the
 shipped default policy, agent/policies/default.pt) with the task settings it was trained on;
@@ -30,6 +31,11 @@ slack against the fastest flight the vehicle itself is known to fly from each st
 ``--plot DIR`` writes 3-D trajectory figures like thesis Figs 10–12: ``trajectory-1..3.png``
 (start, target, path of the first three episodes) and ``trajectories.png`` (all of them).
 
+``--mission`` flies the mission on the vehicle (``--mission FILE``: a QGC .plan or WPL file,
+uploaded first) leg by leg from one reset, each waypoint the policy's target from whatever motion
+the last leg left, long legs split into sub-goals, and prints each leg's time against T_min beside
+the onboard controller's flight of the same mission (agent/cli/mission.py; docs/autopilot.md).
+
 Many vehicles (DESIGN §5): ``--udp PORT --vehicles N`` flies the first N vehicles found there at
 once: the N systems of one ``sitl-run --lockstep --vehicles N`` on PORT, or those at PORT + 10·i
 (``sitl-run --lockstep --instance i``); ``--spawn N`` starts one ``sitl-run --lockstep --vehicles N``
@@ -48,7 +54,7 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from agent.cli.options import add_vehicle_arguments, vehicle_argument_error
+from agent.cli.options import add_mission_arguments, add_vehicle_arguments, mission_argument_error, vehicle_argument_error
 from sitl.launch import exit_without_teardown
 
 # numpy, the link, the task and the rest are imported where they are used: --spawn N starts its
@@ -83,6 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", help="YAML with a 'task:' section changing the scenario")
     p.add_argument("--optimal", metavar="FILE", action="append",
                    help="bench/optimal_flight.py --json output: T/T_opt by elevation where known (repeatable)")
+    add_mission_arguments(p)
     return p
 
 
@@ -142,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1:
         print(f"agent-fly: --episodes: must be >= 1, got {args.episodes}", file=sys.stderr)
         return 2
-    if (why := vehicle_argument_error(args)) is not None:
+    if (why := vehicle_argument_error(args) or mission_argument_error(args)) is not None:
         print(f"agent-fly: {why}", file=sys.stderr)
         return 2
     spawned = None
@@ -158,6 +165,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"agent-fly: {e}", file=sys.stderr)
             return 1
     try:
+        if args.mission is not None:
+            from agent.cli import mission
+            return mission.main(args, spawned, load_pilot, policy_facts)
         return _main(args, spawned)
     finally:
         if spawned is not None and not spawned._stopped:

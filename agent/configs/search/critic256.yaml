@@ -1,0 +1,6 @@
+# Search 1, variant "critic256": the defaults with a 4x wider critic (256-256 hidden units, the actor
+# stays 64-64): one seed of the shipped recipe with it flew 291/300 at T/T_min 1.24-1.29, the fastest
+# learned pilot on record (docs/learning.md "A four times wider critic").
+# Run: as baseline.yaml, with this file.
+agent:
+  critic_hidden: [256, 256]
