@@ -308,15 +308,10 @@ class Endpoint:
             self._next_timers = now
             self.log(f"peer {peer.name} joined (sysid {inbound[0].sysid}, compid {inbound[0].compid})")
         peer.last_rx = now
-        compid, signing, nodes, by_sysid = wire.MAV_COMP_ID_AUTOPILOT1, self.signing, self.nodes, self._by_sysid
-        single = self._single
+        compid, signing, single = wire.MAV_COMP_ID_AUTOPILOT1, self.signing, self._single
         for ib in inbound:
             tgt = ib.target
-            if tgt is None or tgt[0] == 0:
-                targets = nodes
-            else:
-                node = by_sysid.get(tgt[0])
-                targets = (node,) if node is not None else ()
+            targets = self._targets(tgt)
             if not targets or (tgt is not None and tgt[1] not in (0, compid)):
                 self.counters.other_target += 1
                 continue
@@ -345,6 +340,14 @@ class Endpoint:
             for node in targets:
                 handler(node, ib, peer.channels[node.index])
         self._step_pending()
+
+    def _targets(self, tgt) -> tuple | list:
+        """The vehicles a frame addressed to ``tgt`` (target system, component; None) is for: all of
+        them for no target or target_system 0, else the one with that sysid (none if unknown)."""
+        if tgt is None or tgt[0] == 0:
+            return self.nodes
+        node = self._by_sysid.get(tgt[0])
+        return (node,) if node is not None else ()
 
     def _on_control_run(self, run: wire.ControlRun, addr) -> bool:
         """A known pilot's lockstep step of many vehicles (one command each, every one to be stepped):
@@ -392,9 +395,7 @@ class Endpoint:
                     parts[self._by_sysid[sysid].index] = [inbound.frame(k)]
             inbound = ()
         for ib in inbound:
-            tgt = ib.target
-            for node in (self.nodes if tgt is None or tgt[0] == 0 else
-                         ((self._by_sysid[tgt[0]],) if tgt[0] in self._by_sysid else ())):
+            for node in self._targets(ib.target):
                 if node.rec is not None:
                     parts.setdefault(node.index, []).append(ib.frame)
         for i, frames in parts.items():

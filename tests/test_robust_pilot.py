@@ -118,7 +118,7 @@ def test_dropped_replies_are_retried_with_the_same_stamp_and_never_double_step(s
     # source of the new state, so a dropped reply must be retried
     for name in ("LOCAL_POSITION_NED", "ATTITUDE"):
         lossy._send(wire.encode_message_interval(lossy._mav, name, -1, lossy.target))
-        assert lossy._wait_for(lambda m: m.get_type() == "COMMAND_ACK" and m.result == 0, 2.0) is not None
+        assert lossy.wait_for(lambda m: m.get_type() == "COMMAND_ACK" and m.result == 0, 2.0) is not None
     lost = set()
 
     def drop_some(data):                     # every reply to the 5th, 12th and 20th step, once each

@@ -93,7 +93,7 @@ def _ask(link: Link, encode, wanted, what: str):
         link.udp.send(encode())
         deadline = time.monotonic() + REPLY_S
         while (left := deadline - time.monotonic()) > 0:
-            m = link._wait_for(lambda m: m.get_msgId() in wire.MISSION_REPLY_IDS, left)
+            m = link.wait_for(lambda m: m.get_msgId() in wire.MISSION_REPLY_IDS, left)
             if m is None:
                 break
             r = wire.decode_mission_reply(m)
@@ -158,7 +158,7 @@ def vehicle_home(link: Link) -> tuple[tuple[float, float, float], tuple[float, f
     _listen(link)
     for _ in range(TRIES):
         link.udp.send(wire.encode_request_message(link.udp.mav, "HOME_POSITION", link.target))
-        m = link._wait_for(lambda m: m.get_msgId() == _HOME_POSITION, REPLY_S * 2)
+        m = link.wait_for(lambda m: m.get_msgId() == _HOME_POSITION, REPLY_S * 2)
         if m is not None:
             h = wire.decode_home_position(m)
             # HOME_POSITION is home's NED point and its geodetic coordinates, sitl.frames.ned_to_geodetic's

@@ -382,7 +382,7 @@ class Link:
             self._send(b"".join(wire.encode_param_read(self._mav, n, self.target) for n in missing))
             deadline = time.monotonic() + self.reply_timeout_s * 2
             while any(n not in values for n in missing) and time.monotonic() < deadline:
-                m = self._wait_for(lambda m: m.get_msgId() == _ID_PARAM_VALUE, deadline - time.monotonic())
+                m = self.wait_for(lambda m: m.get_msgId() == _ID_PARAM_VALUE, deadline - time.monotonic())
                 if m is not None:
                     p = wire.decode_param_value(m)
                     values[p.name] = p.value
@@ -433,7 +433,7 @@ class Link:
         try:
             for _ in range(self.retries + 1):
                 self._send(encode())
-                ack = self._wait_for(lambda m: m.get_msgId() == _ID_COMMAND_ACK and m.command == command,
+                ack = self.wait_for(lambda m: m.get_msgId() == _ID_COMMAND_ACK and m.command == command,
                                      self.reply_timeout_s)
                 if ack is None:
                     continue
@@ -507,7 +507,7 @@ class Link:
             self.udp.pump(left)
         return inbox.popleft()
 
-    def _wait_for(self, predicate, timeout_s: float):
+    def wait_for(self, predicate, timeout_s: float):
         """The first message matching ``predicate`` within ``timeout_s``, or None; the messages of
         this vehicle before it are dropped, those after it stay for the next wait."""
         deadline = time.monotonic() + timeout_s

@@ -1,0 +1,5 @@
+# Search 1, variant "ratio10": the defaults with twice the updates per env step (one critic update per
+# 10 env steps, Learning to Fly's ratio; one actor update per 20): is a seed short of data or of updates?
+# Run: as baseline.yaml, with this file.
+agent:
+  update_every: 10
