@@ -40,11 +40,9 @@ class Mix(NamedTuple):
     saturated: bool                # a rotor was clamped: targets above not all met
 
 
-def mix(p, c_T: float, c_My: float, c_Mx: float) -> Mix:
-    """Rotor speeds for coefficients (c_T, c_My, c_Mx) on vehicle ``p`` (a VehicleParams)."""
-    c_T = check_coefficient("c_T", c_T)
-    c_My = check_coefficient("c_My", c_My)
-    c_Mx = check_coefficient("c_Mx", c_Mx)
+def targets(p, c_T, c_My, c_Mx) -> tuple:
+    """(T^target, M_x^target, M_y^target, the four ω_i² before clamping) of checked coefficients
+    (3.34–3.36, 3.41a–d): floats for one vehicle, or numpy arrays of N (the same operations)."""
     T_target = p.T_min_N + 0.5 * (c_T + 1.0) * (p.T_max_N - p.T_min_N)   # 3.34
     M_x_target = c_Mx * p.Mx_max_Nm                                      # 3.35
     M_y_target = c_My * p.My_max_Nm                                      # 3.36
@@ -52,7 +50,15 @@ def mix(p, c_T: float, c_My: float, c_Mx: float) -> Mix:
     a = T_target / (4.0 * k_T)           # (rad/s)^2 per rotor for the thrust
     b_x = M_x_target / (2.0 * k_T * L)   # (rad/s)^2 differential R4 − R2 for M_x
     b_y = M_y_target / (2.0 * k_T * L)   # (rad/s)^2 differential R1 − R3 for M_y
-    omega_sq = (a + b_y, a - b_x, a - b_y, a + b_x)                      # 3.41a–d, squared
+    return T_target, M_x_target, M_y_target, (a + b_y, a - b_x, a - b_y, a + b_x)   # 3.41a–d, squared
+
+
+def mix(p, c_T: float, c_My: float, c_Mx: float) -> Mix:
+    """Rotor speeds for coefficients (c_T, c_My, c_Mx) on vehicle ``p`` (a VehicleParams)."""
+    c_T = check_coefficient("c_T", c_T)
+    c_My = check_coefficient("c_My", c_My)
+    c_Mx = check_coefficient("c_Mx", c_Mx)
+    T_target, M_x_target, M_y_target, omega_sq = targets(p, c_T, c_My, c_Mx)
     omega_max_sq = p.omega_max_rad_s * p.omega_max_rad_s
     saturated = False
     omega = []
@@ -66,7 +72,8 @@ def mix(p, c_T: float, c_My: float, c_Mx: float) -> Mix:
 
 
 def rotor_wrench(p, omega: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
-    """(T, M_x, M_y, M_z) in N and N·m that rotor speeds ``omega`` (rad/s) produce (3.37–3.40).
+    """(T, M_x, M_y, M_z) in N and N·m that rotor speeds ``omega`` (rad/s) produce (3.37–3.40):
+    floats, or four numpy arrays of N vehicles.
 
     T is the thrust magnitude; it acts along body −z (3.23).
     """

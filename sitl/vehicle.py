@@ -44,7 +44,7 @@ from sitl.dynamics import (PHI, PSI, R_, THETA, X, Y, Z, limit_speed, limit_spee
                            ned_velocity)
 from sitl.frames import Euler, canonical_euler, ned_to_body, rotate
 from sitl.integrators import make_integrator, rk4_step
-from sitl.mixer import Mix, mix, rotor_wrench
+from sitl.mixer import Mix, mix, rotor_wrench, targets
 
 
 @dataclass(frozen=True)
@@ -326,10 +326,14 @@ class Vehicle:
     def _update_rotors(self, m: Mix | None = None) -> None:
         if self._armed:
             m = m or mix(self.params, *self._c)
-            self._omega, self._saturated = m.omega, m.saturated
+            omega, saturated = m.omega, m.saturated
         else:
-            self._omega, self._saturated = _STOPPED, False
-        wrench = rotor_wrench(self.params, self._omega)
+            omega, saturated = _STOPPED, False
+        self._set_rotors(omega, saturated, rotor_wrench(self.params, omega))
+
+    def _set_rotors(self, omega, saturated: bool, wrench) -> None:
+        """The rotor speeds, the mixer's saturation and the wrench they make (set_command_batch: on arrays)."""
+        self._omega, self._saturated = omega, saturated
         if wrench != self._wrench:
             # f jumps here; a multistep formula across the jump would be only first-order accurate
             self._integrator.reset()
@@ -471,10 +475,10 @@ def step_control_batch(vehicles: list[Vehicle], min_batch: int = BATCH_MIN) -> N
 def set_command_batch(vehicles: list[Vehicle], commands: list[tuple[float, float, float]]) -> None:
     """:meth:`Vehicle.set_command` of each armed vehicle in ``vehicles`` with its ``commands`` row, the
     mixer (eqs 3.34–3.41) and the rotor wrench (3.37–3.40) on arrays: the same operations in the same
-    order as :func:`sitl.mixer.mix` and :func:`sitl.mixer.rotor_wrench` (IEEE arithmetic and sqrt
-    give the same bits), so each vehicle ends with what its own call would give. A disarmed vehicle,
-    or a coefficient outside [−1, 1], goes through :meth:`Vehicle.set_command` itself (its rules,
-    its ValueError)."""
+    order as :func:`sitl.mixer.mix` (its :func:`~sitl.mixer.targets` and :func:`~sitl.mixer.rotor_wrench`
+    on arrays; only the clamp has an array form; IEEE arithmetic and sqrt give the same bits), so
+    each vehicle ends with what its own call would give. A disarmed vehicle, or a coefficient
+    outside [−1, 1], goes through :meth:`Vehicle.set_command` itself (its rules, its ValueError)."""
     import numpy as np
     C = np.array(commands, dtype=float).reshape(-1, 3)
     ok = np.isfinite(C).all(axis=1) & (np.abs(C) <= 1.0).all(axis=1)
@@ -483,32 +487,15 @@ def set_command_batch(vehicles: list[Vehicle], commands: list[tuple[float, float
             v.set_command(*c)
         return
     p = vehicles[0].params
-    c_T, c_My, c_Mx = C.T
-    T_target = p.T_min_N + 0.5 * (c_T + 1.0) * (p.T_max_N - p.T_min_N)   # 3.34
-    M_x_target = c_Mx * p.Mx_max_Nm                                      # 3.35
-    M_y_target = c_My * p.My_max_Nm                                      # 3.36
-    k_T, L = p.k_T, p.arm_length_m
-    a = T_target / (4.0 * k_T)
-    b_x = M_x_target / (2.0 * k_T * L)
-    b_y = M_y_target / (2.0 * k_T * L)
-    omega_sq = np.stack((a + b_y, a - b_x, a - b_y, a + b_x))           # 3.41a–d, squared
+    omega_sq = np.stack(targets(p, *C.T)[3])                             # 3.34–3.36, 3.41a–d, squared
     omega_max_sq = p.omega_max_rad_s * p.omega_max_rad_s
-    saturated = ((omega_sq < 0.0) | (omega_sq > omega_max_sq)).any(axis=0)
+    saturated = ((omega_sq < 0.0) | (omega_sq > omega_max_sq)).any(axis=0)     # mix()'s clamp, on arrays
     omega = np.sqrt(np.minimum(np.maximum(omega_sq, 0.0), omega_max_sq))
-    o1, o2, o3, o4 = omega
-    w1, w2, w3, w4 = o1 * o1, o2 * o2, o3 * o3, o4 * o4                 # rotor_wrench, on arrays
-    T = k_T * (w1 + w2 + w3 + w4)                                        # 3.37
-    M_x = k_T * (w4 - w2) * L                                            # 3.38
-    M_y = k_T * (w1 - w3) * L                                            # 3.39
-    M_z = p.k_MT * (w1 - w2 + w3 - w4)                                   # 3.40
+    T, M_x, M_y, M_z = rotor_wrench(p, tuple(omega))                     # 3.37–3.40
     for v, c, om, sat, wrench in zip(vehicles, C.tolist(), omega.T.tolist(), saturated.tolist(),
                                      zip(T.tolist(), M_x.tolist(), M_y.tolist(), M_z.tolist())):
         v._c = tuple(c)
-        v._omega, v._saturated = tuple(om), sat
-        if wrench != v._wrench:
-            v._integrator.reset()
-            v._wrench = wrench
-            v._f = None
+        v._set_rotors(tuple(om), sat, wrench)
 
 
 def state_columns(vehicles: list[Vehicle]) -> dict:

@@ -232,28 +232,34 @@ class FlyError(RuntimeError):
         self.status = status
 
 
+def flying_policy(pilot: str, env, loaded, extra):
+    """The batch policy that flies ``env``'s vehicles: the PD baseline, or the loaded checkpoint's
+    actor on the observation it was trained with (FlyError, status 2, if the sizes differ)."""
+    from agent.pilots.pd_pilot import env_policy
+    from agent.vehicles.rollouts import actor_policy, batch_policy
+    if pilot == "pd":
+        return batch_policy(env_policy(env.info_vehicle))
+    if extra.get("observation") is not None:
+        env.obs_builder.load_state_dict(extra["observation"])
+    env.obs_builder.freeze()
+    if env.observation_space.shape[0] != loaded.obs_dim:
+        raise FlyError(f"the policy observes {loaded.obs_dim} values, this task gives "
+                       f"{env.observation_space.shape[0]}", 2)
+    return actor_policy(loaded.policy)
+
+
 def fly_here(args, task, loaded, extra, starts, report, spawned=None) -> list:
     """The episodes on this machine's vehicles (--udp [--vehicles N] or --spawn N)."""
     from agent.mdp import evaluate
     from agent.vehicles.fleet import open_fleet
-    from agent.pilots.pd_pilot import env_policy
-    from agent.vehicles.rollouts import actor_policy, batch_policy, fly_episodes
+    from agent.vehicles.rollouts import fly_episodes
     try:
         fleet, spawned = open_fleet(args, task, spawned=spawned, record_path=bool(args.plot))
     except ValueError as e:
         raise FlyError(str(e)) from None
     try:
         env = fleet.envs[0]
-        if args.pilot == "pd":
-            policy = batch_policy(env_policy(env.info_vehicle))
-        else:
-            if extra.get("observation") is not None:
-                env.obs_builder.load_state_dict(extra["observation"])
-            env.obs_builder.freeze()
-            if env.observation_space.shape[0] != loaded.obs_dim:
-                raise FlyError(f"the policy observes {loaded.obs_dim} values, this task gives "
-                               f"{env.observation_space.shape[0]}", 2)
-            policy = actor_policy(loaded.policy)
+        policy = flying_policy(args.pilot, env, loaded, extra)
         motions = evaluate.scenario_motions(args.scenario, args.episodes, args.seed, env.v_max_mps)
         return fly_episodes(fleet, policy, list(zip(range(args.episodes), starts, motions)), on_result=report,
                             t_min_ahead=True)

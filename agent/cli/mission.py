@@ -481,8 +481,7 @@ def main(args, spawned, load_pilot, policy_facts) -> int:
     """``agent-fly --mission`` (agent/cli/fly.py hands over its parsed options and pilot loader)."""
     from agent.vehicles.fleet import open_fleet
     from agent.learner.checkpoint import CheckpointError
-    from agent.pilots.pd_pilot import env_policy
-    from agent.vehicles.rollouts import actor_policy, batch_policy
+    from agent.cli.fly import FlyError, flying_policy
     from sitl.config import ConfigError
 
     def say(text):
@@ -511,19 +510,10 @@ def main(args, spawned, load_pilot, policy_facts) -> int:
             mission[0].command != NAV_TAKEOFF else 2.5
         plan = waypoints_of(mission, origin, home, start, takeoff_alt)
         say(f"the vehicle's mission: {len(mission)} items, {len(plan.waypoints)} waypoints flown")
-        if args.pilot == "pd":
-            policy = batch_policy(env_policy(env.info_vehicle))
-        else:
-            if extra.get("observation") is not None:
-                env.obs_builder.load_state_dict(extra["observation"])
-            env.obs_builder.freeze()
-            if env.observation_space.shape[0] != loaded.obs_dim:
-                say(f"the policy observes {loaded.obs_dim} values, this task gives {env.observation_space.shape[0]}")
-                return 2
-            policy = actor_policy(loaded.policy)
+        policy = flying_policy(args.pilot, env, loaded, extra)
         legs = fly(stepper, policy, fleet.envs, plan, task, args.pass_radius, log=say)
         board = onboard(plan, link, task, args.spawn_config)
-    except MissionError as e:
+    except (MissionError, FlyError) as e:
         say(str(e))
         return e.status
     except LinkError as e:

@@ -145,7 +145,7 @@ class Encoder:
         w, x, y, z = quaternion_from_euler_arrays(cols["theta"], cols["phi"], cols["psi"])
         c = cols
         words = np.zeros((n, _PAYLOAD_WORDS), "<u4")     # each vehicle's three payloads, in wire order
-        words[:, _TIME_WORDS] = ((c["t_us"] // 1000) & 0xFFFFFFFF)[:, None]        # time_boot_ms
+        words[:, _TIME_WORDS] = time_boot_ms(c["t_us"])[:, None]
         words.view("<f4")[:, _FLOAT_WORDS] = np.stack(
             (c["x"], c["y"], c["z"], c["x_dot"], c["y_dot"], c["z_dot"],            # LOCAL_POSITION_NED
              c["phi"], c["theta"], c["psi"], c["P"], c["Q"], c["R"],                # ATTITUDE
@@ -165,8 +165,7 @@ class Encoder:
         crc = np.empty(3 * n, np.int64)
         for j in range(3):                               # the CRC over header and payload, by length
             for length in np.unique(L[:, j]).tolist():
-                r = np.flatnonzero(Lr == length)
-                r = r[r % 3 == j]
+                r = 3 * np.flatnonzero(L[:, j] == length) + j
                 crc[r] = crc16_rows(rows[r, 1:10 + length], _CRC_EXTRA[j])
         at = np.arange(3 * n)
         rows[at, 10 + Lr] = crc & 0xFF

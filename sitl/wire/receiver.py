@@ -17,7 +17,7 @@ from typing import NamedTuple
 from sitl.wire.protocol import (CMD_ARM_DISARM, CMD_DO_SET_MODE, CMD_GET_HOME_POSITION, CMD_GET_MESSAGE_INTERVAL,
                                 CMD_REQUEST_AUTOPILOT_CAPABILITIES, CMD_REQUEST_MESSAGE, CMD_SET_MESSAGE_INTERVAL,
                                 COEFFICIENT_TYPE_MASK, FORCE_ARM_MAGIC, MAV_CMD_RESET, MAV_CMD_RESET_MOTION,
-                                SIGNATURE_LEN, crc16, crc_ok, mavlink2, text_field, time_boot_ms,
+                                SIGNATURE_LEN, crc16_rows, crc_ok, mavlink2, text_field, time_boot_ms,
                                 unpack_payload)
 from sitl.wire import navigation
 from sitl.wire.signing import Signing
@@ -380,7 +380,6 @@ _ATTITUDE_TARGET_CRC_EXTRA = _M.MAVLink_set_attitude_target_message.crc_extra
 _ATTITUDE_TARGET_RECORD = [("time_boot_ms", "<u4"), ("q", "<f4", 4), ("body_roll_rate", "<f4"),
                            ("body_pitch_rate", "<f4"), ("body_yaw_rate", "<f4"), ("thrust", "<f4"),
                            ("target_system", "u1"), ("target_component", "u1"), ("type_mask", "u1")]
-_BYTE_OF = [bytes((i,)) for i in range(256)]
 
 _FAST_UNPACK = {
     _M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: _AttitudeTargetFields._make,
@@ -408,7 +407,7 @@ class Receiver:
     def control_run(self, data: bytes) -> ControlRun | None:
         """``data`` decoded as a :class:`ControlRun` if it is one (a pilot stepping many vehicles), else
         None: then :meth:`receive` decodes it frame by frame (its errors counted and answered there).
-        The frames are checked and unpacked as rows of one numpy array; the CRC is a call per frame."""
+        The frames are checked (CRCs by :func:`crc16_rows`) and unpacked as rows of one numpy array."""
         n = len(data)
         if (n < RUN_MIN * 12 or self.signing is not None or data[0] != 0xFD or data[2] != 0
                 or data[7] | data[8] << 8 | data[9] << 16 != _M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET):
@@ -422,9 +421,8 @@ class Receiver:
         A = np.frombuffer(data, np.uint8).reshape(k, flen)
         if not ((A[:, 0] == 0xFD) & (A[:, 1] == plen) & (A[:, 2] == 0)).all() or (A[:, 7:10] != A[0, 7:10]).any():
             return None
-        extra = _BYTE_OF[_ATTITUDE_TARGET_CRC_EXTRA]
-        crcs = [crc16(extra, crc16(data[o + 1:o + 10 + plen])) for o in range(0, n, flen)]
-        if (np.array(crcs) != A[:, 10 + plen].astype(np.int64) | A[:, 11 + plen].astype(np.int64) << 8).any():
+        crc = crc16_rows(A[:, 1:10 + plen], _ATTITUDE_TARGET_CRC_EXTRA).astype(np.int64)
+        if (crc != A[:, 10 + plen].astype(np.int64) | A[:, 11 + plen].astype(np.int64) << 8).any():
             return None
         P = np.zeros((k, _ATTITUDE_TARGET_SIZE), np.uint8)
         P[:, :plen] = A[:, 10:10 + plen]                        # MAVLink 2's trimmed zeros put back
