@@ -77,6 +77,13 @@ def test_the_learning_signal(run):
     assert q_trained > q_initial, (q_trained, q_initial)
 
 
+def test_every_update_the_schedule_owes_runs(run):
+    """One update per env step past the 200-step warm-up (update_every 1), run while the vehicle
+    flies the next decision (Trainer.vector_step), the last ones at the end: none left owed."""
+    agent = run[0].agent
+    assert agent.env_steps == 1500 and agent.updates_owed == 0 and agent.updates == 1500 - 200
+
+
 def test_evaluation_flies_the_held_out_starts_under_the_thesis_rules(run):
     trainer, _ = run
     summary = trainer.evaluate()

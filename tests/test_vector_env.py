@@ -101,6 +101,27 @@ def test_make_vec_gives_a_vector_env_with_the_spaces_seeding_and_info_layout_gym
         envs.close()
 
 
+def test_meanwhile_runs_once_a_control_period_while_its_commands_are_in_flight(three):
+    """The caller's work (the trainer's updates) runs after each period's commands went out and
+    before their replies are taken: every vehicle has a step in flight then, and the results are
+    those of a step without it."""
+    calls, outs = [], []
+    for hooked in (False, True):
+        envs = make_vec(three.port, training=True)
+        try:
+            if hooked:
+                envs.meanwhile = lambda period, periods: calls.append(
+                    (period, periods, [env.link._pending is not None for env in envs.envs]))
+            K = envs.envs[0].action_repeat
+            envs.reset(seed=7)
+            outs.append([envs.step(np.full((N, 3), 0.1)) for _ in range(3)])
+        finally:
+            envs.close()
+    assert K == 2 and calls == [(p, K, [True] * N) for _ in range(3) for p in range(K)]
+    for a, b in zip(*outs):
+        assert all(np.array_equal(x, y) for x, y in zip(a[:4], b[:4]))
+
+
 def transitions(obs0, actions, step):
     """(obs, action, reward, next obs, terminated, truncated) of one env's episode."""
     out, obs = [], obs0

@@ -329,9 +329,11 @@ class DDPG:
         return logs
 
     # --- learning -------------------------------------------------------------------------------
-    def maybe_update(self) -> dict | None:
-        """Run the updates owed (:meth:`_stored`); their mean losses (per seed: lists, K > 1), or None."""
-        n, self.updates_owed = self.updates_owed, 0
+    def maybe_update(self, limit: int | None = None) -> dict | None:
+        """Run the updates owed (:meth:`_stored`), at most ``limit`` of them (the rest stay owed);
+        their mean losses (per seed: lists, K > 1), or None."""
+        n = self.updates_owed if limit is None else max(0, min(limit, self.updates_owed))
+        self.updates_owed -= n
         if n == 0:
             return None
         logs = [self.update() for _ in range(n)]

@@ -8,7 +8,8 @@ pieces in-process. One training run over N vehicles (agent/vehicles/vector_env.p
         a = agent.act_batch(obs)                          # one actor forward for all N vehicles (+ noise)
         obs, r, term, trunc, info = envs.step(a)          # one decision of every vehicle
         agent.observe_rows(nstep.push(...))               # each vehicle's n-step rows into its seed's replay
-        agent.maybe_update()                              # the updates the schedule owes (update_every, gradient_steps)
+        # the updates the schedule owes (update_every, gradient_steps) run during the NEXT envs.step,
+        # while the vehicles fly it (envs.meanwhile): the pilot's core learns, the vehicles' core steps
         trainer.record(...)                               # each ended episode: curves, training log, progress line
         trainer.maybe_evaluate()                          # held-out starts, thesis rules → best.pt, last.pt
 
@@ -309,20 +310,30 @@ class Trainer:
         """One decision of every vehicle, its transitions stored, the updates they owe run; the
         episodes that ended, as (vehicle, record) (:meth:`record` has counted them).
 
-        (Running the updates on a thread while the vehicles fly was measured: on the shared
-        2-core VM it made a 20k-step run 1.7-2.5x slower, the GIL and the cores contended.)"""
+        The updates owed by the rows stored so far run while the vehicles fly this decision
+        (:meth:`_learn_meanwhile`), spread over its control periods: the pilot's process learns on
+        its core while the vehicles' process steps on the other, where they used to take turns.
+        So a decision's actions come from weights one decision behind the data, as in any
+        collect-then-train loop; the schedule (which update sees which rows) is fixed by the step
+        counts, never by timing, so a run is as reproducible as before. (A thread was measured
+        instead: on the shared 2-core VM it made a 20k-step run 1.7-2.5x slower, the GIL and the
+        cores contended.)"""
         agent, K, n = self.agent, self.agent.K, self.per_seed
         obs = self._obs
         actions = agent.act_batch(obs.reshape(K, n, -1)).reshape(K * n, -1)
-        next_obs, reward, terminated, truncated, info = self.vec.step(actions)
+        self._owed_now = agent.updates_owed
+        self.vec.meanwhile = self._learn_meanwhile
+        try:
+            next_obs, reward, terminated, truncated, info = self.vec.step(actions)
+        finally:
+            self.vec.meanwhile = None
         final = final_observations(next_obs, terminated, truncated, info)
         lost = np.asarray(info.get("_interrupted", np.zeros(len(reward), bool)), bool)
         rows = self.nstep.push(obs, actions, reward, final, terminated, truncated & ~lost, valid=~lost)
         if lost.any():
             self.nstep.drop(lost)
         flown = int(np.min((~lost).reshape(K, n).sum(axis=1)))        # transitions each seed flew now
-        agent.observe_rows(self._split(rows), steps=flown)
-        self._losses(agent.maybe_update())
+        agent.observe_rows(self._split(rows), steps=flown)     # their updates run during the next step
         self._returns += reward
         ended = []
         for i in np.flatnonzero(terminated | truncated):
@@ -333,6 +344,16 @@ class Trainer:
             self._returns[i] = 0.0
         self._obs = next_obs
         return ended
+
+    def _learn_meanwhile(self, period: int, periods: int) -> None:
+        """The share of the updates owed at the decision's start that falls to control period
+        ``period`` of ``periods`` (vector_step): an even split, the rest at the last; what a
+        decision cut short leaves stays owed for the next."""
+        left = self._owed_now
+        share = -(-left // (periods - period)) if period < periods - 1 else left
+        if share:
+            self._owed_now -= share
+            self._losses(self.agent.maybe_update(limit=share))
 
     def _split(self, rows: dict) -> list[dict]:
         """The rows of a step (NStepRows: they carry their vehicle) per seed."""
@@ -571,6 +592,7 @@ class Trainer:
                     break
                 if time.monotonic() - self._last_ckpt >= self.settings.checkpoint_every_s:
                     self.checkpoint_last()
+            self._losses(self.agent.maybe_update())     # the last decision's updates (they wait for the next one)
         except KeyboardInterrupt:
             self.progress.line("agent-train: interrupted; saving last.pt")
         except LinkError as e:

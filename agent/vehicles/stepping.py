@@ -251,9 +251,14 @@ class Stepper:
         c[:, 1:] *= self.moment_scale
         return c
 
-    def step(self, rows, actions) -> Outcome:
+    def step(self, rows, actions, meanwhile=None) -> Outcome:
         """One decision of each of ``rows`` (distinct, each with an episode under way) with its
-        row of ``actions`` (k × 3): ``action_repeat`` control periods, fewer if its episode ends."""
+        row of ``actions`` (k × 3): ``action_repeat`` control periods, fewer if its episode ends.
+
+        ``meanwhile(period, periods)``, if given, runs once per control period, after that period's
+        first commands went out and before their replies are awaited: the pilot's own work (the
+        trainer's learner updates) then overlaps the vehicles' step on the other core instead of
+        following it. Whatever it does must not touch these vehicles."""
         rows = np.asarray(rows, dtype=np.intp).reshape(-1)
         row_list = rows.tolist()
         k = len(row_list)
@@ -268,6 +273,9 @@ class Stepper:
         failed: dict[int, LinkError] = {}
         links = self.links
         links.send_steps(row_list, commands)
+        K, begun = self.action_repeat, 1                  # periods whose commands went out
+        if meanwhile is not None:
+            meanwhile(0, K)
         while True:
             done, lost = links.wait_steps()
             if not done and not lost:
@@ -287,6 +295,10 @@ class Stepper:
                     again.append(j)
             if again:
                 links.send_steps([row_list[j] for j in again], [commands[j] for j in again])
+                period = K - min(left[j] for j in again)
+                if meanwhile is not None and period >= begun:
+                    begun = period + 1
+                    meanwhile(period, K)
         ok = [j for j, r in enumerate(row_list) if r not in failed] if failed else range(k)
         flown = rows[list(ok)] if failed else rows
         return Outcome(flown, self.observe(flown), np.array([total[j] for j in ok]),

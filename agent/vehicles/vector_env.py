@@ -74,6 +74,8 @@ class VehicleVectorEnv(gym.vector.VectorEnv):
         self._rngs = [np.random.default_rng() for _ in range(n)]
         self._obs = np.zeros((n, self.stepper.obs_builder.obs_dim), dtype=np.float32)
         self._started = False
+        # meanwhile(period, periods): the caller's work while the vehicles fly a step (Stepper.step)
+        self.meanwhile = None
 
     @property
     def envs(self):
@@ -111,7 +113,7 @@ class VehicleVectorEnv(gym.vector.VectorEnv):
             raise RuntimeError("step before reset: call reset() first")
         n = self.num_envs
         actions = np.asarray(actions, dtype=np.float64).reshape(n, 3)
-        out = self.stepper.step(np.arange(n), actions)
+        out = self.stepper.step(np.arange(n), actions, self.meanwhile)
         self.fleet.flew(out.rows)
         reward = np.zeros(n)
         terminated, truncated = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
