@@ -4,16 +4,16 @@
 # held-out success under the thesis rules against WALL CLOCK, side by side with the alternatives.
 #  - TD3 over DDPG: twin critics against overestimation next to the +-10 terminal rewards;
 #    the actor every 2nd critic update (Fujimoto);
-#  - the update-to-data ratio: one critic update every 20 env steps, on batches of 512 (one actor
-#    update every 40 steps). On 16 vehicles of one sitl-run (AMD EPYC 2-core VM, shared) this flew
-#    ~1,080 env steps/s and 80 % of 20 held-out starts at 190k steps (172 s), where Learning to
-#    Fly's 1 per 10 on 256 flew ~900 steps/s and 65 % at 120k (168 s), 1 per 5: ~620 steps/s and
-#    45 % at 40-110k, and one update per step (the old default): ~250 steps/s. An update's cost
-#    is mostly fixed (bench/bench_ddpg.py: batch 512 costs 1.3x batch 256), so fewer, larger
-#    batches learn more per second. With these defaults, seed 43 (never tried before) on 16
-#    vehicles, stopped by SIGINT after 600 s: ~1,050 env steps/s, 95 % of 20 held-out starts first
-#    at 460k steps (425 s), 100 % from 500k (468 s) on; its best.pt flew 99 of 100 starts of
-#    agent-fly --seed 2027 at T/T_min 1.57 (demonstrations 0);
+#  - the update-to-data ratio: one critic update every 10 env steps (Learning to Fly's), on batches
+#    of 512 (one actor update every 20 steps). Search 1 (docs/learning.md: 5 seeds x 1,000 held-out
+#    starts, 300k steps, 4 vehicles a seed) took the median success from 67 % at 1 per 20 to 97 %,
+#    ahead at equal wall clock too. Measured again by wall clock on 16 vehicles of one sitl-run
+#    --lockstep (seed 301, never tried before; AMD EPYC 2-core VM): 1 per 10 ran ~800 env steps/s,
+#    read 95-100 % of 20 held-out starts from 270k steps (340 s) and its best.pt flew 97 of 100 new
+#    starts (agent-fly --seed 4301) at T/T_min 1.58; 1 per 20 ran ~1,500 env steps/s and its best.pt
+#    flew 74 of the same 100 after its 300k steps (200 s). An update costs the same at either ratio
+#    (~5 ms, floating-point bound: docs/benchmarks.md), so the ratio buys sureness with wall time;
+#    1 per 5 (~620 steps/s) and one update per step (~250 steps/s) cost more than they return here;
 #  - the shipped policy's stabilisers (agent/policies/default-train.yaml): CAPS smoothness 0.3/0.3,
 #    WD3's target 1/2 min + 1/2 mean, gentler target smoothing (0.1, clip 0.3), the target actor
 #    flies, and the time-to-go potential in training's reward (task: below): without them the
@@ -40,7 +40,7 @@ agent:
   replay_size: 1000000
   warmup_steps: 1000
   warmup: policy
-  update_every: 20               # one critic update per 20 env steps (all vehicles' steps counted)
+  update_every: 10               # one critic update per 10 env steps (all vehicles' steps counted)
   gradient_steps: 1
   policy_delay: 2
   twin_min_weight: 0.5          # WD3 (He & Hou 2020): 1/2 min(Q1', Q2') + 1/2 their mean (1 = Fujimoto's min)
