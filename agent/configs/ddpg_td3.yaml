@@ -11,7 +11,7 @@
 #    --lockstep (seed 301, never tried before; AMD EPYC 2-core VM): 1 per 10 ran ~800 env steps/s,
 #    read 95-100 % of 20 held-out starts from 270k steps (340 s) and its best.pt flew 97 of 100 new
 #    starts (agent-fly --seed 4301) at T/T_min 1.58; 1 per 20 ran ~1,500 env steps/s and its best.pt
-#    flew 74 of the same 100 after its 300k steps (200 s). An update costs the same at either ratio
+#    flew 74 of the same 100 after its 300k steps (235 s). An update costs the same at either ratio
 #    (~5 ms, floating-point bound: docs/benchmarks.md), so the ratio buys sureness with wall time;
 #    1 per 5 (~620 steps/s) and one update per step (~250 steps/s) cost more than they return here;
 #  - the shipped policy's stabilisers (agent/policies/default-train.yaml): CAPS smoothness 0.3/0.3,
