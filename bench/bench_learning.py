@@ -12,13 +12,13 @@ starts, rules and reward, action repeat and moment scale), the same step budget 
 N vehicles' decisions) and the same seeds:
 
 * ``new``: ``agent-train --udp P --vehicles N --steps S --seed s`` with no other option (the td3
-  preset: one critic update per 10 env steps on batches of 512, agent/configs/ddpg_td3.yaml);
+  preset: one critic update per 4 env steps on batches of 256, agent/configs/ddpg_td3.yaml);
 * ``today``: the same with the td3 preset as it was before issue 23 (one update per env step on
   batches of 256, TD3's own target smoothing 0.2/0.5, no CAPS, the plain twin minimum, the actor
   flies, no time-to-go potential) — :data:`TODAY`;
 * ``sb3-td3``: Stable-Baselines3's TD3 on the same vector env (an SB3 VecEnv over it) at the new
   defaults' ratio (``train_freq`` 5 rounds of N vehicles, ``gradient_steps`` 5 N / ``update_every`` —
-  one per 10 env steps), batch 512, 64-64, Gaussian exploration 0.1, 1,000 warm-up steps, lr 1e-3.
+  one per 4 env steps), batch 256, 64-64, Gaussian exploration 0.1, 1,000 warm-up steps, lr 1e-3.
 
 Every ``--eval-every`` env steps each flies the same held-out starts of its seed under the thesis
 rules without noise, on its vehicles (agent/vehicles/rollouts.py), training's episodes in flight cut.
@@ -135,7 +135,8 @@ def run_sb3(seed: int, steps: int, n: int, eval_every: int, eval_episodes: int, 
             return [False] * self.num_envs
 
     torch.set_num_threads(1)
-    every = load_preset("td3").update_every          # the defaults' ratio: one per `every` env steps
+    preset = load_preset("td3")
+    every = preset.update_every                      # the defaults' ratio: one per `every` env steps
     port = free_port()
     proc = start_vehicles(port, n)
     try:
@@ -144,7 +145,7 @@ def run_sb3(seed: int, steps: int, n: int, eval_every: int, eval_episodes: int, 
         vec.reset(seed=[vehicle_seed(seed, i) for i in range(n)])
         envs = SB3Vehicles(vec)
         starts = evaluate.heldout_starts(task, eval_episodes, seed)
-        model = TD3("MlpPolicy", envs, learning_rate=1e-3, buffer_size=1_000_000, learning_starts=1000, batch_size=512,
+        model = TD3("MlpPolicy", envs, learning_rate=1e-3, buffer_size=1_000_000, learning_starts=1000, batch_size=preset.batch_size,
                     tau=0.005, gamma=0.99, train_freq=(5, "step"), gradient_steps=max(1, 5 * n // every), policy_delay=2,
                     action_noise=VectorizedActionNoise(NormalActionNoise(np.zeros(3), 0.1 * np.ones(3)), n),
                     policy_kwargs={"net_arch": [64, 64]}, seed=seed, verbose=0, device="cpu")

@@ -4,16 +4,17 @@
 # held-out success under the thesis rules against WALL CLOCK, side by side with the alternatives.
 #  - TD3 over DDPG: twin critics against overestimation next to the +-10 terminal rewards;
 #    the actor every 2nd critic update (Fujimoto);
-#  - the update-to-data ratio: one critic update every 10 env steps (Learning to Fly's), on batches
-#    of 512 (one actor update every 20 steps). Search 1 (docs/learning.md: 5 seeds x 1,000 held-out
-#    starts, 300k steps, 4 vehicles a seed) took the median success from 67 % at 1 per 20 to 97 %,
-#    ahead at equal wall clock too. Measured again by wall clock on 16 vehicles of one sitl-run
-#    --lockstep (seed 301, never tried before; AMD EPYC 2-core VM): 1 per 10 ran ~800 env steps/s,
-#    read 95-100 % of 20 held-out starts from 270k steps (340 s) and its best.pt flew 97 of 100 new
-#    starts (agent-fly --seed 4301) at T/T_min 1.58; 1 per 20 ran ~1,500 env steps/s and its best.pt
-#    flew 74 of the same 100 after its 300k steps (235 s). An update costs the same at either ratio
-#    (~5 ms, floating-point bound: docs/benchmarks.md), so the ratio buys sureness with wall time;
-#    1 per 5 (~620 steps/s) and one update per step (~250 steps/s) cost more than they return here;
+#  - the update-to-data ratio: one critic update every 4 env steps on batches of 256 (one actor
+#    update every 8 steps; every vehicle's steps counted). Search 2b (docs/learning.md: 5 seeds x
+#    1,000 held-out starts, 300k steps, 4 vehicles a seed, the same seeds as Search 1) against 1 per
+#    10 on 512 (about the same arithmetic per env step, in 2.5x fewer, larger updates): median
+#    success 98 % (worst seed 97 %) against 97 % (79 %), T/T_min 1.50 against 1.62, 95 % of 100
+#    held-out starts at a median 150k steps against 250k. Search 1 had taken 1 per 20 on 512 (the
+#    default before) to 1 per 10: median 67 % -> 97 %. An update's cost is its arithmetic (~5 ms
+#    at batch 512, ~2.7 ms at 256 here: floating-point bound, docs/benchmarks.md), so the schedule
+#    is a choice of how to spend it; by wall clock on 16 vehicles of one sitl-run the earlier
+#    ratios ran ~1,500 (1 per 20) and ~800 (1 per 10) env steps/s, and a new seed's best.pt flew 74
+#    and 97 of 100 new starts after 300k steps (235 s, 377 s);
 #  - the shipped policy's stabilisers (agent/policies/default-train.yaml): CAPS smoothness 0.3/0.3,
 #    WD3's target 1/2 min + 1/2 mean, gentler target smoothing (0.1, clip 0.3), the target actor
 #    flies, and the time-to-go potential in training's reward (task: below): without them the
@@ -36,11 +37,11 @@ agent:
   gamma: 0.99
   n_step: 3
   tau: 0.005
-  batch_size: 512
+  batch_size: 256
   replay_size: 1000000
   warmup_steps: 1000
   warmup: policy
-  update_every: 10               # one critic update per 10 env steps (all vehicles' steps counted)
+  update_every: 4                # one critic update per 4 env steps (all vehicles' steps counted)
   gradient_steps: 1
   policy_delay: 2
   twin_min_weight: 0.5          # WD3 (He & Hou 2020): 1/2 min(Q1', Q2') + 1/2 their mean (1 = Fujimoto's min)

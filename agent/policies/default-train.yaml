@@ -3,7 +3,7 @@
 # The td3 preset and the task's train: part (the defaults), with the keys below as the shipped
 # policy was trained (the td3 preset took its stabilisers from this recipe, docs/learning.md):
 agent:
-  update_every: 1               # one update per env step on batches of 256 (the td3 preset now: 1 per 10 on 512)
+  update_every: 1               # one update per env step on batches of 256 (the td3 preset now: 1 per 4 on 256)
   batch_size: 256
   caps_temporal: 0.3            # CAPS action smoothness (Mysore et al. 2021): the actor stops chattering
   caps_spatial: 0.3

@@ -4,3 +4,5 @@
 # Run: as baseline.yaml, with this file.
 agent:
   critic_hidden: [256, 256]
+  update_every: 20             # the td3 preset's schedule then
+  batch_size: 512

@@ -3,3 +3,4 @@
 # Run: as baseline.yaml, with this file.
 agent:
   update_every: 10
+  batch_size: 512              # the td3 preset's batch then
