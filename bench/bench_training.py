@@ -6,8 +6,8 @@
 Each row is a whole ``agent-train --spawn N --steps S --eval-every 0`` (the defaults, or each
 ``--config`` file), run from this tree and from a git worktree of ``--old`` (made for the run,
 removed after), the two alternating so that both see the same load. The rate is the one
-agent-train prints (env steps over the wall clock of its loop, from its first update on: spawn,
-connect and imports left out). Prints the CPU model, the median of the repeats (min-max) per
+agent-train prints (env steps over the wall clock of its training loop: spawn, connect and
+imports left out). Prints the CPU model, the median of the repeats (min-max) per
 row and the ratio this tree / old. ``--old ''`` runs this tree only (e.g. to compare configs).
 """
 from __future__ import annotations

@@ -321,8 +321,7 @@ class Trainer:
         agent, K, n = self.agent, self.agent.K, self.per_seed
         obs = self._obs
         actions = agent.act_batch(obs.reshape(K, n, -1)).reshape(K * n, -1)
-        self._owed_now = agent.updates_owed
-        self.vec.meanwhile = self._learn_meanwhile
+        self.vec.meanwhile = self._learn_meanwhile        # only for this step: the env may be the caller's
         try:
             next_obs, reward, terminated, truncated, info = self.vec.step(actions)
         finally:
@@ -346,13 +345,13 @@ class Trainer:
         return ended
 
     def _learn_meanwhile(self, period: int, periods: int) -> None:
-        """The share of the updates owed at the decision's start that falls to control period
-        ``period`` of ``periods`` (vector_step): an even split, the rest at the last; what a
-        decision cut short leaves stays owed for the next."""
-        left = self._owed_now
+        """The share of the updates still owed that falls to control period ``period`` of ``periods``
+        (vector_step; nothing is stored during a step, so they are those owed at its start less
+        those run in its earlier periods): an even split, the rest at the last; what a decision
+        cut short leaves stays owed for the next."""
+        left = self.agent.updates_owed
         share = -(-left // (periods - period)) if period < periods - 1 else left
         if share:
-            self._owed_now -= share
             self._losses(self.agent.maybe_update(limit=share))
 
     def _split(self, rows: dict) -> list[dict]:
