@@ -124,6 +124,7 @@ class Endpoint:
         self._dt_us = sim.physics.physics_dt_us
         self._pending: list = []                # lockstep commands of this datagram: (node, request, channel)
         self._stepping: set = set()             # their nodes
+        self._run_target, self._run_target_nodes = None, None   # _run_nodes' last answer
         self._stopping = False
         self._closed = False
 
@@ -266,14 +267,12 @@ class Endpoint:
             if rec is not None:
                 rec.mavlink_out(node.vehicle.sim_time_us, self._for_record(dg), peer=peer.name)
 
-    def _send_packed(self, peer: Peer, replies: list) -> None:
-        """Several vehicles' frames to one peer, packed into as few datagrams as they fit; each
-        vehicle records its own frames. ``replies``: (node, frames) pairs."""
-        frames = []
-        for node, fs in replies:
-            frames += fs
+    def _send_packed(self, peer: Peer, nodes: list, frames: list) -> None:
+        """Several vehicles' replies to one peer (``frames[k]``: the bytes of ``nodes[k]``'s frames),
+        packed into as few datagrams as they fit; each vehicle records its own frames."""
+        for node, fs in zip(nodes, frames):
             if node.rec is not None:
-                node.rec.mavlink_out(node.vehicle.sim_time_us, self._for_record(b"".join(fs)), peer=peer.name)
+                node.rec.mavlink_out(node.vehicle.sim_time_us, self._for_record(fs), peer=peer.name)
         sendto, addr, c = self.sock.sendto, peer.addr, self.counters
         for dg in wire.batch(frames) if self.sim.batch_datagrams else frames:
             try:
@@ -351,32 +350,50 @@ class Endpoint:
 
     def _on_control_run(self, run: wire.ControlRun, addr) -> bool:
         """A known pilot's lockstep step of many vehicles (one command each, every one to be stepped):
-        queued and stepped at once, as :meth:`_on_control` would. False, with nothing changed, if any
+        stepped at once, as :meth:`_on_control` would queue them. False, with nothing changed, if any
         command needs more than that (a stranger, an unknown or repeated vehicle, disarmed, a stale
         stamp, SIM_COEF_MODE 0): then the datagram goes frame by frame."""
         peer = self.peers.get(addr)
         if peer is None:
             return False
-        by_sysid, compid, seen, queue = self._by_sysid, wire.MAV_COMP_ID_AUTOPILOT1, set(), []
-        for k, (sysid, comp) in enumerate(run.target):
-            node = by_sysid.get(sysid)
-            if node is None or comp not in (0, compid) or sysid in seen:
-                return False
+        nodes = self._run_nodes(run.target)
+        if nodes is None:
+            return False
+        time_boot_ms = wire.time_boot_ms
+        for node, stamp in zip(nodes, run.stamp_ms):
             v = node.vehicle
-            if not (v.armed and node.live.coefficient_mode) or run.stamp_ms[k] != wire.time_boot_ms(v.sim_time_us):
+            if not (v.armed and node.live.coefficient_mode) or stamp != time_boot_ms(v.sim_time_us):
                 return False
-            seen.add(sysid)
-            queue.append((node, run.control(k), peer.channels[node.index]))
         self._record_in(run.data, addr, run, peer)
         peer.last_rx = self.clock()
-        for node, _, ch in queue:
+        for node in nodes:
             node.controller = peer
             ap = node.ap
             if ap is not None and not ap.flies_coefficients:
                 node.coefficients_applied()              # OFFBOARD under the coefficients, from any mode
-        self._pending = queue
-        self._step_pending()
+        channels = peer.channels if nodes is self.nodes else [peer.channels[node.index] for node in nodes]
+        self.counters.steps += len(nodes)
+        self._step_many(nodes, channels, run.commands, peer)
         return True
+
+    def _run_nodes(self, target: list) -> list | None:
+        """The vehicles of a control run's frames, in frame order (``self.nodes`` itself when they
+        are all of them in order); None if one is unknown, not addressed to the autopilot component
+        or named twice. The last answer is kept: a pilot names the same vehicles every step."""
+        if target == self._run_target:
+            return self._run_target_nodes
+        by_sysid, compid, nodes = self._by_sysid, wire.MAV_COMP_ID_AUTOPILOT1, []
+        for sysid, comp in target:
+            node = by_sysid.get(sysid)
+            if node is None or comp not in (0, compid):
+                return None
+            nodes.append(node)
+        if len(set(map(id, nodes))) != len(nodes):
+            return None
+        if nodes == self.nodes:
+            nodes = self.nodes
+        self._run_target, self._run_target_nodes = list(target), nodes
+        return nodes
 
     def _record_in(self, data: bytes, addr, inbound, peer: Peer | None) -> None:
         """/mavlink/in: per peer; datagrams of strangers (garbage, refused) on one anonymous channel.
@@ -463,23 +480,49 @@ class Endpoint:
             if v.crashed:
                 node.check_crash()
             return
-        vehicles = [node.vehicle for node, _, _ in pending]
-        many = len(pending) >= BATCH_MIN and self.signing is None   # arrays pay from here (docs/benchmarks.md)
-        if many:
-            set_command_batch(vehicles, [(req.c_T, req.c_My, req.c_Mx) for _, req, _ in pending])
-        else:
-            for v, (_, req, _) in zip(vehicles, pending):
-                v.set_command(req.c_T, req.c_My, req.c_Mx)
-        step_control_batch(vehicles)
-        if many:                                         # the replies framed together, from state columns
-            frames = wire.Encoder.state_frames_many([ch.enc for _, _, ch in pending], state_columns(vehicles))
-        replies: dict[Peer, list] = {}
-        for k, (node, req, ch) in enumerate(pending):
+        nodes = [node for node, _, _ in pending]
+        if len(pending) >= BATCH_MIN and self.signing is None:    # arrays pay from here (docs/benchmarks.md)
+            self._step_many(nodes, [ch for _, _, ch in pending],
+                            [(req.c_T, req.c_My, req.c_Mx) for _, req, _ in pending])
+            return
+        for node, req, _ in pending:
+            node.vehicle.set_command(req.c_T, req.c_My, req.c_Mx)
+        step_control_batch([node.vehicle for node in nodes])
+        replies: dict[Peer, tuple] = {}
+        for node, _, ch in pending:
             node.changed()
-            replies.setdefault(ch.peer, []).append((node, [frames[k]] if many else node.state_frames(ch.enc)))
-        for peer, items in replies.items():
-            self._send_packed(peer, items)
-        for node, _, _ in pending:
+            nodes_of, frames = replies.setdefault(ch.peer, ([], []))
+            nodes_of.append(node)
+            frames.append(b"".join(node.state_frames(ch.enc)))
+        for peer, (nodes_of, frames) in replies.items():
+            self._send_packed(peer, nodes_of, frames)
+        self._periods_done(nodes)
+
+    def _step_many(self, nodes: list, channels: list, commands, peer: Peer | None = None) -> None:
+        """One lockstep step of many vehicles on arrays: their commands (n x 3 c_T, c_My, c_Mx) mixed,
+        their physics stepped and their replies framed together (sitl/vehicle.py, sitl/wire/encoder.py:
+        each vehicle's bits and bytes as its own step's); sent packed to each peer (``peer``: all of
+        them go to that one), then the bookkeeping."""
+        vehicles = [node.vehicle for node in nodes]
+        S = step_control_batch(vehicles, wrench=set_command_batch(vehicles, commands))
+        frames = wire.Encoder.state_frames_many([ch.enc for ch in channels], state_columns(vehicles, S))
+        for node in nodes:
+            node.changed()
+        if peer is not None:
+            self._send_packed(peer, nodes, frames)
+        else:
+            replies: dict[Peer, tuple] = {}
+            for node, ch, fs in zip(nodes, channels, frames):
+                nodes_of, frames_of = replies.setdefault(ch.peer, ([], []))
+                nodes_of.append(node)
+                frames_of.append(fs)
+            for p, (nodes_of, frames_of) in replies.items():
+                self._send_packed(p, nodes_of, frames_of)
+        self._periods_done(nodes)
+
+    @staticmethod
+    def _periods_done(nodes: list) -> None:
+        for node in nodes:
             node.control_period_done()
             if node.vehicle.crashed:
                 node.check_crash()

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from operator import is_
 from typing import Literal, NamedTuple
 
 from sitl import config
@@ -439,7 +440,7 @@ class Vehicle:
 BATCH_MIN = 32
 
 
-def step_control_batch(vehicles: list[Vehicle], min_batch: int = BATCH_MIN) -> None:
+def step_control_batch(vehicles: list[Vehicle], min_batch: int = BATCH_MIN, wrench=None):
     """One control period of every vehicle in ``vehicles`` (same parameters and physics settings),
     their integration done together on arrays (DESIGN §3 "Many vehicles in one process").
 
@@ -448,63 +449,97 @@ def step_control_batch(vehicles: list[Vehicle], min_batch: int = BATCH_MIN) -> N
     array form, and the per-vehicle rules (resting on the ground, touchdown) as in
     :meth:`Vehicle.step_physics`. BDF5 keeps a history per vehicle, so it steps them one by one;
     so are fewer than ``min_batch`` (where that is cheaper; the results are the same bits).
+
+    ``wrench``: the vehicles' wrenches as 4 arrays (T, M_x, M_y, M_z), as :func:`set_command_batch`
+    returns them, else read from the vehicles. Returns the states after the step as a (12, N) array
+    (for :func:`state_columns`) when every vehicle was integrated on arrays and none touched the
+    ground, else None.
     """
     if len(vehicles) < max(2, min_batch) or vehicles[0].physics.integrator != "rk4":
         for v in vehicles:
             v.step_control()
-        return
+        return None
     import numpy as np                  # only a fleet loads numpy (a one-vehicle start stays lean)
+    global _LAST_ROWS
     first = vehicles[0]
     p, h = first.params, first._h
+    out = None
     for _ in range(first.physics.physics_substeps):
         flying = [v for v in vehicles if v._begin_step()]
+        out = None
         if len(flying) < max(2, min_batch):
             for v in flying:
                 v._end_step(limit_speed(rk4_step(v._derivative(), v._s, h), p.v_max_x_mps, p.v_max_y_mps,
                                         p.v_max_z_mps, h))
             continue
-        S = np.array([v._s for v in flying]).T.copy()          # (12, n): one row per state variable
-        T, M_x, M_y, M_z = np.array([v._wrench for v in flying]).T.copy()
+        rows, S = _LAST_ROWS
+        if len(rows) != len(flying) or not all(map(is_, [v._s for v in flying], rows)):
+            S = np.array([v._s for v in flying]).T.copy()          # (12, n): one row per state variable
+        if wrench is not None and len(flying) == len(vehicles):
+            T, M_x, M_y, M_z = wrench
+        else:
+            T, M_x, M_y, M_z = np.array([v._wrench for v in flying]).T.copy()
         f = make_state_derivative(p, T, M_x, M_y, M_z)
         s = rk4_step(lambda y: np.array(f(y)), S, h)          # the stages on the stacked (12, n) state
-        s = limit_speed_arrays(s, p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps, h)
-        for v, row in zip(flying, np.array(s).T.tolist()):
+        S = np.array(limit_speed_arrays(s, p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps, h))
+        rows = S.T.tolist()
+        for v, row in zip(flying, rows):
             v._end_step(row)
+        if len(flying) == len(vehicles) and (S[Z] < 0.0).all():   # no touchdown: the rows are the states
+            _LAST_ROWS = rows, S
+            out = S
+        else:
+            _LAST_ROWS = (), None
+    return out
 
 
-def set_command_batch(vehicles: list[Vehicle], commands: list[tuple[float, float, float]]) -> None:
+# step_control_batch's last rows (each vehicle's state list) and their (12, n) array: a vehicle whose
+# state is still that very list starts the next batch from the array instead of a rebuilt one
+_LAST_ROWS: tuple = ((), None)
+
+
+def set_command_batch(vehicles: list[Vehicle], commands) -> tuple | None:
     """:meth:`Vehicle.set_command` of each armed vehicle in ``vehicles`` with its ``commands`` row, the
     mixer (eqs 3.34–3.41) and the rotor wrench (3.37–3.40) on arrays: the same operations in the same
     order as :func:`sitl.mixer.mix` (its :func:`~sitl.mixer.targets` and :func:`~sitl.mixer.rotor_wrench`
     on arrays; only the clamp has an array form; IEEE arithmetic and sqrt give the same bits), so
     each vehicle ends with what its own call would give. A disarmed vehicle, or a coefficient
-    outside [−1, 1], goes through :meth:`Vehicle.set_command` itself (its rules, its ValueError)."""
+    outside [−1, 1], goes through :meth:`Vehicle.set_command` itself (its rules, its ValueError).
+    ``commands``: n rows (c_T, c_My, c_Mx), a sequence or an n x 3 array. Returns the wrenches as 4
+    arrays (T, M_x, M_y, M_z: for :func:`step_control_batch`), or None when they went one by one."""
     import numpy as np
     C = np.array(commands, dtype=float).reshape(-1, 3)
     ok = np.isfinite(C).all(axis=1) & (np.abs(C) <= 1.0).all(axis=1)
-    if not ok.all() or not all(v._armed for v in vehicles):
-        for v, c in zip(vehicles, commands):
+    if not ok.all() or not all([v._armed for v in vehicles]):
+        for v, c in zip(vehicles, C.tolist()):
             v.set_command(*c)
-        return
+        return None
     p = vehicles[0].params
     omega_sq = np.stack(targets(p, *C.T)[3])                             # 3.34–3.36, 3.41a–d, squared
     omega_max_sq = p.omega_max_rad_s * p.omega_max_rad_s
     saturated = ((omega_sq < 0.0) | (omega_sq > omega_max_sq)).any(axis=0)     # mix()'s clamp, on arrays
     omega = np.sqrt(np.minimum(np.maximum(omega_sq, 0.0), omega_max_sq))
     T, M_x, M_y, M_z = rotor_wrench(p, tuple(omega))                     # 3.37–3.40
-    for v, c, om, sat, wrench in zip(vehicles, C.tolist(), omega.T.tolist(), saturated.tolist(),
+    # Vehicle._set_rotors of each, written out (this loop runs once per vehicle-step)
+    for v, c, om, sat, wrench in zip(vehicles, zip(*C.T.tolist()), zip(*omega.tolist()), saturated.tolist(),
                                      zip(T.tolist(), M_x.tolist(), M_y.tolist(), M_z.tolist())):
-        v._c = tuple(c)
-        v._set_rotors(tuple(om), sat, wrench)
+        v._c, v._omega, v._saturated = c, om, sat
+        if wrench != v._wrench:
+            v._integrator.reset()           # f jumps here (see _set_rotors)
+            v._wrench = wrench
+            v._f = None
+    return T, M_x, M_y, M_z
 
 
-def state_columns(vehicles: list[Vehicle]) -> dict:
+def state_columns(vehicles: list[Vehicle], S=None) -> dict:
     """What :meth:`Vehicle.snapshot` gives the wire of each vehicle, as columns (numpy arrays of N, and
     ``t_us`` int64): x, y, z, x_dot, y_dot, z_dot (eq 3.25 on arrays, the same operations),
-    the canonical theta, phi, psi, and P, Q, R; the same bits as the snapshots' fields."""
+    the canonical theta, phi, psi, and P, Q, R; the same bits as the snapshots' fields. ``S``: their
+    states as a (12, N) array, if known (step_control_batch's result)."""
     import numpy as np
     from sitl.dynamics import _rotation, array_trig
-    S = np.array([v._s for v in vehicles]).T          # (12, n)
+    if S is None:
+        S = np.array([v._s for v in vehicles]).T      # (12, n)
     x, y, z, u, vv, w, theta, phi, psi, P, Q, R = S
     sin, cos = array_trig()
     r11, r12, r13, r21, r22, r23, r31, r32, r33 = _rotation(sin(theta), cos(theta), sin(phi), cos(phi),

@@ -10,9 +10,11 @@ from __future__ import annotations
 import math
 import random
 
+import numpy as np
 import pytest
 
 from sitl import dynamics, wire
+from sitl import vehicle as vehicle_module
 from sitl.settings import load_sim_settings
 from sitl.vehicle import (PhysicsSettings, Vehicle, load_vehicle_params, set_command_batch, state_columns,
                           step_control_batch)
@@ -54,7 +56,7 @@ def test_batched_vehicles_step_bit_for_bit_as_each_alone(substeps):
     alone = [Vehicle(PARAMS, physics) for _ in range(n)]
     enc_batch = [wire.Encoder(k + 1) for k in range(n)]
     enc_alone = [wire.Encoder(k + 1) for k in range(n)]
-    seen = {"ground": 0, "crash": 0, "limited": 0, "flying": 0}
+    seen = {"ground": 0, "crash": 0, "limited": 0, "flying": 0, "stepped_states": 0}
     for episode in range(3):
         for a, b in zip(batch, alone):
             state = rng.getstate()
@@ -63,15 +65,22 @@ def test_batched_vehicles_step_bit_for_bit_as_each_alone(substeps):
             _random_flight(rng, b)
         for _ in range(60):
             cmds = [_command(rng) for _ in range(n)]
-            subset = [i for i in range(n) if rng.random() < 0.7]      # not every vehicle steps every round
+            every = rng.random() < 0.3                               # some rounds all of them (the usual lockstep)
+            subset = [i for i in range(n) if every or rng.random() < 0.7]   # else not every vehicle steps
             armed = [i for i in subset if batch[i].armed]
-            set_command_batch([batch[i] for i in armed], [cmds[i] for i in armed])   # the mixer on arrays
+            # the mixer on arrays; every other round its wrenches handed to the step, as the endpoint does
+            wrench = set_command_batch([batch[i] for i in armed], [cmds[i] for i in armed])
             for i in armed:
                 alone[i].set_command(*cmds[i])
-            step_control_batch([batch[i] for i in armed], min_batch=2)   # arrays at any size
+            S = step_control_batch([batch[i] for i in armed], min_batch=2,      # arrays at any size
+                                   wrench=wrench if rng.random() < 0.5 else None)
             for i in subset:
                 if alone[i].armed:
                     alone[i].step_control()
+            if S is not None:                                # the step's own states, as the endpoint frames them
+                assert all(np.array_equal(a, b) for a, b in zip(state_columns([batch[i] for i in armed], S).values(),
+                                                                state_columns([batch[i] for i in armed]).values()))
+                seen["stepped_states"] += 1
             # the lockstep replies of all n framed together: each vehicle's bytes as its own encoder's
             many = wire.Encoder.state_frames_many(enc_batch, state_columns(batch))
             for k, (a, b) in enumerate(zip(batch, alone)):
@@ -86,6 +95,33 @@ def test_batched_vehicles_step_bit_for_bit_as_each_alone(substeps):
                 limits = (PARAMS.v_max_x_mps, PARAMS.v_max_y_mps, PARAMS.v_max_z_mps)
                 seen["limited"] += any(abs(abs(c) - lim) < 1e-9 for c, lim in zip((s.x_dot, s.y_dot, s.z_dot), limits))
     assert all(seen.values()), seen          # every branch of the step was exercised
+
+
+def test_a_fleet_in_the_air_steps_from_its_own_arrays_bit_for_bit():
+    """The endpoint's path: every vehicle flying, round after round, the mixer's wrenches handed to the
+    step and the step's states to the framing (the arrays of one round start the next)."""
+    rng = random.Random(77)
+    n = 40
+    batch = [Vehicle(PARAMS, PhysicsSettings()) for _ in range(n)]
+    alone = [Vehicle(PARAMS, PhysicsSettings()) for _ in range(n)]
+    for a, b in zip(batch, alone):
+        start = (rng.uniform(-10, 10), rng.uniform(-10, 10), -rng.uniform(20, 40))
+        a.reset(start)
+        b.reset(start)
+    enc_batch = [wire.Encoder(k + 1) for k in range(n)]
+    enc_alone = [wire.Encoder(k + 1) for k in range(n)]
+    for _ in range(50):
+        cmds = [(rng.uniform(0.0, 0.3), rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2)) for _ in range(n)]
+        S = step_control_batch(batch, wrench=set_command_batch(batch, cmds))
+        assert S is not None                             # all of them integrated together, none landed
+        for b, c in zip(alone, cmds):
+            b.set_command(*c)
+            b.step_control()
+        many = wire.Encoder.state_frames_many(enc_batch, state_columns(batch, S))
+        for k, (a, b) in enumerate(zip(batch, alone)):
+            assert a.snapshot() == b.snapshot()
+            assert many[k] == b"".join(enc_alone[k].state_frames(b.sim_time_us, b.snapshot()))
+        assert vehicle_module._LAST_ROWS[1] is S         # the next round starts from these arrays
 
 
 def test_array_trig_gives_the_bits_of_math():

@@ -71,24 +71,25 @@ _CRC_EXTRA = [c.crc_extra for c in (_LPN, _ATT, _ATTQ)]
 _TEMPLATES: dict = {}
 
 
-def _frame_template(encoders) -> "np.ndarray":
-    """A fresh (n, 3, _ROW) byte matrix with what the n encoders' reply frames share: magic, flags,
-    sysid, compid, message ids (kept per fleet of encoders: the same ones every step)."""
+def _frame_template(encoders) -> tuple:
+    """(a fresh (n, 3, _ROW) byte matrix with what the n encoders' reply frames share: magic, flags,
+    sysid, compid, message ids; the encoders' framers). Kept per fleet of encoders (the same ones
+    every step), keyed by their identities: the entry holds the encoders, so no key is reused."""
     import numpy as np
     global _COLUMNS, _0_1_2
-    key = tuple((enc.framer.sysid, enc.framer.compid) for enc in encoders)
-    T = _TEMPLATES.get(key)
-    if T is None:
+    key = tuple(map(id, encoders))
+    entry = _TEMPLATES.get(key)
+    if entry is None:
         if len(_TEMPLATES) > 64:
             _TEMPLATES.clear()
         T = np.zeros((len(encoders), 3, _ROW), np.uint8)
         T[:, :, 0] = 0xFD
-        T[:, :, 5] = np.array([k[0] for k in key])[:, None]
-        T[:, :, 6] = np.array([k[1] for k in key])[:, None]
+        T[:, :, 5] = np.array([enc.framer.sysid for enc in encoders])[:, None]
+        T[:, :, 6] = np.array([enc.framer.compid for enc in encoders])[:, None]
         T[:, :, 7:10] = [[c.id & 0xFF, (c.id >> 8) & 0xFF, c.id >> 16] for c in (_LPN, _ATT, _ATTQ)]
-        _TEMPLATES[key] = T
+        entry = _TEMPLATES[key] = (T, [enc.framer for enc in encoders], list(encoders))
         _COLUMNS, _0_1_2 = np.arange(_ROW), np.arange(3)
-    return T.copy()
+    return entry[0].copy(), entry[1]
 
 
 class Encoder:
@@ -151,29 +152,51 @@ class Encoder:
              c["phi"], c["theta"], c["psi"], c["P"], c["Q"], c["R"],                # ATTITUDE
              w, x, y, z, c["P"], c["Q"], c["R"]), 1)                               # ATTITUDE_QUATERNION
         raw = words.view(np.uint8)
-        F = _frame_template(encoders)                    # frame j of vehicle k: row [k, j]
-        L = np.empty((n, 3), np.int64)                   # payload lengths after MAVLink 2's trimming
+        F, framers = _frame_template(encoders)           # frame j of vehicle k: row [k, j]
+        # MAVLink 2 trims a payload's trailing zero bytes. The usual case: every vehicle's payload has
+        # the length of the first one's (the yaw rate R is 0 for all of them, M_z being 0), checked
+        # by one column that must be nonzero and the columns after it, which must be zeros
+        uniform = []
+        for a, size in _SLOTS:
+            length = len(raw[0, a:a + size].tobytes().rstrip(b"\0"))
+            same = length > 0 and raw[:, a + length - 1].all() and not raw[:, a + length:a + size].any()
+            uniform.append(length if same else None)
         for j, (a, size) in enumerate(_SLOTS):
-            body = raw[:, a:a + size]
-            F[:, j, 10:10 + size] = body
-            nz = body != 0
-            L[:, j] = np.where(nz.any(1), size - np.argmax(nz[:, ::-1], 1), 1)
+            F[:, j, 10:10 + size] = raw[:, a:a + size]
+        if None not in uniform:
+            L = np.array(uniform)[None, :].repeat(n, 0)
+        else:
+            L = np.empty((n, 3), np.int64)               # payload lengths after MAVLink 2's trimming
+            for j, (a, size) in enumerate(_SLOTS):
+                nz = raw[:, a:a + size] != 0
+                L[:, j] = np.where(nz.any(1), size - np.argmax(nz[:, ::-1], 1), 1)
+            uniform = [int(L[0, j]) if (L[:, j] == L[0, j]).all() else None for j in range(3)]
         F[:, :, 1] = L
-        F[:, :, 4] = (np.array([enc.framer.seq for enc in encoders])[:, None] + _0_1_2) & 0xFF
+        seqs = []
+        for fr in framers:                               # each encoder's next three sequence numbers
+            seq = fr.seq
+            seqs.append(seq)
+            fr.seq = (seq + 3) & 0xFF
+        F[:, :, 4] = (np.array(seqs)[:, None] + _0_1_2) & 0xFF
+        crc = np.empty((n, 3), np.int64)
+        for j in range(3):                               # the CRC over header and payload, by length
+            if uniform[j] is not None:
+                crc[:, j] = crc16_rows(F[:, j, 1:10 + uniform[j]], _CRC_EXTRA[j])
+                continue
+            for length in np.unique(L[:, j]).tolist():
+                r = np.flatnonzero(L[:, j] == length)
+                crc[r, j] = crc16_rows(F[r, j, 1:10 + length], _CRC_EXTRA[j])
         rows = F.reshape(3 * n, _ROW)
         Lr = L.ravel()
-        crc = np.empty(3 * n, np.int64)
-        for j in range(3):                               # the CRC over header and payload, by length
-            for length in np.unique(L[:, j]).tolist():
-                r = 3 * np.flatnonzero(L[:, j] == length) + j
-                crc[r] = crc16_rows(rows[r, 1:10 + length], _CRC_EXTRA[j])
         at = np.arange(3 * n)
+        crc = crc.ravel()
         rows[at, 10 + Lr] = crc & 0xFF
         rows[at, 11 + Lr] = crc >> 8
         size = 12 + L                                     # frame bytes: header, payload, CRC
         out = F[_COLUMNS < size[..., None]].tobytes()
-        for enc in encoders:
-            enc.framer.seq = (enc.framer.seq + 3) & 0xFF
+        if None not in uniform:
+            k = 36 + sum(uniform)                         # every vehicle's three frames: the same length
+            return [out[i:i + k] for i in range(0, n * k, k)]
         cuts = [0] + np.cumsum(size.sum(1)).tolist()
         return [out[cuts[k]:cuts[k + 1]] for k in range(n)]
 

@@ -164,6 +164,7 @@ class ControlRun(NamedTuple):
     c_T: list
     c_My: list
     c_Mx: list
+    commands: object                 # the same commands as an n x 3 float array (c_T, c_My, c_Mx)
 
     def frame(self, k: int) -> bytes:
         return self.data[k * self.frame_len:(k + 1) * self.frame_len]
@@ -434,9 +435,11 @@ class Receiver:
             return None                                         # Rejected ones: frame by frame
         self.counters.datagrams += 1
         self.counters.frames += k
+        C = np.stack((2.0 * thrust - 1.0, pitch, roll), 1)
+        c_T, c_My, c_Mx = C.T.tolist()
         return ControlRun(data, flen, list(zip(A[:, 5].tolist(), A[:, 6].tolist())),
                           list(zip(m["target_system"].tolist(), m["target_component"].tolist())),
-                          m["time_boot_ms"].tolist(), (2.0 * thrust - 1.0).tolist(), pitch.tolist(), roll.tolist())
+                          m["time_boot_ms"].tolist(), c_T, c_My, c_Mx, C)
 
     def receive(self, data: bytes) -> list[Inbound]:
         c = self.counters
