@@ -496,7 +496,7 @@ class Endpoint:
             frames.append(b"".join(node.state_frames(ch.enc)))
         for peer, (nodes_of, frames) in replies.items():
             self._send_packed(peer, nodes_of, frames)
-        self._periods_done(nodes)
+        VehicleNode.control_periods_done(nodes)
 
     def _step_many(self, nodes: list, channels: list, commands, peer: Peer | None = None) -> None:
         """One lockstep step of many vehicles on arrays: their commands (n x 3 c_T, c_My, c_Mx) mixed,
@@ -518,14 +518,7 @@ class Endpoint:
                 frames_of.append(fs)
             for p, (nodes_of, frames_of) in replies.items():
                 self._send_packed(p, nodes_of, frames_of)
-        self._periods_done(nodes)
-
-    @staticmethod
-    def _periods_done(nodes: list) -> None:
-        for node in nodes:
-            node.control_period_done()
-            if node.vehicle.crashed:
-                node.check_crash()
+        VehicleNode.control_periods_done(nodes, S)
 
     # =========================================================================================
     # clock

@@ -12,6 +12,24 @@ import math
 from sitl.wire import FlightEvent
 
 
+def _distance(sqrt, x, y, z, tx, ty, tz):
+    """|(x, y, z) − (tx, ty, tz)| in m: of floats (math.sqrt) or of arrays (numpy's), the same bits."""
+    dx, dy, dz = x - tx, y - ty, z - tz
+    return sqrt(dx * dx + dy * dy + dz * dz)
+
+
+def sample_many(flights: list["Flights"], x, y, z) -> None:
+    """:meth:`Flights.sample` of many vehicles' flights at once: their positions ``x``, ``y``, ``z``
+    as arrays (m, NED), the distances on arrays (the same bits as one by one)."""
+    import numpy as np
+    tx, ty, tz = np.array([f.target_ned for f in flights]).T
+    for f, d in zip(flights, _distance(np.sqrt, x, y, z, tx, ty, tz).tolist()):
+        if f.active:
+            f.last_distance_m = d
+            if d < f.min_distance_m:
+                f.min_distance_m = d
+
+
 class Flights:
     """Current flight state; ``start``/``end`` return the FlightEvent to announce and record."""
 
@@ -23,8 +41,7 @@ class Flights:
         self.last_distance_m = math.inf
 
     def distance(self, x: float, y: float, z: float) -> float:
-        t = self.target_ned
-        return math.sqrt((x - t[0]) ** 2 + (y - t[1]) ** 2 + (z - t[2]) ** 2)
+        return _distance(math.sqrt, x, y, z, *self.target_ned)
 
     def start(self, x: float, y: float, z: float) -> FlightEvent:
         self.number += 1

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Callable
 from sitl import wire
 from sitl.control import ControlGains
 from sitl.failsafe import Failsafe
-from sitl.flights import Flights
+from sitl.flights import Flights, sample_many
 from sitl.mission import ItemLimits, MissionStore
 from sitl.modes import Autopilot
 from sitl.px4 import AutopilotSettings, Mode
@@ -291,9 +291,28 @@ class VehicleNode:
         if self.flights.active:
             self.flights.sample(*self.vehicle.position)
         if self.rec is not None:
-            if self._pending_start is not None:
-                self._record_start()
-            self.rec.state(self.vehicle.sim_time_us, self.state())   # the snapshot itself: no dict built here
+            self._record_period()
+
+    def _record_period(self) -> None:
+        if self._pending_start is not None:
+            self._record_start()
+        self.rec.state(self.vehicle.sim_time_us, self.state())   # the snapshot itself: no dict built here
+
+    @staticmethod
+    def control_periods_done(nodes: list["VehicleNode"], S=None) -> None:
+        """:meth:`control_period_done` of many vehicles stepped together, then each one's crash check;
+        ``S``: their states as a (12, N) array when none touched the ground (the step's own result:
+        sitl.vehicle.step_control_batch), for the flights' distances on arrays."""
+        if S is None:
+            for node in nodes:
+                node.control_period_done()
+                if node.vehicle.crashed:
+                    node.check_crash()
+            return
+        sample_many([node.flights for node in nodes], S[0], S[1], S[2])
+        for node in nodes:                   # no touchdown, so no new crash
+            if node.rec is not None:
+                node._record_period()
 
     def check_crash(self) -> None:
         if self.vehicle.crashed and self.flights.active:

@@ -158,3 +158,25 @@ def test_bdf5_vehicles_step_one_by_one_with_the_same_result():
         c.step_control()
         d.step_control()
     assert a.snapshot() == c.snapshot() and b.snapshot() == d.snapshot()
+
+
+def test_flights_of_many_vehicles_track_the_same_distances_as_one_by_one():
+    import numpy as np
+    from sitl.flights import Flights, sample_many
+    rng = np.random.default_rng(5)
+    n = 33
+    many = [Flights((float(t), 0.0, -30.0)) for t in rng.uniform(-5, 5, n)]
+    one = [Flights(f.target_ned) for f in many]
+    for k, (a, b) in enumerate(zip(many, one)):
+        if k % 4:                                        # some flights not started: they track nothing
+            a.start(0.0, 0.0, -20.0)
+            b.start(0.0, 0.0, -20.0)
+    for _ in range(20):
+        x, y, z = rng.uniform(-12, 12, (3, n))
+        z = z - 30.0
+        sample_many(many, x, y, z)
+        for b, xk, yk, zk in zip(one, x.tolist(), y.tolist(), z.tolist()):
+            if b.active:
+                b.sample(xk, yk, zk)
+    assert [(f.active, f.last_distance_m, f.min_distance_m) for f in many] == \
+           [(f.active, f.last_distance_m, f.min_distance_m) for f in one]

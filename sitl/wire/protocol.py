@@ -126,6 +126,11 @@ def batch(frames: Sequence[bytes], limit: int = MAX_DATAGRAM) -> list[bytes]:
     """
     if sum(map(len, frames)) <= limit:       # the usual case (a lockstep reply, a stream tick): one datagram
         return [b"".join(frames)] if frames else []
+    size = len(frames[0])
+    if size <= limit and all(len(f) == size for f in frames):
+        step = size * (limit // size)         # parts of one size (many vehicles' replies): cut at a multiple
+        data = b"".join(frames)
+        return [data[i:i + step] for i in range(0, len(data), step)]
     out: list[bytes] = []
     cur = b""
     for f in frames:
@@ -162,6 +167,7 @@ def frame_v2(cls, fields, seq: int, sysid: int, compid: int, signing=None) -> by
 
 
 _CRC_TABLES: dict = {}
+_CRC_OFFSETS: list = []                # crc16_rows: 256 j for byte positions j (a numpy array once made)
 
 
 def crc16_rows(rows, extra: int):
@@ -177,9 +183,16 @@ def crc16_rows(rows, extra: int):
         T = np.array([[crc16(bytes(j) + bytes((b,)) + bytes(m - j - 1)) ^ zero for b in range(256)]
                       for j in range(m)], np.uint16)
         table = _CRC_TABLES[m] = (T, zero)
+        global _CRC_OFFSETS
+        if len(_CRC_OFFSETS) < m:
+            _CRC_OFFSETS = 256 * np.arange(m)    # where byte position j's entries start in the flat table
     T, zero = table
-    out = np.bitwise_xor.reduce(T[np.arange(m - 1), rows], axis=1) if m > 1 else np.zeros(len(rows), np.uint16)
-    return out ^ (T[m - 1, extra] ^ zero)
+    if m == 1:
+        return np.full(len(rows), T[0, extra] ^ zero, np.uint16)
+    # the table entries of byte j of every row are row j of a (m - 1, n) gather: the XOR then runs
+    # along the rows (n at a time), several times faster than along each short message
+    at = rows.T + _CRC_OFFSETS[:m - 1, None]
+    return np.bitwise_xor.reduce(T.ravel()[at], axis=0) ^ (T[m - 1, extra] ^ zero)
 
 
 def crc_ok(data: bytes, i: int, plen: int, crc_extra: int) -> bool:
