@@ -359,11 +359,11 @@ class Endpoint:
         nodes = self._run_nodes(run.target)
         if nodes is None:
             return False
-        time_boot_ms = wire.time_boot_ms
-        for node, stamp in zip(nodes, run.stamp_ms):
-            v = node.vehicle
-            if not (v.armed and node.live.coefficient_mode) or stamp != time_boot_ms(v.sim_time_us):
+        for node in nodes:
+            if not (node.vehicle.armed and node.live.coefficient_mode):
                 return False
+        if run.stamp_ms != list(map(wire.time_boot_ms, [node.vehicle.sim_time_us for node in nodes])):
+            return False                                 # a stale or early stamp
         self._record_in(run.data, addr, run, peer)
         peer.last_rx = self.clock()
         for node in nodes:

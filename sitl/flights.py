@@ -22,7 +22,11 @@ def sample_many(flights: list["Flights"], x, y, z) -> None:
     """:meth:`Flights.sample` of many vehicles' flights at once: their positions ``x``, ``y``, ``z``
     as arrays (m, NED), the distances on arrays (the same bits as one by one)."""
     import numpy as np
-    tx, ty, tz = np.array([f.target_ned for f in flights]).T
+    target = flights[0].target_ned
+    if all(f.target_ned is target for f in flights):      # the usual case: the sim's target, shared
+        tx, ty, tz = target
+    else:
+        tx, ty, tz = np.array([f.target_ned for f in flights]).T
     for f, d in zip(flights, _distance(np.sqrt, x, y, z, tx, ty, tz).tolist()):
         if f.active:
             f.last_distance_m = d

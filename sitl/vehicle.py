@@ -531,6 +531,9 @@ def set_command_batch(vehicles: list[Vehicle], commands) -> tuple | None:
     return T, M_x, M_y, M_z
 
 
+_ANGLE_LO = _ANGLE_HI = None       # state_columns: the canonical angles' bounds, (3, 1) arrays once made
+
+
 def state_columns(vehicles: list[Vehicle], S=None) -> dict:
     """What :meth:`Vehicle.snapshot` gives the wire of each vehicle, as columns (numpy arrays of N, and
     ``t_us`` int64): x, y, z, x_dot, y_dot, z_dot (eq 3.25 on arrays, the same operations),
@@ -542,10 +545,14 @@ def state_columns(vehicles: list[Vehicle], S=None) -> dict:
         S = np.array([v._s for v in vehicles]).T      # (12, n)
     x, y, z, u, vv, w, theta, phi, psi, P, Q, R = S
     sin, cos = array_trig()
-    r11, r12, r13, r21, r22, r23, r31, r32, r33 = _rotation(sin(theta), cos(theta), sin(phi), cos(phi),
-                                                            sin(psi), cos(psi))
-    inside = ((-_HALF_PI <= theta) & (theta <= _HALF_PI) & (-math.pi <= phi) & (phi < math.pi)
-              & (-math.pi <= psi) & (psi < math.pi))
+    angles = S[THETA:PSI + 1]                          # theta, phi, psi: one call for each function
+    (st, sp, ss), (ct, cp, cs) = sin(angles), cos(angles)
+    r11, r12, r13, r21, r22, r23, r31, r32, r33 = _rotation(st, ct, sp, cp, ss, cs)
+    global _ANGLE_LO, _ANGLE_HI
+    if _ANGLE_LO is None:                              # -pi/2 <= theta <= pi/2, -pi <= phi, psi < pi
+        _ANGLE_LO = np.array([[-_HALF_PI], [-math.pi], [-math.pi]])
+        _ANGLE_HI = np.array([[math.nextafter(_HALF_PI, math.inf)], [math.pi], [math.pi]])
+    inside = ((angles >= _ANGLE_LO) & (angles < _ANGLE_HI)).all(axis=0)
     if not inside.all():                               # snapshot()'s canonical angles, vehicle by vehicle
         theta, phi, psi = theta.copy(), phi.copy(), psi.copy()
         for k in np.flatnonzero(~inside):

@@ -159,7 +159,8 @@ class Encoder:
         uniform = []
         for a, size in _SLOTS:
             length = len(raw[0, a:a + size].tobytes().rstrip(b"\0"))
-            same = length > 0 and raw[:, a + length - 1].all() and not raw[:, a + length:a + size].any()
+            same = (length > 0 and np.count_nonzero(raw[:, a + length - 1]) == n
+                    and not np.count_nonzero(raw[:, a + length:a + size]))
             uniform.append(length if same else None)
         for j, (a, size) in enumerate(_SLOTS):
             F[:, j, 10:10 + size] = raw[:, a:a + size]
@@ -192,11 +193,12 @@ class Encoder:
         crc = crc.ravel()
         rows[at, 10 + Lr] = crc & 0xFF
         rows[at, 11 + Lr] = crc >> 8
+        if None not in uniform:                          # every vehicle's three frames: the same length
+            out = np.concatenate([F[:, j, :12 + uniform[j]] for j in range(3)], 1).tobytes()
+            k = 36 + sum(uniform)
+            return [out[i:i + k] for i in range(0, n * k, k)]
         size = 12 + L                                     # frame bytes: header, payload, CRC
         out = F[_COLUMNS < size[..., None]].tobytes()
-        if None not in uniform:
-            k = 36 + sum(uniform)                         # every vehicle's three frames: the same length
-            return [out[i:i + k] for i in range(0, n * k, k)]
         cuts = [0] + np.cumsum(size.sum(1)).tolist()
         return [out[cuts[k]:cuts[k + 1]] for k in range(n)]
 

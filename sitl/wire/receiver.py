@@ -378,6 +378,8 @@ class _ActuatorTargetFields(NamedTuple):
 # bench/bench_sitl.py shows the step rate it buys.
 _ATTITUDE_TARGET_SIZE = _M.MAVLink_set_attitude_target_message.unpacker.size
 _ATTITUDE_TARGET_CRC_EXTRA = _M.MAVLink_set_attitude_target_message.crc_extra
+_RUN_HEADER = [0, 1, 2, 7, 8, 9]      # control_run: the header bytes every frame of a run shares
+_RUN_LOW = None                       # control_run: (3, 1) lower bounds of thrust, pitch, roll (numpy)
 _ATTITUDE_TARGET_RECORD = [("time_boot_ms", "<u4"), ("q", "<f4", 4), ("body_roll_rate", "<f4"),
                            ("body_pitch_rate", "<f4"), ("body_yaw_rate", "<f4"), ("thrust", "<f4"),
                            ("target_system", "u1"), ("target_component", "u1"), ("type_mask", "u1")]
@@ -418,28 +420,30 @@ class Receiver:
         if n % flen or n // flen < RUN_MIN or plen > _ATTITUDE_TARGET_SIZE:
             return None
         import numpy as np
+        global _RUN_LOW
+        if _RUN_LOW is None:
+            _RUN_LOW = np.array([[0.0], [-1.0], [-1.0]])
         k = n // flen
         A = np.frombuffer(data, np.uint8).reshape(k, flen)
-        if not ((A[:, 0] == 0xFD) & (A[:, 1] == plen) & (A[:, 2] == 0)).all() or (A[:, 7:10] != A[0, 7:10]).any():
-            return None
-        crc = crc16_rows(A[:, 1:10 + plen], _ATTITUDE_TARGET_CRC_EXTRA).astype(np.int64)
-        if (crc != A[:, 10 + plen].astype(np.int64) | A[:, 11 + plen].astype(np.int64) << 8).any():
+        if not (A[:, _RUN_HEADER] == (0xFD, plen, 0, data[7], data[8], data[9])).all():
+            return None                                          # magic, length, flags, message id of every frame
+        if (crc16_rows(A[:, 1:10 + plen], _ATTITUDE_TARGET_CRC_EXTRA)
+                != A[:, 10 + plen:12 + plen].copy().view("<u2")[:, 0]).any():
             return None
         P = np.zeros((k, _ATTITUDE_TARGET_SIZE), np.uint8)
         P[:, :plen] = A[:, 10:10 + plen]                        # MAVLink 2's trimmed zeros put back
         m = P.view(_ATTITUDE_TARGET_RECORD).reshape(k)
-        thrust, pitch, roll = (m[f].astype(float) for f in ("thrust", "body_pitch_rate", "body_roll_rate"))
-        finite = np.isfinite(thrust) & np.isfinite(pitch) & np.isfinite(roll)
-        if not ((m["type_mask"] == COEFFICIENT_TYPE_MASK) & finite & (thrust >= 0.0) & (thrust <= 1.0)
-                & (np.abs(pitch) <= 1.0) & (np.abs(roll) <= 1.0)).all():
+        C = np.stack((m["thrust"], m["body_pitch_rate"], m["body_roll_rate"])).astype(float)   # (3, k)
+        # in range (NaN fails every comparison): thrust in [0, 1], the two moments in [-1, 1]
+        if not ((m["type_mask"] == COEFFICIENT_TYPE_MASK).all() and ((C >= _RUN_LOW) & (C <= 1.0)).all()):
             return None                                         # Rejected ones: frame by frame
         self.counters.datagrams += 1
         self.counters.frames += k
-        C = np.stack((2.0 * thrust - 1.0, pitch, roll), 1)
-        c_T, c_My, c_Mx = C.T.tolist()
+        C[0] = 2.0 * C[0] - 1.0                                 # c_T from the thrust field, as one by one
+        c_T, c_My, c_Mx = C.tolist()
         return ControlRun(data, flen, list(zip(A[:, 5].tolist(), A[:, 6].tolist())),
                           list(zip(m["target_system"].tolist(), m["target_component"].tolist())),
-                          m["time_boot_ms"].tolist(), c_T, c_My, c_Mx, C)
+                          m["time_boot_ms"].tolist(), c_T, c_My, c_Mx, C.T)
 
     def receive(self, data: bytes) -> list[Inbound]:
         c = self.counters
