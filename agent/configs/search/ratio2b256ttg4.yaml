@@ -1,0 +1,12 @@
+# Search 2d (issue 24), variant "ratio2b256ttg4": Search 2c's schedule (one critic update per 2 env
+# steps on batches of 256) with the time-to-go potential at twice its weight (4 per second of t_go
+# instead of 2): braking charged twice as hard at once, against the pilots' braking near the horizon.
+# Run (docs/learning.md "Search 2d"): agent-train --spawn 20 --config agent/configs/search/ratio2b256ttg4.yaml
+#   --seeds 101,102,103,104,105 --steps 300000 --eval-every 25000 --eval-episodes 100 --final-episodes 1000
+agent:
+  update_every: 2
+  batch_size: 256
+task:
+  train:
+    rules:
+      time_to_go_gain: 4.0
