@@ -509,8 +509,7 @@ def set_command_batch(vehicles: list[Vehicle], commands) -> tuple | None:
     arrays (T, M_x, M_y, M_z: for :func:`step_control_batch`), or None when they went one by one."""
     import numpy as np
     C = np.array(commands, dtype=float).reshape(-1, 3)
-    ok = np.isfinite(C).all(axis=1) & (np.abs(C) <= 1.0).all(axis=1)
-    if not ok.all() or not all([v._armed for v in vehicles]):
+    if not ((C >= -1.0) & (C <= 1.0)).all() or not all([v._armed for v in vehicles]):   # NaN fails both
         for v, c in zip(vehicles, C.tolist()):
             v.set_command(*c)
         return None

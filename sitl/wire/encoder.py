@@ -173,12 +173,10 @@ class Encoder:
                 L[:, j] = np.where(nz.any(1), size - np.argmax(nz[:, ::-1], 1), 1)
             uniform = [int(L[0, j]) if (L[:, j] == L[0, j]).all() else None for j in range(3)]
         F[:, :, 1] = L
-        seqs = []
-        for fr in framers:                               # each encoder's next three sequence numbers
-            seq = fr.seq
-            seqs.append(seq)
-            fr.seq = (seq + 3) & 0xFF
-        F[:, :, 4] = (np.array(seqs)[:, None] + _0_1_2) & 0xFF
+        seqs = np.array([fr.seq for fr in framers])      # each encoder's next three sequence numbers
+        F[:, :, 4] = (seqs[:, None] + _0_1_2) & 0xFF
+        for fr, seq in zip(framers, ((seqs + 3) & 0xFF).tolist()):
+            fr.seq = seq
         crc = np.empty((n, 3), np.int64)
         for j in range(3):                               # the CRC over header and payload, by length
             if uniform[j] is not None:
