@@ -488,14 +488,10 @@ class Endpoint:
         for node, req, _ in pending:
             node.vehicle.set_command(req.c_T, req.c_My, req.c_Mx)
         step_control_batch([node.vehicle for node in nodes])
-        replies: dict[Peer, tuple] = {}
-        for node, _, ch in pending:
+        for node in nodes:
             node.changed()
-            nodes_of, frames = replies.setdefault(ch.peer, ([], []))
-            nodes_of.append(node)
-            frames.append(b"".join(node.state_frames(ch.enc)))
-        for peer, (nodes_of, frames) in replies.items():
-            self._send_packed(peer, nodes_of, frames)
+        channels = [ch for _, _, ch in pending]
+        self._reply(nodes, channels, [b"".join(node.state_frames(ch.enc)) for node, ch in zip(nodes, channels)])
         VehicleNode.control_periods_done(nodes)
 
     def _step_many(self, nodes: list, channels: list, commands, peer: Peer | None = None) -> None:
@@ -508,17 +504,22 @@ class Endpoint:
         frames = wire.Encoder.state_frames_many([ch.enc for ch in channels], state_columns(vehicles, S))
         for node in nodes:
             node.changed()
+        self._reply(nodes, channels, frames, peer)
+        VehicleNode.control_periods_done(nodes, S)
+
+    def _reply(self, nodes: list, channels: list, frames: list, peer: Peer | None = None) -> None:
+        """Each vehicle's reply bytes (``frames[k]`` of ``nodes[k]``) to its channel's peer, packed per
+        peer (``peer``: all of them go to that one)."""
         if peer is not None:
             self._send_packed(peer, nodes, frames)
-        else:
-            replies: dict[Peer, tuple] = {}
-            for node, ch, fs in zip(nodes, channels, frames):
-                nodes_of, frames_of = replies.setdefault(ch.peer, ([], []))
-                nodes_of.append(node)
-                frames_of.append(fs)
-            for p, (nodes_of, frames_of) in replies.items():
-                self._send_packed(p, nodes_of, frames_of)
-        VehicleNode.control_periods_done(nodes, S)
+            return
+        replies: dict[Peer, tuple] = {}
+        for node, ch, fs in zip(nodes, channels, frames):
+            nodes_of, frames_of = replies.setdefault(ch.peer, ([], []))
+            nodes_of.append(node)
+            frames_of.append(fs)
+        for p, (nodes_of, frames_of) in replies.items():
+            self._send_packed(p, nodes_of, frames_of)
 
     # =========================================================================================
     # clock
