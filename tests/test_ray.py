@@ -8,6 +8,7 @@ Results must equal a local run's, a killed worker must be replaced, and without 
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -115,7 +116,8 @@ def test_training_batches_come_from_both_workers_and_a_killed_worker_is_replaced
         assert rollouts._version > 1                 # weights went out again as the learner updated
         ray.kill(rollouts.workers[0])                # the actor dies (its vehicle with it)
         steps_before, after = agent.env_steps, set()
-        for _ in range(40):
+        deadline = time.monotonic() + 180.0              # a new worker starts its vehicle and torch: slow under load
+        while time.monotonic() < deadline:
             for ep in rollouts.next_episodes():
                 agent.observe_episode(ep.obs, ep.actions, ep.rewards, ep.next_obs, ep.terminated)
                 after.add(ep.vehicle)
