@@ -1,6 +1,6 @@
 """Benchmark: many vehicles in one `sitl-run` against one vehicle, same client, same run.
 
-    python bench/bench_vehicles.py [--vehicles 1,16,64] [--rounds 30] [--seconds 0.5] [--record]
+    python bench/bench_vehicles.py [--vehicles 1,16,64] [--rounds 30] [--seconds 0.5] [--record] [--old REV]
 
 For each N one ``sitl-run --lockstep --vehicles N`` (recording off unless ``--record``) is stepped
 by a lean client (one UDP socket, ``sitl.wire`` encoders, one datagram of N commands a round, the
@@ -11,6 +11,10 @@ the link and the vehicle process's CPU per vehicle-step (utime + stime from /pro
 medians over the rounds; and each N's CPU per vehicle-step against N = 1 as a ratio, measured
 round by round. The vehicles fly 30 s flights (a reset every 1,500 steps) under a small rocking
 command, so they stay in the air.
+
+``--old REV`` runs the vehicles of a git worktree of commit REV (made for the run, removed after)
+beside this tree's, in the same interleaved rounds, every vehicle started as ``python -m sitl.cli``
+of its tree; it then also prints each N's CPU per vehicle-step of REV over this tree's.
 """
 from __future__ import annotations
 
@@ -19,8 +23,10 @@ import os
 import socket
 import statistics
 import subprocess
+import sys
 import tempfile
 import time
+from pathlib import Path
 
 from sitl import wire
 from sitl.launch import free_udp_port, sitl_command, wait_listening
@@ -29,6 +35,7 @@ from machine import cpu_model, cpu_s   # bench/machine.py
 LPN = wire.message_id("LOCAL_POSITION_NED")
 PATTERN = (0.001, -0.001, -0.001, 0.001)     # moment coefficients by step: rocks around level, mean zero
 FLIGHT_STEPS = 1500
+ROOT = Path(__file__).resolve().parents[1]
 
 
 
@@ -38,15 +45,17 @@ FLIGHT_STEPS = 1500
 class Fleet:
     """One ``sitl-run --lockstep --vehicles n`` and the client stepping all of its vehicles a round at a time."""
 
-    def __init__(self, n: int, record: bool, log_dir: str, extra: list[str] = ()):
+    def __init__(self, n: int, record: bool, log_dir: str, extra: list[str] = (), root: Path | None = None):
         self.n = n
         self.port = free_udp_port()
-        cmd = sitl_command() + ["--lockstep", "--vehicles", str(n), "--port", str(self.port), "--log-dir", log_dir]
+        start = sitl_command() if root is None else [sys.executable, "-m", "sitl.cli"]
+        cmd = start + ["--lockstep", "--vehicles", str(n), "--port", str(self.port), "--log-dir", log_dir]
         if not record:
             cmd.append("--no-record")
         cmd += list(extra)
+        env = None if root is None else {**os.environ, "PYTHONPATH": str(root)}
         self.err = tempfile.TemporaryFile(mode="w+")
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=self.err)
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=self.err, cwd=root, env=env)
         self.err.seek(0)
         if wait_listening(self.proc, lambda: (self.err.seek(0), self.err.read())[1], 30.0) != "listening":
             raise SystemExit(f"sitl-run --vehicles {n} did not start")
@@ -138,35 +147,59 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=0.5, help="one burst per N per round")
     ap.add_argument("--record", action="store_true", help="record (MCAP) as sitl-run does by default")
     ap.add_argument("--sitl-args", default="", help="more sitl-run arguments, e.g. '--identity generic'")
+    ap.add_argument("--old", default="", help="also run the vehicles of this git commit, side by side")
     args = ap.parse_args()
     ns = [int(x) for x in args.vehicles.split(",")]
     with tempfile.TemporaryDirectory() as log_dir:
-        fleets = [Fleet(n, args.record, log_dir, args.sitl_args.split()) for n in ns]
+        trees = {"this tree": ROOT if args.old else None}
+        if args.old:
+            old = Path(log_dir) / "old-tree"
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(old), args.old],
+                           check=True, capture_output=True)
+            trees[f"old ({args.old})"] = old
+        fleets = {}
         try:
-            for f in fleets:
+            for name, root in trees.items():
+                for n in ns:
+                    fleets[name, n] = Fleet(n, args.record, log_dir, args.sitl_args.split(), root)
+            for f in fleets.values():
                 f.burst(0.3)                                         # warm-up
-            rates = {f.n: [] for f in fleets}
-            cpus = {f.n: [] for f in fleets}
+            rates = {k: [] for k in fleets}
+            cpus = {k: [] for k in fleets}
+            order = list(fleets)
             for r in range(args.rounds):
-                for f in (fleets if r % 2 == 0 else fleets[::-1]):
-                    rate, cpu = f.burst(args.seconds)
-                    rates[f.n].append(rate)
-                    cpus[f.n].append(cpu)
+                for k in (order if r % 2 == 0 else order[::-1]):
+                    rate, cpu = fleets[k].burst(args.seconds)
+                    rates[k].append(rate)
+                    cpus[k].append(cpu)
         finally:
-            for f in fleets:
+            for f in fleets.values():
                 f.close()
+            if args.old:
+                subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old)], capture_output=True)
     print(f"CPU: {cpu_model()}, {os.cpu_count()} cores; recording {'on' if args.record else 'off'}; "
           f"sitl-run {args.sitl_args or '(defaults)'}; "
-          f"{args.rounds} interleaved rounds of {args.seconds:g} s per N")
-    print(f"{'N':>4} {'vehicle-steps/s':>16} {'CPU us/vehicle-step':>20} {'CPU vs N=1':>12} {'(p10-p90)':>14}")
-    base = cpus.get(1)
-    for n in ns:
-        line = f"{n:>4} {statistics.median(rates[n]):>16,.0f} {statistics.median(cpus[n]):>20.1f}"
-        if base is not None and n != 1:
-            ratios = sorted(b / c for b, c in zip(base, cpus[n]))
-            p10, p90 = ratios[len(ratios) // 10], ratios[(9 * len(ratios)) // 10]
-            line += f" {statistics.median(ratios):>11.1f}x {p10:>6.1f}-{p90:.1f}x"
-        print(line)
+          f"{args.rounds} interleaved rounds of {args.seconds:g} s per N" + (" and tree" if args.old else ""))
+
+    def ratio(base: list, cpu: list) -> str:
+        rs = sorted(b / c for b, c in zip(base, cpu))
+        return f"{statistics.median(rs):>11.1f}x {rs[len(rs) // 10]:>6.1f}-{rs[(9 * len(rs)) // 10]:.1f}x"
+
+    for name in trees:
+        if args.old:
+            print(name)
+        print(f"{'N':>4} {'vehicle-steps/s':>16} {'CPU us/vehicle-step':>20} {'CPU vs N=1':>12} {'(p10-p90)':>14}")
+        base = cpus.get((name, 1))
+        for n in ns:
+            line = f"{n:>4} {statistics.median(rates[name, n]):>16,.0f} {statistics.median(cpus[name, n]):>20.1f}"
+            if base is not None and n != 1:
+                line += " " + ratio(base, cpus[name, n])
+            print(line)
+    if args.old:
+        old_name = f"old ({args.old})"
+        print(f"CPU per vehicle-step, {old_name} / this tree, round by round:")
+        for n in ns:
+            print(f"{n:>4} " + ratio(cpus[old_name, n], cpus["this tree", n]))
 
 
 if __name__ == "__main__":
