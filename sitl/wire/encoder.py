@@ -145,13 +145,17 @@ class Encoder:
         n = len(encoders)
         w, x, y, z = quaternion_from_euler_arrays(cols["theta"], cols["phi"], cols["psi"])
         c = cols
-        words = np.zeros((n, _PAYLOAD_WORDS), "<u4")     # each vehicle's three payloads, in wire order
-        words[:, _TIME_WORDS] = time_boot_ms(c["t_us"])[:, None]
-        words.view("<f4")[:, _FLOAT_WORDS] = np.stack(
-            (c["x"], c["y"], c["z"], c["x_dot"], c["y_dot"], c["z_dot"],            # LOCAL_POSITION_NED
-             c["phi"], c["theta"], c["psi"], c["P"], c["Q"], c["R"],                # ATTITUDE
-             w, x, y, z, c["P"], c["Q"], c["R"]), 1)                               # ATTITUDE_QUATERNION
-        raw = words.view(np.uint8)
+        by_word = np.zeros((_PAYLOAD_WORDS, n), "<u4")   # word j of the payloads of every vehicle: row j
+        t = time_boot_ms(c["t_us"])
+        for j in _TIME_WORDS:
+            by_word[j] = t
+        f32 = by_word.view("<f4")                        # float64 to float32 as struct rounds
+        for j, column in zip(_FLOAT_WORDS, (
+                c["x"], c["y"], c["z"], c["x_dot"], c["y_dot"], c["z_dot"],           # LOCAL_POSITION_NED
+                c["phi"], c["theta"], c["psi"], c["P"], c["Q"], c["R"],               # ATTITUDE
+                w, x, y, z, c["P"], c["Q"], c["R"])):                                # ATTITUDE_QUATERNION
+            f32[j] = column
+        raw = by_word.T.copy().view(np.uint8)            # each vehicle's three payloads, in wire order
         F, framers = _frame_template(encoders)           # frame j of vehicle k: row [k, j]
         # MAVLink 2 trims a payload's trailing zero bytes. The usual case: every vehicle's payload has
         # the length of the first one's (the yaw rate R is 0 for all of them, M_z being 0), checked
