@@ -519,14 +519,10 @@ def set_command_batch(vehicles: list[Vehicle], commands) -> tuple | None:
     saturated = ((omega_sq < 0.0) | (omega_sq > omega_max_sq)).any(axis=0)     # mix()'s clamp, on arrays
     omega = np.sqrt(np.minimum(np.maximum(omega_sq, 0.0), omega_max_sq))
     T, M_x, M_y, M_z = rotor_wrench(p, tuple(omega))                     # 3.37–3.40
-    # Vehicle._set_rotors of each, written out (this loop runs once per vehicle-step)
     for v, c, om, sat, wrench in zip(vehicles, zip(*C.T.tolist()), zip(*omega.tolist()), saturated.tolist(),
                                      zip(T.tolist(), M_x.tolist(), M_y.tolist(), M_z.tolist())):
-        v._c, v._omega, v._saturated = c, om, sat
-        if wrench != v._wrench:
-            v._integrator.reset()           # f jumps here (see _set_rotors)
-            v._wrench = wrench
-            v._f = None
+        v._c = c
+        v._set_rotors(om, sat, wrench)
     return T, M_x, M_y, M_z
 
 

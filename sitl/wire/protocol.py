@@ -167,7 +167,6 @@ def frame_v2(cls, fields, seq: int, sysid: int, compid: int, signing=None) -> by
 
 
 _CRC_TABLES: dict = {}
-_CRC_OFFSETS: list = []                # crc16_rows: 256 j for byte positions j (a numpy array once made)
 
 
 def crc16_rows(rows, extra: int):
@@ -182,17 +181,15 @@ def crc16_rows(rows, extra: int):
         zero = crc16(bytes(m))
         T = np.array([[crc16(bytes(j) + bytes((b,)) + bytes(m - j - 1)) ^ zero for b in range(256)]
                       for j in range(m)], np.uint16)
-        table = _CRC_TABLES[m] = (T, zero)
-        global _CRC_OFFSETS
-        if len(_CRC_OFFSETS) < m:
-            _CRC_OFFSETS = 256 * np.arange(m)    # where byte position j's entries start in the flat table
-    T, zero = table
+        # flat, with where byte position j's entries start in it
+        table = _CRC_TABLES[m] = (T.ravel(), 256 * np.arange(m - 1)[:, None], zero)
+    flat, starts, zero = table
+    last = flat[256 * (m - 1) + extra] ^ zero                  # the byte ``extra``, last
     if m == 1:
-        return np.full(len(rows), T[0, extra] ^ zero, np.uint16)
+        return np.full(len(rows), last, np.uint16)
     # the table entries of byte j of every row are row j of a (m - 1, n) gather: the XOR then runs
     # along the rows (n at a time), several times faster than along each short message
-    at = rows.T + _CRC_OFFSETS[:m - 1, None]
-    return np.bitwise_xor.reduce(T.ravel()[at], axis=0) ^ (T[m - 1, extra] ^ zero)
+    return np.bitwise_xor.reduce(flat[rows.T + starts], axis=0) ^ last
 
 
 def crc_ok(data: bytes, i: int, plen: int, crc_extra: int) -> bool:

@@ -161,20 +161,16 @@ class ControlRun(NamedTuple):
     src: list                        # (sysid, compid) of each frame's sender
     target: list                     # (target_system, target_component)
     stamp_ms: list
-    c_T: list
-    c_My: list
-    c_Mx: list
-    commands: object                 # the same commands as an n x 3 float array (c_T, c_My, c_Mx)
+    commands: object                 # n x 3 float array: (c_T, c_My, c_Mx) of each frame
 
     def frame(self, k: int) -> bytes:
         return self.data[k * self.frame_len:(k + 1) * self.frame_len]
 
-    def control(self, k: int) -> Control:
-        return Control(self.stamp_ms[k], self.c_T[k], self.c_My[k], self.c_Mx[k], CARRIER_ATTITUDE_TARGET)
-
     def inbounds(self) -> list:
-        return [Inbound(self.control(k), *self.src[k], self.target[k], False, True, self.frame(k))
-                for k in range(len(self.target))]
+        return [Inbound(Control(stamp, c_T, c_My, c_Mx, CARRIER_ATTITUDE_TARGET), *src, target, False, True,
+                        self.frame(k))
+                for k, (stamp, (c_T, c_My, c_Mx), src, target)
+                in enumerate(zip(self.stamp_ms, self.commands.tolist(), self.src, self.target))]
 
 
 RUN_MIN = 32                         # below this many commands a datagram is decoded frame by frame
@@ -440,10 +436,9 @@ class Receiver:
         self.counters.datagrams += 1
         self.counters.frames += k
         C[0] = 2.0 * C[0] - 1.0                                 # c_T from the thrust field, as one by one
-        c_T, c_My, c_Mx = C.tolist()
         return ControlRun(data, flen, list(zip(A[:, 5].tolist(), A[:, 6].tolist())),
                           list(zip(m["target_system"].tolist(), m["target_component"].tolist())),
-                          m["time_boot_ms"].tolist(), c_T, c_My, c_Mx, C.T)
+                          m["time_boot_ms"].tolist(), C.T)
 
     def receive(self, data: bytes) -> list[Inbound]:
         c = self.counters
