@@ -68,7 +68,7 @@ def test_batched_vehicles_step_bit_for_bit_as_each_alone(substeps):
             every = rng.random() < 0.3                               # some rounds all of them (the usual lockstep)
             subset = [i for i in range(n) if every or rng.random() < 0.7]   # else not every vehicle steps
             armed = [i for i in subset if batch[i].armed]
-            # the mixer on arrays; every other round its wrenches handed to the step, as the endpoint does
+            # the mixer on arrays; in half the rounds (at random) its wrenches handed to the step, as the endpoint does
             wrench = set_command_batch([batch[i] for i in armed], [cmds[i] for i in armed])
             for i in armed:
                 alone[i].set_command(*cmds[i])
