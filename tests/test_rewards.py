@@ -126,6 +126,26 @@ def test_min_time_time_to_go_term_pays_speeding_up_and_charges_braking():
     assert total == pytest.approx(2.0 * (time_to_go(10.0, 0.0, 15.0) - time_to_go(0.3, 5.0, 15.0)))
 
 
+def test_min_time_pass_penalty_charges_a_miss_near_the_target_once():
+    cfg = TaskConfig(reward_model="min_time", progress_per_m=1.0, time_penalty_per_s=2.0, pass_penalty=5.0,
+                     pass_radius_m=3.0)
+    base = TaskConfig(reward_model="min_time", progress_per_m=1.0, time_penalty_per_s=2.0)
+
+    def extra(d0, d1, v0, v1, reason=None):
+        return (reward("min_time", cfg, d0, d1, 0.0, 3, DT, reason, closing_mps=(v0, v1))
+                - reward("min_time", base, d0, d1, 0.0, 3, DT, reason, closing_mps=(v0, v1)))
+    assert extra(0.8, 0.7, 4.0, -0.5) == pytest.approx(-5.0)      # closest approach at 0.7 m: a miss
+    assert extra(0.8, 0.7, 4.0, 0.0) == pytest.approx(-5.0)       # stopped short: opening from here on
+    assert extra(0.7, 0.8, -0.5, -1.0) == 0.0                     # already opening: charged once, not again
+    assert extra(0.8, 0.7, 4.0, 3.0) == 0.0                       # still closing
+    assert extra(4.0, 3.5, 4.0, -0.5) == 0.0                      # turned away far from the target
+    assert extra(0.6, 0.3, 4.0, -0.5, "success") == 0.0           # a success is no miss
+    with pytest.raises(Exception, match="pass_penalty"):
+        TaskConfig(pass_penalty=-1.0).validate("task")
+    with pytest.raises(Exception, match="pass_radius_m"):
+        TaskConfig(pass_radius_m=0.0).validate("task")
+
+
 def test_unknown_model_is_an_error():
     with pytest.raises(ValueError, match="unknown reward model"):
         reward("model4", CFG, 1.0, 1.0, 0.0, 1, DT, None)

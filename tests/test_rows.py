@@ -95,7 +95,8 @@ def test_terminal_rows_are_the_rules_of_each_vehicle_in_priority_order():
 @pytest.mark.parametrize("model", ["model1", "model2", "model3", "progress", "min_time"])
 def test_reward_rows_are_each_vehicles_own_bits(model):
     cfg = dataclasses.replace(load_task_config().training(), reward_model=model, smoothness_gain=0.2,
-                              rate_cost=0.05, time_to_go_gain=0.5, success_speed_bonus=0.1)
+                              rate_cost=0.05, time_to_go_gain=0.5, success_speed_bonus=0.1,
+                              pass_penalty=3.0, pass_radius_m=6.0)
     rng = np.random.default_rng(11)
     n = N
     prev_d, d = rng.uniform(0.0, 12.0, n), rng.uniform(0.0, 12.0, n)

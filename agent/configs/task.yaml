@@ -34,6 +34,8 @@ task:
   success_speed_bonus: 0.0             # min_time: on success, plus this x the closing speed (m/s) of that step (0 = off)
   time_to_go_gain: 0.0                 # min_time: plus this x (t_go before - t_go after) per step, a potential in seconds (0 = off)
   time_to_go_accel_mps2: 15.0          # min_time: the acceleration a of t_go = (sqrt(v_c^2 + 2 a d) - v_c) / a, m/s^2
+  pass_penalty: 0.0                    # min_time: minus this once per pass, a step that turns closing into opening ... (0 = off)
+  pass_radius_m: 3.0                   # ... nearer than this to the target, m: the miss the evaluation's divergence rule ends
 
   # --- observation (agent/mdp/observation.py; thesis §3.3.4 feature scaling) and action ---
   obs_normalization: scale11     # scale01 (thesis: (v-lo)/(hi-lo) in [0,1]) | scale11 (same, mapped to [-1,1]) | running

@@ -69,6 +69,14 @@ t_go term, closing speed), the optimum of the shaped return is the optimum of "b
 cost": reach the success sphere as early as possible, at any speed — the final velocity is free,
 so the fastest policy crosses the sphere without braking. The penalty exceeds the largest
 cost-to-go of a slow flight, so ending an episode early never pays.
+
+Optionally (``pass_penalty`` > 0) minus that once on each step that turns closing into opening
+(closing speed > 0 before it, ≤ 0 after) nearer than ``pass_radius_m`` to the target without
+succeeding: a pass that misses. The evaluation ends such a flight a moment later (the divergence
+rule, §3.1 rule 3: an advance angle above 90° is an opening speed), training without that rule
+lets the pilot turn back for a success at the cost of about a second. This prices the miss
+without ending the episode, so the critic still sees the recovery. It is not shaping: it moves the
+optimum toward passes that do not miss, which is what the evaluation counts.
 """
 from __future__ import annotations
 
@@ -154,6 +162,10 @@ def reward_of(ops, model: str, cfg: TaskConfig, prev_distance, distance, advance
             before, after = closing_mps
             r = r + cfg.time_to_go_gain * (time_to_go(prev_distance, before, a, ops)
                                            - time_to_go(distance, after, a, ops))
+        if cfg.pass_penalty:
+            before, after = closing_mps
+            passed = (before > 0.0) & (after <= 0.0) & (distance < cfg.pass_radius_m) & (reason == _NONE)
+            r = ops.add_where(r, -cfg.pass_penalty, passed)
         won = cfg.success_bonus
         if cfg.success_speed_bonus and ops.any(success):
             won = won + cfg.success_speed_bonus * ops.maximum(0.0, (prev_distance - distance) / dt)

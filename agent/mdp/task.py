@@ -36,7 +36,7 @@ TRAIN_RULE_KEYS = ("terminal_distance_m", "time_limit_s", "divergence", "diverge
                    "model1_step_edges_deg", "model1_step_values", "success_reward_constant",
                    "failure_reward_constant", "progress_gain", "time_penalty_per_s", "success_bonus",
                    "failure_penalty", "smoothness_gain", "progress_per_m", "rate_cost", "success_speed_bonus",
-                   "time_to_go_gain", "time_to_go_accel_mps2")
+                   "time_to_go_gain", "time_to_go_accel_mps2", "pass_penalty", "pass_radius_m")
 
 
 @dataclass(frozen=True)
@@ -108,6 +108,8 @@ class TaskConfig:
     success_speed_bonus: float = 0.0
     time_to_go_gain: float = 0.0
     time_to_go_accel_mps2: float = 15.0
+    pass_penalty: float = 0.0
+    pass_radius_m: float = 3.0
     # observation (agent/mdp/observation.py) and action
     obs_normalization: Literal["scale01", "scale11", "running"] = "scale11"
     obs_attitude: Literal["sincos", "euler", "rotation"] = "rotation"
@@ -143,12 +145,12 @@ class TaskConfig:
                 f"{where}.model1_step_edges_deg", f"must be increasing, inside (0, 180), got {list(edges)}")
         for key in ("success_reward_constant", "failure_reward_constant", "progress_gain",
                     "time_penalty_per_s", "success_bonus", "failure_penalty", "smoothness_gain",
-                    "progress_per_m", "rate_cost", "success_speed_bonus", "time_to_go_gain", "tilt_limit_deg",
+                    "progress_per_m", "rate_cost", "success_speed_bonus", "time_to_go_gain", "pass_penalty", "tilt_limit_deg",
                     "max_distance_m", "obs_near_field_m"):
             require(getattr(self, key) >= 0, f"{where}.{key}", f"must be >= 0, got {getattr(self, key)}")
         require(self.tilt_limit_deg <= 180, f"{where}.tilt_limit_deg", f"must be in [0, 180], got {self.tilt_limit_deg}")
         for key in ("obs_pos_bound_m", "obs_vel_bound_mps", "obs_rate_bound_rad_s", "obs_running_clip",
-                    "time_to_go_accel_mps2"):
+                    "time_to_go_accel_mps2", "pass_radius_m"):
             require(getattr(self, key) > 0, f"{where}.{key}", f"must be > 0, got {getattr(self, key)}")
         require(0 < self.action_moment_scale <= 1, f"{where}.action_moment_scale",
                 f"must be in (0, 1], got {self.action_moment_scale}")
