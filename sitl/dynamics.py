@@ -38,7 +38,7 @@ def make_state_derivative(p, T: float, M_x: float, M_y: float, M_z: float) -> De
     ``T`` N (thrust magnitude), ``M_x``, ``M_y``, ``M_z`` N·m (body moments): floats for one
     vehicle, or numpy arrays of N vehicles (then ``f`` takes and returns 12 arrays of N).
     """
-    sin, cos = (math.sin, math.cos) if isinstance(T, (float, int)) else array_trig()
+    trig = _float_trig if isinstance(T, (float, int)) else _array_trig
     g = p.g_mps2                                   # m/s^2
     a_T = T / p.mass_kg                            # m/s^2, thrust per unit mass (3.18c, 3.23)
     Ixx, Iyy, Izz = p.Ixx_kgm2, p.Iyy_kgm2, p.Izz_kgm2   # kg·m^2
@@ -47,17 +47,17 @@ def make_state_derivative(p, T: float, M_x: float, M_y: float, M_z: float) -> De
 
     def f(s: State) -> list:
         x, y, z, u, v, w, theta, phi, psi, P, Q, R = s
-        st, ct = sin(theta), cos(theta)
-        sp, cp = sin(phi), cos(phi)
-        ss, cs = sin(psi), cos(psi)
-        # 3.25: (x_dot, y_dot, z_dot) = Rz(psi) Ry(theta) Rx(phi) (u, v, w)
-        x_dot = ct * cs * u + (sp * st * cs - cp * ss) * v + (cp * st * cs + sp * ss) * w
-        y_dot = ct * ss * u + (sp * st * ss + cp * cs) * v + (cp * st * ss - sp * cs) * w
+        st, sp, ss, ct, cp, cs = trig(s)
+        # 3.25: (x_dot, y_dot, z_dot) = Rz(psi) Ry(theta) Rx(phi) (u, v, w); sp·st, cp·st and g·ct
+        # are each formed once, as the written-out products form them (left to right: the same bits)
+        spst, cpst, gct = sp * st, cp * st, g * ct
+        x_dot = ct * cs * u + (spst * cs - cp * ss) * v + (cpst * cs + sp * ss) * w
+        y_dot = ct * ss * u + (spst * ss + cp * cs) * v + (cpst * ss - sp * cs) * w
         z_dot = -st * u + sp * ct * v + cp * ct * w
         # 3.18 with the weight of 3.20–3.22 and the thrust of 3.23
         u_dot = v * R - w * Q - g * st                  # 3.18a, 3.20
-        v_dot = w * P - u * R + g * ct * sp             # 3.18b, 3.21
-        w_dot = u * Q - v * P + g * ct * cp - a_T       # 3.18c, 3.22, 3.23
+        v_dot = w * P - u * R + gct * sp                # 3.18b, 3.21
+        w_dot = u * Q - v * P + gct * cp - a_T          # 3.18c, 3.22, 3.23
         # 3.19 (principal axes: no products of inertia)
         P_dot = P_dot_M - k_P * R * Q                   # 3.19a
         Q_dot = Q_dot_M - k_Q * P * R                   # 3.19b
@@ -71,6 +71,21 @@ def make_state_derivative(p, T: float, M_x: float, M_y: float, M_z: float) -> De
                 P_dot, Q_dot, R_dot]
 
     return f
+
+
+def _float_trig(s) -> tuple:
+    """sin and cos of one vehicle's theta, phi, psi: (st, sp, ss, ct, cp, cs)."""
+    theta, phi, psi = s[THETA], s[PHI], s[PSI]
+    return math.sin(theta), math.sin(phi), math.sin(psi), math.cos(theta), math.cos(phi), math.cos(psi)
+
+
+def _array_trig(s) -> tuple:
+    """:func:`_float_trig` of N vehicles, ``s`` a (12, N) array: one call of each function on the
+    three angle rows (element for element the bits of math's, :func:`array_trig`)."""
+    sin, cos = array_trig()
+    angles = s[THETA:PSI + 1]
+    (st, sp, ss), (ct, cp, cs) = sin(angles), cos(angles)
+    return st, sp, ss, ct, cp, cs
 
 
 _ARRAY_TRIG = None
@@ -104,9 +119,7 @@ def ned_velocity(s: State) -> tuple[float, float, float]:
     st, ct = math.sin(theta), math.cos(theta)
     sp, cp = math.sin(phi), math.cos(phi)
     ss, cs = math.sin(psi), math.cos(psi)
-    return (ct * cs * u + (sp * st * cs - cp * ss) * v + (cp * st * cs + sp * ss) * w,
-            ct * ss * u + (sp * st * ss + cp * cs) * v + (cp * st * ss - sp * cs) * w,
-            -st * u + sp * ct * v + cp * ct * w)
+    return _ned_of(_rotation(st, ct, sp, cp, ss, cs), u, v, w)
 
 
 def _rotation(st, ct, sp, cp, ss, cs) -> tuple:
@@ -138,10 +151,8 @@ def limit_speed(s: State, v_max_x: float, v_max_y: float, v_max_z: float, h: flo
     st, ct = math.sin(theta), math.cos(theta)
     sp, cp = math.sin(phi), math.cos(phi)
     ss, cs = math.sin(psi), math.cos(psi)
-    r11, r12, r13, r21, r22, r23, r31, r32, r33 = _rotation(st, ct, sp, cp, ss, cs)   # 3.25
-    x_dot = r11 * u + r12 * v + r13 * w
-    y_dot = r21 * u + r22 * v + r23 * w
-    z_dot = r31 * u + r32 * v + r33 * w
+    r11, r12, r13, r21, r22, r23, r31, r32, r33 = r = _rotation(st, ct, sp, cp, ss, cs)   # 3.25
+    x_dot, y_dot, z_dot = _ned_of(r, u, v, w)
     if -v_max_x <= x_dot <= v_max_x and -v_max_y <= y_dot <= v_max_y and -v_max_z <= z_dot <= v_max_z:
         return s
     xl = min(max(x_dot, -v_max_x), v_max_x)
@@ -159,29 +170,25 @@ def limit_speed(s: State, v_max_x: float, v_max_y: float, v_max_z: float, h: flo
 
 
 def limit_speed_arrays(s, v_max_x: float, v_max_y: float, v_max_z: float, h: float):
-    """:func:`limit_speed` on N vehicles at once: ``s`` is 12 arrays of N; returns 12 arrays.
+    """:func:`limit_speed` on N vehicles at once: ``s`` is a (12, N) array; returns the 12 arrays
+    of the limited state and their NED velocities (x_dot, y_dot, z_dot: :func:`ned_velocity` of
+    each vehicle's limited state, the same bits, for the wire without a second rotation).
 
     The same arithmetic, in the same order, as the float form; its two early exits become a mask,
     so a vehicle inside its limits keeps its state bit for bit and one beyond them gets exactly
     the float form's clamped state.
     """
     import numpy as np
-    sin, cos = array_trig()
     u, v, w = s[U], s[V], s[W]
-    theta, phi, psi = s[THETA], s[PHI], s[PSI]
-    st, ct = sin(theta), cos(theta)
-    sp, cp = sin(phi), cos(phi)
-    ss, cs = sin(psi), cos(psi)
-    r11, r12, r13, r21, r22, r23, r31, r32, r33 = _rotation(st, ct, sp, cp, ss, cs)   # 3.25
-    x_dot = r11 * u + r12 * v + r13 * w
-    y_dot = r21 * u + r22 * v + r23 * w
-    z_dot = r31 * u + r32 * v + r33 * w
+    st, sp, ss, ct, cp, cs = _array_trig(s)
+    r11, r12, r13, r21, r22, r23, r31, r32, r33 = r = _rotation(st, ct, sp, cp, ss, cs)   # 3.25
+    x_dot, y_dot, z_dot = _ned_of(r, u, v, w)
     xl = np.minimum(np.maximum(x_dot, -v_max_x), v_max_x)
     yl = np.minimum(np.maximum(y_dot, -v_max_y), v_max_y)
     zl = np.minimum(np.maximum(z_dot, -v_max_z), v_max_z)
     over = (xl != x_dot) | (yl != y_dot) | (zl != z_dot)
     if not over.any():
-        return s
+        return s, (x_dot, y_dot, z_dot)
     s = list(s)
     half_h = 0.5 * h
     where = np.where
@@ -191,4 +198,10 @@ def limit_speed_arrays(s, v_max_x: float, v_max_y: float, v_max_z: float, h: flo
     s[U] = where(over, r11 * xl + r21 * yl + r31 * zl, u)           # 3.26: (u, v, w) = R^T (x_dot, y_dot, z_dot)
     s[V] = where(over, r12 * xl + r22 * yl + r32 * zl, v)
     s[W] = where(over, r13 * xl + r23 * yl + r33 * zl, w)
-    return s
+    return s, _ned_of(r, s[U], s[V], s[W])
+
+
+def _ned_of(r, u, v, w) -> tuple:
+    """(x_dot, y_dot, z_dot) of eq 3.25 from the rotation's nine entries ``r`` (floats or arrays)."""
+    r11, r12, r13, r21, r22, r23, r31, r32, r33 = r
+    return r11 * u + r12 * v + r13 * w, r21 * u + r22 * v + r23 * w, r31 * u + r32 * v + r33 * w

@@ -359,10 +359,10 @@ class Endpoint:
         nodes = self._run_nodes(run.target)
         if nodes is None:
             return False
-        for node in nodes:
-            if not (node.vehicle.armed and node.live.coefficient_mode):
-                return False
-        if run.stamp_ms != list(map(wire.time_boot_ms, [node.vehicle.sim_time_us for node in nodes])):
+        vehicles = [node.vehicle for node in nodes]
+        if not (all([v.armed for v in vehicles]) and all([node.live.coefficient_mode for node in nodes])):
+            return False
+        if run.stamp_ms != [wire.time_boot_ms(v.sim_time_us) for v in vehicles]:
             return False                                 # a stale or early stamp
         self._record_in(run.data, addr, run, peer)
         peer.last_rx = self.clock()
@@ -373,7 +373,7 @@ class Endpoint:
                 node.coefficients_applied()              # OFFBOARD under the coefficients, from any mode
         channels = peer.channels if nodes is self.nodes else [peer.channels[node.index] for node in nodes]
         self.counters.steps += len(nodes)
-        self._step_many(nodes, channels, run.commands, peer)
+        self._step_many(nodes, channels, run.commands, peer, vehicles)
         return True
 
     def _run_nodes(self, target: list) -> list | None:
@@ -494,18 +494,19 @@ class Endpoint:
         self._reply(nodes, channels, [b"".join(node.state_frames(ch.enc)) for node, ch in zip(nodes, channels)])
         VehicleNode.control_periods_done(nodes)
 
-    def _step_many(self, nodes: list, channels: list, commands, peer: Peer | None = None) -> None:
+    def _step_many(self, nodes: list, channels: list, commands, peer: Peer | None = None,
+                   vehicles: list | None = None) -> None:
         """One lockstep step of many vehicles on arrays: their commands (n x 3 c_T, c_My, c_Mx) mixed,
         their physics stepped and their replies framed together (sitl/vehicle.py, sitl/wire/encoder.py:
         each vehicle's bits and bytes as its own step's); sent packed to each peer (``peer``: all of
         them go to that one), then the bookkeeping."""
-        vehicles = [node.vehicle for node in nodes]
-        S = step_control_batch(vehicles, wrench=set_command_batch(vehicles, commands))
-        frames = wire.Encoder.state_frames_many([ch.enc for ch in channels], state_columns(vehicles, S))
+        vehicles = vehicles or [node.vehicle for node in nodes]
+        stepped = step_control_batch(vehicles, wrench=set_command_batch(vehicles, commands))
+        frames = wire.Encoder.state_frames_many([ch.enc for ch in channels], state_columns(vehicles, stepped))
         for node in nodes:
             node.changed()
         self._reply(nodes, channels, frames, peer)
-        VehicleNode.control_periods_done(nodes, S)
+        VehicleNode.control_periods_done(nodes, stepped)
 
     def _reply(self, nodes: list, channels: list, frames: list, peer: Peer | None = None) -> None:
         """Each vehicle's reply bytes (``frames[k]`` of ``nodes[k]``) to its channel's peer, packed per

@@ -104,27 +104,29 @@ def canonical_euler(e: Euler) -> Euler:
 def quaternion_from_euler(e: Euler) -> Quaternion:
     """Hamilton quaternion (w, x, y, z) of the body FRD → NED rotation of eq 3.25."""
     theta, phi, psi = e.theta, e.phi, e.psi
-    ct, st = math.cos(0.5 * theta), math.sin(0.5 * theta)
-    cp, sp = math.cos(0.5 * phi), math.sin(0.5 * phi)
-    cs, ss = math.cos(0.5 * psi), math.sin(0.5 * psi)
-    return (cp * ct * cs + sp * st * ss,
-            sp * ct * cs - cp * st * ss,
-            cp * st * cs + sp * ct * ss,
-            cp * ct * ss - sp * st * cs)
+    return _quaternion(math.cos(0.5 * theta), math.sin(0.5 * theta), math.cos(0.5 * phi), math.sin(0.5 * phi),
+                       math.cos(0.5 * psi), math.sin(0.5 * psi))
+
+
+def _quaternion(ct, st, cp, sp, cs, ss) -> Quaternion:
+    """(w, x, y, z) from the cosines and sines of the half angles of theta, phi, psi (floats or arrays);
+    each product of two is formed once, as the written-out triple products form it (left to right)."""
+    cpct, spst, spct, cpst = cp * ct, sp * st, sp * ct, cp * st
+    return (cpct * cs + spst * ss,
+            spct * cs - cpst * ss,
+            cpst * cs + spct * ss,
+            cpct * ss - spst * cs)
 
 
 def quaternion_from_euler_arrays(theta, phi, psi) -> Quaternion:
     """:func:`quaternion_from_euler` of N attitudes (numpy arrays of N): the same operations, with
     sin and cos that give math's bits (sitl.dynamics.array_trig), so the same bits as N calls."""
+    import numpy as np
     from sitl.dynamics import array_trig
     sin, cos = array_trig()
-    ct, st = cos(0.5 * theta), sin(0.5 * theta)
-    cp, sp = cos(0.5 * phi), sin(0.5 * phi)
-    cs, ss = cos(0.5 * psi), sin(0.5 * psi)
-    return (cp * ct * cs + sp * st * ss,
-            sp * ct * cs - cp * st * ss,
-            cp * st * cs + sp * ct * ss,
-            cp * ct * ss - sp * st * cs)
+    half = 0.5 * np.array((theta, phi, psi))          # one call of each function on the three rows
+    (ct, cp, cs), (st, sp, ss) = cos(half), sin(half)
+    return _quaternion(ct, st, cp, sp, cs, ss)
 
 
 def quaternion_multiply(a: Quaternion, b: Quaternion) -> Quaternion:

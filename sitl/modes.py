@@ -56,6 +56,7 @@ class Event(NamedTuple):
 
 
 _IDLE = (-1.0, 0.0, 0.0)
+_OFFBOARD = Mode.OFFBOARD   # flies_coefficients runs once a vehicle a lockstep step: no enum lookup there
 STOPPED_MPS = 0.3            # the last mission waypoint is reached only this slow (horizontally)
 _FLOWN_TO = frozenset((NAV_WAYPOINT, NAV_LOITER_TIME, NAV_TAKEOFF, NAV_LAND))   # items with a point to fly to
 
@@ -247,7 +248,7 @@ class Autopilot:
     def flies_coefficients(self) -> bool:
         """OFFBOARD under the coefficients: the node holds the last coefficient command (and its
         failsafe, SIM_FS_*, watches that stream) as the generic vehicle does."""
-        return self.mode is Mode.OFFBOARD and self._offboard_kind == "coefficients"
+        return self.mode is _OFFBOARD and self._offboard_kind == "coefficients"
 
     def landed_state(self, s) -> LandedState:
         if s.on_ground:

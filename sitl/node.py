@@ -299,16 +299,17 @@ class VehicleNode:
         self.rec.state(self.vehicle.sim_time_us, self.state())   # the snapshot itself: no dict built here
 
     @staticmethod
-    def control_periods_done(nodes: list["VehicleNode"], S=None) -> None:
+    def control_periods_done(nodes: list["VehicleNode"], stepped=None) -> None:
         """:meth:`control_period_done` of many vehicles stepped together, then each one's crash check;
-        ``S``: their states as a (12, N) array when none touched the ground (the step's own result:
+        ``stepped``: their states when none touched the ground (the step's own result:
         sitl.vehicle.step_control_batch), for the flights' distances on arrays."""
-        if S is None:
+        if stepped is None:
             for node in nodes:
                 node.control_period_done()
                 if node.vehicle.crashed:
                     node.check_crash()
             return
+        S = stepped.S
         sample_many([node.flights for node in nodes], S[0], S[1], S[2])
         for node in nodes:                   # no touchdown, so no new crash
             if node.rec is not None:

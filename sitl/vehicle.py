@@ -451,8 +451,8 @@ def step_control_batch(vehicles: list[Vehicle], min_batch: int = BATCH_MIN, wren
     so are fewer than ``min_batch`` (where that is cheaper; the results are the same bits).
 
     ``wrench``: the vehicles' wrenches as 4 arrays (T, M_x, M_y, M_z), as :func:`set_command_batch`
-    returns them, else read from the vehicles. Returns the states after the step as a (12, N) array
-    (for :func:`state_columns`) when every vehicle was integrated on arrays and none touched the
+    returns them, else read from the vehicles. Returns the states after the step (:class:`Stepped`,
+    for :func:`state_columns`) when every vehicle was integrated on arrays and none touched the
     ground, else None.
     """
     if len(vehicles) < max(2, min_batch) or vehicles[0].physics.integrator != "rk4":
@@ -481,16 +481,24 @@ def step_control_batch(vehicles: list[Vehicle], min_batch: int = BATCH_MIN, wren
             T, M_x, M_y, M_z = np.array([v._wrench for v in flying]).T.copy()
         f = make_state_derivative(p, T, M_x, M_y, M_z)
         s = rk4_step(lambda y: np.array(f(y)), S, h)          # the stages on the stacked (12, n) state
-        S = np.array(limit_speed_arrays(s, p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps, h))
+        s, ned = limit_speed_arrays(s, p.v_max_x_mps, p.v_max_y_mps, p.v_max_z_mps, h)
+        S = np.array(s)
         rows = S.T.tolist()
         for v, row in zip(flying, rows):
             v._end_step(row)
         if len(flying) == len(vehicles) and (S[Z] < 0.0).all():   # no touchdown: the rows are the states
             _LAST_ROWS = rows, S
-            out = S
+            out = Stepped(S, ned)
         else:
             _LAST_ROWS = (), None
     return out
+
+
+class Stepped(NamedTuple):
+    """What :func:`step_control_batch` leaves: the states as a (12, N) array and their NED velocities
+    (x_dot, y_dot, z_dot: arrays of N, as the speed limit computed them)."""
+    S: object
+    ned: tuple
 
 
 # step_control_batch's last rows (each vehicle's state list) and their (12, n) array: a vehicle whose
@@ -529,20 +537,23 @@ def set_command_batch(vehicles: list[Vehicle], commands) -> tuple | None:
 _ANGLE_LO = _ANGLE_HI = None       # state_columns: the canonical angles' bounds, (3, 1) arrays once made
 
 
-def state_columns(vehicles: list[Vehicle], S=None) -> dict:
+def state_columns(vehicles: list[Vehicle], stepped: Stepped | None = None) -> dict:
     """What :meth:`Vehicle.snapshot` gives the wire of each vehicle, as columns (numpy arrays of N, and
     ``t_us`` int64): x, y, z, x_dot, y_dot, z_dot (eq 3.25 on arrays, the same operations),
-    the canonical theta, phi, psi, and P, Q, R; the same bits as the snapshots' fields. ``S``: their
-    states as a (12, N) array, if known (step_control_batch's result)."""
+    the canonical theta, phi, psi, and P, Q, R; the same bits as the snapshots' fields. ``stepped``:
+    their states and NED velocities, if known (step_control_batch's result)."""
     import numpy as np
-    from sitl.dynamics import _rotation, array_trig
-    if S is None:
+    from sitl.dynamics import _array_trig, _ned_of, _rotation
+    if stepped is None:
         S = np.array([v._s for v in vehicles]).T      # (12, n)
+        ned = None
+    else:
+        S, ned = stepped
     x, y, z, u, vv, w, theta, phi, psi, P, Q, R = S
-    sin, cos = array_trig()
-    angles = S[THETA:PSI + 1]                          # theta, phi, psi: one call for each function
-    (st, sp, ss), (ct, cp, cs) = sin(angles), cos(angles)
-    r11, r12, r13, r21, r22, r23, r31, r32, r33 = _rotation(st, ct, sp, cp, ss, cs)
+    if ned is None:
+        st, sp, ss, ct, cp, cs = _array_trig(S)
+        ned = _ned_of(_rotation(st, ct, sp, cp, ss, cs), u, vv, w)
+    angles = S[THETA:PSI + 1]
     global _ANGLE_LO, _ANGLE_HI
     if _ANGLE_LO is None:                              # -pi/2 <= theta <= pi/2, -pi <= phi, psi < pi
         _ANGLE_LO = np.array([[-_HALF_PI], [-math.pi], [-math.pi]])
@@ -553,6 +564,7 @@ def state_columns(vehicles: list[Vehicle], S=None) -> dict:
         for k in np.flatnonzero(~inside):
             e = canonical_euler(Euler(phi=phi[k], theta=theta[k], psi=psi[k]))
             theta[k], phi[k], psi[k] = e.theta, e.phi, e.psi
+    x_dot, y_dot, z_dot = ned
     return {"t_us": np.array([v._sim_time_us for v in vehicles], np.int64), "x": x, "y": y, "z": z,
-            "x_dot": r11 * u + r12 * vv + r13 * w, "y_dot": r21 * u + r22 * vv + r23 * w,
-            "z_dot": r31 * u + r32 * vv + r33 * w, "theta": theta, "phi": phi, "psi": psi, "P": P, "Q": Q, "R": R}
+            "x_dot": x_dot, "y_dot": y_dot, "z_dot": z_dot, "theta": theta, "phi": phi, "psi": psi,
+            "P": P, "Q": Q, "R": R}

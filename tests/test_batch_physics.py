@@ -56,7 +56,7 @@ def test_batched_vehicles_step_bit_for_bit_as_each_alone(substeps):
     alone = [Vehicle(PARAMS, physics) for _ in range(n)]
     enc_batch = [wire.Encoder(k + 1) for k in range(n)]
     enc_alone = [wire.Encoder(k + 1) for k in range(n)]
-    seen = {"ground": 0, "crash": 0, "limited": 0, "flying": 0, "stepped_states": 0}
+    seen = {"ground": 0, "crash": 0, "limited": 0, "flying": 0, "stepped_states": 0, "stepped_limited": 0}
     for episode in range(3):
         for a, b in zip(batch, alone):
             state = rng.getstate()
@@ -81,6 +81,10 @@ def test_batched_vehicles_step_bit_for_bit_as_each_alone(substeps):
                 assert all(np.array_equal(a, b) for a, b in zip(state_columns([batch[i] for i in armed], S).values(),
                                                                 state_columns([batch[i] for i in armed]).values()))
                 seen["stepped_states"] += 1
+                x_dot, y_dot, z_dot = S.ned                  # the speed limit's own NED velocities, some at a limit
+                seen["stepped_limited"] += bool(np.any(np.isclose(np.abs(z_dot), PARAMS.v_max_z_mps, rtol=0, atol=1e-9)
+                                                      | np.isclose(np.abs(x_dot), PARAMS.v_max_x_mps, rtol=0, atol=1e-9)
+                                                      | np.isclose(np.abs(y_dot), PARAMS.v_max_y_mps, rtol=0, atol=1e-9)))
             # the lockstep replies of all n framed together: each vehicle's bytes as its own encoder's
             many = wire.Encoder.state_frames_many(enc_batch, state_columns(batch))
             for k, (a, b) in enumerate(zip(batch, alone)):
@@ -121,7 +125,7 @@ def test_a_fleet_in_the_air_steps_from_its_own_arrays_bit_for_bit():
         for k, (a, b) in enumerate(zip(batch, alone)):
             assert a.snapshot() == b.snapshot()
             assert many[k] == b"".join(enc_alone[k].state_frames(b.sim_time_us, b.snapshot()))
-        assert vehicle_module._LAST_ROWS[1] is S         # the next round starts from these arrays
+        assert vehicle_module._LAST_ROWS[1] is S.S       # the next round starts from these arrays
 
 
 def test_array_trig_gives_the_bits_of_math():

@@ -421,3 +421,19 @@ def test_a_datagram_of_many_commands_decodes_at_once_as_frame_by_frame():
                 datagram(wire.RUN_MIN) + wire.encode_heartbeat(mav)):
         r = wire.Receiver()
         assert r.control_run(bad) is None and r.counters.datagrams == r.counters.frames == 0
+
+
+def test_crc16_rows_is_each_rows_own_crc_at_every_length():
+    """sitl.wire.protocol.crc16_rows (the many-vehicle path's CRCs, one table for every length) against
+    the one-message CRC, for rows of 0 to 300 bytes and every byte value, longer messages after shorter."""
+    import numpy as np
+
+    from sitl.wire.protocol import crc16, crc16_rows
+    rng = np.random.default_rng(5)
+    for length in (0, 1, 2, 9, 37, 49, 63, 64, 65, 120, 300, 48):
+        rows = rng.integers(0, 256, (7, length), dtype=np.uint8)
+        rows[0] = 0
+        rows[1] = 255
+        for extra in (0, 124, 255):
+            want = [crc16(bytes(r) + bytes((extra,))) for r in rows]
+            assert crc16_rows(rows, extra).tolist() == want

@@ -166,25 +166,31 @@ def frame_v2(cls, fields, seq: int, sysid: int, compid: int, signing=None) -> by
     return bytes(buf)
 
 
-_CRC_TABLES: dict = {}
+_CRC_DISTANCE = None            # crc16_rows: row d, entry b: what byte b followed by d more bytes adds (flat)
+_CRC_LENGTHS: dict = {}         # crc16_rows: per message length m, the rows of its bytes and crc(m zeros)
 
 
 def crc16_rows(rows, extra: int):
     """The X.25 CRC (:func:`crc16` from 0xFFFF) of each row of ``rows`` (a numpy uint8 matrix) followed
-    by the byte ``extra``, with a few array operations. A CRC is affine over GF(2) in its input bits,
-    so for messages of m bytes crc(b) = crc(0…0) ⊕ ⨁_j (crc(b_j at byte j, zeros elsewhere) ⊕ crc(0…0)):
-    one table of 256 entries a byte position (built once per length and checked on the way)."""
+    by the byte ``extra``, with a few array operations. A CRC is affine over GF(2) in its input bits:
+    for a message of m bytes, crc(b) = crc(m zeros) ⊕ ⨁_j U[d_j][b_j], where U[d][b] is the CRC from 0
+    of byte b followed by d zero bytes and d_j = m − 1 − j the bytes after byte j. One table U serves
+    every length (extended when a longer message comes)."""
     import numpy as np
+    global _CRC_DISTANCE
     m = rows.shape[1] + 1
-    table = _CRC_TABLES.get(m)
-    if table is None:
-        zero = crc16(bytes(m))
-        T = np.array([[crc16(bytes(j) + bytes((b,)) + bytes(m - j - 1)) ^ zero for b in range(256)]
-                      for j in range(m)], np.uint16)
-        # flat, with where byte position j's entries start in it
-        table = _CRC_TABLES[m] = (T.ravel(), 256 * np.arange(m - 1)[:, None], zero)
-    flat, starts, zero = table
-    last = flat[256 * (m - 1) + extra] ^ zero                  # the byte ``extra``, last
+    if _CRC_DISTANCE is None or len(_CRC_DISTANCE) < 256 * m:
+        U = np.empty((max(m, 64), 256), np.uint16)
+        U[0] = [crc16(_BYTE[b], 0) for b in range(256)]
+        for d in range(1, len(U)):
+            U[d] = [crc16(b"\0", c) for c in U[d - 1].tolist()]
+        _CRC_DISTANCE = U.ravel()
+    entry = _CRC_LENGTHS.get(m)
+    if entry is None:                          # where each byte's row starts in the flat table
+        entry = _CRC_LENGTHS[m] = (256 * np.arange(m - 1, 0, -1)[:, None], crc16(bytes(m)))
+    starts, zero = entry
+    flat = _CRC_DISTANCE
+    last = flat[extra] ^ zero                  # the byte ``extra``, last (no byte after it)
     if m == 1:
         return np.full(len(rows), last, np.uint16)
     # the table entries of byte j of every row are row j of a (m - 1, n) gather: the XOR then runs

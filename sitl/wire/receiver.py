@@ -375,10 +375,29 @@ class _ActuatorTargetFields(NamedTuple):
 _ATTITUDE_TARGET_SIZE = _M.MAVLink_set_attitude_target_message.unpacker.size
 _ATTITUDE_TARGET_CRC_EXTRA = _M.MAVLink_set_attitude_target_message.crc_extra
 _RUN_HEADER = [0, 1, 2, 7, 8, 9]      # control_run: the header bytes every frame of a run shares
-_RUN_LOW = None                       # control_run: (3, 1) lower bounds of thrust, pitch, roll (numpy)
+_RUN_ARRAYS = None                    # control_run: the shared header (filled per datagram) and the lower
+                                      # bounds of thrust, pitch, roll (numpy, made once)
 _ATTITUDE_TARGET_RECORD = [("time_boot_ms", "<u4"), ("q", "<f4", 4), ("body_roll_rate", "<f4"),
                            ("body_pitch_rate", "<f4"), ("body_yaw_rate", "<f4"), ("thrust", "<f4"),
                            ("target_system", "u1"), ("target_component", "u1"), ("type_mask", "u1")]
+
+
+def _offsets(record) -> dict:
+    """Each field's byte offset in a payload laid out as ``record`` (numpy codes ending in the size)."""
+    out, at = {}, 0
+    for name, code, *count in record:
+        out[name] = at
+        at += int(code[-1]) * (count[0] if count else 1)
+    out["end"] = at
+    return out
+
+
+# SET_ATTITUDE_TARGET's fields by byte offset in the frame (after the 10 header bytes). A run needs its
+# frames to reach type_mask, the last of these: with the coefficients' nonzero mask MAVLink 2's
+# trimming never cuts into them, so they are read where they lie
+_AT = {name: 10 + at for name, at in _offsets(_ATTITUDE_TARGET_RECORD).items()}
+assert (_AT["body_pitch_rate"], _AT["thrust"], _AT["target_component"]) == (
+    _AT["body_roll_rate"] + 4, _AT["body_roll_rate"] + 12, _AT["target_system"] + 1)
 
 _FAST_UNPACK = {
     _M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: _AttitudeTargetFields._make,
@@ -413,32 +432,34 @@ class Receiver:
             return None
         plen = data[1]
         flen = 12 + plen
-        if n % flen or n // flen < RUN_MIN or plen > _ATTITUDE_TARGET_SIZE:
+        if n % flen or n // flen < RUN_MIN or not _AT["end"] - 10 <= plen <= _ATTITUDE_TARGET_SIZE:
             return None
         import numpy as np
-        global _RUN_LOW
-        if _RUN_LOW is None:
-            _RUN_LOW = np.array([[0.0], [-1.0], [-1.0]])
+        global _RUN_ARRAYS
+        if _RUN_ARRAYS is None:
+            _RUN_ARRAYS = (np.array([0xFD, 0, 0, 0, 0, 0], np.uint8), np.array([0.0, -1.0, -1.0]))
+        header, low = _RUN_ARRAYS
+        header[1], header[3:] = plen, (data[7], data[8], data[9])
         k = n // flen
         A = np.frombuffer(data, np.uint8).reshape(k, flen)
-        if not (A[:, _RUN_HEADER] == (0xFD, plen, 0, data[7], data[8], data[9])).all():
+        if np.count_nonzero(A[:, _RUN_HEADER] != header):
             return None                                          # magic, length, flags, message id of every frame
         if (crc16_rows(A[:, 1:10 + plen], _ATTITUDE_TARGET_CRC_EXTRA)
                 != A[:, 10 + plen:12 + plen].copy().view("<u2")[:, 0]).any():
             return None
-        P = np.zeros((k, _ATTITUDE_TARGET_SIZE), np.uint8)
-        P[:, :plen] = A[:, 10:10 + plen]                        # MAVLink 2's trimmed zeros put back
-        m = P.view(_ATTITUDE_TARGET_RECORD).reshape(k)
-        C = np.stack((m["thrust"], m["body_pitch_rate"], m["body_roll_rate"])).astype(float)   # (3, k)
+        # roll, pitch, yaw rates and thrust lie side by side: one copy, then (thrust, pitch, roll) per row
+        r = _AT["body_roll_rate"]
+        C = A[:, r:r + 16].copy().view("<f4")[:, [3, 1, 0]].astype(float)     # (k, 3)
         # in range (NaN fails every comparison): thrust in [0, 1], the two moments in [-1, 1]
-        if not ((m["type_mask"] == COEFFICIENT_TYPE_MASK).all() and ((C >= _RUN_LOW) & (C <= 1.0)).all()):
+        if np.count_nonzero(A[:, _AT["type_mask"]] != COEFFICIENT_TYPE_MASK) or not ((C >= low) & (C <= 1.0)).all():
             return None                                         # Rejected ones: frame by frame
         self.counters.datagrams += 1
         self.counters.frames += k
-        C[0] = 2.0 * C[0] - 1.0                                 # c_T from the thrust field, as one by one
+        C[:, 0] = 2.0 * C[:, 0] - 1.0                           # c_T from the thrust field, as one by one
+        t, ts = _AT["time_boot_ms"], _AT["target_system"]
         return ControlRun(data, flen, list(zip(A[:, 5].tolist(), A[:, 6].tolist())),
-                          list(zip(m["target_system"].tolist(), m["target_component"].tolist())),
-                          m["time_boot_ms"].tolist(), C.T)
+                          list(zip(A[:, ts].tolist(), A[:, ts + 1].tolist())),
+                          A[:, t:t + 4].copy().view("<u4")[:, 0].tolist(), C)
 
     def receive(self, data: bytes) -> list[Inbound]:
         c = self.counters
