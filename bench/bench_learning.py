@@ -12,13 +12,13 @@ starts, rules and reward, action repeat and moment scale), the same step budget 
 N vehicles' decisions) and the same seeds:
 
 * ``new``: ``agent-train --udp P --vehicles N --steps S --seed s`` with no other option (the td3
-  preset: one critic update per 4 env steps on batches of 256, agent/configs/ddpg_td3.yaml);
+  preset's schedule, agent/configs/ddpg_td3.yaml);
 * ``today``: the same with the td3 preset as it was before issue 23 (one update per env step on
   batches of 256, TD3's own target smoothing 0.2/0.5, no CAPS, the plain twin minimum, the actor
   flies, no time-to-go potential) — :data:`TODAY`;
 * ``sb3-td3``: Stable-Baselines3's TD3 on the same vector env (an SB3 VecEnv over it) at the new
   defaults' ratio (``train_freq`` 5 rounds of N vehicles, ``gradient_steps`` 5 N / ``update_every`` —
-  one per 4 env steps), batch 256, 64-64, Gaussian exploration 0.1, 1,000 warm-up steps, lr 1e-3.
+  the preset's ratio), batch 256, 64-64, Gaussian exploration 0.1, 1,000 warm-up steps, lr 1e-3.
 
 Every ``--eval-every`` env steps each flies the same held-out starts of its seed under the thesis
 rules without noise, on its vehicles (agent/vehicles/rollouts.py), training's episodes in flight cut.

@@ -41,7 +41,7 @@ agent:
   replay_size: 1000000
   warmup_steps: 1000
   warmup: policy
-  update_every: 4                # one critic update per 4 env steps (all vehicles' steps counted)
+  update_every: 2                # one critic update per 2 env steps (all vehicles' steps counted): docs/learning.md, Search 2f
   gradient_steps: 1
   policy_delay: 2
   twin_min_weight: 0.5          # WD3 (He & Hou 2020): 1/2 min(Q1', Q2') + 1/2 their mean (1 = Fujimoto's min)
@@ -74,3 +74,4 @@ task:
   train:
     rules:
       time_to_go_gain: 2.0      # min_time's time-to-go potential, at the time cost's own scale: braking costs at once
+      terminal_distance_m: 0.25  # aim at half the evaluation's 0.5 m sphere (task.yaml's 0.35 m left passes 0.5-1.1 m off)

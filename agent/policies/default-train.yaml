@@ -3,7 +3,7 @@
 # The td3 preset and the task's train: part (the defaults), with the keys below as the shipped
 # policy was trained (the td3 preset took its stabilisers from this recipe, docs/learning.md):
 agent:
-  update_every: 1               # one update per env step on batches of 256 (the td3 preset now: 1 per 4 on 256)
+  update_every: 1               # one update per env step on batches of 256 (the td3 preset now: 1 per 2 on 256)
   batch_size: 256
   caps_temporal: 0.3            # CAPS action smoothness (Mysore et al. 2021): the actor stops chattering
   caps_spatial: 0.3
@@ -15,3 +15,4 @@ task:
   train:
     rules:
       time_to_go_gain: 2.0      # min_time's time-to-go potential, at the time cost's own scale: braking costs at once
+      terminal_distance_m: 0.35  # the success sphere this policy trained with (the td3 preset's is 0.25 m now)

@@ -4,3 +4,7 @@
 agent:                        # the td3 preset as it was then (its schedule changed after Searches 1 and 2b)
   update_every: 20
   batch_size: 512
+task:
+  train:
+    rules:
+      terminal_distance_m: 0.35  # training's success sphere then (the td3 preset's is 0.25 m since Search 2f)

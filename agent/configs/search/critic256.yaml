@@ -6,3 +6,7 @@ agent:
   critic_hidden: [256, 256]
   update_every: 20             # the td3 preset's schedule then
   batch_size: 512
+task:
+  train:
+    rules:
+      terminal_distance_m: 0.35  # training's success sphere then (the td3 preset's is 0.25 m since Search 2f)

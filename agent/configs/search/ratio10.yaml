@@ -4,3 +4,7 @@
 agent:
   update_every: 10
   batch_size: 512              # the td3 preset's batch then
+task:
+  train:
+    rules:
+      terminal_distance_m: 0.35  # training's success sphere then (the td3 preset's is 0.25 m since Search 2f)

@@ -6,3 +6,7 @@
 agent:
   update_every: 2
   batch_size: 256
+task:
+  train:
+    rules:
+      terminal_distance_m: 0.35  # training's success sphere then (the td3 preset's is 0.25 m since Search 2f)

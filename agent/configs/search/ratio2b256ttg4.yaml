@@ -9,4 +9,5 @@ agent:
 task:
   train:
     rules:
+      terminal_distance_m: 0.35  # training's success sphere then (the td3 preset's is 0.25 m since Search 2f)
       time_to_go_gain: 4.0

@@ -7,3 +7,7 @@
 agent:
   update_every: 4
   batch_size: 256
+task:
+  train:
+    rules:
+      terminal_distance_m: 0.35  # training's success sphere then (the td3 preset's is 0.25 m since Search 2f)
