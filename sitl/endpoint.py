@@ -27,6 +27,7 @@ the one socket and peer table; what acts on one vehicle lives in sitl/node.py an
 """
 from __future__ import annotations
 
+import ipaddress
 import os
 import select
 import socket
@@ -55,14 +56,23 @@ class Peer:
     """Someone we talk to: a sender (dropped when silent) or an ``--out`` ground station (kept).
     ``channels[i]`` is its link with vehicle i (sitl.node.Channel)."""
 
-    __slots__ = ("addr", "name", "last_rx", "permanent", "channels")
+    __slots__ = ("addr", "name", "last_rx", "permanent", "channels", "run_datagram")
 
     def __init__(self, addr, now: float, permanent: bool = False):
         self.addr = addr
         self.name = f"{addr[0]}:{addr[1]}"
+        # how large the replies to its control runs may be packed (wire.RUN_REPLY_DATAGRAM on loopback)
+        self.run_datagram = wire.RUN_REPLY_DATAGRAM if _is_loopback(addr[0]) else wire.MAX_DATAGRAM
         self.last_rx = now
         self.permanent = permanent
         self.channels: list[Channel] = []
+
+
+def _is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 class Counters:
@@ -267,14 +277,15 @@ class Endpoint:
             if rec is not None:
                 rec.mavlink_out(node.vehicle.sim_time_us, self._for_record(dg), peer=peer.name)
 
-    def _send_packed(self, peer: Peer, nodes: list, frames: list) -> None:
+    def _send_packed(self, peer: Peer, nodes: list, frames: list, limit: int = wire.MAX_DATAGRAM) -> None:
         """Several vehicles' replies to one peer (``frames[k]``: the bytes of ``nodes[k]``'s frames),
-        packed into as few datagrams as they fit; each vehicle records its own frames."""
+        packed into as few datagrams of at most ``limit`` bytes as they fit; each vehicle records its
+        own frames."""
         for node, fs in zip(nodes, frames):
             if node.rec is not None:
                 node.rec.mavlink_out(node.vehicle.sim_time_us, self._for_record(fs), peer=peer.name)
         sendto, addr, c = self.sock.sendto, peer.addr, self.counters
-        for dg in wire.batch(frames) if self.sim.batch_datagrams else frames:
+        for dg in wire.batch(frames, limit) if self.sim.batch_datagrams else frames:
             try:
                 sendto(dg, addr)
             except OSError:
@@ -510,9 +521,10 @@ class Endpoint:
 
     def _reply(self, nodes: list, channels: list, frames: list, peer: Peer | None = None) -> None:
         """Each vehicle's reply bytes (``frames[k]`` of ``nodes[k]``) to its channel's peer, packed per
-        peer (``peer``: all of them go to that one)."""
+        peer (``peer``: all of them go to that one, the sender of a control run: in datagrams as large
+        as its ``run_datagram``)."""
         if peer is not None:
-            self._send_packed(peer, nodes, frames)
+            self._send_packed(peer, nodes, frames, peer.run_datagram)
             return
         replies: dict[Peer, tuple] = {}
         for node, ch, fs in zip(nodes, channels, frames):

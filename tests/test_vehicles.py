@@ -243,3 +243,46 @@ def test_mavsdk_and_mavproxy_watch_one_vehicle_of_a_fleet(sitl, tmp_path):
                 p.kill()
                 p.wait(5)
         out.close()
+
+
+def test_a_rounds_replies_come_back_in_one_datagram_on_loopback(sitl):
+    """The replies to a datagram of N commands from a loopback peer come in one datagram (no MTU on
+    loopback: wire.RUN_REPLY_DATAGRAM), every vehicle's three states in it; what else the fleet sends
+    (streams, heartbeats) stays within wire.MAX_DATAGRAM, for ground stations that read 2 kB at most."""
+    import socket
+    import time
+    fleet = sitl("--lockstep", "--vehicles", str(N))
+    link = fleet.link()
+    assert _heartbeats(link, N) == set(range(1, N + 1))
+    sysids = list(range(1, N + 1))
+    _fly(link, sysids, _starts(N), _commands(3, N, 2))          # armed, flying, and every stamp known
+    stamps = {s: _sim_time(link, s) for s in sysids}
+    link.drain()
+    link.send(b"".join(wire.encode_coefficients(link.mav, stamps[s], 0.6, 0.0, 0.0, target=(s, 1)) for s in sysids))
+    want = {s: t + 20 for s, t in stamps.items()}
+    replies, others, seen = [], [], set()
+    end = time.monotonic() + 5.0
+    while len(seen) < 3 * N and time.monotonic() < end:
+        link.sock.settimeout(0.5)
+        try:
+            data = link.sock.recv(65535)
+        except socket.timeout:
+            continue
+        msgs = [m for m in wire.parse_datagram(link.mav, data) if m.get_type() != "BAD_DATA"]
+        stepped = {(m.get_srcSystem(), m.get_type()) for m in msgs
+                   if m.get_type() in ("LOCAL_POSITION_NED", "ATTITUDE", "ATTITUDE_QUATERNION")
+                   and m.time_boot_ms == want[m.get_srcSystem()]}
+        (replies if stepped else others).append(data)
+        seen |= stepped
+    assert len(seen) == 3 * N                                    # every vehicle's three states, stepped
+    assert len(replies) == 1, f"the round's replies came in {len(replies)} datagrams"
+    assert wire.MAX_DATAGRAM < len(replies[0]) <= wire.RUN_REPLY_DATAGRAM
+    time.sleep(1.2)                                              # a second of streams and heartbeats
+    while True:
+        link.sock.settimeout(0.05)
+        try:
+            others.append(link.sock.recv(65535))
+        except socket.timeout:
+            break
+    assert others and max(map(len, others)) <= wire.MAX_DATAGRAM
+    assert fleet.stop() == 0

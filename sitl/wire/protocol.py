@@ -16,7 +16,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 __all__ = ["MAV_COMP_ID_AUTOPILOT1", "MAV_CMD_RESET", "MAV_CMD_RESET_MOTION", "COEFFICIENT_TYPE_MASK",
-           "STATUSTEXT_LEN", "MAX_DATAGRAM", "CMD_ARM_DISARM", "CMD_DO_SET_MODE", "CMD_SET_MESSAGE_INTERVAL",
+           "STATUSTEXT_LEN", "MAX_DATAGRAM", "RUN_REPLY_DATAGRAM", "CMD_ARM_DISARM", "CMD_DO_SET_MODE", "CMD_SET_MESSAGE_INTERVAL",
            "CMD_GET_MESSAGE_INTERVAL", "CMD_REQUEST_MESSAGE", "CMD_REQUEST_AUTOPILOT_CAPABILITIES",
            "CMD_GET_HOME_POSITION", "FORCE_ARM_MAGIC", "CAPABILITIES", "SIGNING_EPOCH_S", "SIGNATURE_LEN",
            "V2_HEADER", "CRC", "Result", "Severity", "SystemStatus", "MissionResult", "MissionType", "MissionState",
@@ -42,6 +42,10 @@ COEFFICIENT_TYPE_MASK = (mavlink2.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE      
                          | mavlink2.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
 STATUSTEXT_LEN = 50                # characters per STATUSTEXT chunk
 MAX_DATAGRAM = 1400                # batch frames into datagrams no larger than this (MTU-safe)
+# the replies to a datagram of many commands (a control run) from a loopback peer: loopback has no
+# 1,500-byte MTU to respect, and a client that packs its commands reads whole datagrams (pymavlink
+# and the project's link read 65,535 bytes), so a round's replies go in one send, not one per 1,400 B
+RUN_REPLY_DATAGRAM = 65000
 
 CMD_ARM_DISARM = mavlink2.MAV_CMD_COMPONENT_ARM_DISARM           # 400
 CMD_DO_SET_MODE = mavlink2.MAV_CMD_DO_SET_MODE                   # 176
