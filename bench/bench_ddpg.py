@@ -46,8 +46,6 @@ ACT_DIM = 3
 ROOT = Path(__file__).resolve().parents[1]
 
 
-
-
 def load_old_learner(commit: str):
     """agent/ddpg.py of ``commit`` as a module (its checkpoint import pointed at today's module)."""
     text = subprocess.run(["git", "-C", str(ROOT), "show", f"{commit}:agent/ddpg.py"], capture_output=True,

@@ -44,9 +44,7 @@ from machine import cpu_model   # bench/machine.py
 ALGOS = ("new", "today", "sb3-td3")
 TODAY = ("agent:\n  update_every: 1\n  batch_size: 256\n  caps_temporal: 0.0\n  caps_spatial: 0.0\n"
          "  twin_min_weight: 1.0\n  fly_target_actor: false\n  target_noise: 0.2\n  target_noise_clip: 0.5\n"
-         "task:\n  train:\n    rules:\n      time_to_go_gain: 0.0\n")
-
-
+         "task:\n  train:\n    rules:\n      time_to_go_gain: 0.0\n      terminal_distance_m: 0.35\n")
 
 
 def free_port() -> int:

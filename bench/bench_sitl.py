@@ -225,8 +225,6 @@ def accuracy() -> float:
     return math.dist(pos, ref)
 
 
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=200, help="lockstep steps of one timed run (a burst)")

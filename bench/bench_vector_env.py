@@ -31,10 +31,6 @@ from agent.vehicles.vector_env import VehicleVectorEnv  # noqa: E402
 from machine import cpu_model, cpu_s   # bench/machine.py
 
 
-
-
-
-
 def rate(n: int, per_process: bool, seconds: float, log_dir: str) -> tuple[float, float, float]:
     """(env steps/s, pilot CPU ms per env step, vehicles' CPU ms per env step) of the vector env
     over ``n`` spawned vehicles."""

@@ -38,10 +38,6 @@ FLIGHT_STEPS = 1500
 ROOT = Path(__file__).resolve().parents[1]
 
 
-
-
-
-
 class Fleet:
     """One ``sitl-run --lockstep --vehicles n`` and the client stepping all of its vehicles a round at a time."""
 

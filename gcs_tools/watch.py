@@ -38,7 +38,6 @@ LINK_TIMEOUT_S = 3.0               # no HEARTBEAT for this long: "NO LINK" (MAVS
 REFRESH_S = 0.25
 
 
-
 # ---------------------------------------------------------------------------------------------
 # The view: plain text lines from a Telemetry snapshot
 

@@ -395,8 +395,6 @@ def damaged_checkpoints(tmp_path):
     return good, [truncated, garbage, tmp_path / "missing.pt"], other
 
 
-
-
 class Processes:
     """Commands a test runs: :meth:`run` waits for one (bounded), :meth:`start` returns a running one;
     whatever is still running at teardown is killed."""

@@ -161,7 +161,6 @@ class State(NamedTuple):
         return Euler(phi=self.phi, theta=self.theta, psi=self.psi)
 
 
-
 class UdpPort:
     """One UDP socket to one address; what comes in is handed to the :class:`Link` of its source
     sysid (the vehicles there are told apart by it). One MAVLink identity (GCS_SYSID/GCS_COMPID,
