@@ -78,9 +78,11 @@ def test_coefficient_mode_parameter_selects_the_carriers(sitl, mode, accepted):
 
 
 def test_a_speedup_beyond_the_cpu_is_reported_and_the_link_stays_alive(sitl):
-    v = sitl("--speedup", "1000", "--no-record")
+    # 16 vehicles at the largest speed-up ask 800,000 vehicle-steps/s of wall clock, beyond any CPU
+    # this runs on (one vehicle at 1000x, 50,000 steps/s, is within a Zen 5 core's reach)
+    v = sitl("--speedup", "1000", "--vehicles", "16", "--no-record")
     link = v.link()
-    link.send(wire.encode_reset(link.mav, (0.0, 0.0, -500.0), 0.0))   # in the air: every step integrates
+    link.send(wire.encode_reset(link.mav, (0.0, 0.0, -500.0), 0.0))   # all of them in the air: every step integrates
     assert link.wait("COMMAND_ACK", 1.0).result == wire.Result.ACCEPTED
     link.drain()
     msgs = link.collect(2.5)
