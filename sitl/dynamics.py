@@ -115,11 +115,8 @@ def array_trig():
 
 def ned_velocity(s: State) -> tuple[float, float, float]:
     """(x_dot, y_dot, z_dot) in m/s, NED, of state ``s`` (eq 3.25)."""
-    u, v, w, theta, phi, psi = s[U], s[V], s[W], s[THETA], s[PHI], s[PSI]
-    st, ct = math.sin(theta), math.cos(theta)
-    sp, cp = math.sin(phi), math.cos(phi)
-    ss, cs = math.sin(psi), math.cos(psi)
-    return _ned_of(_rotation(st, ct, sp, cp, ss, cs), u, v, w)
+    st, sp, ss, ct, cp, cs = _float_trig(s)
+    return _ned_of(_rotation(st, ct, sp, cp, ss, cs), s[U], s[V], s[W])
 
 
 def _rotation(st, ct, sp, cp, ss, cs) -> tuple:
@@ -147,10 +144,7 @@ def limit_speed(s: State, v_max_x: float, v_max_y: float, v_max_z: float, h: flo
     v_min = min(v_max_x, v_max_y, v_max_z)
     if u * u + v * v + w * w <= v_min * v_min * _INSIDE:
         return s                    # slower than every limit: no NED component (|R_i·(u, v, w)| <= |(u, v, w)|) exceeds its own
-    theta, phi, psi = s[THETA], s[PHI], s[PSI]
-    st, ct = math.sin(theta), math.cos(theta)
-    sp, cp = math.sin(phi), math.cos(phi)
-    ss, cs = math.sin(psi), math.cos(psi)
+    st, sp, ss, ct, cp, cs = _float_trig(s)
     r11, r12, r13, r21, r22, r23, r31, r32, r33 = r = _rotation(st, ct, sp, cp, ss, cs)   # 3.25
     x_dot, y_dot, z_dot = _ned_of(r, u, v, w)
     if -v_max_x <= x_dot <= v_max_x and -v_max_y <= y_dot <= v_max_y and -v_max_z <= z_dot <= v_max_z:
