@@ -624,38 +624,101 @@ def test_n_step_rows_of_n_vehicles_are_each_episodes_n_step_rows():
     rng = np.random.default_rng(4)
     acc = NStepRows(N, 2, 1, n, gamma)
     episodes = [[] for _ in range(N)]          # per vehicle: finished episodes as (obs, act, rew, next_obs, terminated)
-    open_ = [([], [], [], []) for _ in range(N)]
+    open_ = [([], [], [], [], []) for _ in range(N)]
     got = []
     t = 0
     while min(len(e) for e in episodes) < 4:
         obs = rng.standard_normal((N, 2)).astype(np.float32)
         act = rng.uniform(-1, 1, (N, 1)).astype(np.float32)
         rew, nxt = rng.standard_normal(N), rng.standard_normal((N, 2)).astype(np.float32)
+        passes = (rng.random(N) < 0.3).astype(np.float64)
         valid = rng.random(N) > 0.1
         term = valid & (rng.random(N) < 0.08)
         trunc = valid & ~term & (rng.random(N) < 0.05)
-        out = acc.push(obs, act, rew, nxt, term, trunc, valid)
+        out = acc.push(obs, act, rew, nxt, term, trunc, valid, passes=passes)
         got += [np.r_[out["obs"][i], out["act"][i], out["rew"][i], out["next_obs"][i], out["done"][i],
-                      out["discount"][i]].astype(np.float64) for i in range(len(out["rew"]))]
+                      out["discount"][i], out["passes"][i]].astype(np.float64) for i in range(len(out["rew"]))]
         for i in np.flatnonzero(valid):
-            for seq, x in zip(open_[i], (obs[i], act[i], rew[i], nxt[i])):
+            for seq, x in zip(open_[i], (obs[i], act[i], rew[i], nxt[i], passes[i])):
                 seq.append(x)
             if term[i] or trunc[i]:
                 episodes[i].append((*open_[i], bool(term[i])))
-                open_[i] = ([], [], [], [])
+                open_[i] = ([], [], [], [], [])
         t += 1
     want = []
     for i in range(N):
-        for o, a, r, nx, terminated in episodes[i]:
+        for o, a, r, nx, p, terminated in episodes[i]:
+            P = n_step_rows(p, terminated, gamma, n)        # the passes are summed as the rewards are
             for k, (R, j, g, done) in enumerate(n_step_rows(r, terminated, gamma, n)):
-                want.append(np.r_[o[k], a[k], R, nx[j], float(done), g].astype(np.float64))
+                want.append(np.r_[o[k], a[k], R, nx[j], float(done), g, P[k][0]].astype(np.float64))
         for k in range(max(0, len(open_[i][2]) - n + 1)):            # open episodes: their full rows so far
-            o, a, r, nx = open_[i]
+            o, a, r, nx, p = open_[i]
             R = sum(gamma ** m * r[k + m] for m in range(n))
-            want.append(np.r_[o[k], a[k], R, nx[k + n - 1], 0.0, gamma ** n].astype(np.float64))
+            P = sum(gamma ** m * p[k + m] for m in range(n))
+            want.append(np.r_[o[k], a[k], R, nx[k + n - 1], 0.0, gamma ** n, P].astype(np.float64))
     order = lambda rows: np.array(rows)[np.lexsort(np.array(rows)[:, :3].T)]    # noqa: E731  (by the state)
     assert len(got) == len(want) > 100
     np.testing.assert_allclose(order(got), order(want), rtol=1e-6, atol=1e-6)
+    assert np.count_nonzero(np.array(got)[:, -1]) > 30              # the passes column is not all zero
+
+
+def test_the_pass_curriculum_weight_rises_from_zero_to_its_weight_between_its_steps():
+    cfg = dataclasses.replace(SMALL, curriculum_pass_penalty=4.0, curriculum_steps=(100, 300))
+    agent = DDPG(4, 2, cfg, seed=0)
+    weights = []
+    for steps in (0, 100, 150, 200, 300, 10_000):
+        agent.env_steps = steps
+        weights.append(agent.pass_weight)
+    assert weights == [0.0, 0.0, 1.0, 2.0, 4.0, 4.0]
+    assert DDPG(4, 2, dataclasses.replace(cfg, curriculum_pass_penalty=0.0), seed=0).pass_weight == 0.0
+    with pytest.raises(ConfigError, match="curriculum_steps"):
+        load_preset("td3", {"agent": {"curriculum_steps": [300, 100]}})
+
+
+def test_the_pass_curriculum_charges_every_stored_row_at_update_time():
+    """A learner with the curriculum at weight w, fed rows (R, P), makes exactly the updates of a
+    learner without it fed (R − w·P, 0): the rows already stored are charged at the weight of the
+    update, not at the weight of the moment they were stored (values exact in float32)."""
+    rng = np.random.default_rng(3)
+    obs, nxt = rng.standard_normal((64, 4)).astype(np.float32), rng.standard_normal((64, 4)).astype(np.float32)
+    act = rng.uniform(-1, 1, (64, 2)).astype(np.float32)
+    rew = rng.choice([-1.25, 0.5, 2.0], 64)
+    passes = rng.choice([0.0, 0.5, 1.0], 64)
+    done = (rng.random(64) < 0.2).astype(np.float64)
+    w = 2.0
+    cfg = dataclasses.replace(SMALL, algorithm="td3", policy_delay=2, warmup_steps=0, batch_size=16, curriculum_steps=(0, 0))
+    charged = DDPG(4, 2, dataclasses.replace(cfg, curriculum_pass_penalty=w), seed=7)
+    recomputed = DDPG(4, 2, cfg, seed=7)
+    charged.replay.add_rows(obs, act, rew, nxt, done, passes=passes)
+    recomputed.replay.add_rows(obs, act, rew - w * passes, nxt, done)
+    for agent in (charged, recomputed):
+        agent.env_steps = 64                                 # past the ramp: w in force
+        for _ in range(5):
+            agent.update()
+    assert charged.pass_weight == w and recomputed.pass_weight == 0.0
+    for a, b in zip(charged.critic.parameters(), recomputed.critic.parameters()):
+        assert torch.equal(a, b)
+    uncharged = DDPG(4, 2, dataclasses.replace(cfg, curriculum_pass_penalty=w, curriculum_steps=(1000, 2000)), seed=7)
+    uncharged.replay.add_rows(obs, act, rew, nxt, done, passes=passes)
+    uncharged.env_steps = 64                                 # before the ramp: no charge, a different update
+    for _ in range(5):
+        uncharged.update()
+    assert not all(torch.equal(a, b) for a, b in zip(uncharged.critic.parameters(), recomputed.critic.parameters()))
+
+
+def test_the_replay_keeps_its_passes_through_a_checkpoint_and_reads_older_files_as_passless():
+    from agent.learner.replay import ReplayBuffer
+    buf = ReplayBuffer(2, 1, 10)
+    buf.add_rows(np.ones((3, 2), np.float32), np.zeros((3, 1), np.float32), [1.0, 2.0, 3.0],
+                 np.ones((3, 2), np.float32), [0, 0, 1], passes=[0.0, 1.0, 0.9])
+    state = buf.state_dict()
+    back = ReplayBuffer(2, 1, 10)
+    back.load_state_dict(state)
+    np.testing.assert_array_equal(back.passes[:3], np.float32([0.0, 1.0, 0.9]))
+    old = {k: v for k, v in state.items() if k != "passes"}
+    back.passes[:] = 7.0
+    back.load_state_dict(old)
+    np.testing.assert_array_equal(back.passes[:3], 0.0)
 
 
 def test_every_shipped_preset_names_every_learner_key_and_loads():

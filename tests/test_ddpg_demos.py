@@ -65,7 +65,7 @@ def test_is_demo_flag_and_demo_action_are_stored_overwritten_and_sampled():
     for i in range(4, 8):                                              # the ring overwrites rows 0 and 1
         buf.add([i], [0.0], float(i), [i], False)
     assert buf.demo_rows.tolist() == [3]
-    obs, act, rew, next_obs, done, discount, is_demo, demo_act = buf.rows(buf.sample_indices(500, np.random.default_rng(0)))
+    obs, act, rew, next_obs, done, discount, is_demo, demo_act, _ = buf.rows(buf.sample_indices(500, np.random.default_rng(0)))
     assert np.array_equal(is_demo, rew == 3.0) and is_demo.any()     # the flag travels with its row
     assert np.all(demo_act[is_demo] == -0.25)
 
@@ -177,7 +177,7 @@ def test_update_applies_the_q_filter_of_its_own_critic_to_its_batch():
     agent.critic, agent.critic_target = HandCritic(), HandCritic().requires_grad_(False)
     agent.critic_opt = torch.optim.Adam(agent.critic.parameters(), lr=0.0)      # hold the hand critic fixed
     idx = agent.replay.sample_indices(128, copy.deepcopy(agent.rngs["replay"]), 0.5)   # the batch update() draws
-    obs, _, _, _, _, _, is_demo, demo_act = (torch.from_numpy(x) for x in agent.replay.rows(idx))
+    obs, _, _, _, _, _, is_demo, demo_act, _ = (torch.from_numpy(x) for x in agent.replay.rows(idx))
     with torch.no_grad():
         q_pi = agent.critic(obs, agent.actor(obs))
         prefer_demo = agent.critic(obs, demo_act) > q_pi

@@ -242,3 +242,31 @@ def test_a_killed_vehicle_process_comes_back_as_interrupted_episodes_and_the_env
             assert "interrupted" not in info and (info["steps"] == envs.envs[0].action_repeat).all()
         finally:
             envs.close()
+
+
+def test_a_pass_that_misses_is_counted_once_where_closing_turns_to_opening(three):
+    """Three vehicles coast north at 3 m/s past the target (hover command) at 1 m, 0.1 m and 4 m
+    to its side: the 1 m pass counts once, at the step its closing speed turns to opening; the
+    0.1 m one is a success (training's 0.35 m sphere), no pass; the 4 m one is outside the pass
+    radius (3 m). What the learner's pass curriculum charges (agent.mdp.rewards.passed_of)."""
+    from agent.mdp.task import Motion
+    envs = make_vec(three.port, training=True)
+    try:
+        starts = [(-2.0, side, -30.0) for side in (1.0, 0.1, 4.0)]
+        envs.reset(seed=0, options={"start": starts, "motion": [Motion(vel_ned=(3.0, 0.0, 0.0))] * N})
+        passes, first_end, at = np.zeros(N), [None] * N, [None] * N
+        for step in range(40):                                # 1.6 s: every closest approach is behind
+            _, _, terminated, truncated, info = envs.step(np.zeros((N, 3)))
+            assert info["_passes"].all()
+            for i in range(N):
+                if first_end[i] is None:
+                    passes[i] += info["passes"][i]
+                    if info["passes"][i]:
+                        at[i] = step
+                    if terminated[i] or truncated[i]:
+                        first_end[i] = info["final_info"]["reason"][i]
+        assert passes.tolist() == [1.0, 0.0, 0.0]
+        assert first_end == [None, "success", None]
+        assert 15 <= at[0] <= 18                              # the closest approach: 2 m at 3 m/s, 0.67 s, 16.7 decisions
+    finally:
+        envs.close()

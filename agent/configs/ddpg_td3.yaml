@@ -70,6 +70,8 @@ agent:
   caps_temporal: 0.3           # CAPS action smoothness (Mysore et al. 2021; agent/learner/ddpg.py DDPG.caps_terms)
   caps_spatial: 0.3
   caps_sigma: 0.05
+  curriculum_pass_penalty: 0.0   # the pass curriculum (agent/learner/ddpg.py): off
+  curriculum_steps: [0, 0]
 task:
   train:
     rules:

@@ -63,3 +63,5 @@ agent:
   caps_temporal: 0.0           # CAPS action smoothness (agent/learner/ddpg.py DDPG.caps_terms): off
   caps_spatial: 0.0
   caps_sigma: 0.05
+  curriculum_pass_penalty: 0.0   # the pass curriculum (agent/learner/ddpg.py): off
+  curriculum_steps: [0, 0]

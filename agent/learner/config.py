@@ -112,6 +112,12 @@ class DDPGConfig:
     """λ_S of CAPS: actor loss + λ_S mean ‖μ(s) − μ(s̃)‖₂, s̃ ~ N(s, caps_sigma²) (0 = off)"""
     caps_sigma: float = 0.05
     """σ of the spatial term's observation noise, in normalized observation units"""
+    curriculum_pass_penalty: float = 0.0
+    """w of the pass curriculum (Learning to Fly's, on min_time's miss): at update time each row's
+    return is R − w·P, P its discounted passes that missed (agent/learner/replay.py), every row in
+    the replay recomputed with the w of the moment (0 = off)"""
+    curriculum_steps: tuple[int, int] = (0, 0)
+    """env steps (per seed) where w starts rising from 0, and where it reaches curriculum_pass_penalty"""
 
     @property
     def twin(self) -> bool:
@@ -161,8 +167,11 @@ class DDPGConfig:
         require(self.bc_weight >= 0, f"{where}.bc_weight", f"must be >= 0, got {self.bc_weight}")
         require(0 <= self.twin_min_weight <= 1, f"{where}.twin_min_weight",
                 f"must be in [0, 1], got {self.twin_min_weight}")
-        for key in ("caps_temporal", "caps_spatial", "caps_sigma"):
+        for key in ("caps_temporal", "caps_spatial", "caps_sigma", "curriculum_pass_penalty"):
             require(getattr(self, key) >= 0, f"{where}.{key}", f"must be >= 0, got {getattr(self, key)}")
+        s0, s1 = self.curriculum_steps
+        require(0 <= s0 <= s1, f"{where}.curriculum_steps",
+                f"must be [start, full] with 0 <= start <= full, got {list(self.curriculum_steps)}")
 
 
 def preset_names() -> list[str]:

@@ -53,6 +53,15 @@ and the noise, the warm-up actions and the replay sampling draw from numpy Gener
 from it. ``torch.set_num_threads(cfg.torch_threads)`` is applied at construction (a process-wide
 setting): on the shared 2-core VM two threads made updates 7-10x *slower* than one (bench/bench_ddpg.py).
 
+The pass curriculum (``curriculum_pass_penalty`` w, ``curriculum_steps`` [s0, s1]; Learning to
+Fly's curriculum of penalty weights, Eschmann et al. 2024): a pass that misses the target
+(agent.mdp.rewards.passed_of) is the evaluation's failure, which training, without the
+divergence rule, lets the pilot turn back from. Charged from the start it taught the pilots to
+keep away (docs/learning.md, Search 2e); here its weight is 0 until s0 env steps, rises linearly
+to w at s1 and stays there, and every update charges it to every row it samples, old rows
+included (R − w(t)·P, agent/learner/replay.py): the replay's rewards are recomputed, not only
+the new ones.
+
 Learning from demonstrations is an extension beside this module (agent/learner/demos.py); this
 learner only offers it the hooks: demo rows in the replay (``is_demo``, ``demo_act``,
 ``demo_fraction`` of each batch) and :meth:`DDPG.actor_objective`. Checkpoint files are read
@@ -143,6 +152,15 @@ class DDPG:
     @env_steps.setter
     def env_steps(self, n: int) -> None:
         self._steps = int(n)
+
+    @property
+    def pass_weight(self) -> float:
+        """w(t) of the pass curriculum now (module docstring): 0 before curriculum_steps[0] env
+        steps, curriculum_pass_penalty from curriculum_steps[1], linear between."""
+        w, (s0, s1) = self.cfg.curriculum_pass_penalty, self.cfg.curriculum_steps
+        if not w or self._steps <= s0:
+            return 0.0
+        return w if self._steps >= s1 else w * (self._steps - s0) / (s1 - s0)
 
     @property
     def flying_actor(self) -> Actor:
@@ -273,14 +291,14 @@ class DDPG:
 
     # --- storing --------------------------------------------------------------------------------
     def observe(self, obs, action, reward: float, next_obs, terminated: bool, demo: bool = False,
-                demo_action=None, discount: float | None = None) -> None:
+                demo_action=None, discount: float | None = None, passes: float = 0.0) -> None:
         """Store (s, a, r, s', terminated, discount) in R^RB; ``terminated`` False on truncation
         (module docstring); ``discount`` γ^m of an n-step row (default γ: a one-step row).
 
         ``demo``: flown by a demonstrator; ``demo_action`` its own (e.g. noise-free) action in s,
         the behaviour-cloning target (default: ``action``). Demonstration rows make no update due.
         """
-        self.replay.add(obs, action, reward, next_obs, terminated, demo, demo_action, discount)
+        self.replay.add(obs, action, reward, next_obs, terminated, demo, demo_action, discount, passes)
         self._stored(1, demo)
 
     def observe_rows(self, rows: list[dict], demo: bool = False, demo_actions=None, steps: int | None = None) -> None:
@@ -293,7 +311,8 @@ class DDPG:
         if len(rows) != self.K:
             raise ValueError(f"rows for {len(rows)} seeds, this learner has {self.K}")
         for buf, r in zip(self.replays, rows):
-            buf.add_rows(r["obs"], r["act"], r["rew"], r["next_obs"], r["done"], r["discount"], demo, demo_actions)
+            buf.add_rows(r["obs"], r["act"], r["rew"], r["next_obs"], r["done"], r["discount"], demo, demo_actions,
+                         r.get("passes"))
         self._stored(len(rows[0]["obs"]) if steps is None else steps, demo)
 
     def _stored(self, steps: int, demo: bool) -> None:
@@ -368,8 +387,10 @@ class DDPG:
     def critic_step(self, b: dict) -> tuple[torch.Tensor, torch.Tensor]:
         """One Adam step on L(θ^Q) = 1/N Σ_i (Q_c(s,a) − y)² summed over the critics c (eq 2.30),
         y from the targets (eq 2.31); returns (Q [K, C, B], L per seed [K])."""
+        w = self.pass_weight
         with torch.no_grad():
-            y = td_target(b["rew"], b["done"], self.target_q(b["next_obs"]), b["discount"])     # [K, B]
+            r = b["rew"] - w * b["passes"] if w else b["rew"]
+            y = td_target(r, b["done"], self.target_q(b["next_obs"]), b["discount"])             # [K, B]
         q = self.critic(b["obs"], b["act"])                                                    # [K, C, B]
         loss = ((q - y.unsqueeze(1)) ** 2).mean(dim=2).sum(dim=1)                              # [K]
         self.critic_opt.zero_grad(set_to_none=True)

@@ -163,14 +163,22 @@ def reward_of(ops, model: str, cfg: TaskConfig, prev_distance, distance, advance
             r = r + cfg.time_to_go_gain * (time_to_go(prev_distance, before, a, ops)
                                            - time_to_go(distance, after, a, ops))
         if cfg.pass_penalty:
-            before, after = closing_mps
-            passed = (before > 0.0) & (after <= 0.0) & (distance < cfg.pass_radius_m) & (reason == _NONE)
-            r = ops.add_where(r, -cfg.pass_penalty, passed)
+            r = ops.add_where(r, -cfg.pass_penalty, passed_of(cfg, distance, closing_mps, reason))
         won = cfg.success_bonus
         if cfg.success_speed_bonus and ops.any(success):
             won = won + cfg.success_speed_bonus * ops.maximum(0.0, (prev_distance - distance) / dt)
         return _ends(ops, r, success, failure, won, cfg.failure_penalty)
     raise ValueError(f"unknown reward model {model!r} (expected one of model1, model2, model3, progress, min_time)")
+
+
+def passed_of(cfg: TaskConfig, distance, closing_mps, reason):
+    """Whether a control step was a pass that missed (floats or arrays): closing before it (closing
+    speed > 0), not after (≤ 0), nearer than ``cfg.pass_radius_m`` to the target, the episode going
+    on. min_time's ``pass_penalty`` charges these; the learner's pass curriculum
+    (agent/learner/ddpg.py, ``curriculum_pass_penalty``) counts them instead and charges them at
+    update time."""
+    before, after = closing_mps
+    return (before > 0.0) & (after <= 0.0) & (distance < cfg.pass_radius_m) & (reason == _NONE)
 
 
 def _ends(ops, r, success, failure, bonus, penalty):

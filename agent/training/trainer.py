@@ -155,6 +155,9 @@ class Trainer:
         else:
             if agent.K != 1:
                 raise ValueError("Ray workers train one seed at a time")
+            if agent.cfg.curriculum_pass_penalty:
+                raise ValueError("agent.curriculum_pass_penalty: Ray workers' episodes do not count their passes; "
+                                 "train on the vehicles of sitl-run (--udp / --spawn) for the pass curriculum")
             self.per_seed, self.fleet, self.env = 0, None, None
         self.live = live                         # agent.training.live.TrainingLiveView (agent-train --foxglove) or None
         self.out = Path(out)
@@ -328,7 +331,8 @@ class Trainer:
             self.vec.meanwhile = None
         final = final_observations(next_obs, terminated, truncated, info)
         lost = np.asarray(info.get("_interrupted", np.zeros(len(reward), bool)), bool)
-        rows = self.nstep.push(obs, actions, reward, final, terminated, truncated & ~lost, valid=~lost)
+        rows = self.nstep.push(obs, actions, reward, final, terminated, truncated & ~lost, valid=~lost,
+                               passes=info["passes"])
         if lost.any():
             self.nstep.drop(lost)
         flown = int(np.min((~lost).reshape(K, n).sum(axis=1)))        # transitions each seed flew now

@@ -50,7 +50,7 @@ import numpy as np
 from agent.vehicles.link import LinkError, State, VehicleInfo
 from agent.vehicles.links import Links
 from agent.mdp.observation import ObservationBuilder
-from agent.mdp.rewards import reward_of, reward_rows
+from agent.mdp.rewards import passed_of, reward_of, reward_rows
 from agent.mdp.rowmath import FLOATS
 from agent.mdp.task import (AT_REST, REASON_NAMES, Motion, TaskConfig, approach, approach_rows, sample_start,
                         sample_training_start, terminal_codes, terminal_rows, tilt, tilt_deg_rows)
@@ -68,6 +68,7 @@ class Outcome:
     terminated: np.ndarray      # (k,) bool
     truncated: np.ndarray       # (k,) bool
     reason: np.ndarray          # (k,) int8: agent.mdp.task.REASON_NAMES code of the episode's end (0: goes on)
+    passes: np.ndarray          # (k,) float64: its control periods that were passes that missed (rewards.passed_of)
     failed: dict                # row -> the LinkError that interrupted it (its episode is lost)
 
 
@@ -266,7 +267,7 @@ class Stepper:
         commands = self.coefficients(a).tolist()
         # per-row bookkeeping in Python lists: a decision is a handful of rows, numpy's per-call
         # cost would be most of it
-        total, reason = [0.0] * k, [0] * k
+        total, reason, passes = [0.0] * k, [0] * k, [0] * k
         terminated, truncated = [False] * k, [False] * k
         where = {r: j for j, r in enumerate(row_list)}
         left = [self.action_repeat] * k
@@ -285,10 +286,11 @@ class Stepper:
                 continue
             js = sorted(where[r] for r in done)
             whole = len(js) == k                          # every row of the decision at once: no indexing
-            r_, te, tr, re = self._after_period(rows if whole else rows[js], a if whole else a[js])
+            r_, te, tr, re, pa = self._after_period(rows if whole else rows[js], a if whole else a[js])
             again = []
-            for j, r1, e1, e2, c1 in zip(js, r_.tolist(), te.tolist(), tr.tolist(), re.tolist()):
+            for j, r1, e1, e2, c1, p1 in zip(js, r_.tolist(), te.tolist(), tr.tolist(), re.tolist(), pa.tolist()):
                 total[j] += r1
+                passes[j] += p1
                 terminated[j], truncated[j], reason[j] = e1, e2, c1
                 left[j] -= 1
                 if not (e1 or e2) and left[j]:
@@ -303,11 +305,12 @@ class Stepper:
         flown = rows[list(ok)] if failed else rows
         return Outcome(flown, self.observe(flown), np.array([total[j] for j in ok]),
                        np.array([terminated[j] for j in ok], dtype=bool), np.array([truncated[j] for j in ok], dtype=bool),
-                       np.array([reason[j] for j in ok], dtype=np.int8), failed)
+                       np.array([reason[j] for j in ok], dtype=np.int8),
+                       np.array([passes[j] for j in ok], dtype=np.float64), failed)
 
     def _after_period(self, rows: np.ndarray, a: np.ndarray):
         """The vehicles' replies to one control period of actions ``a``: (reward, terminated,
-        truncated, reason code) per row. One row is computed on floats, several on arrays: the
+        truncated, reason code, pass) per row. One row is computed on floats, several on arrays: the
         same formulas (agent/mdp/rowmath.py), the same bits."""
         if len(rows) == 1:
             return self._after_period_one(int(rows[0]), a[0])
@@ -330,20 +333,22 @@ class Stepper:
             terminated, truncated, reason = terminal_rows(steps, t, d, angle, crashed, rules, tilt)
             r = reward_rows(rules.reward_model, rules, prev_distance, d, angle, steps, dt, reason, a, prev_action,
                             s[:, _PQ], (prev_closing, closing))
+            passed = passed_of(rules, d, (prev_closing, closing), reason)
         else:                                             # evaluation's rows and training's rows
             r = np.zeros(len(rows))
             terminated, truncated = np.zeros(len(rows), dtype=bool), np.zeros(len(rows), dtype=bool)
-            reason = np.zeros(len(rows), dtype=np.int8)
+            reason, passed = np.zeros(len(rows), dtype=np.int8), np.zeros(len(rows), dtype=bool)
             for m, rules in ((~training, self.task), (training, self._train_rules)):
                 te, tr, re = terminal_rows(steps[m], t[m], d[m], angle[m], crashed[m], rules, tilt[m])
                 terminated[m], truncated[m], reason[m] = te, tr, re
                 r[m] = reward_rows(rules.reward_model, rules, prev_distance[m], d[m], angle[m], steps[m], dt[m], re,
                                    a[m], prev_action[m], s[m][:, _PQ], (prev_closing[m], closing[m]))
+                passed[m] = passed_of(rules, d[m], (prev_closing[m], closing[m]), re)
         self.distance[rows], self.closing[rows], self.prev_action[rows] = d, closing, a
         if np.count_nonzero(self.record_path):
             for i in rows[self.record_path[rows]]:
                 self.paths[i].append(links[i].state.position)
-        return r, terminated, truncated, reason
+        return r, terminated, truncated, reason, passed
 
     def _after_period_one(self, i: int, a: np.ndarray):
         """:meth:`_after_period` of row ``i`` alone, on floats (a few microseconds, not numpy's per-call cost)."""
@@ -361,7 +366,9 @@ class Stepper:
         action = tuple(a.tolist())
         r = reward_of(FLOATS, rules.reward_model, rules, prev_distance, d, angle, step, float(self.dt[i]), reason,
                       action, tuple(self.prev_action[i].tolist()), (s.P, s.Q), (prev_closing, closing))
+        passed = passed_of(rules, d, (prev_closing, closing), reason)
         self.distance[i], self.closing[i], self.prev_action[i] = d, closing, action
         if self.record_path[i]:
             self.paths[i].append(s.position)
-        return (np.array([r]), np.array([terminated]), np.array([truncated]), np.array([reason], dtype=np.int8))
+        return (np.array([r]), np.array([terminated]), np.array([truncated]), np.array([reason], dtype=np.int8),
+                np.array([passed]))

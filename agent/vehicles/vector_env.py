@@ -27,7 +27,8 @@ bootstrap), ``truncated`` the time limit (bootstrap from ``final_obs``).
 
 ``info`` (each key an array over the vehicles, with gymnasium's ``_key`` mask): ``reason``,
 ``distance``, ``t``, ``success``, ``steps`` as agent/vehicles/env.py's, ``T_min`` where an ended episode
-has one. A vehicle whose link failed in a step (agent/vehicles/fleet.py recovers it: reconnect, or a
+has one; ``passes`` after a step: its control periods that were passes that missed
+(agent.mdp.rewards.passed_of; the learner's pass curriculum charges them). A vehicle whose link failed in a step (agent/vehicles/fleet.py recovers it: reconnect, or a
 restart of a spawned one) comes back with ``truncated`` set, reward 0, ``final_obs`` its last
 observation, ``info["interrupted"]`` the error (mask ``_interrupted``) and a new episode: that
 row is not a transition of the task, and a learner skips it (:func:`final_observations` does
@@ -120,6 +121,8 @@ class VehicleVectorEnv(gym.vector.VectorEnv):
         reason = np.zeros(n, dtype=np.int8)
         rows = out.rows
         reward[rows], terminated[rows], truncated[rows], reason[rows] = out.reward, out.terminated, out.truncated, out.reason
+        passes = np.zeros(n)
+        passes[rows] = out.passes
         final_obs = self._obs.copy()                  # the interrupted keep their last observation
         final_obs[rows] = out.obs
         self._obs[rows] = out.obs
@@ -140,6 +143,7 @@ class VehicleVectorEnv(gym.vector.VectorEnv):
                 self._begin(i)
             self._obs[ended] = self.stepper.observe(ended)
         info.update(self._infos(np.arange(n), np.where(terminated | truncated, 0, reason).astype(np.int8)))
+        info["passes"], info["_passes"] = passes, np.ones(n, dtype=bool)
         if failed:                                    # beside final_info's: the mask a learner skips rows by
             info["interrupted"], info["_interrupted"] = info["final_info"]["interrupted"], info["final_info"]["_interrupted"]
         return self._obs.copy(), reward, terminated, truncated, info
