@@ -541,15 +541,16 @@ def test_caps_smooths_a_policy_that_flips_its_action_between_successive_states()
     assert train(20.0) < 0.5 * train(0.0)     # CAPS holds the flip down
 
 
-def test_the_shipped_policy_loads_and_acts_bit_for_bit_as_before_the_learner_was_split():
-    """agent/policies/default.pt through the learner: its actions (one observation at a time and
-    in rows), the flying (target) actor's and the critics' values on 40 fixed inputs are the bits
-    agent/ddpg.py gave before it became agent/learner/ (commit 76fecaf; tests/data/default-pt-reference.npz
-    was written then by DDPG.from_checkpoint on the same inputs)."""
+def test_a_checkpoint_loads_and_acts_bit_for_bit_as_before_the_learner_was_split():
+    """The policy shipped until issue 24 (tests/data/default-pt-76fecaf.pt, agent/policies/default.pt
+    then) through the learner: its actions (one observation at a time and in rows), the flying
+    (target) actor's and the critics' values on 40 fixed inputs are the bits agent/ddpg.py gave
+    before it became agent/learner/ (commit 76fecaf; tests/data/default-pt-reference.npz was
+    written then by DDPG.from_checkpoint on the same inputs)."""
     from pathlib import Path
     from agent.pilots import policy
     ref = np.load(Path(__file__).parent / "data" / "default-pt-reference.npz")
-    shipped = Path(__file__).parents[1] / "agent" / "policies" / "default.pt"
+    shipped = Path(__file__).parent / "data" / "default-pt-76fecaf.pt"
     acting, _ = from_checkpoint(shipped, acting=True)
     full, _ = from_checkpoint(shipped)
     obs, acts = ref["obs"], ref["acts"]

@@ -1,18 +1,15 @@
 # Settings of the shipped default policy (agent/policies/default.pt); the card is default.md.
-# Used as: agent-train --spawn 1 --config agent/policies/default-train.yaml --seed 75 --steps 300000 --eval-episodes 40
-# The td3 preset and the task's train: part (the defaults), with the keys below as the shipped
-# policy was trained (the td3 preset took its stabilisers from this recipe, docs/learning.md):
+# Used as: agent-train --spawn 16 --config agent/policies/default-train.yaml --seed 311 --steps 750000 \
+#              --eval-every 25000 --eval-episodes 100
+# The td3 preset and the task's train: part (the defaults), with the keys below: the recipe of
+# Search 3c (docs/learning.md; agent/configs/search/ratio1passcur3.yaml, the same keys), which on
+# 5 seeds x 1,000 held-out starts flew 99.5-100 % (median 99.9 %) at mean T/T_min 1.32-1.36.
 agent:
-  update_every: 1               # one update per env step on batches of 256 (the td3 preset now: 1 per 2 on 256)
+  update_every: 1               # one critic update per env step on batches of 256 (the td3 preset: 1 per 2)
   batch_size: 256
-  caps_temporal: 0.3            # CAPS action smoothness (Mysore et al. 2021): the actor stops chattering
-  caps_spatial: 0.3
-  twin_min_weight: 0.5          # WD3 (He & Hou 2020): target 1/2 min + 1/2 mean of the twin critics, less pessimism
-  fly_target_actor: true        # evaluations and agent-fly fly the target actor, the actor's Polyak average
-  target_noise: 0.1             # gentler target-policy smoothing (Fujimoto's 0.2, clip 0.5): less noise on fast states
-  target_noise_clip: 0.3
+  curriculum_pass_penalty: 3.0  # the pass curriculum (agent/learner/ddpg.py): a miss within 3 m of the target
+  curriculum_steps: [100000, 200000]   # costs 0 until 100k env steps, then up to 3 at 200k, every replay row recomputed
 task:
   train:
     rules:
-      time_to_go_gain: 2.0      # min_time's time-to-go potential, at the time cost's own scale: braking costs at once
-      terminal_distance_m: 0.35  # the success sphere this policy trained with (the td3 preset's is 0.25 m now)
+      terminal_distance_m: 0.25  # training's success sphere (the td3 preset's; the evaluation's is 0.5 m)
