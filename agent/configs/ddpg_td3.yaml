@@ -15,6 +15,12 @@
 #    is a choice of how to spend it; by wall clock on 16 vehicles of one sitl-run the earlier
 #    ratios ran ~1,500 (1 per 20) and ~800 (1 per 10) env steps/s, and a new seed's best.pt flew 74
 #    and 97 of 100 new starts after 300k steps (235 s, 377 s);
+#  - the pass curriculum (Learning to Fly's penalty curriculum on the miss the evaluation counts): a
+#    pass that misses the target within 3 m costs nothing until 100k env steps, then a price rising
+#    to 1 at 200k, charged to every replay row. Search 3d (5 seeds x 1,000 held-out starts, 300k
+#    steps) against Search 2f, the same settings without it: median success 99.5 % (worst seed
+#    98.9 %) against 99.2 % (97.4 %), T/T_min 1.44 against 1.43; a price of 3 (Search 3b) was surer
+#    on the median (99.7 %) and slower (1.48);
 #  - the shipped policy's stabilisers (agent/policies/default-train.yaml): CAPS smoothness 0.3/0.3,
 #    WD3's target 1/2 min + 1/2 mean, gentler target smoothing (0.1, clip 0.3), the target actor
 #    flies, and the time-to-go potential in training's reward (task: below): without them the
@@ -70,8 +76,8 @@ agent:
   caps_temporal: 0.3           # CAPS action smoothness (Mysore et al. 2021; agent/learner/ddpg.py DDPG.caps_terms)
   caps_spatial: 0.3
   caps_sigma: 0.05
-  curriculum_pass_penalty: 0.0   # the pass curriculum (agent/learner/ddpg.py): off
-  curriculum_steps: [0, 0]
+  curriculum_pass_penalty: 1.0  # the pass curriculum (agent/learner/ddpg.py): a miss within 3 m costs 0 until
+  curriculum_steps: [100000, 200000]   # 100k env steps, then up to 1 at 200k, every replay row recomputed (Search 3d)
 task:
   train:
     rules:

@@ -3,6 +3,7 @@
 # learned pilot on record (docs/learning.md "A four times wider critic").
 # Run: as baseline.yaml, with this file.
 agent:
+  curriculum_pass_penalty: 0.0   # no pass curriculum (the td3 preset has one since Search 3d)
   critic_hidden: [256, 256]
   update_every: 20             # the td3 preset's schedule then
   batch_size: 512

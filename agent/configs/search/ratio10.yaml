@@ -2,6 +2,7 @@
 # 10 env steps, Learning to Fly's ratio; one actor update per 20): is a seed short of data or of updates?
 # Run: as baseline.yaml, with this file.
 agent:
+  curriculum_pass_penalty: 0.0   # no pass curriculum (the td3 preset has one since Search 3d)
   update_every: 10
   batch_size: 512              # the td3 preset's batch then
 task:

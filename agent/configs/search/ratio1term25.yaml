@@ -6,6 +6,7 @@
 # Run (docs/learning.md "Search 2i"): agent-train --spawn 20 --config agent/configs/search/ratio1term25.yaml
 #   --seeds 101,102,103,104,105 --steps 300000 --eval-every 25000 --eval-episodes 100 --final-episodes 1000
 agent:
+  curriculum_pass_penalty: 0.0   # no pass curriculum (the td3 preset has one since Search 3d)
   update_every: 1
   batch_size: 256
 task:

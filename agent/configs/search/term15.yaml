@@ -4,6 +4,8 @@
 # speed: does aiming tighter still pay, or does the smaller target slow learning more than it helps?
 # Run (docs/learning.md "Search 2j"): agent-train --spawn 20 --config agent/configs/search/term15.yaml
 #   --seeds 101,102,103,104,105 --steps 300000 --eval-every 25000 --eval-episodes 100 --final-episodes 1000
+agent:
+  curriculum_pass_penalty: 0.0   # no pass curriculum (the td3 preset has one since Search 3d)
 task:
   train:
     rules:
