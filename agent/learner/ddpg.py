@@ -291,14 +291,14 @@ class DDPG:
 
     # --- storing --------------------------------------------------------------------------------
     def observe(self, obs, action, reward: float, next_obs, terminated: bool, demo: bool = False,
-                demo_action=None, discount: float | None = None, passes: float = 0.0) -> None:
+                demo_action=None, discount: float | None = None) -> None:
         """Store (s, a, r, s', terminated, discount) in R^RB; ``terminated`` False on truncation
         (module docstring); ``discount`` γ^m of an n-step row (default γ: a one-step row).
 
         ``demo``: flown by a demonstrator; ``demo_action`` its own (e.g. noise-free) action in s,
         the behaviour-cloning target (default: ``action``). Demonstration rows make no update due.
         """
-        self.replay.add(obs, action, reward, next_obs, terminated, demo, demo_action, discount, passes)
+        self.replay.add(obs, action, reward, next_obs, terminated, demo, demo_action, discount)
         self._stored(1, demo)
 
     def observe_rows(self, rows: list[dict], demo: bool = False, demo_actions=None, steps: int | None = None) -> None:

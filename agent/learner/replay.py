@@ -66,12 +66,12 @@ class ReplayBuffer:
         self._demo_rows: np.ndarray | None = None   # sorted demo row indices; None = to recompute
 
     def add(self, obs, act, rew: float, next_obs, terminated: bool, demo: bool = False, demo_act=None,
-            discount: float | None = None, passes: float = 0.0) -> None:
+            discount: float | None = None) -> None:
         """Store one transition (:meth:`add_rows` stores many at once)."""
         self.add_rows(np.asarray(obs, np.float32)[None], np.asarray(act, np.float32)[None], [rew],
                       np.asarray(next_obs, np.float32)[None], [terminated],
                       None if discount is None else [discount], demo,
-                      None if demo_act is None else np.asarray(demo_act, np.float32)[None], [passes])
+                      None if demo_act is None else np.asarray(demo_act, np.float32)[None])
 
     def add_rows(self, obs, act, rew, next_obs, terminated, discount=None, demo: bool = False, demo_act=None,
                  passes=None) -> None:
@@ -256,7 +256,7 @@ def _stack_rows(out: dict, obs_dim: int, act_dim: int) -> dict:
         if not parts:
             return np.zeros((0, width) if width else 0, np.float32 if width else np.float64)
         return np.concatenate(parts)
-    return {"obs": cat("obs", obs_dim), "act": cat("act", act_dim), "rew": cat("rew", 0),
-            "next_obs": cat("next_obs", obs_dim), "done": cat("done", 0), "discount": cat("discount", 0),
-            "passes": cat("passes", 0),
-            "vehicle": cat("vehicle", 0).astype(np.int64)}
+    widths = {"obs": obs_dim, "act": act_dim, "next_obs": obs_dim}      # the rest are numbers
+    rows = {k: cat(k, widths.get(k, 0)) for k in _ROW_KEYS}
+    rows["vehicle"] = rows["vehicle"].astype(np.int64)
+    return rows
