@@ -137,6 +137,32 @@ def test_resume_after_kill_9_continues_the_counters(vehicle, tmp_path, processes
     assert int(rows[episodes0]["step"]) > steps0                    # the first episode after the resume
 
 
+def test_minutes_stop_the_run_on_the_wall_clock(vehicle, tmp_path, processes):
+    """--minutes alone: no step limit, the run stops on time (evaluations count), and writes its checkpoints."""
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY)
+    out = tmp_path / "run"
+    t0 = time.monotonic()
+    r = processes.module("agent.cli.train", "--udp", vehicle.port, "--config", cfg, "--minutes", 0.1, "--out", out,
+                         "--eval-every", 400, "--eval-episodes", 1, timeout=120)
+    assert r.returncode == 0, r.stderr
+    ckpt = checkpoint.read(out / "last.pt")
+    wall = ckpt["extra"]["progress"]["wall_s"]
+    assert 6.0 <= wall < 20.0 and time.monotonic() - t0 < 60, wall
+    assert 400 <= ckpt["env_steps"] < 300_000 and (out / "best.pt").exists()
+    # with a step limit too, whichever comes first: here the steps
+    r = processes.module("agent.cli.train", "--udp", vehicle.port, "--config", cfg, "--minutes", 10, "--steps", 300,
+                         "--out", tmp_path / "steps", "--eval-every", 0, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert 300 <= checkpoint.read(tmp_path / "steps" / "last.pt")["env_steps"] < 400
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan"])
+def test_minutes_must_be_positive(value, tmp_path, processes):
+    r = processes.module("agent.cli.train", "--udp", 9, "--minutes", value, "--out", tmp_path / "run")
+    assert r.returncode == 2 and "--minutes" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
 def test_corrupt_checkpoint_is_a_clear_error_naming_the_file(vehicle, tmp_path, processes, run_fly):
     out = tmp_path / "run"
     out.mkdir()

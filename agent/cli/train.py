@@ -1,7 +1,7 @@
 """`agent-train`: the learner (agent/learner/: TD3 by default, DDPG) learning the task over the link to `sitl-run --lockstep`.
 
     agent-train (--udp PORT|HOST:PORT [--vehicles N] | --spawn N [--spawn-processes] | --ray ADDRESS [--workers N])
-                [--config FILE] [--preset NAME] [--steps N | --episodes N]
+                [--config FILE] [--preset NAME] [--steps N | --episodes N] [--minutes M]
                 [--seed S | --seeds S1,S2,...] [--out DIR] [--resume] [--eval-every N] [--eval-episodes N]
                 [--final-episodes N]
 
@@ -83,6 +83,10 @@ def build_parser() -> argparse.ArgumentParser:
     stop = p.add_mutually_exclusive_group()
     stop.add_argument("--steps", type=int, help=f"train until this many env steps (decisions) in total (default {DEFAULT_STEPS})")
     stop.add_argument("--episodes", type=int, help="train until this many episodes in total")
+    p.add_argument("--minutes", type=float, metavar="M",
+                   help="train until M minutes of wall clock have passed, evaluations included (a resumed run "
+                        "counts its earlier time; the final evaluation comes after); alone: no step limit, "
+                        "with --steps or --episodes: whichever comes first")
     p.add_argument("--seed", type=int, default=0, help="seed of the networks, noise, training and held-out starts")
     p.add_argument("--seeds", type=seed_list, metavar="S1,S2,...",
                    help="train one learner per seed side by side on the same vehicles (split evenly), "
@@ -163,6 +167,9 @@ def main(argv: list[str] | None = None) -> int:
         if v is not None and v < low:
             print(f"agent-train: --{name.replace('_', '-')}: must be >= {low}, got {v}", file=sys.stderr)
             return 2
+    if args.minutes is not None and not args.minutes > 0:
+        print(f"agent-train: --minutes: must be > 0, got {args.minutes}", file=sys.stderr)
+        return 2
     if (why := vehicle_argument_error(args)) is not None:
         print(f"agent-train: {why}", file=sys.stderr)
         return 2
@@ -206,7 +213,8 @@ def main(argv: list[str] | None = None) -> int:
         print("agent-train: task.obs_normalization 'running' keeps statistics shared by every vehicle of one "
               "process: not with --ray or --seeds (scale11 or scale01)", file=sys.stderr)
         return 2
-    steps = args.steps if args.steps is not None or args.episodes is not None else DEFAULT_STEPS
+    given = args.steps is not None or args.episodes is not None or args.minutes is not None
+    steps = args.steps if given else DEFAULT_STEPS
     repeat = extras[0].get("env", {}).get("action_repeat") if args.resume else task.action_repeat
     obs_dim = ObservationBuilder(task).obs_dim
 
@@ -255,6 +263,7 @@ def main(argv: list[str] | None = None) -> int:
         fleet.envs[0].obs_builder.load_state_dict(extras[0]["observation"])
     final = args.final_episodes if args.final_episodes is not None else (100 if len(seeds) > 1 else 0)
     settings = RunSettings(steps=steps, episodes=args.episodes, eval_every=args.eval_every,
+                           wall_s=None if args.minutes is None else 60.0 * args.minutes,
                            eval_episodes=args.eval_episodes, stop_at_success=args.stop_at_success,
                            checkpoint_every_s=args.checkpoint_every, save_replay=not args.no_save_replay,
                            link_wait_s=args.link_wait, demo_episodes=0 if args.resume else args.demo_episodes,

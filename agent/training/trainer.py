@@ -82,6 +82,10 @@ class RunSettings:
     """stop after this many env steps (agent decisions) per seed; None = no step limit"""
     episodes: int | None = None
     """stop after this many training episodes (of seed 0); None = no episode limit"""
+    wall_s: float | None = None
+    """stop after this many seconds of wall clock, evaluations included (and a resumed run's earlier
+    time); the final evaluation comes after. None = no time limit; with a step or episode limit,
+    whichever comes first"""
     eval_every: int = 10_000
     """env steps between held-out evaluations (0 = none)"""
     eval_episodes: int = 20
@@ -525,6 +529,8 @@ class Trainer:
             eta = (s.episodes - n) * (time.monotonic() - self._rate_from[1]) / done
         else:
             eta = ((s.steps or agent.env_steps) - agent.env_steps) * agent.K / max(sps, 1e-9)
+        if s.wall_s is not None:
+            eta = min(eta, s.wall_s - self.wall_s) if eta > 0 else s.wall_s - self.wall_s
         succ = [100.0 * np.mean([x for x, _ in b.recent]) if b.recent else 0.0 for b in self.books]
         text = f"{succ[0]:5.1f} %" if agent.K == 1 else f"{np.median(succ):5.1f} % (median of {agent.K} seeds)"
         self.progress.update(f"ep {n}  step {agent.env_steps}  train success {text}  "
@@ -569,11 +575,12 @@ class Trainer:
     def _done(self) -> bool:
         s = self.settings
         return ((s.episodes is not None and self.state["episodes"] >= s.episodes)
-                or (s.steps is not None and self.agent.env_steps >= s.steps))
+                or (s.steps is not None and self.agent.env_steps >= s.steps)
+                or (s.wall_s is not None and self.wall_s >= s.wall_s))
 
     # --- the loop --------------------------------------------------------------------------------
     def run(self) -> None:
-        """Train until the step/episode budget, ``stop_at_success``, Ctrl-C/SIGTERM (KeyboardInterrupt)
+        """Train until the step/episode/wall-clock budget, ``stop_at_success``, Ctrl-C/SIGTERM (KeyboardInterrupt)
         or a link that stays lost (LinkError, re-raised after last.pt is written)."""
         try:
             if self.demonstrations < self.settings.demo_episodes:
