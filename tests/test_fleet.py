@@ -141,6 +141,32 @@ def test_a_decision_runs_each_vehicle_through_its_periods_and_stops_one_whose_ep
         fleet.close()
 
 
+def test_a_step_cut_short_is_waited_out_and_the_vehicles_fly_on(pair):
+    """A decision interrupted after its commands went out (Ctrl-C, SIGTERM) leaves steps in flight:
+    a new command is refused until finish_steps has taken their replies; then each vehicle has
+    stepped that one period and flies on (its next reset and step answer as usual)."""
+    task = load_task_config()
+    fleet = fleet_of([f"127.0.0.1:{v.port}" for v in pair], task, action_repeat=1)
+    try:
+        for env in fleet.envs:
+            env.reset(options={"start": (3.0, -4.0, -25.0)})
+        t0 = [env.state.t_ms for env in fleet.envs]
+        links = fleet.stepper.links
+        links.send_steps([0, 1], [(0.1, 0.0, 0.0)] * 2)        # the commands out, no reply read: cut short here
+        with pytest.raises(RuntimeError, match="in flight"):
+            links.send_steps([0], [(0.1, 0.0, 0.0)])
+        fleet.finish_steps()
+        dt_ms = round(fleet.envs[0].dt * 1000)
+        assert [env.link.state.t_ms - t for env, t in zip(fleet.envs, t0)] == [dt_ms, dt_ms]
+        fleet.finish_steps()                                   # nothing in flight: returns at once
+        for env in fleet.envs:
+            env.reset(options={"start": (3.0, -4.0, -25.0)})
+        results, failed = fleet.step({0: np.zeros(3), 1: np.zeros(3)})
+        assert not failed and set(results) == {0, 1}
+    finally:
+        fleet.close()
+
+
 def test_an_evaluation_gives_the_same_episodes_on_one_or_two_vehicles(pair, shipped):
     task, pilot, extra = shipped
     addresses = [f"127.0.0.1:{v.port}" for v in pair]

@@ -137,6 +137,28 @@ def test_resume_after_kill_9_continues_the_counters(vehicle, tmp_path, processes
     assert int(rows[episodes0]["step"]) > steps0                    # the first episode after the resume
 
 
+def test_sigterm_mid_run_still_flies_the_final_evaluation_and_finishes_the_log(vehicle, tmp_path, processes):
+    """SIGTERM lands while a decision's steps are in flight (where a training run spends its time):
+    their replies are waited out, last.pt written, best.pt flown on the final starts, the log finished."""
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY)
+    out = tmp_path / "run"
+    proc = processes.start(sys.executable, "-m", "agent.cli.train", "--udp", vehicle.port, "--config", cfg,
+                           "--steps", 100000, "--out", out, "--eval-every", 0, "--final-episodes", 2,
+                           "--checkpoint-every", 0.5, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if (out / "last.pt").exists() and checkpoint.read(out / "last.pt")["env_steps"] >= 500:
+            break
+        time.sleep(0.3)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err and "best.pt on 2 fresh starts: success" in err
+    assert list(out.glob("train-*.mcap")) and not list(out.glob("*.mcap.part"))
+    assert checkpoint.read(out / "last.pt")["env_steps"] >= 500
+
+
 def test_minutes_stop_the_run_on_the_wall_clock(vehicle, tmp_path, processes):
     """--minutes alone: no step limit, the run stops on time (evaluations count), and writes its checkpoints."""
     cfg = tmp_path / "tiny.yaml"

@@ -673,9 +673,11 @@ class Trainer:
         """last.pt (and best.pt if no evaluation wrote one), curves, the training logs closed; with
         ``final_episodes`` the final evaluation and the summary (summary.json, a table per seed).
         The episodes in flight are cut first: their rows stored as truncated, as before an evaluation."""
-        if self.vec is not None and self._obs is not None:
+        if self.vec is not None:
             try:
-                self.cut()
+                self.fleet.finish_steps()          # a step Ctrl-C/SIGTERM cut short (training's or an
+                if self._obs is not None:          # evaluation's): its replies are waited out first
+                    self.cut()
             except LinkError:
                 pass
         self.checkpoint_last()
@@ -686,12 +688,13 @@ class Trainer:
             self.final_evaluation()
         except LinkError as e:
             self.progress.line(f"agent-train: final evaluation not flown: {e}")
-        pngs = [b.curves.plot() if b.state["episodes"] else None for b in self.books]
-        for book in self.books:
-            book.curves.close()
-            book.log.close()
-        if self.live is not None:
-            self.live.close()
+        finally:                                   # whatever the final evaluation does, the logs are finished
+            pngs = [b.curves.plot() if b.state["episodes"] else None for b in self.books]
+            for book in self.books:
+                book.curves.close()
+                book.log.close()
+            if self.live is not None:
+                self.live.close()
         summary = self.summary()
         (self.out / "summary.json").write_text(json.dumps(summary, indent=1))
         self.progress.line(f"agent-train: {self.state['episodes']} episodes, {self.agent.env_steps} steps"

@@ -163,6 +163,11 @@ class Fleet:
             raise LinkLost(f"every vehicle of the fleet stopped answering (last: {why})")
         return False
 
+    def finish_steps(self) -> None:
+        """Wait out the steps in flight of a decision cut short (Ctrl-C, SIGTERM) before the
+        vehicles fly again (:meth:`Links.finish_steps`)."""
+        self.stepper.links.finish_steps()
+
     def close(self) -> None:
         self.stepper.links.close()
 

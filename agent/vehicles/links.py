@@ -134,6 +134,13 @@ class Links:
                 udp.pump(0.0)
         return done, failed
 
+    def finish_steps(self) -> None:
+        """Wait out every step still in flight, their ends discarded (a decision cut short by
+        Ctrl-C or SIGTERM): each vehicle is then free for its next command (a reset). Bounded by
+        the links' retries, as :meth:`wait_steps` is."""
+        while self._waiting:
+            self.wait_steps()
+
     def _resend_due(self, failed: dict) -> None:
         """Send the commands whose reply is overdue again (same stamp: never a double step), or
         fail their rows once the retries are used (VehicleDisarmed if the vehicle said it
