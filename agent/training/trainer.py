@@ -529,8 +529,9 @@ class Trainer:
             eta = (s.episodes - n) * (time.monotonic() - self._rate_from[1]) / done
         else:
             eta = ((s.steps or agent.env_steps) - agent.env_steps) * agent.K / max(sps, 1e-9)
-        if s.wall_s is not None:
-            eta = min(eta, s.wall_s - self.wall_s) if eta > 0 else s.wall_s - self.wall_s
+        if s.wall_s is not None:                      # the time left, or the sooner of it and the steps'
+            left = s.wall_s - self.wall_s
+            eta = min(eta, left) if s.steps is not None or s.episodes is not None else left
         succ = [100.0 * np.mean([x for x, _ in b.recent]) if b.recent else 0.0 for b in self.books]
         text = f"{succ[0]:5.1f} %" if agent.K == 1 else f"{np.median(succ):5.1f} % (median of {agent.K} seeds)"
         self.progress.update(f"ep {n}  step {agent.env_steps}  train success {text}  "

@@ -134,13 +134,6 @@ class Links:
                 udp.pump(0.0)
         return done, failed
 
-    def finish_steps(self) -> None:
-        """Wait out every step still in flight, their ends discarded (a decision cut short by
-        Ctrl-C or SIGTERM): each vehicle is then free for its next command (a reset). Bounded by
-        the links' retries, as :meth:`wait_steps` is."""
-        while self._waiting:
-            self.wait_steps()
-
     def _resend_due(self, failed: dict) -> None:
         """Send the commands whose reply is overdue again (same stamp: never a double step), or
         fail their rows once the retries are used (VehicleDisarmed if the vehicle said it
@@ -206,8 +199,14 @@ class Links:
                     done[r] = link.state
 
     def step(self, rows, coefficients) -> tuple[dict[int, State], dict[int, LinkError]]:
-        """:meth:`send_steps` then :meth:`wait_steps` until every row's step ended."""
+        """:meth:`send_steps` then :meth:`finish_steps`."""
         self.send_steps(rows, coefficients)
+        return self.finish_steps()
+
+    def finish_steps(self) -> tuple[dict[int, State], dict[int, LinkError]]:
+        """:meth:`wait_steps` until no row has a step in flight (bounded by the links' retries):
+        each vehicle is then free for its next command. Also what waits out a decision cut short
+        by Ctrl-C or SIGTERM (Fleet.finish_steps), its ends discarded."""
         done: dict[int, State] = {}
         failed: dict[int, LinkError] = {}
         while self._waiting:
